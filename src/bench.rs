@@ -1,0 +1,116 @@
+//! The throughput benchmark behind `dem-fit bench`: a relaxed, bonded packing with small
+//! random velocities, stepped with Eqs. 1-4 all active. Set-up is excluded from the timing.
+
+use crate::dim::Vector;
+use crate::engine::{System, verlet};
+use crate::error::Result;
+use crate::packing::{Packing, PackingSpec, Protocol, Shape, default_theta};
+use rand::{RngExt, SeedableRng};
+use serde::Serialize;
+use std::time::Instant;
+
+/// Settings of one benchmark run.
+#[derive(Clone, Copy, Debug)]
+pub struct BenchSpec {
+    /// Number of particles.
+    pub n: usize,
+    /// Number of timed steps.
+    pub steps: usize,
+    /// Packing fraction Θ (relaxed protocol).
+    pub theta: f64,
+    /// Random seed.
+    pub seed: u64,
+}
+
+/// The figures `dem-fit bench` prints as one JSON line.
+#[derive(Clone, Debug, Serialize)]
+pub struct BenchResult {
+    /// Dimension.
+    pub dim: usize,
+    /// Particles.
+    pub n: usize,
+    /// Bonds.
+    pub bonds: usize,
+    /// Mean coordination.
+    pub mean_z: f64,
+    /// Timed steps.
+    pub steps: usize,
+    /// Worker threads.
+    pub threads: usize,
+    /// Wall time of the timed steps (s).
+    pub seconds: f64,
+    /// Throughput: particles × steps / seconds.
+    pub particle_steps_per_s: f64,
+    /// Time step (s).
+    pub dt_s: f64,
+    /// Bonds broken during the timed steps.
+    pub broken: usize,
+    /// Contact-list builds during the timed steps.
+    pub neighbour_builds: u64,
+    /// Seconds spent making the packing (not timed).
+    pub setup_seconds: f64,
+    /// Relative change of the ledger total over the run.
+    pub energy_drift_rel: f64,
+}
+
+/// Material used by the benchmark: SiC-like density and a card of the paper's scale.
+pub const BENCH_ALPHA: f64 = 20e9;
+/// β of the benchmark (Pa).
+pub const BENCH_BETA: f64 = 350e9;
+/// γ of the benchmark.
+pub const BENCH_GAMMA: f64 = 0.9;
+/// Density of the benchmark (kg/m³).
+pub const BENCH_DENSITY: f64 = 3210.0;
+
+/// Builds the benchmark system: a relaxed square (cube) sample of side 10 mm, particles
+/// given random velocities of 1 m/s scale so that bonds stretch and some break.
+pub fn setup<const D: usize>(spec: &BenchSpec) -> Result<System<D>> {
+    let shape = Shape::sized_box(Vector::<D>::repeat(0.01));
+    let pspec = PackingSpec { theta: spec.theta, protocol: Protocol::Relaxed, seed: spec.seed };
+    let packing = Packing::<D>::generate(&shape, spec.n, &pspec)?;
+    let mut sys = packing.to_system(BENCH_ALPHA, BENCH_BETA, BENCH_GAMMA, BENCH_DENSITY)?;
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(spec.seed ^ 0xBE4C);
+    for v in &mut sys.v {
+        *v = Vector::<D>::from_fn(|_, _| rng.random_range(-1.0..1.0));
+    }
+    Ok(sys)
+}
+
+/// Runs the benchmark in the current rayon pool.
+pub fn run<const D: usize>(spec: &BenchSpec) -> Result<BenchResult> {
+    let t0 = Instant::now();
+    let mut sys = setup::<D>(spec)?;
+    let dt = sys.default_dt(crate::engine::DEFAULT_DT_FACTOR);
+    sys.refresh_energies();
+    let e0 = sys.ledger.total();
+    let builds0 = sys.contacts.builds();
+    let setup_seconds = t0.elapsed().as_secs_f64();
+    let t = Instant::now();
+    let mut broken = 0;
+    for _ in 0..spec.steps {
+        broken += verlet::step(&mut sys, dt, false);
+    }
+    let seconds = t.elapsed().as_secs_f64();
+    sys.refresh_energies();
+    let e1 = sys.ledger.total();
+    Ok(BenchResult {
+        dim: D,
+        n: sys.len(),
+        bonds: sys.network.bonds.len(),
+        mean_z: sys.network.mean_coordination(),
+        steps: spec.steps,
+        threads: rayon::current_num_threads(),
+        seconds,
+        particle_steps_per_s: (sys.len() * spec.steps) as f64 / seconds,
+        dt_s: dt,
+        broken,
+        neighbour_builds: sys.contacts.builds() - builds0,
+        setup_seconds,
+        energy_drift_rel: (e1 - e0) / e0.abs().max(f64::MIN_POSITIVE),
+    })
+}
+
+/// Default benchmark settings for dimension `D`.
+pub fn default_spec<const D: usize>() -> BenchSpec {
+    BenchSpec { n: 100_000, steps: 200, theta: default_theta::<D>(), seed: 1 }
+}

@@ -1,0 +1,166 @@
+//! FIRE energy minimisation (Bitzek et al., PRL 97, 170201, 2006), in the FIRE 2.0 form of
+//! Guénolé et al. (Comput. Mater. Sci. 175, 109584, 2020), with a cap on the displacement
+//! of any particle per iteration so that a relaxation can never jump a particle through
+//! the r⁻¹² wall.
+
+use super::par::{CHUNK, chunked_sum, par_max};
+use crate::dim::Vector;
+use rayon::prelude::*;
+
+/// What FIRE needs from a system: its state, and a way to recompute forces.
+pub trait Relax<const D: usize> {
+    /// Recomputes the forces at the current positions.
+    fn relax_forces(&mut self);
+    /// Positions (m), velocities (m/s), forces (N) and inverse masses (1/kg; 0 = fixed).
+    fn relax_state(&mut self) -> (&mut [Vector<D>], &mut [Vector<D>], &[Vector<D>], &[f64]);
+}
+
+/// FIRE settings.
+#[derive(Clone, Copy, Debug)]
+pub struct FireParams {
+    /// Initial time step (s).
+    pub dt_start: f64,
+    /// Largest time step (s).
+    pub dt_max: f64,
+    /// Smallest time step (s).
+    pub dt_min: f64,
+    /// Largest displacement of a particle in one iteration (m).
+    pub max_disp: f64,
+    /// Converged when the largest force on a mobile particle is below this (N).
+    pub f_tol: f64,
+    /// Iteration limit.
+    pub max_iter: usize,
+    /// Steps of positive power before the time step may grow.
+    pub n_delay: usize,
+    /// Time-step growth factor.
+    pub f_inc: f64,
+    /// Time-step shrink factor.
+    pub f_dec: f64,
+    /// Initial mixing parameter.
+    pub alpha_start: f64,
+    /// Mixing decay factor.
+    pub f_alpha: f64,
+}
+
+impl FireParams {
+    /// Standard FIRE settings around the MD time step `dt` (s).
+    pub fn new(dt: f64, max_disp: f64, f_tol: f64, max_iter: usize) -> Self {
+        FireParams {
+            dt_start: dt,
+            dt_max: 10.0 * dt,
+            dt_min: 0.02 * dt,
+            max_disp,
+            f_tol,
+            max_iter,
+            n_delay: 5,
+            f_inc: 1.1,
+            f_dec: 0.5,
+            alpha_start: 0.1,
+            f_alpha: 0.99,
+        }
+    }
+}
+
+/// Outcome of a minimisation.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct FireReport {
+    /// Iterations done (force evaluations after the first).
+    pub iterations: usize,
+    /// Whether the force tolerance was reached.
+    pub converged: bool,
+    /// Largest force on a mobile particle at the end (N).
+    pub max_force: f64,
+}
+
+/// Minimises the energy of `sys` from its current state (velocities are reset to zero
+/// first and at the end). Deterministic for any thread count.
+pub fn minimize<const D: usize, S: Relax<D>>(sys: &mut S, p: &FireParams, scratch: &mut Vec<[f64; 3]>) -> FireReport {
+    {
+        let (_, v, _, _) = sys.relax_state();
+        v.par_iter_mut().for_each(|v| *v = Vector::<D>::zeros());
+    }
+    sys.relax_forces();
+    let mut dt = p.dt_start;
+    let mut alpha = p.alpha_start;
+    let mut n_pos = 0usize;
+    let mut it = 0usize;
+    let cap2 = p.max_disp * p.max_disp;
+    loop {
+        let (x, v, f, im) = sys.relax_state();
+        let n = x.len();
+        let fmax = par_max(n, |i| if im[i] > 0.0 { f[i].norm() } else { 0.0 });
+        if !fmax.is_finite() {
+            return FireReport { iterations: it, converged: false, max_force: fmax };
+        }
+        if fmax < p.f_tol || it >= p.max_iter {
+            v.par_iter_mut().for_each(|v| *v = Vector::<D>::zeros());
+            return FireReport { iterations: it, converged: fmax < p.f_tol, max_force: fmax };
+        }
+        let vv: &[Vector<D>] = v;
+        let [power, _, _] = chunked_sum::<3>(n, scratch, |r| {
+            [r.map(|i| if im[i] > 0.0 { f[i].dot(&vv[i]) } else { 0.0 }).sum(), 0.0, 0.0]
+        });
+        if power > 0.0 {
+            n_pos += 1;
+            if n_pos > p.n_delay {
+                dt = (dt * p.f_inc).min(p.dt_max);
+                alpha *= p.f_alpha;
+            }
+        } else {
+            n_pos = 0;
+            if it >= p.n_delay {
+                dt = (dt * p.f_dec).max(p.dt_min);
+            }
+            alpha = p.alpha_start;
+            // FIRE 2.0: step half back and stop.
+            let half = 0.5 * dt;
+            x.par_chunks_mut(CHUNK).zip(v.par_chunks_mut(CHUNK)).for_each(|(xs, vs)| {
+                for (x, v) in xs.iter_mut().zip(vs.iter_mut()) {
+                    *x -= *v * half;
+                    *v = Vector::<D>::zeros();
+                }
+            });
+        }
+        // Kick, then the norms for the mixing.
+        v.par_chunks_mut(CHUNK).enumerate().for_each(|(c, vs)| {
+            let base = c * CHUNK;
+            for (k, v) in vs.iter_mut().enumerate() {
+                let i = base + k;
+                *v += f[i] * (dt * im[i]);
+            }
+        });
+        let vv: &[Vector<D>] = v;
+        let [v2, f2] = {
+            let s = chunked_sum::<3>(n, scratch, |r| {
+                let mut a = [0.0; 3];
+                for i in r {
+                    if im[i] > 0.0 {
+                        a[0] += vv[i].norm_squared();
+                        a[1] += f[i].norm_squared();
+                    }
+                }
+                a
+            });
+            [s[0], s[1]]
+        };
+        let mix = if f2 > 0.0 { alpha * (v2 / f2).sqrt() } else { 0.0 };
+        x.par_chunks_mut(CHUNK).zip(v.par_chunks_mut(CHUNK)).enumerate().for_each(|(c, (xs, vs))| {
+            let base = c * CHUNK;
+            for (k, (x, v)) in xs.iter_mut().zip(vs.iter_mut()).enumerate() {
+                let i = base + k;
+                if im[i] == 0.0 {
+                    continue;
+                }
+                *v = *v * (1.0 - alpha) + f[i] * mix;
+                let mut dx = *v * dt;
+                let l2 = dx.norm_squared();
+                if l2 > cap2 {
+                    dx *= (cap2 / l2).sqrt();
+                }
+                *x += dx;
+            }
+        });
+        sys.relax_forces();
+        it += 1;
+    }
+}

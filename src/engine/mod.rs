@@ -1,0 +1,32 @@
+//! The simulation engine: state, neighbour search, force kernel, integrators, minimiser
+//! and the energy ledger. Everything here is generic over the dimension D.
+
+mod cells;
+mod contacts;
+pub mod fire;
+mod ledger;
+mod network;
+pub mod par;
+mod system;
+pub mod verlet;
+
+pub use cells::{Boundary, CellList};
+pub use contacts::ContactList;
+pub use fire::{FireParams, FireReport, Relax};
+pub use ledger::EnergyLedger;
+pub use network::{Bond, BondEntry, BondNetwork, BreakEvent, FailureMode, pairs_within};
+pub use system::{DEFAULT_DT_FACTOR, DEFAULT_SKIN_R0, Interactions, StageTimes, System};
+
+impl<const D: usize> Relax<D> for System<D> {
+    /// Forces without breaking: a relaxation never breaks bonds; the caller breaks at the
+    /// relaxed state.
+    fn relax_forces(&mut self) {
+        self.compute_forces(false);
+    }
+
+    fn relax_state(
+        &mut self,
+    ) -> (&mut [crate::dim::Vector<D>], &mut [crate::dim::Vector<D>], &[crate::dim::Vector<D>], &[f64]) {
+        (&mut self.x, &mut self.v, &self.f, &self.inv_mass)
+    }
+}

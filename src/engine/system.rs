@@ -1,0 +1,398 @@
+//! The simulated state and the force kernel shared by 2D and 3D.
+//!
+//! Pipeline of one force evaluation (named stages, as in LAMMPS or rapier):
+//! neighbour update → force gather (springs, repulsion, failure flags) → break pass.
+//! The gather writes only each particle's own force slot, in a fixed order, so forces are
+//! bitwise identical for any thread count; energies are summed per fixed-size chunk and
+//! combined in chunk order.
+
+use super::contacts::ContactList;
+use super::ledger::EnergyLedger;
+use super::network::{BondNetwork, BreakEvent, FailureMode};
+use super::par::{CHUNK, chunk_range, chunked_sum, n_chunks};
+use crate::dim::Vector;
+use crate::model::{ModelParams, PairKernel};
+use rayon::prelude::*;
+use serde::{Deserialize, Serialize};
+use std::time::{Duration, Instant};
+
+/// Which interactions a simulation computes. A scene enables only what it declares;
+/// a disabled interaction costs nothing in the kernel.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+pub struct Interactions {
+    /// Springs of Eq. 2 on intact bonds.
+    pub cohesion: bool,
+    /// Repulsion of Eq. 1 on ever-bonded pairs and on new contacts.
+    pub repulsion: bool,
+    /// Bond failure, Eqs. 3-4.
+    pub failure: bool,
+}
+
+impl Default for Interactions {
+    fn default() -> Self {
+        Interactions { cohesion: true, repulsion: true, failure: true }
+    }
+}
+
+/// Wall-clock time spent per stage (for the timing breakdown every run prints).
+#[derive(Clone, Copy, Debug, Default, Serialize)]
+pub struct StageTimes {
+    /// Neighbour-list checks and rebuilds.
+    pub neighbour: Duration,
+    /// Force gather.
+    pub force: Duration,
+    /// Bond breaking pass.
+    pub breaking: Duration,
+    /// Integration (kicks and drifts) and everything else done by integrators.
+    pub integrate: Duration,
+}
+
+/// The state of a particle system: positions, velocities, forces, masses, bonds and
+/// contacts, plus the reusable scratch buffers of the force kernel.
+#[derive(Clone, Debug)]
+pub struct System<const D: usize> {
+    /// Positions (m).
+    pub x: Vec<Vector<D>>,
+    /// Velocities (m/s).
+    pub v: Vec<Vector<D>>,
+    /// Forces of the last evaluation (N).
+    pub f: Vec<Vector<D>>,
+    /// Masses (kg).
+    pub mass: Vec<f64>,
+    /// Inverse masses (1/kg); 0 for particles whose motion is prescribed (platens).
+    pub inv_mass: Vec<f64>,
+    /// The bond network.
+    pub network: BondNetwork,
+    /// Never-bonded contacts.
+    pub contacts: ContactList<D>,
+    /// Model parameters.
+    pub params: ModelParams,
+    /// Which interactions are computed.
+    pub interactions: Interactions,
+    /// The energy ledger.
+    pub ledger: EnergyLedger,
+    /// Simulation time (s).
+    pub time: f64,
+    /// Broken bonds, in the order they broke (only when `log_breaks` is set).
+    pub break_log: Vec<BreakEvent>,
+    /// Whether to record every broken bond in `break_log`.
+    pub log_breaks: bool,
+    /// Time per stage.
+    pub times: StageTimes,
+    kernel: PairKernel,
+    n_fail: Vec<u32>,
+    partials: Vec<[f64; 2]>,
+    energies_current: bool,
+}
+
+/// Skin of the contact list, in units of R0.
+pub const DEFAULT_SKIN_R0: f64 = 0.3;
+
+/// Default time-step factor c of [`System::default_dt`].
+pub const DEFAULT_DT_FACTOR: f64 = 0.03;
+
+impl<const D: usize> System<D> {
+    /// A system of particles at `x` (m) with masses `mass` (kg), bonded by `network`,
+    /// at rest.
+    pub fn new(x: Vec<Vector<D>>, mass: Vec<f64>, network: BondNetwork, params: ModelParams) -> Self {
+        let n = x.len();
+        assert_eq!(mass.len(), n);
+        assert_eq!(network.n_particles(), n);
+        let inv_mass = mass.iter().map(|&m| if m > 0.0 { 1.0 / m } else { 0.0 }).collect();
+        let r0 = params.r0;
+        System {
+            v: vec![Vector::<D>::zeros(); n],
+            f: vec![Vector::<D>::zeros(); n],
+            x,
+            mass,
+            inv_mass,
+            network,
+            contacts: ContactList::new(2.0 * r0, DEFAULT_SKIN_R0 * r0),
+            kernel: params.kernel(),
+            params,
+            interactions: Interactions::default(),
+            ledger: EnergyLedger::default(),
+            time: 0.0,
+            break_log: Vec::new(),
+            log_breaks: false,
+            times: StageTimes::default(),
+            n_fail: vec![0; n],
+            partials: Vec::new(),
+            energies_current: false,
+        }
+    }
+
+    /// Number of particles.
+    pub fn len(&self) -> usize {
+        self.x.len()
+    }
+
+    /// Whether the system has no particles.
+    pub fn is_empty(&self) -> bool {
+        self.x.is_empty()
+    }
+
+    /// Changes the model parameters (α, β, γ; R0 must stay the same).
+    pub fn set_params(&mut self, params: ModelParams) {
+        assert_eq!(params.r0, self.params.r0, "R0 is fixed by the packing");
+        self.params = params;
+        self.kernel = params.kernel();
+    }
+
+    /// The precomputed kernel constants.
+    pub fn kernel(&self) -> &PairKernel {
+        &self.kernel
+    }
+
+    /// Updates the contact list when needed (only when repulsion is enabled).
+    pub fn update_neighbours(&mut self) {
+        if self.interactions.repulsion {
+            let t = Instant::now();
+            self.contacts.update(&self.x, &self.network);
+            self.times.neighbour += t.elapsed();
+        }
+    }
+
+    /// Evaluates forces into `f` at the current positions and, when `energy` is set,
+    /// stores the spring and repulsion energies in the ledger. Bonds meeting a failure
+    /// criterion are only counted here; [`System::apply_breaks`] breaks them.
+    /// Returns the number of bonds flagged for breaking.
+    pub fn compute_forces(&mut self, energy: bool) -> usize {
+        self.update_neighbours();
+        let t = Instant::now();
+        let it = self.interactions;
+        let flagged = match (it.cohesion, it.repulsion, it.failure && it.cohesion, energy) {
+            (true, true, true, false) => self.gather::<true, true, true, false>(),
+            (true, true, true, true) => self.gather::<true, true, true, true>(),
+            (true, true, false, false) => self.gather::<true, true, false, false>(),
+            (true, true, false, true) => self.gather::<true, true, false, true>(),
+            (true, false, true, false) => self.gather::<true, false, true, false>(),
+            (true, false, true, true) => self.gather::<true, false, true, true>(),
+            (true, false, false, false) => self.gather::<true, false, false, false>(),
+            (true, false, false, true) => self.gather::<true, false, false, true>(),
+            (false, true, _, false) => self.gather::<false, true, false, false>(),
+            (false, true, _, true) => self.gather::<false, true, false, true>(),
+            (false, false, _, e) => {
+                self.f.iter_mut().for_each(|f| *f = Vector::<D>::zeros());
+                if e {
+                    self.ledger.spring = 0.0;
+                    self.ledger.repulsion = 0.0;
+                }
+                0
+            }
+        };
+        self.energies_current = energy;
+        self.times.force += t.elapsed();
+        flagged
+    }
+
+    fn gather<const COH: bool, const REP: bool, const FAIL: bool, const EN: bool>(
+        &mut self,
+    ) -> usize {
+        let n = self.x.len();
+        let x = &self.x;
+        let net = &self.network;
+        let con = &self.contacts;
+        let k = self.kernel;
+        let nc = n_chunks(n);
+        self.partials.resize(nc, [0.0; 2]);
+        let flagged: u64 = self
+            .f
+            .par_chunks_mut(CHUNK)
+            .zip(self.n_fail.par_chunks_mut(CHUNK))
+            .zip(self.partials[..nc].par_iter_mut())
+            .enumerate()
+            .map(|(c, ((fs, nf), part))| {
+                let mut e_s = 0.0;
+                let mut e_r = 0.0;
+                let mut flagged = 0u64;
+                for (slot, i) in chunk_range(c, n).enumerate() {
+                    let xi = x[i];
+                    let mut fi = Vector::<D>::zeros();
+                    let mut fails = 0u32;
+                    for e in &net.entries[net.row(i)] {
+                        let d = x[e.j as usize] - xi;
+                        let r2 = d.norm_squared();
+                        let d0 = e.d0;
+                        let d0sq = d0 * d0;
+                        let mut coef = 0.0;
+                        if COH && e.intact != 0 {
+                            let r = r2.sqrt();
+                            let inv_r = 1.0 / r;
+                            coef += k.spring_coef(d0, inv_r);
+                            if EN {
+                                e_s += 0.5 * k.spring_energy(d0, r);
+                            }
+                            if FAIL && (e.j as usize) > i && k.fails(d0sq, r2) {
+                                fails += 1;
+                            }
+                        }
+                        if REP {
+                            coef += k.repulsion_coef(d0sq, r2);
+                            if EN {
+                                e_r += 0.5 * k.repulsion_energy(d0sq, r2);
+                            }
+                        }
+                        fi += d * coef;
+                    }
+                    if REP {
+                        let cd0 = k.contact_d0;
+                        let cd0sq = cd0 * cd0;
+                        for &j in &con.neighbours[con.row(i)] {
+                            let d = x[j as usize] - xi;
+                            let r2 = d.norm_squared();
+                            if r2 < cd0sq {
+                                fi += d * k.repulsion_coef(cd0sq, r2);
+                                if EN {
+                                    e_r += 0.5 * k.repulsion_energy(cd0sq, r2);
+                                }
+                            }
+                        }
+                    }
+                    fs[slot] = fi;
+                    nf[slot] = fails;
+                    flagged += fails as u64;
+                }
+                *part = [e_s, e_r];
+                flagged
+            })
+            .sum();
+        if EN {
+            let mut s = 0.0;
+            let mut r = 0.0;
+            for p in &self.partials[..nc] {
+                s += p[0];
+                r += p[1];
+            }
+            self.ledger.spring = s;
+            self.ledger.repulsion = r;
+        }
+        flagged as usize
+    }
+
+    /// Breaks every bond flagged by the last [`System::compute_forces`], in particle
+    /// order. The spring energy of each broken bond moves to the ledger's `dissipated`
+    /// term, and its spring force is removed from `f`, so that `f` is the force of the
+    /// potential after breaking. Returns the number of bonds broken.
+    pub fn apply_breaks(&mut self, flagged: usize) -> usize {
+        if flagged == 0 {
+            return 0;
+        }
+        let t = Instant::now();
+        let k = self.kernel;
+        let mut broken = 0;
+        for i in 0..self.x.len() {
+            if self.n_fail[i] == 0 {
+                continue;
+            }
+            self.n_fail[i] = 0;
+            for e in self.network.row(i) {
+                let en = self.network.entries[e];
+                let j = en.j as usize;
+                if en.intact == 0 || j <= i {
+                    continue;
+                }
+                let d = self.x[j] - self.x[i];
+                let r2 = d.norm_squared();
+                let d0sq = en.d0 * en.d0;
+                if !k.fails(d0sq, r2) {
+                    continue;
+                }
+                let r = r2.sqrt();
+                let coef = k.spring_coef(en.d0, 1.0 / r);
+                let energy = k.spring_energy(en.d0, r);
+                self.f[i] -= d * coef;
+                self.f[j] += d * coef;
+                if self.energies_current {
+                    self.ledger.spring -= energy;
+                }
+                self.ledger.dissipated += energy;
+                self.network.break_entry(e);
+                if self.log_breaks {
+                    let mode = if k.fails_in_tension(r2) {
+                        FailureMode::Tension
+                    } else {
+                        FailureMode::Compression
+                    };
+                    let bond = self.network.entry_bond[e];
+                    self.break_log.push(BreakEvent { bond, time: self.time, mode });
+                }
+                broken += 1;
+            }
+        }
+        self.times.breaking += t.elapsed();
+        broken
+    }
+
+    /// Forces, then breaks: one complete force evaluation of the model. Returns the
+    /// number of bonds broken.
+    pub fn evaluate(&mut self, energy: bool) -> usize {
+        let flagged = self.compute_forces(energy);
+        if self.interactions.failure { self.apply_breaks(flagged) } else { 0 }
+    }
+
+    /// Kinetic energy Σ ½ m v² (J), summed deterministically.
+    pub fn kinetic_energy(&mut self) -> f64 {
+        let (v, m) = (&self.v, &self.mass);
+        chunked_sum::<2>(self.x.len(), &mut self.partials, |r| {
+            [r.map(|i| 0.5 * m[i] * v[i].norm_squared()).sum(), 0.0]
+        })[0]
+    }
+
+    /// Total momentum Σ m v (kg·m/s).
+    pub fn momentum(&self) -> Vector<D> {
+        let mut p = Vector::<D>::zeros();
+        for (v, m) in self.v.iter().zip(&self.mass) {
+            p += v * *m;
+        }
+        p
+    }
+
+    /// Recomputes the energies of the ledger (kinetic, spring, repulsion) at the current
+    /// state without breaking anything. Forces are recomputed as a side effect.
+    pub fn refresh_energies(&mut self) {
+        self.compute_forces(true);
+        self.ledger.kinetic = self.kinetic_energy();
+    }
+
+    /// Largest force magnitude on a mobile particle (N).
+    pub fn max_force(&self) -> f64 {
+        let (f, im) = (&self.f, &self.inv_mass);
+        super::par::par_max(self.x.len(), |i| if im[i] > 0.0 { f[i].norm() } else { 0.0 })
+    }
+
+    /// Smallest rest length among all bonds (m), or 2R0 if there are none.
+    pub fn min_d0(&self) -> f64 {
+        self.network
+            .bonds
+            .iter()
+            .map(|b| b.d0)
+            .fold(2.0 * self.params.r0, f64::min)
+    }
+
+    /// Highest angular frequency of the bonded network (rad/s), bounded by Gershgorin's
+    /// theorem: ω_max² ≤ max_i (2/m_i)·Σ_j k_ij, with k_ij = 2βR0 + 72αR0³/d0² the pair
+    /// stiffness at rest (MODEL.md). Never-bonded contacts count as one pair at 2R0.
+    pub fn max_frequency(&self) -> f64 {
+        let p = &self.params;
+        let mut w2: f64 = 0.0;
+        for i in 0..self.len() {
+            if self.inv_mass[i] == 0.0 {
+                continue;
+            }
+            let ksum: f64 = self.network.entries[self.network.row(i)]
+                .iter()
+                .map(|e| p.max_pair_stiffness(e.d0))
+                .sum::<f64>()
+                .max(p.max_pair_stiffness(2.0 * p.r0));
+            w2 = w2.max(2.0 * ksum * self.inv_mass[i]);
+        }
+        w2.sqrt()
+    }
+
+    /// The default time step (s): `c`·2π/ω_max with ω_max from [`System::max_frequency`].
+    /// `c` = [`DEFAULT_DT_FACTOR`] keeps the energy error of an elastic run near 10⁻³.
+    pub fn default_dt(&self, c: f64) -> f64 {
+        c * 2.0 * std::f64::consts::PI / self.max_frequency()
+    }
+}

@@ -1,0 +1,29 @@
+//! # dem-fit
+//!
+//! M.O. Steinhauser's discrete particle model of brittle ceramics ("Discrete Particle
+//! Methods for Simulating High-Velocity Impact Phenomena"): a ceramic is a network of
+//! overlapping soft particles joined by springs (Eq. 2) that break in tension (Eq. 3) or
+//! compression (Eq. 4), with a Lennard-Jones-type repulsion (Eq. 1) that keeps pieces
+//! apart. One code base serves 2D (discs) and 3D (spheres) through a const generic
+//! dimension `D`.
+//!
+//! Units are SI throughout: m, s, kg, N, Pa, J. α and β are stresses (Pa).
+//!
+//! Layout:
+//! - [`model`]: the pair potentials and failure criteria (Eqs. 1-4);
+//! - [`dim`]: everything that depends on the dimension;
+//! - [`packing`]: particle placement (random, relaxed), shapes, bonds, statistics;
+//! - [`engine`]: state, neighbour search, force kernel, Verlet, FIRE, energy ledger;
+//! - [`bench`]: the throughput benchmark;
+//! - [`plot`], [`io`]: SVG figures and atomic file output.
+
+pub mod bench;
+pub mod dim;
+pub mod engine;
+pub mod error;
+pub mod io;
+pub mod model;
+pub mod packing;
+pub mod plot;
+
+pub use error::{DemError, Result};

@@ -1,0 +1,206 @@
+//! The seed model's pair interactions, Eqs. 1-4 of Steinhauser's paper, with the R0
+//! prefactors that make stresses independent of R0 (and hence of N at fixed sample size).
+//!
+//! For a pair at distance d with reference distance d0:
+//! - repulsion (Eq. 1), for d ≤ d0: $V_R = \alpha R_0^3 [(d_0/d)^{12} - 2 (d_0/d)^6 + 1]$;
+//! - cohesion (Eq. 2), while the bond is intact: $V_C = \beta R_0 (d - d_0)^2$;
+//! - failure: tension when $d > 2R_0$ (Eq. 3), compression when $d < \gamma d_0$ (Eq. 4).
+//!
+//! Forces are returned as a coefficient `c` such that the force on particle i from j is
+//! `c · (x_j − x_i)` (N), i.e. `c = V'(d)/d` (N/m).
+
+use crate::error::{DemError, Result};
+use serde::{Deserialize, Serialize};
+
+/// The three fitted parameters and the particle radius.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct ModelParams {
+    /// Repulsion prefactor α (Pa).
+    pub alpha: f64,
+    /// Cohesion prefactor β (Pa).
+    pub beta: f64,
+    /// Compressive failure ratio γ (dimensionless, 0 < γ < 1).
+    pub gamma: f64,
+    /// Particle radius R0 (m).
+    pub r0: f64,
+}
+
+impl ModelParams {
+    /// Checks that α > 0, β > 0, 0 < γ < 1 and R0 > 0, naming the offending parameter.
+    pub fn validate(&self) -> Result<()> {
+        if !(self.alpha.is_finite() && self.alpha > 0.0) {
+            return Err(DemError::invalid("alpha", self.alpha, "a positive stress in Pa"));
+        }
+        if !(self.beta.is_finite() && self.beta > 0.0) {
+            return Err(DemError::invalid("beta", self.beta, "a positive stress in Pa"));
+        }
+        if !(self.gamma > 0.0 && self.gamma < 1.0) {
+            return Err(DemError::invalid("gamma", self.gamma, "a ratio with 0 < gamma < 1"));
+        }
+        if !(self.r0.is_finite() && self.r0 > 0.0) {
+            return Err(DemError::invalid("r0", self.r0, "a positive radius in m"));
+        }
+        Ok(())
+    }
+
+    /// The precomputed constants the force kernel needs.
+    pub fn kernel(&self) -> PairKernel {
+        PairKernel {
+            k_spring: 2.0 * self.beta * self.r0,
+            e_spring: self.beta * self.r0,
+            k_rep: 12.0 * self.alpha * self.r0.powi(3),
+            e_rep: self.alpha * self.r0.powi(3),
+            break_tension_sq: 4.0 * self.r0 * self.r0,
+            gamma_sq: self.gamma * self.gamma,
+            contact_d0: 2.0 * self.r0,
+        }
+    }
+
+    /// Stiffness (N/m) of the stiffest pair at rest distance `d0_min` (m): spring 2βR0 plus
+    /// repulsion 72αR0³/d0² (the repulsion acts in compression only).
+    pub fn max_pair_stiffness(&self, d0_min: f64) -> f64 {
+        2.0 * self.beta * self.r0 + 72.0 * self.alpha * self.r0.powi(3) / (d0_min * d0_min)
+    }
+}
+
+/// Precomputed constants of the pair interactions (see [`ModelParams::kernel`]).
+#[derive(Clone, Copy, Debug)]
+pub struct PairKernel {
+    /// 2βR0 (N/m): spring stiffness.
+    pub k_spring: f64,
+    /// βR0 (N/m): spring energy prefactor.
+    pub e_spring: f64,
+    /// 12αR0³ (J): repulsion force prefactor.
+    pub k_rep: f64,
+    /// αR0³ (J): repulsion energy prefactor.
+    pub e_rep: f64,
+    /// (2R0)² (m²): tensile failure threshold on d².
+    pub break_tension_sq: f64,
+    /// γ² (dimensionless): compressive failure threshold is d² < γ²·d0².
+    pub gamma_sq: f64,
+    /// 2R0 (m): reference distance of pairs that were never bonded.
+    pub contact_d0: f64,
+}
+
+impl PairKernel {
+    /// Spring force coefficient V_C'(d)/d (N/m) at distance `r` (with `inv_r` = 1/r).
+    #[inline(always)]
+    pub fn spring_coef(&self, d0: f64, inv_r: f64) -> f64 {
+        self.k_spring * (1.0 - d0 * inv_r)
+    }
+
+    /// Spring energy V_C (J) at distance `r`.
+    #[inline(always)]
+    pub fn spring_energy(&self, d0: f64, r: f64) -> f64 {
+        let dr = r - d0;
+        self.e_spring * dr * dr
+    }
+
+    /// Repulsion force coefficient V_R'(d)/d (N/m) at squared distance `r2`, zero for
+    /// d > d0. Needs no square root.
+    #[inline(always)]
+    pub fn repulsion_coef(&self, d0sq: f64, r2: f64) -> f64 {
+        if r2 < d0sq {
+            let s = d0sq / r2;
+            let s3 = s * s * s;
+            self.k_rep * (s3 - s3 * s3) / r2
+        } else {
+            0.0
+        }
+    }
+
+    /// Repulsion energy V_R (J) at squared distance `r2`, zero for d > d0.
+    #[inline(always)]
+    pub fn repulsion_energy(&self, d0sq: f64, r2: f64) -> f64 {
+        if r2 < d0sq {
+            let s = d0sq / r2;
+            let s3 = s * s * s;
+            self.e_rep * (s3 * s3 - 2.0 * s3 + 1.0)
+        } else {
+            0.0
+        }
+    }
+
+    /// Whether an intact bond with rest length² `d0sq` fails at squared distance `r2`:
+    /// tension d > 2R0 (Eq. 3) or compression d < γ·d0 (Eq. 4).
+    #[inline(always)]
+    pub fn fails(&self, d0sq: f64, r2: f64) -> bool {
+        r2 > self.break_tension_sq || r2 < self.gamma_sq * d0sq
+    }
+
+    /// Whether a failing bond fails in tension (rather than compression).
+    pub fn fails_in_tension(&self, r2: f64) -> bool {
+        r2 > self.break_tension_sq
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn params() -> ModelParams {
+        ModelParams { alpha: 20e9, beta: 350e9, gamma: 0.9, r0: 1e-4 }
+    }
+
+    #[test]
+    fn force_is_minus_energy_gradient_for_both_potentials() {
+        let k = params().kernel();
+        let d0 = 1.7e-4;
+        for &r in &[1.2e-4, 1.5e-4, 1.69e-4, 1.75e-4, 1.95e-4] {
+            let h = 1e-10;
+            let de_s = (k.spring_energy(d0, r + h) - k.spring_energy(d0, r - h)) / (2.0 * h);
+            let c_s = k.spring_coef(d0, 1.0 / r) * r;
+            assert!((de_s - c_s).abs() <= 1e-6 * c_s.abs().max(1.0), "spring at {r}");
+            let de_r = (k.repulsion_energy(d0 * d0, (r + h) * (r + h))
+                - k.repulsion_energy(d0 * d0, (r - h) * (r - h)))
+                / (2.0 * h);
+            let c_r = k.repulsion_coef(d0 * d0, r * r) * r;
+            assert!((de_r - c_r).abs() <= 1e-5 * c_r.abs().max(1.0), "repulsion at {r}: {de_r} vs {c_r}");
+        }
+    }
+
+    #[test]
+    fn both_potentials_vanish_at_rest_distance() {
+        let k = params().kernel();
+        let d0 = 1.7e-4;
+        assert_eq!(k.spring_coef(d0, 1.0 / d0), 0.0);
+        assert_eq!(k.repulsion_coef(d0 * d0, d0 * d0), 0.0);
+        assert_eq!(k.repulsion_energy(d0 * d0, d0 * d0), 0.0);
+    }
+
+    #[test]
+    fn repulsion_stiffness_matches_72_alpha_r0_cubed_over_d0_squared() {
+        let p = params();
+        let k = p.kernel();
+        let d0 = 1.7e-4;
+        let h = 1e-9;
+        let f = |r: f64| k.repulsion_coef(d0 * d0, r * r) * r;
+        let stiff = -(f(d0 - h) - f(d0 - 2.0 * h)) / h;
+        let expected = 72.0 * p.alpha * p.r0.powi(3) / (d0 * d0);
+        assert!((stiff - expected).abs() < 1e-3 * expected, "{stiff} vs {expected}");
+    }
+
+    #[test]
+    fn failure_thresholds() {
+        let k = params().kernel();
+        let d0 = 1.5e-4;
+        assert!(!k.fails(d0 * d0, d0 * d0));
+        assert!(k.fails(d0 * d0, (2.0001e-4f64).powi(2)));
+        assert!(!k.fails(d0 * d0, (1.9999e-4f64).powi(2)));
+        assert!(k.fails(d0 * d0, (0.899 * d0).powi(2)));
+        assert!(!k.fails(d0 * d0, (0.901 * d0).powi(2)));
+    }
+
+    #[test]
+    fn validation_names_the_parameter() {
+        let mut p = params();
+        p.gamma = 1.0;
+        assert!(p.validate().unwrap_err().to_string().contains("gamma"));
+        let mut p = params();
+        p.alpha = -1.0;
+        assert!(p.validate().unwrap_err().to_string().contains("alpha"));
+        let mut p = params();
+        p.beta = 0.0;
+        assert!(p.validate().unwrap_err().to_string().contains("beta"));
+    }
+}

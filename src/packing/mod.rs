@@ -1,0 +1,196 @@
+//! Packings (paper Figs. 3 and 5): N monodisperse particles of radius R0 at packing
+//! fraction Θ = N·v(R0)/V, made by one of two protocols and cut to a sample shape; every
+//! overlapping pair (d0 < 2R0) is then bonded with rest length d0.
+//!
+//! - `random`: random sequential addition with a minimum centre distance d_min;
+//! - `relaxed`: random placement, then FIRE relaxation of soft discs of diameter 2R0 in a
+//!   periodic box until mechanically stable, then cut to shape.
+
+mod random;
+mod relaxed;
+mod shape;
+mod stats;
+
+pub use shape::Shape;
+pub use stats::PackingStats;
+
+use crate::dim::{self, Vector};
+use crate::engine::{BondNetwork, System};
+use crate::error::{DemError, Result};
+use crate::model::ModelParams;
+use serde::{Deserialize, Serialize};
+
+/// How the particles are placed.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "protocol", rename_all = "snake_case", deny_unknown_fields)]
+pub enum Protocol {
+    /// Random sequential addition with minimum centre distance `d_min_r0`·R0.
+    Random {
+        /// Minimum centre distance in units of R0 (> 0: the r⁻¹² repulsion is singular at 0).
+        d_min_r0: f64,
+    },
+    /// Random placement relaxed by FIRE as soft discs of diameter 2R0 in a periodic box.
+    Relaxed,
+}
+
+impl Protocol {
+    /// The protocol's name, as on the command line.
+    pub fn name(&self) -> &'static str {
+        match self {
+            Protocol::Random { .. } => "random",
+            Protocol::Relaxed => "relaxed",
+        }
+    }
+}
+
+/// Everything that defines a packing besides its shape and size.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct PackingSpec {
+    /// Packing fraction Θ at radius R0 (dimensionless).
+    pub theta: f64,
+    /// Placement protocol.
+    pub protocol: Protocol,
+    /// Random seed.
+    pub seed: u64,
+}
+
+/// A generated, bonded packing.
+#[derive(Clone, Debug)]
+pub struct Packing<const D: usize> {
+    /// Particle centres (m), in a space-filling-curve order for cache locality.
+    pub x: Vec<Vector<D>>,
+    /// Particle radius R0 (m).
+    pub r0: f64,
+    /// The shape the packing fills.
+    pub shape: Shape,
+    /// How it was made.
+    pub spec: PackingSpec,
+    /// Bonds between all pairs with d0 < 2R0.
+    pub network: BondNetwork,
+}
+
+/// Default packing fraction of the relaxed protocol (2D: brittle like a ceramic, MODEL.md).
+pub fn default_theta<const D: usize>() -> f64 {
+    if D == 2 { 0.9 } else { 0.75 }
+}
+
+impl<const D: usize> Packing<D> {
+    /// Makes a packing of `n` particles filling `shape` (for a box exactly `n`; for other
+    /// shapes about `n`, from a box packing cut to the shape).
+    pub fn generate(shape: &Shape, n: usize, spec: &PackingSpec) -> Result<Self> {
+        if !shape.has_dim(D) {
+            return Err(DemError::invalid("shape", format!("{shape:?}"), format!("{D} coordinates")));
+        }
+        let (lo, hi) = shape.bounds::<D>();
+        let size = hi - lo;
+        for k in 0..D {
+            if !(size[k].is_finite() && size[k] > 0.0) {
+                return Err(DemError::invalid("size", size[k], "a positive length in m on every axis"));
+            }
+        }
+        if n == 0 {
+            return Err(DemError::invalid("n", 0, "at least 1 particle"));
+        }
+        if !(spec.theta.is_finite() && spec.theta > 0.0) {
+            return Err(DemError::invalid("theta", spec.theta, "a positive packing fraction"));
+        }
+        let measure = shape.measure::<D>();
+        let r0 = dim::radius_for_theta::<D>(n, spec.theta, measure);
+        let box_measure: f64 = size.iter().product();
+        let n_box = ((n as f64) * box_measure / measure).round().max(1.0) as usize;
+        let mut rng = <rand_chacha::ChaCha8Rng as rand::SeedableRng>::seed_from_u64(spec.seed);
+        let mut x = match spec.protocol {
+            Protocol::Random { d_min_r0 } => random::place::<D>(n_box, size, r0, d_min_r0, spec.theta, &mut rng)?,
+            Protocol::Relaxed => relaxed::place::<D>(n_box, size, r0, spec.theta, &mut rng)?,
+        };
+        for p in &mut x {
+            *p += lo;
+        }
+        x.retain(|p| shape.contains(p));
+        if x.is_empty() {
+            return Err(DemError::Packing(format!("no particle lies inside {shape:?}")));
+        }
+        sort_spatially(&mut x, 2.0 * r0);
+        let network = BondNetwork::from_positions(&x, 2.0 * r0);
+        Ok(Packing { x, r0, shape: shape.clone(), spec: *spec, network })
+    }
+
+    /// Number of particles.
+    pub fn len(&self) -> usize {
+        self.x.len()
+    }
+
+    /// Whether there are no particles.
+    pub fn is_empty(&self) -> bool {
+        self.x.is_empty()
+    }
+
+    /// Coordination and d0 statistics.
+    pub fn stats(&self) -> PackingStats {
+        PackingStats::of(&self.network, self.r0)
+    }
+
+    /// An error unless the network is rigid: mean coordination z ≥ 2D (central forces).
+    pub fn check_rigid(&self) -> Result<()> {
+        let z = self.network.mean_coordination();
+        let threshold = dim::rigidity_threshold::<D>();
+        if z < threshold {
+            let hint = match self.spec.protocol {
+                Protocol::Relaxed => format!(
+                    "Raise --theta above {:.2} (now {}) so that more particles overlap.",
+                    if D == 2 { 0.88 } else { 0.7 },
+                    self.spec.theta
+                ),
+                Protocol::Random { d_min_r0 } => format!(
+                    "Raise --theta (now {}) or lower --d-min (now {} R0).",
+                    self.spec.theta, d_min_r0
+                ),
+            };
+            return Err(DemError::NotRigid { z, threshold, hint });
+        }
+        Ok(())
+    }
+
+    /// Mass of one particle (kg) for a material of `density` (kg/m³): the sample has the
+    /// material's density, ρ·V/N, with 2D particles as cylinders of height 2R0.
+    pub fn particle_mass(&self, density: f64) -> f64 {
+        density * dim::volume::<D>(self.shape.measure::<D>(), self.r0) / self.len() as f64
+    }
+
+    /// A system of these particles at rest with the given parameters and density (kg/m³).
+    pub fn to_system(&self, alpha: f64, beta: f64, gamma: f64, density: f64) -> Result<System<D>> {
+        let params = ModelParams { alpha, beta, gamma, r0: self.r0 };
+        params.validate()?;
+        if !(density.is_finite() && density > 0.0) {
+            return Err(DemError::invalid("density", density, "a positive density in kg/m³"));
+        }
+        let m = self.particle_mass(density);
+        Ok(System::new(self.x.clone(), vec![m; self.len()], self.network.clone(), params))
+    }
+}
+
+/// Reorders points along a Morton (Z-order) curve of cells of side `cell` (m), so that
+/// particles close in space are close in memory.
+fn sort_spatially<const D: usize>(x: &mut [Vector<D>], cell: f64) {
+    if x.is_empty() {
+        return;
+    }
+    let mut lo = x[0];
+    for p in x.iter() {
+        for k in 0..D {
+            lo[k] = lo[k].min(p[k]);
+        }
+    }
+    let key = |p: &Vector<D>| -> u64 {
+        let mut key = 0u64;
+        let bits = 63 / D as u32;
+        for b in (0..bits).rev() {
+            for k in 0..D {
+                let c = ((p[k] - lo[k]) / cell) as u64;
+                key = (key << 1) | ((c >> b) & 1);
+            }
+        }
+        key
+    };
+    x.sort_by(|a, b| key(a).cmp(&key(b)).then(a[0].total_cmp(&b[0])));
+}

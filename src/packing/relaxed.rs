@@ -1,0 +1,158 @@
+//! The `relaxed` protocol: uniform random placement at Θ, then FIRE relaxation of soft
+//! harmonic discs of diameter 2R0 in a periodic box until mechanically stable. The caller
+//! cuts the result to the sample shape (pairs across the periodic faces are not bonded).
+//!
+//! The relaxation runs in units of R0 with unit stiffness and mass; only the geometry
+//! matters, because the bonded model takes the final distances as its rest lengths and
+//! is therefore force-free whatever the soft potential was.
+
+use crate::dim::Vector;
+use crate::engine::fire::{self, FireParams, Relax};
+use crate::engine::par::{CHUNK, chunk_range};
+use crate::engine::{Boundary, CellList};
+use crate::error::{DemError, Result};
+use rand::RngExt;
+use rayon::prelude::*;
+
+/// Largest force (in units of stiffness × R0) at which the soft packing counts as relaxed.
+pub const RELAX_F_TOL: f64 = 1e-6;
+/// Iteration limit of the relaxation.
+pub const RELAX_MAX_ITER: usize = 20_000;
+const SKIN: f64 = 0.6;
+
+struct SoftDiscs<const D: usize> {
+    x: Vec<Vector<D>>,
+    v: Vec<Vector<D>>,
+    f: Vec<Vector<D>>,
+    im: Vec<f64>,
+    x_ref: Vec<Vector<D>>,
+    cells: CellList<D>,
+    boundary: Boundary<D>,
+    /// Verlet list (full rows) of pairs within 2 + SKIN at the last build.
+    row_start: Vec<u32>,
+    nbr: Vec<u32>,
+}
+
+impl<const D: usize> SoftDiscs<D> {
+    fn rebuild_if_needed(&mut self) {
+        let h2 = (0.5 * SKIN) * (0.5 * SKIN);
+        let b = self.boundary;
+        let moved = self.x_ref.len() != self.x.len()
+            || self.x.par_iter().zip(self.x_ref.par_iter()).any(|(a, r)| b.delta(r, a).norm_squared() > h2);
+        if !moved {
+            return;
+        }
+        self.cells.build(&self.x);
+        self.x_ref.clear();
+        self.x_ref.extend_from_slice(&self.x);
+        let r2max = (2.0 + SKIN) * (2.0 + SKIN);
+        self.row_start.clear();
+        self.row_start.push(0);
+        self.nbr.clear();
+        for i in 0..self.x.len() {
+            let xi = self.x[i];
+            let (x, nbr) = (&self.x, &mut self.nbr);
+            self.cells.for_each_candidate(&xi, |j| {
+                if j != i && b.delta(&xi, &x[j]).norm_squared() < r2max {
+                    nbr.push(j as u32);
+                }
+            });
+            self.row_start.push(self.nbr.len() as u32);
+        }
+    }
+}
+
+impl<const D: usize> Relax<D> for SoftDiscs<D> {
+    fn relax_forces(&mut self) {
+        self.rebuild_if_needed();
+        let n = self.x.len();
+        let (x, rs, nbr) = (&self.x, &self.row_start, &self.nbr);
+        let Boundary::Periodic(l) = self.boundary else { unreachable!() };
+        let half = l * 0.5;
+        self.f.par_chunks_mut(CHUNK).enumerate().for_each(|(c, fs)| {
+            for (slot, i) in chunk_range(c, n).enumerate() {
+                let xi = x[i];
+                let mut fi = Vector::<D>::zeros();
+                for &j in &nbr[rs[i] as usize..rs[i + 1] as usize] {
+                    let mut d = x[j as usize] - xi;
+                    // Minimum image: positions are not wrapped during the relaxation, but
+                    // move far less than a box length, so one shift suffices.
+                    for k in 0..D {
+                        if d[k] > half[k] {
+                            d[k] -= l[k];
+                        } else if d[k] < -half[k] {
+                            d[k] += l[k];
+                        }
+                    }
+                    let r2 = d.norm_squared();
+                    if r2 < 4.0 && r2 > 0.0 {
+                        let r = r2.sqrt();
+                        fi -= d * ((2.0 - r) / r);
+                    }
+                }
+                fs[slot] = fi;
+            }
+        });
+    }
+
+    fn relax_state(&mut self) -> (&mut [Vector<D>], &mut [Vector<D>], &[Vector<D>], &[f64]) {
+        (&mut self.x, &mut self.v, &self.f, &self.im)
+    }
+}
+
+/// Places `n` centres in the periodic box `[0, size)` and relaxes them as soft discs of
+/// radius `r0`. Returns positions (m) wrapped into the box.
+pub fn place<const D: usize>(
+    n: usize,
+    size: Vector<D>,
+    r0: f64,
+    theta: f64,
+    rng: &mut impl rand::Rng,
+) -> Result<Vec<Vector<D>>> {
+    if theta > 2.5 {
+        return Err(DemError::invalid("theta", theta, "at most 2.5 for the relaxed protocol"));
+    }
+    let envf = |k: &str, d: f64| std::env::var(k).ok().and_then(|s| s.parse().ok()).unwrap_or(d);
+    let l = size / r0;
+    for k in 0..D {
+        if l[k] < 4.0 {
+            return Err(DemError::Packing(format!(
+                "the box is only {:.2} R0 wide on axis {k}; the relaxed protocol needs at least 4 R0 (use more particles or a thicker sample)",
+                l[k]
+            )));
+        }
+    }
+    // Start from random sequential addition with a minimum distance: the same random
+    // ensemble without the deepest overlaps, which FIRE would spend most of its time on.
+    let dmin = envf("DMIN0", 1.3).min(0.8 * 2.0 * (crate::dim::rsa_jamming_limit::<D>() / theta).powf(1.0 / D as f64));
+    let x: Vec<Vector<D>> = if dmin > 0.0 {
+        super::random::place::<D>(n, l, 1.0, dmin, theta, rng)?
+    } else {
+        (0..n).map(|_| Vector::<D>::from_fn(|k, _| rng.random_range(0.0..l[k]))).collect()
+    };
+    let boundary = Boundary::Periodic(l);
+    let mut discs = SoftDiscs {
+        v: vec![Vector::<D>::zeros(); n],
+        f: vec![Vector::<D>::zeros(); n],
+        im: vec![1.0; n],
+        x_ref: Vec::new(),
+        cells: CellList::new(2.0 + SKIN, boundary),
+        boundary,
+        row_start: Vec::new(),
+        nbr: Vec::new(),
+        x,
+    };
+    let p = FireParams { dt_max: envf("DTMAX", 0.3), ..FireParams::new(0.05, 0.1, envf("FTOL", RELAX_F_TOL), RELAX_MAX_ITER) };
+    let report = fire::minimize(&mut discs, &p, &mut Vec::new());
+    if std::env::var_os("DEM_FIT_DEBUG").is_some() {
+        eprintln!("relaxation: {report:?}");
+    }
+    if !report.max_force.is_finite() {
+        return Err(DemError::Numerical("the relaxation of the packing diverged".into()));
+    }
+    Ok(discs
+        .x
+        .iter()
+        .map(|p| Vector::<D>::from_fn(|k, _| (p[k] - l[k] * (p[k] / l[k]).floor()) * r0))
+        .collect())
+}
