@@ -10,8 +10,10 @@ use serde::Serialize;
 use std::time::Instant;
 
 /// Settings of one benchmark run.
-#[derive(Clone, Copy, Debug)]
+#[derive(Clone, Debug)]
 pub struct BenchSpec {
+    /// Folder caching packings between runs (`None`: always make a new one).
+    pub cache: Option<std::path::PathBuf>,
     /// Number of particles.
     pub n: usize,
     /// Number of timed steps.
@@ -51,6 +53,10 @@ pub struct BenchResult {
     pub setup_seconds: f64,
     /// Relative change of the ledger total over the run.
     pub energy_drift_rel: f64,
+    /// Never-bonded pairs in the contact list, per particle.
+    pub contacts_per_particle: f64,
+    /// Seconds per stage during the timed steps: force, neighbour, breaking, integrate.
+    pub stage_seconds: [f64; 4],
 }
 
 /// Material used by the benchmark: SiC-like density and a card of the paper's scale.
@@ -67,7 +73,10 @@ pub const BENCH_DENSITY: f64 = 3210.0;
 pub fn setup<const D: usize>(spec: &BenchSpec) -> Result<System<D>> {
     let shape = Shape::sized_box(Vector::<D>::repeat(0.01));
     let pspec = PackingSpec { theta: spec.theta, protocol: Protocol::Relaxed, seed: spec.seed };
-    let packing = Packing::<D>::generate(&shape, spec.n, &pspec)?;
+    let packing = match &spec.cache {
+        Some(dir) => Packing::<D>::generate_cached(&shape, spec.n, &pspec, dir)?,
+        None => Packing::<D>::generate(&shape, spec.n, &pspec)?,
+    };
     let mut sys = packing.to_system(BENCH_ALPHA, BENCH_BETA, BENCH_GAMMA, BENCH_DENSITY)?;
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(spec.seed ^ 0xBE4C);
     for v in &mut sys.v {
@@ -85,12 +94,11 @@ pub fn run<const D: usize>(spec: &BenchSpec) -> Result<BenchResult> {
     let e0 = sys.ledger.total();
     let builds0 = sys.contacts.builds();
     let setup_seconds = t0.elapsed().as_secs_f64();
+    sys.times = Default::default();
     let t = Instant::now();
-    let mut broken = 0;
-    for _ in 0..spec.steps {
-        broken += verlet::step(&mut sys, dt, false);
-    }
+    let broken = verlet::run(&mut sys, dt, spec.steps);
     let seconds = t.elapsed().as_secs_f64();
+    let st = sys.times;
     sys.refresh_energies();
     let e1 = sys.ledger.total();
     Ok(BenchResult {
@@ -107,10 +115,17 @@ pub fn run<const D: usize>(spec: &BenchSpec) -> Result<BenchResult> {
         neighbour_builds: sys.contacts.builds() - builds0,
         setup_seconds,
         energy_drift_rel: (e1 - e0) / e0.abs().max(f64::MIN_POSITIVE),
+        contacts_per_particle: sys.contacts.neighbours.len() as f64 / sys.len() as f64,
+        stage_seconds: [
+            st.force.as_secs_f64(),
+            st.neighbour.as_secs_f64(),
+            st.breaking.as_secs_f64(),
+            st.integrate.as_secs_f64(),
+        ],
     })
 }
 
 /// Default benchmark settings for dimension `D`.
 pub fn default_spec<const D: usize>() -> BenchSpec {
-    BenchSpec { n: 100_000, steps: 200, theta: default_theta::<D>(), seed: 1 }
+    BenchSpec { cache: None, n: 100_000, steps: 200, theta: default_theta::<D>(), seed: 1 }
 }

@@ -7,7 +7,7 @@ fn main() {
     let t: usize = args[4].parse().unwrap();
     let steps: usize = args.get(5).map(|s| s.parse().unwrap()).unwrap_or(200);
     let pool = rayon::ThreadPoolBuilder::new().num_threads(t).build().unwrap();
-    let spec = bench::BenchSpec { n, steps, theta: th, seed: 1 };
+    let spec = bench::BenchSpec { cache: Some("target/packing-cache".into()), n, steps, theta: th, seed: 1 };
     let r = pool.install(|| if d == 2 { bench::run::<2>(&spec) } else { bench::run::<3>(&spec) });
     println!("{}", serde_json::to_string(&r.unwrap()).unwrap());
 }

@@ -7,6 +7,7 @@ pub mod fire;
 mod ledger;
 mod network;
 pub mod par;
+mod simd;
 mod system;
 pub mod verlet;
 

@@ -9,7 +9,9 @@
 use super::contacts::ContactList;
 use super::ledger::EnergyLedger;
 use super::network::{BondNetwork, BreakEvent, FailureMode};
+use super::network::BondEntry;
 use super::par::{CHUNK, chunk_range, chunked_sum, n_chunks};
+use super::simd::F2;
 use crate::dim::Vector;
 use crate::model::{ModelParams, PairKernel};
 use rayon::prelude::*;
@@ -210,31 +212,12 @@ impl<const D: usize> System<D> {
                     let xi = x[i];
                     let mut fi = Vector::<D>::zeros();
                     let mut fails = 0u32;
-                    for e in &net.entries[net.row(i)] {
-                        let d = x[e.j as usize] - xi;
-                        let r2 = d.norm_squared();
-                        let d0 = e.d0;
-                        let d0sq = d0 * d0;
-                        let mut coef = 0.0;
-                        if COH && e.intact != 0 {
-                            let r = r2.sqrt();
-                            let inv_r = 1.0 / r;
-                            coef += k.spring_coef(d0, inv_r);
-                            if EN {
-                                e_s += 0.5 * k.spring_energy(d0, r);
-                            }
-                            if FAIL && (e.j as usize) > i && k.fails(d0sq, r2) {
-                                fails += 1;
-                            }
-                        }
-                        if REP {
-                            coef += k.repulsion_coef(d0sq, r2);
-                            if EN {
-                                e_r += 0.5 * k.repulsion_energy(d0sq, r2);
-                            }
-                        }
-                        fi += d * coef;
-                    }
+                    let row = &net.entries[net.row(i)];
+                    let (f_row, n_fail, es, er) = bond_row::<D, COH, REP, FAIL, EN>(i, &xi, row, x, &k);
+                    fi += f_row;
+                    fails += n_fail;
+                    e_s += es;
+                    e_r += er;
                     if REP {
                         let cd0 = k.contact_d0;
                         let cd0sq = cd0 * cd0;
@@ -395,4 +378,96 @@ impl<const D: usize> System<D> {
     pub fn default_dt(&self, c: f64) -> f64 {
         c * 2.0 * std::f64::consts::PI / self.max_frequency()
     }
+}
+
+/// Force (N) on particle `i` at `xi` from the bonds of its `row`, two bonds per SIMD
+/// instruction: Eq. 2 on intact bonds, Eq. 1 on all ever-bonded pairs. Returns the force,
+/// the number of bonds to j > i that meet a failure criterion (Eqs. 3-4), and with `EN`
+/// the halves of the spring and repulsion energies (J) that belong to particle i.
+///
+/// One square root and one division per bond. The repulsion reuses 1/d² and is cut off
+/// at d ≥ d0 by clamping (d0/d)² to ≥ 1, which makes its force and energy exactly zero
+/// there without a branch: about half the bonds of a vibrating solid are compressed, so
+/// a branch would be mispredicted half of the time. A padding lane (odd rows) has d0 = 0
+/// and no spring, so it contributes exactly zero.
+#[inline(always)]
+fn bond_row<const D: usize, const COH: bool, const REP: bool, const FAIL: bool, const EN: bool>(
+    i: usize,
+    xi: &Vector<D>,
+    row: &[BondEntry],
+    x: &[Vector<D>],
+    k: &PairKernel,
+) -> (Vector<D>, u32, f64, f64) {
+    const PAD: BondEntry = BondEntry { j: u32::MAX, intact: 0, d0: 0.0 };
+    let one = F2::splat(1.0);
+    let k_spring = F2::splat(k.k_spring);
+    let k_rep = F2::splat(k.k_rep);
+    let mut acc = [F2::splat(0.0); D];
+    let mut e_s = F2::splat(0.0);
+    let mut e_r = F2::splat(0.0);
+    let mut fails = 0u32;
+    let mut pairs = row.chunks_exact(2);
+    let rest = pairs.remainder();
+    let mut body = |a: &BondEntry, b: &BondEntry| {
+        let xa = x[a.j as usize];
+        let xb = if b.j == u32::MAX { xi + Vector::<D>::from_fn(|k, _| if k == 0 { 1.0 } else { 0.0 }) } else { x[b.j as usize] };
+        let mut dk = [F2::splat(0.0); D];
+        let mut r2 = F2::splat(0.0);
+        for c in 0..D {
+            dk[c] = F2::new(xa[c] - xi[c], xb[c] - xi[c]);
+            r2 = r2.add(dk[c].mul(dk[c]));
+        }
+        let inv_r = one.div(r2.sqrt());
+        let inv_r2 = inv_r.mul(inv_r);
+        let d0 = F2::new(a.d0, b.d0);
+        let d0sq = d0.mul(d0);
+        let mut coef = F2::splat(0.0);
+        if COH {
+            let intact = F2::new(a.intact as f64, b.intact as f64);
+            coef = k_spring.mul(one.sub(d0.mul(inv_r))).mul(intact);
+            if EN {
+                let dr = r2.mul(inv_r).sub(d0);
+                e_s = e_s.add(dr.mul(dr).mul(intact));
+            }
+            if FAIL {
+                let m = r2.gt_mask(F2::splat(k.break_tension_sq))
+                    | r2.lt_mask(d0sq.mul(F2::splat(k.gamma_sq)));
+                if m != 0 {
+                    for (bit, e) in [a, b].into_iter().enumerate() {
+                        if m & (1 << bit) != 0 && e.intact != 0 && e.j != u32::MAX && e.j as usize > i {
+                            fails += 1;
+                        }
+                    }
+                }
+            }
+        }
+        if REP {
+            let s = d0sq.mul(inv_r2).max(one);
+            let s3 = s.mul(s).mul(s);
+            coef = coef.add(k_rep.mul(s3.sub(s3.mul(s3))).mul(inv_r2));
+            if EN {
+                e_r = e_r.add(s3.mul(s3).sub(s3.add(s3)).add(one));
+            }
+        }
+        for c in 0..D {
+            acc[c] = acc[c].add(coef.mul(dk[c]));
+        }
+    };
+    for p in &mut pairs {
+        body(&p[0], &p[1]);
+    }
+    if let [a] = rest {
+        body(a, &PAD);
+    }
+    let f = Vector::<D>::from_fn(|c, _| {
+        let l = acc[c].lanes();
+        l[0] + l[1]
+    });
+    let (es, er) = if EN {
+        let (s, r) = (e_s.lanes(), e_r.lanes());
+        (0.5 * k.e_spring * (s[0] + s[1]), 0.5 * k.e_rep * (r[0] + r[1]))
+    } else {
+        (0.0, 0.0)
+    };
+    (f, fails, es, er)
 }

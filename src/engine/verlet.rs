@@ -66,3 +66,40 @@ pub fn step<const D: usize>(sys: &mut System<D>, dt: f64, energy: bool) -> usize
     }
     broken
 }
+
+/// v ← v + `kick`·F/m, then x ← x + dt·v, in one pass over memory: the second half-kick
+/// of one velocity-Verlet step fused with the first half-kick and drift of the next.
+pub fn kick_drift<const D: usize>(sys: &mut System<D>, kick: f64, dt: f64) {
+    let t = Instant::now();
+    let (f, im) = (&sys.f, &sys.inv_mass);
+    sys.x.par_chunks_mut(CHUNK).zip(sys.v.par_chunks_mut(CHUNK)).enumerate().for_each(|(c, (xs, vs))| {
+        let base = c * CHUNK;
+        for (k, (x, v)) in xs.iter_mut().zip(vs.iter_mut()).enumerate() {
+            let i = base + k;
+            *v += f[i] * (kick * im[i]);
+            *x += *v * dt;
+        }
+    });
+    sys.times.integrate += t.elapsed();
+}
+
+/// `steps` velocity-Verlet steps of `dt` (s) with bond breaking and no hooks between the
+/// halves, with the half-kicks of consecutive steps fused (one pass over memory per step
+/// fewer than [`step`]). Positions and velocities at the end are those of [`step`] called
+/// `steps` times, up to rounding. Returns the number of bonds broken.
+pub fn run<const D: usize>(sys: &mut System<D>, dt: f64, steps: usize) -> usize {
+    if steps == 0 {
+        return 0;
+    }
+    let mut broken = 0;
+    kick_drift(sys, 0.5 * dt, dt);
+    for s in 0..steps {
+        broken += sys.evaluate(false);
+        sys.time += dt;
+        if s + 1 < steps {
+            kick_drift(sys, dt, dt);
+        }
+    }
+    half_kick(sys, dt);
+    broken
+}

@@ -194,3 +194,38 @@ fn sort_spatially<const D: usize>(x: &mut [Vector<D>], cell: f64) {
     };
     x.sort_by(|a, b| key(a).cmp(&key(b)).then(a[0].total_cmp(&b[0])));
 }
+
+impl<const D: usize> Packing<D> {
+    /// Like [`Packing::generate`], but keeps the particle positions in `dir` (a cache of
+    /// packings keyed by dimension, N, Θ, protocol, seed and shape) and reuses them on the
+    /// next call. Relaxed packings of 10⁵ particles take minutes to make; a cached one
+    /// loads in milliseconds. A cache file that cannot be read is ignored and rewritten.
+    pub fn generate_cached(shape: &Shape, n: usize, spec: &PackingSpec, dir: &std::path::Path) -> Result<Self> {
+        let key = format!("{D}d-n{n}-{}-{:?}-{:?}", spec.seed, spec, shape);
+        let mut h: u64 = 0xcbf2_9ce4_8422_2325;
+        for b in key.bytes() {
+            h = (h ^ b as u64).wrapping_mul(0x0100_0000_01b3);
+        }
+        let path = dir.join(format!("packing-{D}d-n{n}-{h:016x}.bin"));
+        if let Ok(bytes) = std::fs::read(&path) {
+            let vals: Vec<f64> = bytes.chunks_exact(8).map(|c| f64::from_le_bytes(c.try_into().unwrap())).collect();
+            if vals.len() >= 2 && (vals.len() - 1) % D == 0 && vals[0] > 0.0 {
+                let r0 = vals[0];
+                let x: Vec<Vector<D>> = vals[1..].chunks_exact(D).map(Vector::<D>::from_column_slice).collect();
+                let network = BondNetwork::from_positions(&x, 2.0 * r0);
+                return Ok(Packing { x, r0, shape: shape.clone(), spec: *spec, network });
+            }
+        }
+        let p = Self::generate(shape, n, spec)?;
+        let mut bytes = Vec::with_capacity(8 * (1 + D * p.len()));
+        bytes.extend_from_slice(&p.r0.to_le_bytes());
+        for x in &p.x {
+            for k in 0..D {
+                bytes.extend_from_slice(&x[k].to_le_bytes());
+            }
+        }
+        let _ = std::fs::create_dir_all(dir);
+        let _ = crate::io::write_atomic(&path, &bytes);
+        Ok(p)
+    }
+}
