@@ -17,6 +17,7 @@
 //! - [`bench`]: the throughput benchmark;
 //! - [`plot`], [`io`]: SVG figures and atomic file output.
 
+pub mod app;
 pub mod bench;
 pub mod dim;
 pub mod engine;

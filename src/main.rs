@@ -1,13 +1,177 @@
-use dem_fit::bench;
-fn main() {
-    let args: Vec<String> = std::env::args().collect();
-    let n: usize = args[1].parse().unwrap();
-    let d: usize = args[2].parse().unwrap();
-    let th: f64 = args[3].parse().unwrap();
-    let t: usize = args[4].parse().unwrap();
-    let steps: usize = args.get(5).map(|s| s.parse().unwrap()).unwrap_or(200);
-    let pool = rayon::ThreadPoolBuilder::new().num_threads(t).build().unwrap();
-    let spec = bench::BenchSpec { cache: Some("target/packing-cache".into()), n, steps, theta: th, seed: 1 };
-    let r = pool.install(|| if d == 2 { bench::run::<2>(&spec) } else { bench::run::<3>(&spec) });
-    println!("{}", serde_json::to_string(&r.unwrap()).unwrap());
+//! The `dem-fit` command line: parses arguments, sets up the thread pool, calls the
+//! library and reports errors with context. All the work happens in the library.
+
+use anyhow::{Context, Result, bail};
+use clap::{Args, Parser, Subcommand, ValueEnum};
+use dem_fit::app::pack::{self, PackOptions};
+use dem_fit::bench::{self, BenchSpec};
+use dem_fit::packing::{Protocol, default_theta};
+use std::path::PathBuf;
+
+#[derive(Parser, Debug)]
+#[command(
+    name = "dem-fit",
+    version,
+    about = "Steinhauser's discrete particle model of brittle ceramics: packings, engine benchmark, quasi-static tests and calibration",
+    args_conflicts_with_subcommands = true
+)]
+struct Cli {
+    /// Worker threads (default: all cores). Results are identical for any count.
+    #[arg(long, global = true, value_name = "T")]
+    threads: Option<usize>,
+    /// Material to calibrate (the default action, `dem-fit fit --material M`).
+    #[arg(long)]
+    material: Option<String>,
+    #[command(subcommand)]
+    command: Option<Command>,
+}
+
+#[derive(Subcommand, Debug)]
+enum Command {
+    /// Make a packing: DIR/packing.json, particles.csv, packing.svg, d0-histogram.svg.
+    Pack(PackArgs),
+    /// Time S dynamic steps of a relaxed bonded packing; prints one JSON line.
+    Bench(BenchArgs),
+}
+
+#[derive(Clone, Copy, Debug, ValueEnum)]
+enum ProtocolArg {
+    Random,
+    Relaxed,
+}
+
+#[derive(Args, Debug)]
+struct PackArgs {
+    /// Dimension: 2 (discs) or 3 (spheres).
+    #[arg(long, default_value_t = 2)]
+    dim: usize,
+    /// Number of particles.
+    #[arg(long, default_value_t = 2500)]
+    n: usize,
+    /// Packing fraction Θ = N·v(R0)/V (default: 0.9 in 2D, 0.75 in 3D for `relaxed`;
+    /// 1.5 for `random`).
+    #[arg(long)]
+    theta: Option<f64>,
+    /// Placement protocol.
+    #[arg(long, value_enum, default_value_t = ProtocolArg::Relaxed)]
+    packing: ProtocolArg,
+    /// Minimum centre distance of the `random` protocol, in units of R0.
+    #[arg(long, default_value_t = 1.0)]
+    d_min: f64,
+    /// Random seed.
+    #[arg(long, default_value_t = 1)]
+    seed: u64,
+    /// Sample size in m: one value (square or cube) or one per axis, comma-separated.
+    #[arg(long, value_delimiter = ',', default_value = "0.01")]
+    size: Vec<f64>,
+    /// Output folder.
+    #[arg(long, default_value = "out/pack")]
+    out: PathBuf,
+}
+
+#[derive(Args, Debug)]
+struct BenchArgs {
+    /// Dimension: 2 or 3.
+    #[arg(long, default_value_t = 2)]
+    dim: usize,
+    /// Number of particles.
+    #[arg(long, default_value_t = 100_000)]
+    n: usize,
+    /// Timed steps.
+    #[arg(long, default_value_t = 200)]
+    steps: usize,
+    /// Packing fraction Θ (default 0.9 in 2D, 0.75 in 3D).
+    #[arg(long)]
+    theta: Option<f64>,
+    /// Random seed.
+    #[arg(long, default_value_t = 1)]
+    seed: u64,
+    /// Folder that caches relaxed packings between runs.
+    #[arg(long, default_value = ".dem-fit-cache")]
+    cache: PathBuf,
+    /// Make a new packing even if one is cached.
+    #[arg(long)]
+    no_cache: bool,
+}
+
+fn check_dim(dim: usize) -> Result<()> {
+    if dim != 2 && dim != 3 {
+        bail!("invalid --dim {dim}: expected 2 (discs) or 3 (spheres)");
+    }
+    Ok(())
+}
+
+fn pack_cmd(a: &PackArgs) -> Result<()> {
+    check_dim(a.dim)?;
+    let protocol = match a.packing {
+        ProtocolArg::Random => Protocol::Random { d_min_r0: a.d_min },
+        ProtocolArg::Relaxed => Protocol::Relaxed,
+    };
+    let theta = a.theta.unwrap_or(match (a.packing, a.dim) {
+        (ProtocolArg::Random, _) => 1.5,
+        (ProtocolArg::Relaxed, 2) => default_theta::<2>(),
+        _ => default_theta::<3>(),
+    });
+    let opt = PackOptions { n: a.n, theta, protocol, seed: a.seed, size: a.size.clone(), out: a.out.clone() };
+    let stats = if a.dim == 2 { pack::run::<2>(&opt) } else { pack::run::<3>(&opt) }
+        .with_context(|| format!("dem-fit pack --dim {} --n {} --theta {theta}", a.dim, a.n))?;
+    eprintln!(
+        "packing: N = {}, bonds = {}, mean z = {:.3}, d0 = {:.3e} ± {:.2e} m; wrote {}",
+        stats.n,
+        stats.bonds,
+        stats.mean_z,
+        stats.d0_mean,
+        stats.d0_std,
+        a.out.display()
+    );
+    Ok(())
+}
+
+fn bench_cmd(a: &BenchArgs) -> Result<()> {
+    check_dim(a.dim)?;
+    let theta = a.theta.unwrap_or(if a.dim == 2 { default_theta::<2>() } else { default_theta::<3>() });
+    let spec = BenchSpec {
+        cache: if a.no_cache { None } else { Some(a.cache.clone()) },
+        n: a.n,
+        steps: a.steps,
+        theta,
+        seed: a.seed,
+    };
+    let r = if a.dim == 2 { bench::run::<2>(&spec) } else { bench::run::<3>(&spec) }.context("dem-fit bench")?;
+    println!("{}", serde_json::to_string(&r)?);
+    Ok(())
+}
+
+fn main() -> std::process::ExitCode {
+    let cli = Cli::parse();
+    let result = (|| -> Result<()> {
+        let mut builder = rayon::ThreadPoolBuilder::new();
+        if let Some(t) = cli.threads {
+            if t == 0 {
+                bail!("invalid --threads 0: expected at least 1");
+            }
+            builder = builder.num_threads(t);
+        }
+        let pool = builder.build().context("cannot start the thread pool")?;
+        pool.install(|| match (&cli.command, &cli.material) {
+            (Some(Command::Pack(a)), _) => pack_cmd(a),
+            (Some(Command::Bench(a)), _) => bench_cmd(a),
+            (None, Some(m)) => bail!(
+                "calibration (`dem-fit --material {m}`) is not implemented yet in this version: see README.md, 'Status'"
+            ),
+            (None, None) => {
+                use clap::CommandFactory;
+                Cli::command().print_help()?;
+                println!();
+                Ok(())
+            }
+        })
+    })();
+    match result {
+        Ok(()) => std::process::ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("error: {e:#}");
+            std::process::ExitCode::FAILURE
+        }
+    }
 }

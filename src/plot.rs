@@ -1,0 +1,128 @@
+//! SVG figures (plotters' SVG backend: real `<text>` elements, no font library needed).
+//! Every figure is rendered to memory and written atomically.
+
+use crate::dim::Vector;
+use crate::error::{DemError, Result};
+use crate::io::write_atomic;
+use plotters::prelude::*;
+use std::path::Path;
+
+fn plot_err(path: &Path, e: impl std::fmt::Display) -> DemError {
+    DemError::Parse { path: path.display().to_string(), message: format!("plotting failed: {e}") }
+}
+
+/// Colour of coordination number `z` (paper Fig. 3b: blue 0, green 2, yellow 4, then
+/// orange and red for 6 and 8 or more).
+pub fn coordination_colour(z: usize) -> RGBColor {
+    const STOPS: [(u8, u8, u8); 6] = [
+        (40, 60, 200),  // 0: blue
+        (40, 150, 220), // 1
+        (40, 170, 70),  // 2: green
+        (150, 200, 40), // 3
+        (240, 210, 30), // 4: yellow
+        (245, 140, 30), // 5
+    ];
+    match z {
+        0..=5 => {
+            let (r, g, b) = STOPS[z];
+            RGBColor(r, g, b)
+        }
+        6 | 7 => RGBColor(230, 80, 30),
+        _ => RGBColor(190, 20, 30),
+    }
+}
+
+/// Draws particles (x-y projection in 3D) as discs of radius `r0` (m), coloured by their
+/// bond count `z`, with a legend of coordination numbers. Axes in mm.
+pub fn particles_svg<const D: usize>(path: &Path, title: &str, x: &[Vector<D>], r0: f64, z: &[usize]) -> Result<()> {
+    let (mut lo, mut hi) = (Vector::<D>::repeat(f64::INFINITY), Vector::<D>::repeat(f64::NEG_INFINITY));
+    for p in x {
+        for k in 0..D {
+            lo[k] = lo[k].min(p[k]);
+            hi[k] = hi[k].max(p[k]);
+        }
+    }
+    let (w, h) = ((hi[0] - lo[0] + 2.0 * r0) * 1e3, (hi[1] - lo[1] + 2.0 * r0) * 1e3);
+    let px_w = 800u32;
+    let px_h = ((px_w as f64) * h / w).clamp(200.0, 1600.0) as u32 + 60;
+    let mut svg = String::new();
+    {
+        let root = SVGBackend::with_string(&mut svg, (px_w + 120, px_h)).into_drawing_area();
+        root.fill(&WHITE).map_err(|e| plot_err(path, e))?;
+        let (x0, x1) = ((lo[0] - r0) * 1e3, (hi[0] + r0) * 1e3);
+        let (y0, y1) = ((lo[1] - r0) * 1e3, (hi[1] + r0) * 1e3);
+        let mut chart = ChartBuilder::on(&root)
+            .caption(title, ("sans-serif", 18))
+            .margin(10)
+            .margin_right(120)
+            .x_label_area_size(35)
+            .y_label_area_size(50)
+            .build_cartesian_2d(x0..x1, y0..y1)
+            .map_err(|e| plot_err(path, e))?;
+        chart
+            .configure_mesh()
+            .disable_mesh()
+            .x_desc("x (mm)")
+            .y_desc("y (mm)")
+            .draw()
+            .map_err(|e| plot_err(path, e))?;
+        let plot_w = chart.plotting_area().dim_in_pixel().0 as f64;
+        let radius_px = ((r0 * 1e3) / (x1 - x0) * plot_w).max(0.5);
+        chart
+            .draw_series(x.iter().zip(z).map(|(p, &zz)| {
+                Circle::new((p[0] * 1e3, p[1] * 1e3), radius_px, coordination_colour(zz).mix(0.85).filled())
+            }))
+            .map_err(|e| plot_err(path, e))?;
+        let zmax = z.iter().copied().max().unwrap_or(0).min(9);
+        for zz in 0..=zmax {
+            let c = coordination_colour(zz);
+            chart
+                .draw_series(std::iter::once(Circle::new((x1 + 1.0, y1), 0.0, c.filled())))
+                .map_err(|e| plot_err(path, e))?
+                .label(format!("z = {zz}{}", if zz == 9 { "+" } else { "" }))
+                .legend(move |(px, py)| Circle::new((px + 5, py), 5, c.filled()));
+        }
+        chart
+            .configure_series_labels()
+            .position(SeriesLabelPosition::UpperRight)
+            .margin(-110)
+            .background_style(WHITE.mix(0.9))
+            .border_style(BLACK)
+            .draw()
+            .map_err(|e| plot_err(path, e))?;
+        root.present().map_err(|e| plot_err(path, e))?;
+    }
+    write_atomic(path, svg.as_bytes())
+}
+
+/// A bar histogram: `counts[k]` over bins of width `width` starting at `start`.
+pub fn histogram_svg(path: &Path, title: &str, x_desc: &str, start: f64, width: f64, counts: &[usize]) -> Result<()> {
+    let mut svg = String::new();
+    {
+        let root = SVGBackend::with_string(&mut svg, (800, 500)).into_drawing_area();
+        root.fill(&WHITE).map_err(|e| plot_err(path, e))?;
+        let ymax = counts.iter().copied().max().unwrap_or(1).max(1) as f64 * 1.05;
+        let end = start + width * counts.len() as f64;
+        let mut chart = ChartBuilder::on(&root)
+            .caption(title, ("sans-serif", 18))
+            .margin(15)
+            .x_label_area_size(40)
+            .y_label_area_size(60)
+            .build_cartesian_2d(start..end, 0.0..ymax)
+            .map_err(|e| plot_err(path, e))?;
+        chart
+            .configure_mesh()
+            .x_desc(x_desc)
+            .y_desc("count")
+            .draw()
+            .map_err(|e| plot_err(path, e))?;
+        chart
+            .draw_series(counts.iter().enumerate().map(|(k, &c)| {
+                let a = start + width * k as f64;
+                Rectangle::new([(a, 0.0), (a + width, c as f64)], RGBColor(60, 110, 190).filled())
+            }))
+            .map_err(|e| plot_err(path, e))?;
+        root.present().map_err(|e| plot_err(path, e))?;
+    }
+    write_atomic(path, svg.as_bytes())
+}

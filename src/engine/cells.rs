@@ -24,7 +24,10 @@ impl<const D: usize> Boundary<D> {
         let mut d = b - a;
         if let Boundary::Periodic(l) = self {
             for k in 0..D {
-                d[k] -= l[k] * (d[k] / l[k]).round();
+                // round(t) as a truncating conversion of t ± ½ (f64::round is a libm call
+                // on baseline x86-64).
+                let t = d[k] / l[k];
+                d[k] -= l[k] * ((t + 0.5f64.copysign(t)) as i64 as f64);
             }
         }
         d
@@ -178,17 +181,50 @@ impl<const D: usize> CellList<D> {
         let mut buckets = [usize::MAX; 27];
         let mut nb = 0;
         let total = 3usize.pow(D as u32);
-        for m in 0..total {
-            let mut cc = c;
-            let mut r = m;
-            for k in 0..D {
-                cc[k] += (r % 3) as i64 - 1;
-                r /= 3;
+        match self.boundary {
+            Boundary::Periodic(_) => {
+                // Wrapped neighbour coordinates per axis, without integer division.
+                let mut w = [[0i64; 3]; D];
+                for k in 0..D {
+                    for (o, slot) in w[k].iter_mut().enumerate() {
+                        let mut v = c[k] + o as i64 - 1;
+                        if v < 0 {
+                            v += self.dims[k];
+                        } else if v >= self.dims[k] {
+                            v -= self.dims[k];
+                        }
+                        *slot = v;
+                    }
+                }
+                let small = self.dims.iter().any(|&d| d < 3);
+                for m in 0..total {
+                    let mut r = m;
+                    let mut idx = 0i64;
+                    for k in 0..D {
+                        idx = idx * self.dims[k] + w[k][r % 3];
+                        r /= 3;
+                    }
+                    let b = idx as usize;
+                    if !small || !buckets[..nb].contains(&b) {
+                        buckets[nb] = b;
+                        nb += 1;
+                    }
+                }
             }
-            let b = self.bucket(&cc);
-            if !buckets[..nb].contains(&b) {
-                buckets[nb] = b;
-                nb += 1;
+            Boundary::Open => {
+                for m in 0..total {
+                    let mut cc = c;
+                    let mut r = m;
+                    for k in 0..D {
+                        cc[k] += (r % 3) as i64 - 1;
+                        r /= 3;
+                    }
+                    let b = self.bucket(&cc);
+                    if !buckets[..nb].contains(&b) {
+                        buckets[nb] = b;
+                        nb += 1;
+                    }
+                }
             }
         }
         for &b in &buckets[..nb] {

@@ -14,6 +14,7 @@ use rayon::prelude::*;
 /// The Verlet list of never-bonded pairs within `cutoff + skin`.
 #[derive(Clone, Debug)]
 pub struct ContactList<const D: usize> {
+    boundary: Boundary<D>,
     cutoff: f64,
     skin: f64,
     cells: CellList<D>,
@@ -30,10 +31,16 @@ pub struct ContactList<const D: usize> {
 impl<const D: usize> ContactList<D> {
     /// A list for interaction range `cutoff` (m, normally 2R0) with the given `skin` (m).
     pub fn new(cutoff: f64, skin: f64) -> Self {
+        Self::with_boundary(cutoff, skin, Boundary::Open)
+    }
+
+    /// A list in the given boundary (a periodic box uses minimum-image distances).
+    pub fn with_boundary(cutoff: f64, skin: f64, boundary: Boundary<D>) -> Self {
         ContactList {
+            boundary,
             cutoff,
             skin,
-            cells: CellList::new(cutoff + skin, Boundary::Open),
+            cells: CellList::new(cutoff + skin, boundary),
             row_start: vec![0],
             neighbours: Vec::new(),
             x_ref: Vec::new(),
@@ -57,34 +64,43 @@ impl<const D: usize> ContactList<D> {
     /// Rebuilds if never built or if a particle moved more than skin/2. Returns whether
     /// it rebuilt.
     pub fn update(&mut self, x: &[Vector<D>], net: &BondNetwork) -> bool {
+        self.update_excluding(x, |i, j| net.ever_bonded(i, j))
+    }
+
+    /// Like [`ContactList::update`], leaving out the pairs for which `exclude(i, j)` holds.
+    pub fn update_excluding(&mut self, x: &[Vector<D>], exclude: impl Fn(usize, usize) -> bool + Sync) -> bool {
         if self.built && x.len() == self.x_ref.len() {
             let half = 0.5 * self.skin;
             let h2 = half * half;
-            let xr = &self.x_ref;
-            let moved = x.par_iter().zip(xr.par_iter()).any(|(a, b)| (a - b).norm_squared() > h2);
+            let (xr, b) = (&self.x_ref, self.boundary);
+            let moved = x.par_iter().zip(xr.par_iter()).any(|(a, r)| b.delta(r, a).norm_squared() > h2);
             if !moved {
                 return false;
             }
         }
-        self.build(x, net);
+        self.build_excluding(x, exclude);
         true
     }
 
     /// Builds the list unconditionally.
     pub fn build(&mut self, x: &[Vector<D>], net: &BondNetwork) {
+        self.build_excluding(x, |i, j| net.ever_bonded(i, j))
+    }
+
+    /// Builds the list unconditionally, leaving out pairs for which `exclude(i, j)` holds.
+    pub fn build_excluding(&mut self, x: &[Vector<D>], exclude: impl Fn(usize, usize) -> bool + Sync) {
         let n = x.len();
         self.cells.build(x);
         let range = self.cutoff + self.skin;
         let r2max = range * range;
-        let cells = &self.cells;
-        let candidates = |i: usize, mut f: &mut dyn FnMut(u32)| {
+        let (cells, b) = (&self.cells, self.boundary);
+        let candidates = |i: usize, f: &mut dyn FnMut(u32)| {
             let xi = x[i];
             cells.for_each_candidate(&xi, |j| {
-                if j != i && (x[j] - xi).norm_squared() < r2max && !net.ever_bonded(i, j) {
+                if j != i && b.delta(&xi, &x[j]).norm_squared() < r2max && !exclude(i, j) {
                     f(j as u32);
                 }
             });
-            let _ = &mut f;
         };
         self.counts.resize(n, 0);
         self.counts.par_chunks_mut(CHUNK).enumerate().for_each(|(c, cnt)| {

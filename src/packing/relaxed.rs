@@ -9,71 +9,40 @@
 use crate::dim::Vector;
 use crate::engine::fire::{self, FireParams, Relax};
 use crate::engine::par::{CHUNK, chunk_range};
-use crate::engine::{Boundary, CellList};
+use crate::engine::{Boundary, ContactList};
 use crate::error::{DemError, Result};
-use rand::RngExt;
 use rayon::prelude::*;
 
 /// Largest force (in units of stiffness × R0) at which the soft packing counts as relaxed.
-pub const RELAX_F_TOL: f64 = 1e-6;
+pub const RELAX_F_TOL: f64 = 1e-5;
+/// Minimum centre distance (in R0) of the random start, where the packing fraction allows.
+const START_D_MIN: f64 = 1.3;
 /// Iteration limit of the relaxation.
 pub const RELAX_MAX_ITER: usize = 20_000;
-const SKIN: f64 = 0.6;
+const SKIN: f64 = 0.4;
 
 struct SoftDiscs<const D: usize> {
     x: Vec<Vector<D>>,
     v: Vec<Vector<D>>,
     f: Vec<Vector<D>>,
     im: Vec<f64>,
-    x_ref: Vec<Vector<D>>,
-    cells: CellList<D>,
     boundary: Boundary<D>,
-    /// Verlet list (full rows) of pairs within 2 + SKIN at the last build.
-    row_start: Vec<u32>,
-    nbr: Vec<u32>,
-}
-
-impl<const D: usize> SoftDiscs<D> {
-    fn rebuild_if_needed(&mut self) {
-        let h2 = (0.5 * SKIN) * (0.5 * SKIN);
-        let b = self.boundary;
-        let moved = self.x_ref.len() != self.x.len()
-            || self.x.par_iter().zip(self.x_ref.par_iter()).any(|(a, r)| b.delta(r, a).norm_squared() > h2);
-        if !moved {
-            return;
-        }
-        self.cells.build(&self.x);
-        self.x_ref.clear();
-        self.x_ref.extend_from_slice(&self.x);
-        let r2max = (2.0 + SKIN) * (2.0 + SKIN);
-        self.row_start.clear();
-        self.row_start.push(0);
-        self.nbr.clear();
-        for i in 0..self.x.len() {
-            let xi = self.x[i];
-            let (x, nbr) = (&self.x, &mut self.nbr);
-            self.cells.for_each_candidate(&xi, |j| {
-                if j != i && b.delta(&xi, &x[j]).norm_squared() < r2max {
-                    nbr.push(j as u32);
-                }
-            });
-            self.row_start.push(self.nbr.len() as u32);
-        }
-    }
+    /// Verlet list (full rows, minimum image) of pairs within 2 R0 + skin.
+    list: ContactList<D>,
 }
 
 impl<const D: usize> Relax<D> for SoftDiscs<D> {
     fn relax_forces(&mut self) {
-        self.rebuild_if_needed();
+        self.list.update_excluding(&self.x, |_, _| false);
         let n = self.x.len();
-        let (x, rs, nbr) = (&self.x, &self.row_start, &self.nbr);
+        let (x, list) = (&self.x, &self.list);
         let Boundary::Periodic(l) = self.boundary else { unreachable!() };
         let half = l * 0.5;
         self.f.par_chunks_mut(CHUNK).enumerate().for_each(|(c, fs)| {
             for (slot, i) in chunk_range(c, n).enumerate() {
                 let xi = x[i];
                 let mut fi = Vector::<D>::zeros();
-                for &j in &nbr[rs[i] as usize..rs[i + 1] as usize] {
+                for &j in &list.neighbours[list.row(i)] {
                     let mut d = x[j as usize] - xi;
                     // Minimum image: positions are not wrapped during the relaxation, but
                     // move far less than a box length, so one shift suffices.
@@ -112,7 +81,6 @@ pub fn place<const D: usize>(
     if theta > 2.5 {
         return Err(DemError::invalid("theta", theta, "at most 2.5 for the relaxed protocol"));
     }
-    let envf = |k: &str, d: f64| std::env::var(k).ok().and_then(|s| s.parse().ok()).unwrap_or(d);
     let l = size / r0;
     for k in 0..D {
         if l[k] < 4.0 {
@@ -124,28 +92,21 @@ pub fn place<const D: usize>(
     }
     // Start from random sequential addition with a minimum distance: the same random
     // ensemble without the deepest overlaps, which FIRE would spend most of its time on.
-    let dmin = envf("DMIN0", 1.3).min(0.8 * 2.0 * (crate::dim::rsa_jamming_limit::<D>() / theta).powf(1.0 / D as f64));
-    let x: Vec<Vector<D>> = if dmin > 0.0 {
-        super::random::place::<D>(n, l, 1.0, dmin, theta, rng)?
-    } else {
-        (0..n).map(|_| Vector::<D>::from_fn(|k, _| rng.random_range(0.0..l[k]))).collect()
-    };
+    let dmin = START_D_MIN.min(0.8 * 2.0 * (crate::dim::rsa_jamming_limit::<D>() / theta).powf(1.0 / D as f64));
+    let x: Vec<Vector<D>> = super::random::place::<D>(n, l, 1.0, dmin, theta, rng)?;
     let boundary = Boundary::Periodic(l);
     let mut discs = SoftDiscs {
         v: vec![Vector::<D>::zeros(); n],
         f: vec![Vector::<D>::zeros(); n],
         im: vec![1.0; n],
-        x_ref: Vec::new(),
-        cells: CellList::new(2.0 + SKIN, boundary),
+        list: ContactList::with_boundary(2.0, SKIN, boundary),
         boundary,
-        row_start: Vec::new(),
-        nbr: Vec::new(),
         x,
     };
-    let p = FireParams { dt_max: envf("DTMAX", 0.3), ..FireParams::new(0.05, 0.1, envf("FTOL", RELAX_F_TOL), RELAX_MAX_ITER) };
+    let p = FireParams { dt_max: 0.6, ..FireParams::new(0.05, 0.1, RELAX_F_TOL, RELAX_MAX_ITER) };
     let report = fire::minimize(&mut discs, &p, &mut Vec::new());
     if std::env::var_os("DEM_FIT_DEBUG").is_some() {
-        eprintln!("relaxation: {report:?}");
+        eprintln!("relaxation: {report:?}, {} list builds", discs.list.builds());
     }
     if !report.max_force.is_finite() {
         return Err(DemError::Numerical("the relaxation of the packing diverged".into()));

@@ -1,0 +1,342 @@
+//! Physics invariants of the engine, each in 2D and 3D (issue: "Engine").
+
+use dem_fit::dim::{self, Vector};
+use dem_fit::engine::{Interactions, System, verlet};
+use dem_fit::packing::{Packing, PackingSpec, Protocol, Shape, default_theta};
+use rand::{RngExt, SeedableRng};
+
+const ALPHA: f64 = 20e9;
+const BETA: f64 = 350e9;
+const GAMMA: f64 = 0.9;
+const RHO: f64 = 3210.0;
+
+fn packing<const D: usize>(n: usize, seed: u64) -> Packing<D> {
+    let spec = PackingSpec { theta: default_theta::<D>(), protocol: Protocol::Relaxed, seed };
+    Packing::<D>::generate(&Shape::sized_box(Vector::<D>::repeat(0.01)), n, &spec).unwrap()
+}
+
+fn system<const D: usize>(n: usize, seed: u64) -> System<D> {
+    packing::<D>(n, seed).to_system(ALPHA, BETA, GAMMA, RHO).unwrap()
+}
+
+/// Displaces every particle randomly by up to `amp`·R0, so that bonds are stretched and
+/// compressed and the repulsion is active.
+fn perturb<const D: usize>(sys: &mut System<D>, amp: f64, seed: u64) {
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+    let a = amp * sys.params.r0;
+    for x in &mut sys.x {
+        *x += Vector::<D>::from_fn(|_, _| rng.random_range(-a..a));
+    }
+}
+
+fn total_potential<const D: usize>(sys: &mut System<D>) -> f64 {
+    sys.compute_forces(true);
+    sys.ledger.potential()
+}
+
+fn force_scale<const D: usize>(sys: &System<D>) -> f64 {
+    // Force of one spring stretched by 1 % of R0.
+    2.0 * BETA * sys.params.r0 * 0.01 * sys.params.r0
+}
+
+fn force_is_minus_energy_gradient<const D: usize>() {
+    let mut sys = system::<D>(300, 3);
+    sys.interactions.failure = false;
+    perturb(&mut sys, 0.02, 9);
+    sys.compute_forces(false);
+    let f = sys.f.clone();
+    let h = 1e-7 * sys.params.r0;
+    let mut checked = 0;
+    let scale = force_scale(&sys);
+    for i in (0..sys.len()).step_by(17) {
+        for k in 0..D {
+            let x0 = sys.x[i][k];
+            sys.x[i][k] = x0 + h;
+            let ep = total_potential(&mut sys);
+            sys.x[i][k] = x0 - h;
+            let em = total_potential(&mut sys);
+            sys.x[i][k] = x0;
+            let fd = -(ep - em) / (2.0 * h);
+            assert!(
+                (fd - f[i][k]).abs() <= 1e-5 * scale + 1e-6 * f[i][k].abs(),
+                "particle {i} axis {k}: finite difference {fd:e} vs force {:e}",
+                f[i][k]
+            );
+            checked += 1;
+        }
+    }
+    assert!(checked >= 2 * D);
+    // The perturbation must actually load both potentials, or the test proves nothing.
+    sys.compute_forces(true);
+    assert!(sys.ledger.spring > 0.0 && sys.ledger.repulsion > 0.0);
+}
+
+#[test]
+fn force_is_minus_energy_gradient_2d() {
+    force_is_minus_energy_gradient::<2>();
+}
+
+#[test]
+fn force_is_minus_energy_gradient_3d() {
+    force_is_minus_energy_gradient::<3>();
+}
+
+fn forces_sum_to_zero<const D: usize>() {
+    let mut sys = system::<D>(400, 4);
+    perturb(&mut sys, 0.05, 1);
+    sys.compute_forces(false);
+    let total: Vector<D> = sys.f.iter().sum();
+    let largest = sys.f.iter().map(|f| f.norm()).fold(0.0, f64::max);
+    assert!(largest > 0.0);
+    assert!(total.norm() <= 1e-12 * largest * sys.len() as f64, "Σ F = {total:?}, max |F| = {largest:e}");
+}
+
+#[test]
+fn forces_sum_to_zero_2d() {
+    forces_sum_to_zero::<2>();
+}
+
+#[test]
+fn forces_sum_to_zero_3d() {
+    forces_sum_to_zero::<3>();
+}
+
+fn packing_is_force_free<const D: usize>(protocol: Protocol, theta: f64) {
+    let spec = PackingSpec { theta, protocol, seed: 5 };
+    let p = Packing::<D>::generate(&Shape::sized_box(Vector::<D>::repeat(0.01)), 500, &spec).unwrap();
+    let mut sys = p.to_system(ALPHA, BETA, GAMMA, RHO).unwrap();
+    let broken = sys.evaluate(true);
+    assert_eq!(broken, 0, "a fresh packing must not break bonds");
+    let scale = force_scale(&sys);
+    let fmax = sys.f.iter().map(|f| f.norm()).fold(0.0, f64::max);
+    // Round-off only: d0 is the distance itself, so each term is zero up to ~1e-16 relative.
+    assert!(fmax <= 1e-9 * scale, "max |F| = {fmax:e} N in a fresh packing (scale {scale:e} N)");
+    assert!(sys.ledger.potential() <= 1e-20 * sys.len() as f64, "potential {:e} J", sys.ledger.potential());
+}
+
+#[test]
+fn packings_are_force_free_2d() {
+    packing_is_force_free::<2>(Protocol::Relaxed, 0.9);
+    packing_is_force_free::<2>(Protocol::Random { d_min_r0: 1.0 }, 1.5);
+}
+
+#[test]
+fn packings_are_force_free_3d() {
+    packing_is_force_free::<3>(Protocol::Relaxed, 0.75);
+    packing_is_force_free::<3>(Protocol::Random { d_min_r0: 1.0 }, 1.2);
+}
+
+/// Elastic run (no failure): 10⁴ velocity-Verlet steps at the default time step conserve
+/// the ledger total. Measured: see the README (relative drift printed by this test).
+fn elastic_run_conserves_energy<const D: usize>() {
+    let mut sys = system::<D>(300, 6);
+    sys.interactions = Interactions { cohesion: true, repulsion: true, failure: false };
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(2);
+    for v in &mut sys.v {
+        *v = Vector::<D>::from_fn(|_, _| rng.random_range(-1.0..1.0));
+    }
+    let dt = sys.default_dt(dem_fit::engine::DEFAULT_DT_FACTOR);
+    sys.refresh_energies();
+    let e0 = sys.ledger.total();
+    let p0 = sys.momentum();
+    let mut worst: f64 = 0.0;
+    for _ in 0..100 {
+        verlet::run(&mut sys, dt, 100);
+        sys.refresh_energies();
+        worst = worst.max(((sys.ledger.total() - e0) / e0).abs());
+    }
+    let dp = (sys.momentum() - p0).norm();
+    let pscale: f64 = sys.mass.iter().zip(&sys.v).map(|(m, v)| m * v.norm()).sum();
+    eprintln!("{D}D elastic run, 10^4 steps at dt = {dt:e} s: max |ΔE/E| = {worst:e}, |Δp|/Σm|v| = {:e}", dp / pscale);
+    assert!(worst < 2e-3, "energy drift {worst:e}");
+    assert!(dp <= 1e-12 * pscale, "momentum drift {dp:e}");
+    // Energy was exchanged between kinetic and potential, or the run tested nothing.
+    assert!(sys.ledger.potential() > 0.1 * e0);
+}
+
+#[test]
+fn elastic_run_conserves_energy_2d() {
+    elastic_run_conserves_energy::<2>();
+}
+
+#[test]
+fn elastic_run_conserves_energy_3d() {
+    elastic_run_conserves_energy::<3>();
+}
+
+/// With failure on, the ledger (kinetic + potential + dissipated) is still balanced.
+fn breaking_run_balances_the_ledger<const D: usize>() {
+    let mut sys = system::<D>(300, 7);
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
+    for v in &mut sys.v {
+        *v = Vector::<D>::from_fn(|_, _| rng.random_range(-4.0..4.0));
+    }
+    let dt = sys.default_dt(dem_fit::engine::DEFAULT_DT_FACTOR);
+    sys.refresh_energies();
+    let e0 = sys.ledger.total();
+    let broken = verlet::run(&mut sys, dt, 3000);
+    sys.refresh_energies();
+    let rel = (sys.ledger.total() - e0) / e0;
+    assert!(broken > 0, "the run must break bonds to test the ledger");
+    assert!(sys.ledger.dissipated > 0.0);
+    assert_eq!(sys.network.n_broken, broken);
+    assert!(rel.abs() < 5e-3, "ledger imbalance {rel:e} after {broken} breaks");
+}
+
+#[test]
+fn breaking_run_balances_the_ledger_2d() {
+    breaking_run_balances_the_ledger::<2>();
+}
+
+#[test]
+fn breaking_run_balances_the_ledger_3d() {
+    breaking_run_balances_the_ledger::<3>();
+}
+
+fn forces_are_invariant_under_translation_and_rotation<const D: usize>() {
+    let mut sys = system::<D>(300, 8);
+    perturb(&mut sys, 0.03, 4);
+    sys.compute_forces(false);
+    let f0 = sys.f.clone();
+    let scale = f0.iter().map(|f| f.norm()).fold(0.0, f64::max);
+    assert!(scale > 0.0);
+    let x0 = sys.x.clone();
+    // Translation by a few millimetres.
+    let shift = Vector::<D>::from_fn(|k, _| 0.003 * (k as f64 + 1.0));
+    for x in &mut sys.x {
+        *x += shift;
+    }
+    sys.contacts.build(&sys.x, &sys.network);
+    sys.compute_forces(false);
+    for (a, b) in f0.iter().zip(&sys.f) {
+        assert!((a - b).norm() <= 1e-8 * scale, "translation changed a force: {a:?} vs {b:?}");
+    }
+    // Rotation about the origin.
+    let r = dim::rotation::<D>([0.7, -0.3, 1.1]);
+    for (x, x0) in sys.x.iter_mut().zip(&x0) {
+        *x = r * x0;
+    }
+    sys.contacts.build(&sys.x, &sys.network);
+    sys.compute_forces(false);
+    for (a, b) in f0.iter().zip(&sys.f) {
+        assert!((r * a - b).norm() <= 1e-8 * scale, "rotation: {:?} vs {b:?}", r * a);
+    }
+}
+
+#[test]
+fn forces_are_invariant_under_translation_and_rotation_2d() {
+    forces_are_invariant_under_translation_and_rotation::<2>();
+}
+
+#[test]
+fn forces_are_invariant_under_translation_and_rotation_3d() {
+    forces_are_invariant_under_translation_and_rotation::<3>();
+}
+
+/// Packing, dynamics with breaking: bitwise identical for 1 and 2 threads.
+fn same_result_for_any_thread_count<const D: usize>() {
+    let run = |threads: usize| {
+        let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap();
+        pool.install(|| {
+            // N above several chunks of parallel work, so that the threads really split it.
+            let mut sys = system::<D>(5000, 11);
+            let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(5);
+            for v in &mut sys.v {
+                *v = Vector::<D>::from_fn(|_, _| rng.random_range(-5.0..5.0));
+            }
+            let dt = sys.default_dt(dem_fit::engine::DEFAULT_DT_FACTOR);
+            let broken = verlet::run(&mut sys, dt, 300);
+            sys.refresh_energies();
+            (sys.x, sys.v, broken, sys.ledger)
+        })
+    };
+    let (x1, v1, b1, l1) = run(1);
+    let (x2, v2, b2, l2) = run(2);
+    assert!(b1 > 0, "the run must break bonds");
+    assert_eq!(b1, b2);
+    assert_eq!(l1, l2);
+    assert!(x1.iter().zip(&x2).all(|(a, b)| a == b), "positions differ");
+    assert!(v1.iter().zip(&v2).all(|(a, b)| a == b), "velocities differ");
+}
+
+#[test]
+fn same_result_for_any_thread_count_2d() {
+    same_result_for_any_thread_count::<2>();
+}
+
+#[test]
+fn same_result_for_any_thread_count_3d() {
+    same_result_for_any_thread_count::<3>();
+}
+
+fn rigidity_error_fires<const D: usize>(theta: f64) {
+    let spec = PackingSpec { theta, protocol: Protocol::Relaxed, seed: 1 };
+    let p = Packing::<D>::generate(&Shape::sized_box(Vector::<D>::repeat(0.01)), 400, &spec).unwrap();
+    let err = p.check_rigid().unwrap_err().to_string();
+    assert!(err.contains("not rigid") && err.contains("--theta"), "{err}");
+    assert!(packing::<D>(400, 1).check_rigid().is_ok());
+}
+
+#[test]
+fn rigidity_error_fires_2d() {
+    rigidity_error_fires::<2>(0.8);
+}
+
+#[test]
+fn rigidity_error_fires_3d() {
+    rigidity_error_fires::<3>(0.6);
+}
+
+fn impossible_packings_are_clear_errors<const D: usize>() {
+    let shape = Shape::sized_box(Vector::<D>::repeat(0.01));
+    let spec = |theta, protocol| PackingSpec { theta, protocol, seed: 1 };
+    let t = std::time::Instant::now();
+    let too_dense = Packing::<D>::generate(&shape, 1000, &spec(3.0, Protocol::Random { d_min_r0: 1.5 }));
+    let msg = too_dense.unwrap_err().to_string();
+    assert!(msg.contains("theta") && msg.contains("d_min"), "{msg}");
+    assert!(t.elapsed().as_secs() < 5, "an impossible request must fail fast");
+    let msg = Packing::<D>::generate(&shape, 0, &spec(0.9, Protocol::Relaxed)).unwrap_err().to_string();
+    assert!(msg.contains("n = 0"), "{msg}");
+    let flat = Shape::Box { lo: vec![0.0; D], hi: (0..D).map(|k| if k == 0 { 0.0 } else { 0.01 }).collect() };
+    let msg = Packing::<D>::generate(&flat, 100, &spec(0.9, Protocol::Relaxed)).unwrap_err().to_string();
+    assert!(msg.contains("size"), "{msg}");
+    let msg = Packing::<D>::generate(&shape, 100, &spec(-1.0, Protocol::Relaxed)).unwrap_err().to_string();
+    assert!(msg.contains("theta"), "{msg}");
+    let msg = Packing::<D>::generate(&shape, 100, &spec(1.0, Protocol::Random { d_min_r0: 0.0 })).unwrap_err().to_string();
+    assert!(msg.contains("d_min"), "{msg}");
+    let p = packing::<D>(100, 1);
+    let msg = p.to_system(ALPHA, -1.0, GAMMA, RHO).unwrap_err().to_string();
+    assert!(msg.contains("beta"), "{msg}");
+    let msg = p.to_system(ALPHA, BETA, 1.2, RHO).unwrap_err().to_string();
+    assert!(msg.contains("gamma"), "{msg}");
+}
+
+#[test]
+fn impossible_packings_are_clear_errors_2d() {
+    impossible_packings_are_clear_errors::<2>();
+}
+
+#[test]
+fn impossible_packings_are_clear_errors_3d() {
+    impossible_packings_are_clear_errors::<3>();
+}
+
+/// Θ is the packing fraction at R0, and the sample has the material's density.
+fn theta_and_density_are_as_requested<const D: usize>() {
+    let p = packing::<D>(400, 2);
+    let measure = p.shape.measure::<D>();
+    let theta = p.len() as f64 * dim::particle_measure::<D>(p.r0) / measure;
+    assert!((theta - default_theta::<D>()).abs() < 1e-12);
+    let total_mass = p.particle_mass(RHO) * p.len() as f64;
+    assert!((total_mass - RHO * dim::volume::<D>(measure, p.r0)).abs() < 1e-12 * total_mass);
+}
+
+#[test]
+fn theta_and_density_are_as_requested_2d() {
+    theta_and_density_are_as_requested::<2>();
+}
+
+#[test]
+fn theta_and_density_are_as_requested_3d() {
+    theta_and_density_are_as_requested::<3>();
+}
