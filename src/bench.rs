@@ -72,7 +72,11 @@ pub const BENCH_DENSITY: f64 = 3210.0;
 /// given random velocities of 1 m/s scale so that bonds stretch and some break.
 pub fn setup<const D: usize>(spec: &BenchSpec) -> Result<System<D>> {
     let shape = Shape::sized_box(Vector::<D>::repeat(0.01));
-    let pspec = PackingSpec { theta: spec.theta, protocol: Protocol::Relaxed, seed: spec.seed };
+    let pspec = PackingSpec {
+        theta: spec.theta,
+        protocol: Protocol::Relaxed,
+        seed: spec.seed,
+    };
     let packing = match &spec.cache {
         Some(dir) => Packing::<D>::generate_cached(&shape, spec.n, &pspec, dir)?,
         None => Packing::<D>::generate(&shape, spec.n, &pspec)?,
@@ -127,5 +131,11 @@ pub fn run<const D: usize>(spec: &BenchSpec) -> Result<BenchResult> {
 
 /// Default benchmark settings for dimension `D`.
 pub fn default_spec<const D: usize>() -> BenchSpec {
-    BenchSpec { cache: None, n: 100_000, steps: 200, theta: default_theta::<D>(), seed: 1 }
+    BenchSpec {
+        cache: None,
+        n: 100_000,
+        steps: 200,
+        theta: default_theta::<D>(),
+        seed: 1,
+    }
 }

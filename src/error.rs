@@ -20,7 +20,11 @@ pub enum DemError {
     #[error(
         "the bond network is not rigid: mean coordination z = {z:.2} < {threshold:.1} (≈ 2·D for central forces). {hint}"
     )]
-    NotRigid { z: f64, threshold: f64, hint: String },
+    NotRigid {
+        z: f64,
+        threshold: f64,
+        hint: String,
+    },
     /// A simulation produced a non-finite value.
     #[error("numerical failure: {0}")]
     Numerical(String),

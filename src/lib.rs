@@ -17,6 +17,9 @@
 //! - [`bench`]: the throughput benchmark;
 //! - [`plot`], [`io`]: SVG figures and atomic file output.
 
+// Loops over the D axes index several vectors at once; an iterator chain would hide that.
+#![allow(clippy::needless_range_loop)]
+
 pub mod app;
 pub mod bench;
 pub mod dim;

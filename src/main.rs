@@ -112,9 +112,20 @@ fn pack_cmd(a: &PackArgs) -> Result<()> {
         (ProtocolArg::Relaxed, 2) => default_theta::<2>(),
         _ => default_theta::<3>(),
     });
-    let opt = PackOptions { n: a.n, theta, protocol, seed: a.seed, size: a.size.clone(), out: a.out.clone() };
-    let stats = if a.dim == 2 { pack::run::<2>(&opt) } else { pack::run::<3>(&opt) }
-        .with_context(|| format!("dem-fit pack --dim {} --n {} --theta {theta}", a.dim, a.n))?;
+    let opt = PackOptions {
+        n: a.n,
+        theta,
+        protocol,
+        seed: a.seed,
+        size: a.size.clone(),
+        out: a.out.clone(),
+    };
+    let stats = if a.dim == 2 {
+        pack::run::<2>(&opt)
+    } else {
+        pack::run::<3>(&opt)
+    }
+    .with_context(|| format!("dem-fit pack --dim {} --n {} --theta {theta}", a.dim, a.n))?;
     eprintln!(
         "packing: N = {}, bonds = {}, mean z = {:.3}, d0 = {:.3e} ± {:.2e} m; wrote {}",
         stats.n,
@@ -129,15 +140,28 @@ fn pack_cmd(a: &PackArgs) -> Result<()> {
 
 fn bench_cmd(a: &BenchArgs) -> Result<()> {
     check_dim(a.dim)?;
-    let theta = a.theta.unwrap_or(if a.dim == 2 { default_theta::<2>() } else { default_theta::<3>() });
+    let theta = a.theta.unwrap_or(if a.dim == 2 {
+        default_theta::<2>()
+    } else {
+        default_theta::<3>()
+    });
     let spec = BenchSpec {
-        cache: if a.no_cache { None } else { Some(a.cache.clone()) },
+        cache: if a.no_cache {
+            None
+        } else {
+            Some(a.cache.clone())
+        },
         n: a.n,
         steps: a.steps,
         theta,
         seed: a.seed,
     };
-    let r = if a.dim == 2 { bench::run::<2>(&spec) } else { bench::run::<3>(&spec) }.context("dem-fit bench")?;
+    let r = if a.dim == 2 {
+        bench::run::<2>(&spec)
+    } else {
+        bench::run::<3>(&spec)
+    }
+    .context("dem-fit bench")?;
     println!("{}", serde_json::to_string(&r)?);
     Ok(())
 }

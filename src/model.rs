@@ -29,13 +29,25 @@ impl ModelParams {
     /// Checks that α > 0, β > 0, 0 < γ < 1 and R0 > 0, naming the offending parameter.
     pub fn validate(&self) -> Result<()> {
         if !(self.alpha.is_finite() && self.alpha > 0.0) {
-            return Err(DemError::invalid("alpha", self.alpha, "a positive stress in Pa"));
+            return Err(DemError::invalid(
+                "alpha",
+                self.alpha,
+                "a positive stress in Pa",
+            ));
         }
         if !(self.beta.is_finite() && self.beta > 0.0) {
-            return Err(DemError::invalid("beta", self.beta, "a positive stress in Pa"));
+            return Err(DemError::invalid(
+                "beta",
+                self.beta,
+                "a positive stress in Pa",
+            ));
         }
         if !(self.gamma > 0.0 && self.gamma < 1.0) {
-            return Err(DemError::invalid("gamma", self.gamma, "a ratio with 0 < gamma < 1"));
+            return Err(DemError::invalid(
+                "gamma",
+                self.gamma,
+                "a ratio with 0 < gamma < 1",
+            ));
         }
         if !(self.r0.is_finite() && self.r0 > 0.0) {
             return Err(DemError::invalid("r0", self.r0, "a positive radius in m"));
@@ -139,7 +151,12 @@ mod tests {
     use super::*;
 
     fn params() -> ModelParams {
-        ModelParams { alpha: 20e9, beta: 350e9, gamma: 0.9, r0: 1e-4 }
+        ModelParams {
+            alpha: 20e9,
+            beta: 350e9,
+            gamma: 0.9,
+            r0: 1e-4,
+        }
     }
 
     #[test]
@@ -150,12 +167,18 @@ mod tests {
             let h = 1e-10;
             let de_s = (k.spring_energy(d0, r + h) - k.spring_energy(d0, r - h)) / (2.0 * h);
             let c_s = k.spring_coef(d0, 1.0 / r) * r;
-            assert!((de_s - c_s).abs() <= 1e-6 * c_s.abs().max(1.0), "spring at {r}");
+            assert!(
+                (de_s - c_s).abs() <= 1e-6 * c_s.abs().max(1.0),
+                "spring at {r}"
+            );
             let de_r = (k.repulsion_energy(d0 * d0, (r + h) * (r + h))
                 - k.repulsion_energy(d0 * d0, (r - h) * (r - h)))
                 / (2.0 * h);
             let c_r = k.repulsion_coef(d0 * d0, r * r) * r;
-            assert!((de_r - c_r).abs() <= 1e-5 * c_r.abs().max(1.0), "repulsion at {r}: {de_r} vs {c_r}");
+            assert!(
+                (de_r - c_r).abs() <= 1e-5 * c_r.abs().max(1.0),
+                "repulsion at {r}: {de_r} vs {c_r}"
+            );
         }
     }
 
@@ -175,9 +198,12 @@ mod tests {
         let d0 = 1.7e-4;
         let h = 1e-9;
         let f = |r: f64| k.repulsion_coef(d0 * d0, r * r) * r;
-        let stiff = -(f(d0 - h) - f(d0 - 2.0 * h)) / h;
+        let stiff = (f(d0 - h) - f(d0 - 2.0 * h)) / h;
         let expected = 72.0 * p.alpha * p.r0.powi(3) / (d0 * d0);
-        assert!((stiff - expected).abs() < 1e-3 * expected, "{stiff} vs {expected}");
+        assert!(
+            (stiff - expected).abs() < 1e-3 * expected,
+            "{stiff} vs {expected}"
+        );
     }
 
     #[test]

@@ -8,7 +8,10 @@ use plotters::prelude::*;
 use std::path::Path;
 
 fn plot_err(path: &Path, e: impl std::fmt::Display) -> DemError {
-    DemError::Parse { path: path.display().to_string(), message: format!("plotting failed: {e}") }
+    DemError::Parse {
+        path: path.display().to_string(),
+        message: format!("plotting failed: {e}"),
+    }
 }
 
 /// Colour of coordination number `z` (paper Fig. 3b: blue 0, green 2, yellow 4, then
@@ -34,15 +37,27 @@ pub fn coordination_colour(z: usize) -> RGBColor {
 
 /// Draws particles (x-y projection in 3D) as discs of radius `r0` (m), coloured by their
 /// bond count `z`, with a legend of coordination numbers. Axes in mm.
-pub fn particles_svg<const D: usize>(path: &Path, title: &str, x: &[Vector<D>], r0: f64, z: &[usize]) -> Result<()> {
-    let (mut lo, mut hi) = (Vector::<D>::repeat(f64::INFINITY), Vector::<D>::repeat(f64::NEG_INFINITY));
+pub fn particles_svg<const D: usize>(
+    path: &Path,
+    title: &str,
+    x: &[Vector<D>],
+    r0: f64,
+    z: &[usize],
+) -> Result<()> {
+    let (mut lo, mut hi) = (
+        Vector::<D>::repeat(f64::INFINITY),
+        Vector::<D>::repeat(f64::NEG_INFINITY),
+    );
     for p in x {
         for k in 0..D {
             lo[k] = lo[k].min(p[k]);
             hi[k] = hi[k].max(p[k]);
         }
     }
-    let (w, h) = ((hi[0] - lo[0] + 2.0 * r0) * 1e3, (hi[1] - lo[1] + 2.0 * r0) * 1e3);
+    let (w, h) = (
+        (hi[0] - lo[0] + 2.0 * r0) * 1e3,
+        (hi[1] - lo[1] + 2.0 * r0) * 1e3,
+    );
     let px_w = 800u32;
     let px_h = ((px_w as f64) * h / w).clamp(200.0, 1600.0) as u32 + 60;
     let mut svg = String::new();
@@ -70,14 +85,22 @@ pub fn particles_svg<const D: usize>(path: &Path, title: &str, x: &[Vector<D>], 
         let radius_px = ((r0 * 1e3) / (x1 - x0) * plot_w).max(0.5);
         chart
             .draw_series(x.iter().zip(z).map(|(p, &zz)| {
-                Circle::new((p[0] * 1e3, p[1] * 1e3), radius_px, coordination_colour(zz).mix(0.85).filled())
+                Circle::new(
+                    (p[0] * 1e3, p[1] * 1e3),
+                    radius_px,
+                    coordination_colour(zz).mix(0.85).filled(),
+                )
             }))
             .map_err(|e| plot_err(path, e))?;
         let zmax = z.iter().copied().max().unwrap_or(0).min(9);
         for zz in 0..=zmax {
             let c = coordination_colour(zz);
             chart
-                .draw_series(std::iter::once(Circle::new((x1 + 1.0, y1), 0.0, c.filled())))
+                .draw_series(std::iter::once(Circle::new(
+                    (x1 + 1.0, y1),
+                    0.0,
+                    c.filled(),
+                )))
                 .map_err(|e| plot_err(path, e))?
                 .label(format!("z = {zz}{}", if zz == 9 { "+" } else { "" }))
                 .legend(move |(px, py)| Circle::new((px + 5, py), 5, c.filled()));
@@ -96,7 +119,14 @@ pub fn particles_svg<const D: usize>(path: &Path, title: &str, x: &[Vector<D>], 
 }
 
 /// A bar histogram: `counts[k]` over bins of width `width` starting at `start`.
-pub fn histogram_svg(path: &Path, title: &str, x_desc: &str, start: f64, width: f64, counts: &[usize]) -> Result<()> {
+pub fn histogram_svg(
+    path: &Path,
+    title: &str,
+    x_desc: &str,
+    start: f64,
+    width: f64,
+    counts: &[usize],
+) -> Result<()> {
     let mut svg = String::new();
     {
         let root = SVGBackend::with_string(&mut svg, (800, 500)).into_drawing_area();
@@ -119,7 +149,10 @@ pub fn histogram_svg(path: &Path, title: &str, x_desc: &str, start: f64, width: 
         chart
             .draw_series(counts.iter().enumerate().map(|(k, &c)| {
                 let a = start + width * k as f64;
-                Rectangle::new([(a, 0.0), (a + width, c as f64)], RGBColor(60, 110, 190).filled())
+                Rectangle::new(
+                    [(a, 0.0), (a + width, c as f64)],
+                    RGBColor(60, 110, 190).filled(),
+                )
             }))
             .map_err(|e| plot_err(path, e))?;
         root.present().map_err(|e| plot_err(path, e))?;

@@ -1,4 +1,5 @@
 //! Physics invariants of the engine, each in 2D and 3D (issue: "Engine").
+#![allow(clippy::needless_range_loop)]
 
 use dem_fit::dim::{self, Vector};
 use dem_fit::engine::{Interactions, System, verlet};
@@ -11,12 +12,18 @@ const GAMMA: f64 = 0.9;
 const RHO: f64 = 3210.0;
 
 fn packing<const D: usize>(n: usize, seed: u64) -> Packing<D> {
-    let spec = PackingSpec { theta: default_theta::<D>(), protocol: Protocol::Relaxed, seed };
+    let spec = PackingSpec {
+        theta: default_theta::<D>(),
+        protocol: Protocol::Relaxed,
+        seed,
+    };
     Packing::<D>::generate(&Shape::sized_box(Vector::<D>::repeat(0.01)), n, &spec).unwrap()
 }
 
 fn system<const D: usize>(n: usize, seed: u64) -> System<D> {
-    packing::<D>(n, seed).to_system(ALPHA, BETA, GAMMA, RHO).unwrap()
+    packing::<D>(n, seed)
+        .to_system(ALPHA, BETA, GAMMA, RHO)
+        .unwrap()
 }
 
 /// Displaces every particle randomly by up to `amp`·R0, so that bonds are stretched and
@@ -88,7 +95,10 @@ fn forces_sum_to_zero<const D: usize>() {
     let total: Vector<D> = sys.f.iter().sum();
     let largest = sys.f.iter().map(|f| f.norm()).fold(0.0, f64::max);
     assert!(largest > 0.0);
-    assert!(total.norm() <= 1e-12 * largest * sys.len() as f64, "Σ F = {total:?}, max |F| = {largest:e}");
+    assert!(
+        total.norm() <= 1e-12 * largest * sys.len() as f64,
+        "Σ F = {total:?}, max |F| = {largest:e}"
+    );
 }
 
 #[test]
@@ -102,16 +112,28 @@ fn forces_sum_to_zero_3d() {
 }
 
 fn packing_is_force_free<const D: usize>(protocol: Protocol, theta: f64) {
-    let spec = PackingSpec { theta, protocol, seed: 5 };
-    let p = Packing::<D>::generate(&Shape::sized_box(Vector::<D>::repeat(0.01)), 500, &spec).unwrap();
+    let spec = PackingSpec {
+        theta,
+        protocol,
+        seed: 5,
+    };
+    let p =
+        Packing::<D>::generate(&Shape::sized_box(Vector::<D>::repeat(0.01)), 500, &spec).unwrap();
     let mut sys = p.to_system(ALPHA, BETA, GAMMA, RHO).unwrap();
     let broken = sys.evaluate(true);
     assert_eq!(broken, 0, "a fresh packing must not break bonds");
     let scale = force_scale(&sys);
     let fmax = sys.f.iter().map(|f| f.norm()).fold(0.0, f64::max);
     // Round-off only: d0 is the distance itself, so each term is zero up to ~1e-16 relative.
-    assert!(fmax <= 1e-9 * scale, "max |F| = {fmax:e} N in a fresh packing (scale {scale:e} N)");
-    assert!(sys.ledger.potential() <= 1e-20 * sys.len() as f64, "potential {:e} J", sys.ledger.potential());
+    assert!(
+        fmax <= 1e-9 * scale,
+        "max |F| = {fmax:e} N in a fresh packing (scale {scale:e} N)"
+    );
+    assert!(
+        sys.ledger.potential() <= 1e-20 * sys.len() as f64,
+        "potential {:e} J",
+        sys.ledger.potential()
+    );
 }
 
 #[test]
@@ -130,7 +152,11 @@ fn packings_are_force_free_3d() {
 /// the ledger total. Measured: see the README (relative drift printed by this test).
 fn elastic_run_conserves_energy<const D: usize>() {
     let mut sys = system::<D>(300, 6);
-    sys.interactions = Interactions { cohesion: true, repulsion: true, failure: false };
+    sys.interactions = Interactions {
+        cohesion: true,
+        repulsion: true,
+        failure: false,
+    };
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(2);
     for v in &mut sys.v {
         *v = Vector::<D>::from_fn(|_, _| rng.random_range(-1.0..1.0));
@@ -147,7 +173,10 @@ fn elastic_run_conserves_energy<const D: usize>() {
     }
     let dp = (sys.momentum() - p0).norm();
     let pscale: f64 = sys.mass.iter().zip(&sys.v).map(|(m, v)| m * v.norm()).sum();
-    eprintln!("{D}D elastic run, 10^4 steps at dt = {dt:e} s: max |ΔE/E| = {worst:e}, |Δp|/Σm|v| = {:e}", dp / pscale);
+    eprintln!(
+        "{D}D elastic run, 10^4 steps at dt = {dt:e} s: max |ΔE/E| = {worst:e}, |Δp|/Σm|v| = {:e}",
+        dp / pscale
+    );
     assert!(worst < 2e-3, "energy drift {worst:e}");
     assert!(dp <= 1e-12 * pscale, "momentum drift {dp:e}");
     // Energy was exchanged between kinetic and potential, or the run tested nothing.
@@ -180,7 +209,10 @@ fn breaking_run_balances_the_ledger<const D: usize>() {
     assert!(broken > 0, "the run must break bonds to test the ledger");
     assert!(sys.ledger.dissipated > 0.0);
     assert_eq!(sys.network.n_broken, broken);
-    assert!(rel.abs() < 5e-3, "ledger imbalance {rel:e} after {broken} breaks");
+    assert!(
+        rel.abs() < 5e-3,
+        "ledger imbalance {rel:e} after {broken} breaks"
+    );
 }
 
 #[test]
@@ -209,7 +241,10 @@ fn forces_are_invariant_under_translation_and_rotation<const D: usize>() {
     sys.contacts.build(&sys.x, &sys.network);
     sys.compute_forces(false);
     for (a, b) in f0.iter().zip(&sys.f) {
-        assert!((a - b).norm() <= 1e-8 * scale, "translation changed a force: {a:?} vs {b:?}");
+        assert!(
+            (a - b).norm() <= 1e-8 * scale,
+            "translation changed a force: {a:?} vs {b:?}"
+        );
     }
     // Rotation about the origin.
     let r = dim::rotation::<D>([0.7, -0.3, 1.1]);
@@ -219,7 +254,11 @@ fn forces_are_invariant_under_translation_and_rotation<const D: usize>() {
     sys.contacts.build(&sys.x, &sys.network);
     sys.compute_forces(false);
     for (a, b) in f0.iter().zip(&sys.f) {
-        assert!((r * a - b).norm() <= 1e-8 * scale, "rotation: {:?} vs {b:?}", r * a);
+        assert!(
+            (r * a - b).norm() <= 1e-8 * scale,
+            "rotation: {:?} vs {b:?}",
+            r * a
+        );
     }
 }
 
@@ -236,7 +275,10 @@ fn forces_are_invariant_under_translation_and_rotation_3d() {
 /// Packing, dynamics with breaking: bitwise identical for 1 and 2 threads.
 fn same_result_for_any_thread_count<const D: usize>() {
     let run = |threads: usize| {
-        let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap();
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .build()
+            .unwrap();
         pool.install(|| {
             // N above several chunks of parallel work, so that the threads really split it.
             let mut sys = system::<D>(5000, 11);
@@ -270,10 +312,18 @@ fn same_result_for_any_thread_count_3d() {
 }
 
 fn rigidity_error_fires<const D: usize>(theta: f64) {
-    let spec = PackingSpec { theta, protocol: Protocol::Relaxed, seed: 1 };
-    let p = Packing::<D>::generate(&Shape::sized_box(Vector::<D>::repeat(0.01)), 400, &spec).unwrap();
+    let spec = PackingSpec {
+        theta,
+        protocol: Protocol::Relaxed,
+        seed: 1,
+    };
+    let p =
+        Packing::<D>::generate(&Shape::sized_box(Vector::<D>::repeat(0.01)), 400, &spec).unwrap();
     let err = p.check_rigid().unwrap_err().to_string();
-    assert!(err.contains("not rigid") && err.contains("--theta"), "{err}");
+    assert!(
+        err.contains("not rigid") && err.contains("--theta"),
+        "{err}"
+    );
     assert!(packing::<D>(400, 1).check_rigid().is_ok());
 }
 
@@ -289,23 +339,45 @@ fn rigidity_error_fires_3d() {
 
 fn impossible_packings_are_clear_errors<const D: usize>() {
     let shape = Shape::sized_box(Vector::<D>::repeat(0.01));
-    let spec = |theta, protocol| PackingSpec { theta, protocol, seed: 1 };
+    let spec = |theta, protocol| PackingSpec {
+        theta,
+        protocol,
+        seed: 1,
+    };
     let t = std::time::Instant::now();
-    let too_dense = Packing::<D>::generate(&shape, 1000, &spec(3.0, Protocol::Random { d_min_r0: 1.5 }));
+    let too_dense =
+        Packing::<D>::generate(&shape, 1000, &spec(3.0, Protocol::Random { d_min_r0: 1.5 }));
     let msg = too_dense.unwrap_err().to_string();
     assert!(msg.contains("theta") && msg.contains("d_min"), "{msg}");
-    assert!(t.elapsed().as_secs() < 5, "an impossible request must fail fast");
-    let msg = Packing::<D>::generate(&shape, 0, &spec(0.9, Protocol::Relaxed)).unwrap_err().to_string();
+    assert!(
+        t.elapsed().as_secs() < 5,
+        "an impossible request must fail fast"
+    );
+    let msg = Packing::<D>::generate(&shape, 0, &spec(0.9, Protocol::Relaxed))
+        .unwrap_err()
+        .to_string();
     assert!(msg.contains("n = 0"), "{msg}");
-    let flat = Shape::Box { lo: vec![0.0; D], hi: (0..D).map(|k| if k == 0 { 0.0 } else { 0.01 }).collect() };
-    let msg = Packing::<D>::generate(&flat, 100, &spec(0.9, Protocol::Relaxed)).unwrap_err().to_string();
+    let flat = Shape::Box {
+        lo: vec![0.0; D],
+        hi: (0..D).map(|k| if k == 0 { 0.0 } else { 0.01 }).collect(),
+    };
+    let msg = Packing::<D>::generate(&flat, 100, &spec(0.9, Protocol::Relaxed))
+        .unwrap_err()
+        .to_string();
     assert!(msg.contains("size"), "{msg}");
-    let msg = Packing::<D>::generate(&shape, 100, &spec(-1.0, Protocol::Relaxed)).unwrap_err().to_string();
+    let msg = Packing::<D>::generate(&shape, 100, &spec(-1.0, Protocol::Relaxed))
+        .unwrap_err()
+        .to_string();
     assert!(msg.contains("theta"), "{msg}");
-    let msg = Packing::<D>::generate(&shape, 100, &spec(1.0, Protocol::Random { d_min_r0: 0.0 })).unwrap_err().to_string();
+    let msg = Packing::<D>::generate(&shape, 100, &spec(1.0, Protocol::Random { d_min_r0: 0.0 }))
+        .unwrap_err()
+        .to_string();
     assert!(msg.contains("d_min"), "{msg}");
     let p = packing::<D>(100, 1);
-    let msg = p.to_system(ALPHA, -1.0, GAMMA, RHO).unwrap_err().to_string();
+    let msg = p
+        .to_system(ALPHA, -1.0, GAMMA, RHO)
+        .unwrap_err()
+        .to_string();
     assert!(msg.contains("beta"), "{msg}");
     let msg = p.to_system(ALPHA, BETA, 1.2, RHO).unwrap_err().to_string();
     assert!(msg.contains("gamma"), "{msg}");

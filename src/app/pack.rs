@@ -47,7 +47,11 @@ struct PackingFile<'a> {
 pub fn run<const D: usize>(opt: &PackOptions) -> Result<PackingStats> {
     let size = size_vector::<D>(&opt.size)?;
     let shape = Shape::sized_box(size);
-    let spec = PackingSpec { theta: opt.theta, protocol: opt.protocol, seed: opt.seed };
+    let spec = PackingSpec {
+        theta: opt.theta,
+        protocol: opt.protocol,
+        seed: opt.seed,
+    };
     let t = std::time::Instant::now();
     let packing = Packing::<D>::generate(&shape, opt.n, &spec)?;
     let seconds = t.elapsed().as_secs_f64();
@@ -72,7 +76,11 @@ pub fn run<const D: usize>(opt: &PackOptions) -> Result<PackingStats> {
 fn write_outputs<const D: usize>(out: &Path, p: &Packing<D>, file: &PackingFile) -> Result<()> {
     write_json(&out.join("packing.json"), file)?;
     let z: Vec<usize> = (0..p.len()).map(|i| p.network.row(i).len()).collect();
-    let mut csv = String::from(if D == 2 { "id,x_m,y_m,z_bonds\n" } else { "id,x_m,y_m,z_m,z_bonds\n" });
+    let mut csv = String::from(if D == 2 {
+        "id,x_m,y_m,z_bonds\n"
+    } else {
+        "id,x_m,y_m,z_m,z_bonds\n"
+    });
     for (i, x) in p.x.iter().enumerate() {
         let _ = write!(csv, "{i}");
         for k in 0..D {
@@ -94,7 +102,12 @@ fn write_outputs<const D: usize>(out: &Path, p: &Packing<D>, file: &PackingFile)
     plot::particles_svg(&out.join("packing.svg"), &title, &p.x, p.r0, &z)?;
     plot::histogram_svg(
         &out.join("d0-histogram.svg"),
-        &format!("Initial distances d0: N = {}, Θ = {}, {} protocol", s.n, p.spec.theta, p.spec.protocol.name()),
+        &format!(
+            "Initial distances d0: N = {}, Θ = {}, {} protocol",
+            s.n,
+            p.spec.theta,
+            p.spec.protocol.name()
+        ),
         "d0 / R0",
         0.0,
         2.0 / s.d0_bins as f64,
@@ -107,7 +120,13 @@ pub fn size_vector<const D: usize>(size: &[f64]) -> Result<Vector<D>> {
     let v = match size.len() {
         1 => Vector::<D>::repeat(size[0]),
         n if n == D => Vector::<D>::from_column_slice(size),
-        n => return Err(DemError::invalid("--size", format!("{n} values"), format!("1 or {D} lengths in m"))),
+        n => {
+            return Err(DemError::invalid(
+                "--size",
+                format!("{n} values"),
+                format!("1 or {D} lengths in m"),
+            ));
+        }
     };
     for k in 0..D {
         if !(v[k].is_finite() && v[k] > 0.0) {

@@ -51,7 +51,11 @@ pub struct CellList<const D: usize> {
     bucket_of: Vec<u32>,
 }
 
-const HASH: [u64; 3] = [0x9E37_79B9_7F4A_7C15, 0xC2B2_AE3D_27D4_EB4F, 0x1656_67B1_9E37_79F9];
+const HASH: [u64; 3] = [
+    0x9E37_79B9_7F4A_7C15,
+    0xC2B2_AE3D_27D4_EB4F,
+    0x1656_67B1_9E37_79F9,
+];
 
 impl<const D: usize> CellList<D> {
     /// An empty cell list with cells of side `cell_size` (m), which must be at least the
@@ -228,7 +232,10 @@ impl<const D: usize> CellList<D> {
             }
         }
         for &b in &buckets[..nb] {
-            let (s, e) = (self.bucket_start[b] as usize, self.bucket_start[b + 1] as usize);
+            let (s, e) = (
+                self.bucket_start[b] as usize,
+                self.bucket_start[b + 1] as usize,
+            );
             for &j in &self.items[s..e] {
                 f(j as usize);
             }
@@ -283,7 +290,10 @@ mod tests {
         let mut y = x.clone();
         y[3] *= 1e6;
         y[5] *= -1e5;
-        assert_eq!(cells(&y, Boundary::Open, 1.0), brute(&y, Boundary::Open, 1.0));
+        assert_eq!(
+            cells(&y, Boundary::Open, 1.0),
+            brute(&y, Boundary::Open, 1.0)
+        );
     }
 
     #[test]

@@ -68,12 +68,19 @@ impl<const D: usize> ContactList<D> {
     }
 
     /// Like [`ContactList::update`], leaving out the pairs for which `exclude(i, j)` holds.
-    pub fn update_excluding(&mut self, x: &[Vector<D>], exclude: impl Fn(usize, usize) -> bool + Sync) -> bool {
+    pub fn update_excluding(
+        &mut self,
+        x: &[Vector<D>],
+        exclude: impl Fn(usize, usize) -> bool + Sync,
+    ) -> bool {
         if self.built && x.len() == self.x_ref.len() {
             let half = 0.5 * self.skin;
             let h2 = half * half;
             let (xr, b) = (&self.x_ref, self.boundary);
-            let moved = x.par_iter().zip(xr.par_iter()).any(|(a, r)| b.delta(r, a).norm_squared() > h2);
+            let moved = x
+                .par_iter()
+                .zip(xr.par_iter())
+                .any(|(a, r)| b.delta(r, a).norm_squared() > h2);
             if !moved {
                 return false;
             }
@@ -88,7 +95,11 @@ impl<const D: usize> ContactList<D> {
     }
 
     /// Builds the list unconditionally, leaving out pairs for which `exclude(i, j)` holds.
-    pub fn build_excluding(&mut self, x: &[Vector<D>], exclude: impl Fn(usize, usize) -> bool + Sync) {
+    pub fn build_excluding(
+        &mut self,
+        x: &[Vector<D>],
+        exclude: impl Fn(usize, usize) -> bool + Sync,
+    ) {
         let n = x.len();
         self.cells.build(x);
         let range = self.cutoff + self.skin;
@@ -103,13 +114,16 @@ impl<const D: usize> ContactList<D> {
             });
         };
         self.counts.resize(n, 0);
-        self.counts.par_chunks_mut(CHUNK).enumerate().for_each(|(c, cnt)| {
-            for (k, i) in chunk_range(c, n).enumerate() {
-                let mut m = 0u32;
-                candidates(i, &mut |_| m += 1);
-                cnt[k] = m;
-            }
-        });
+        self.counts
+            .par_chunks_mut(CHUNK)
+            .enumerate()
+            .for_each(|(c, cnt)| {
+                for (k, i) in chunk_range(c, n).enumerate() {
+                    let mut m = 0u32;
+                    candidates(i, &mut |_| m += 1);
+                    cnt[k] = m;
+                }
+            });
         self.row_start.resize(n + 1, 0);
         self.row_start[0] = 0;
         for i in 0..n {
@@ -120,14 +134,13 @@ impl<const D: usize> ContactList<D> {
         let out = SharedMut(self.neighbours.as_mut_ptr());
         let rs = &self.row_start;
         (0..n_chunks(n)).into_par_iter().for_each(|c| {
-            let out = out;
             for i in chunk_range(c, n) {
                 let mut k = rs[i] as usize;
                 candidates(i, &mut |j| {
                     // SAFETY: row i spans rs[i]..rs[i + 1], counted by the same candidate
                     // enumeration above; rows of different particles are disjoint, and
                     // each particle belongs to exactly one chunk.
-                    unsafe { *out.0.add(k) = j };
+                    unsafe { *out.get().add(k) = j };
                     k += 1;
                 });
                 debug_assert_eq!(k, rs[i + 1] as usize);
@@ -136,11 +149,10 @@ impl<const D: usize> ContactList<D> {
         // Sort each row so that the gather order does not depend on the cell layout.
         let nb = SharedMut(self.neighbours.as_mut_ptr());
         (0..n_chunks(n)).into_par_iter().for_each(|c| {
-            let nb = nb;
             for i in chunk_range(c, n) {
                 let (s, e) = (rs[i] as usize, rs[i + 1] as usize);
                 // SAFETY: disjoint rows, as above.
-                let row = unsafe { std::slice::from_raw_parts_mut(nb.0.add(s), e - s) };
+                let row = unsafe { std::slice::from_raw_parts_mut(nb.get().add(s), e - s) };
                 row.sort_unstable();
             }
         });

@@ -74,7 +74,11 @@ pub struct FireReport {
 
 /// Minimises the energy of `sys` from its current state (velocities are reset to zero
 /// first and at the end). Deterministic for any thread count.
-pub fn minimize<const D: usize, S: Relax<D>>(sys: &mut S, p: &FireParams, scratch: &mut Vec<[f64; 3]>) -> FireReport {
+pub fn minimize<const D: usize, S: Relax<D>>(
+    sys: &mut S,
+    p: &FireParams,
+    scratch: &mut Vec<[f64; 3]>,
+) -> FireReport {
     {
         let (_, v, _, _) = sys.relax_state();
         v.par_iter_mut().for_each(|v| *v = Vector::<D>::zeros());
@@ -90,15 +94,28 @@ pub fn minimize<const D: usize, S: Relax<D>>(sys: &mut S, p: &FireParams, scratc
         let n = x.len();
         let fmax = par_max(n, |i| if im[i] > 0.0 { f[i].norm() } else { 0.0 });
         if !fmax.is_finite() {
-            return FireReport { iterations: it, converged: false, max_force: fmax };
+            return FireReport {
+                iterations: it,
+                converged: false,
+                max_force: fmax,
+            };
         }
         if fmax < p.f_tol || it >= p.max_iter {
             v.par_iter_mut().for_each(|v| *v = Vector::<D>::zeros());
-            return FireReport { iterations: it, converged: fmax < p.f_tol, max_force: fmax };
+            return FireReport {
+                iterations: it,
+                converged: fmax < p.f_tol,
+                max_force: fmax,
+            };
         }
         let vv: &[Vector<D>] = v;
         let [power, _, _] = chunked_sum::<3>(n, scratch, |r| {
-            [r.map(|i| if im[i] > 0.0 { f[i].dot(&vv[i]) } else { 0.0 }).sum(), 0.0, 0.0]
+            [
+                r.map(|i| if im[i] > 0.0 { f[i].dot(&vv[i]) } else { 0.0 })
+                    .sum(),
+                0.0,
+                0.0,
+            ]
         });
         if power > 0.0 {
             n_pos += 1;
@@ -114,12 +131,14 @@ pub fn minimize<const D: usize, S: Relax<D>>(sys: &mut S, p: &FireParams, scratc
             alpha = p.alpha_start;
             // FIRE 2.0: step half back and stop.
             let half = 0.5 * dt;
-            x.par_chunks_mut(CHUNK).zip(v.par_chunks_mut(CHUNK)).for_each(|(xs, vs)| {
-                for (x, v) in xs.iter_mut().zip(vs.iter_mut()) {
-                    *x -= *v * half;
-                    *v = Vector::<D>::zeros();
-                }
-            });
+            x.par_chunks_mut(CHUNK)
+                .zip(v.par_chunks_mut(CHUNK))
+                .for_each(|(xs, vs)| {
+                    for (x, v) in xs.iter_mut().zip(vs.iter_mut()) {
+                        *x -= *v * half;
+                        *v = Vector::<D>::zeros();
+                    }
+                });
         }
         // Kick, then the norms for the mixing.
         v.par_chunks_mut(CHUNK).enumerate().for_each(|(c, vs)| {
@@ -143,23 +162,30 @@ pub fn minimize<const D: usize, S: Relax<D>>(sys: &mut S, p: &FireParams, scratc
             });
             [s[0], s[1]]
         };
-        let mix = if f2 > 0.0 { alpha * (v2 / f2).sqrt() } else { 0.0 };
-        x.par_chunks_mut(CHUNK).zip(v.par_chunks_mut(CHUNK)).enumerate().for_each(|(c, (xs, vs))| {
-            let base = c * CHUNK;
-            for (k, (x, v)) in xs.iter_mut().zip(vs.iter_mut()).enumerate() {
-                let i = base + k;
-                if im[i] == 0.0 {
-                    continue;
+        let mix = if f2 > 0.0 {
+            alpha * (v2 / f2).sqrt()
+        } else {
+            0.0
+        };
+        x.par_chunks_mut(CHUNK)
+            .zip(v.par_chunks_mut(CHUNK))
+            .enumerate()
+            .for_each(|(c, (xs, vs))| {
+                let base = c * CHUNK;
+                for (k, (x, v)) in xs.iter_mut().zip(vs.iter_mut()).enumerate() {
+                    let i = base + k;
+                    if im[i] == 0.0 {
+                        continue;
+                    }
+                    *v = *v * (1.0 - alpha) + f[i] * mix;
+                    let mut dx = *v * dt;
+                    let l2 = dx.norm_squared();
+                    if l2 > cap2 {
+                        dx *= (cap2 / l2).sqrt();
+                    }
+                    *x += dx;
                 }
-                *v = *v * (1.0 - alpha) + f[i] * mix;
-                let mut dx = *v * dt;
-                let l2 = dx.norm_squared();
-                if l2 > cap2 {
-                    dx *= (cap2 / l2).sqrt();
-                }
-                *x += dx;
-            }
-        });
+            });
         sys.relax_forces();
         it += 1;
     }

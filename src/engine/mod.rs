@@ -27,7 +27,12 @@ impl<const D: usize> Relax<D> for System<D> {
 
     fn relax_state(
         &mut self,
-    ) -> (&mut [crate::dim::Vector<D>], &mut [crate::dim::Vector<D>], &[crate::dim::Vector<D>], &[f64]) {
+    ) -> (
+        &mut [crate::dim::Vector<D>],
+        &mut [crate::dim::Vector<D>],
+        &[crate::dim::Vector<D>],
+        &[f64],
+    ) {
         (&mut self.x, &mut self.v, &self.f, &self.inv_mass)
     }
 }

@@ -72,7 +72,11 @@ impl BondNetwork {
     pub fn from_pairs(n: usize, pairs: &[(u32, u32, f64)]) -> Self {
         let mut bonds: Vec<Bond> = pairs
             .iter()
-            .map(|&(a, b, d0)| Bond { i: a.min(b), j: a.max(b), d0 })
+            .map(|&(a, b, d0)| Bond {
+                i: a.min(b),
+                j: a.max(b),
+                d0,
+            })
             .collect();
         bonds.sort_by_key(|b| (b.i, b.j));
         let mut count = vec![0u32; n + 1];
@@ -85,7 +89,14 @@ impl BondNetwork {
         }
         let row_start = count.clone();
         let m = 2 * bonds.len();
-        let mut entries = vec![BondEntry { j: 0, intact: 1, d0: 0.0 }; m];
+        let mut entries = vec![
+            BondEntry {
+                j: 0,
+                intact: 1,
+                d0: 0.0
+            };
+            m
+        ];
         let mut entry_bond = vec![0u32; m];
         let mut cursor = count;
         // Rows in increasing neighbour order: first the entries of bonds (k, i) with k < i,
@@ -94,7 +105,11 @@ impl BondNetwork {
         for (bi, b) in bonds.iter().enumerate() {
             for (p, q) in [(b.i, b.j), (b.j, b.i)] {
                 let e = cursor[p as usize] as usize;
-                entries[e] = BondEntry { j: q, intact: 1, d0: b.d0 };
+                entries[e] = BondEntry {
+                    j: q,
+                    intact: 1,
+                    d0: b.d0,
+                };
                 entry_bond[e] = bi as u32;
                 cursor[p as usize] += 1;
             }
@@ -120,7 +135,14 @@ impl BondNetwork {
                 reverse[f as usize] = k as u32;
             }
         }
-        BondNetwork { bonds, row_start, entries, reverse, entry_bond, n_broken: 0 }
+        BondNetwork {
+            bonds,
+            row_start,
+            entries,
+            reverse,
+            entry_bond,
+            n_broken: 0,
+        }
     }
 
     /// Builds the network of all pairs of `x` closer than `cutoff` (m) (normally 2R0),
@@ -149,18 +171,29 @@ impl BondNetwork {
 
     /// Number of intact bonds of particle i.
     pub fn intact_degree(&self, i: usize) -> usize {
-        self.entries[self.row(i)].iter().filter(|e| e.intact == 1).count()
+        self.entries[self.row(i)]
+            .iter()
+            .filter(|e| e.intact == 1)
+            .count()
     }
 
     /// Mean coordination z = 2·(bonds)/N (counting all initial bonds).
     pub fn mean_coordination(&self) -> f64 {
         let n = self.n_particles();
-        if n == 0 { 0.0 } else { 2.0 * self.bonds.len() as f64 / n as f64 }
+        if n == 0 {
+            0.0
+        } else {
+            2.0 * self.bonds.len() as f64 / n as f64
+        }
     }
 
     /// Fraction of the initial bonds that are broken.
     pub fn broken_fraction(&self) -> f64 {
-        if self.bonds.is_empty() { 0.0 } else { self.n_broken as f64 / self.bonds.len() as f64 }
+        if self.bonds.is_empty() {
+            0.0
+        } else {
+            self.n_broken as f64 / self.bonds.len() as f64
+        }
     }
 
     /// Marks the bond of entry `e` broken in both rows. Returns false if it already was.
@@ -179,7 +212,9 @@ impl BondNetwork {
     pub fn bond_intact(&self, b: usize) -> bool {
         let bond = &self.bonds[b];
         let row = self.row(bond.i as usize);
-        self.entries[row].iter().any(|e| e.j == bond.j && e.intact == 1)
+        self.entries[row]
+            .iter()
+            .any(|e| e.j == bond.j && e.intact == 1)
     }
 }
 

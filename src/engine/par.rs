@@ -51,3 +51,12 @@ pub fn par_max(n: usize, f: impl Fn(usize) -> f64 + Sync + Send) -> f64 {
 pub(crate) struct SharedMut<T>(pub *mut T);
 unsafe impl<T> Send for SharedMut<T> {}
 unsafe impl<T> Sync for SharedMut<T> {}
+
+impl<T> SharedMut<T> {
+    /// The pointer. A method (rather than the field) so that closures capture the whole
+    /// `Send` wrapper.
+    #[inline(always)]
+    pub(crate) fn get(self) -> *mut T {
+        self.0
+    }
+}

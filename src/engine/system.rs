@@ -8,10 +8,10 @@
 
 use super::contacts::ContactList;
 use super::ledger::EnergyLedger;
-use super::network::{BondNetwork, BreakEvent, FailureMode};
 use super::network::BondEntry;
+use super::network::{BondNetwork, BreakEvent, FailureMode};
 use super::par::{CHUNK, chunk_range, chunked_sum, n_chunks};
-use super::simd::F2;
+use super::simd::{F2, Lanes};
 use crate::dim::Vector;
 use crate::model::{ModelParams, PairKernel};
 use rayon::prelude::*;
@@ -32,7 +32,11 @@ pub struct Interactions {
 
 impl Default for Interactions {
     fn default() -> Self {
-        Interactions { cohesion: true, repulsion: true, failure: true }
+        Interactions {
+            cohesion: true,
+            repulsion: true,
+            failure: true,
+        }
     }
 }
 
@@ -85,6 +89,7 @@ pub struct System<const D: usize> {
     n_fail: Vec<u32>,
     partials: Vec<[f64; 2]>,
     energies_current: bool,
+    avx2: bool,
 }
 
 /// Skin of the contact list, in units of R0.
@@ -96,11 +101,19 @@ pub const DEFAULT_DT_FACTOR: f64 = 0.03;
 impl<const D: usize> System<D> {
     /// A system of particles at `x` (m) with masses `mass` (kg), bonded by `network`,
     /// at rest.
-    pub fn new(x: Vec<Vector<D>>, mass: Vec<f64>, network: BondNetwork, params: ModelParams) -> Self {
+    pub fn new(
+        x: Vec<Vector<D>>,
+        mass: Vec<f64>,
+        network: BondNetwork,
+        params: ModelParams,
+    ) -> Self {
         let n = x.len();
         assert_eq!(mass.len(), n);
         assert_eq!(network.n_particles(), n);
-        let inv_mass = mass.iter().map(|&m| if m > 0.0 { 1.0 / m } else { 0.0 }).collect();
+        let inv_mass = mass
+            .iter()
+            .map(|&m| if m > 0.0 { 1.0 / m } else { 0.0 })
+            .collect();
         let r0 = params.r0;
         System {
             v: vec![Vector::<D>::zeros(); n],
@@ -121,6 +134,7 @@ impl<const D: usize> System<D> {
             n_fail: vec![0; n],
             partials: Vec::new(),
             energies_current: false,
+            avx2: simd_avx2_available(),
         }
     }
 
@@ -196,6 +210,7 @@ impl<const D: usize> System<D> {
         let net = &self.network;
         let con = &self.contacts;
         let k = self.kernel;
+        let avx2 = self.avx2;
         let nc = n_chunks(n);
         self.partials.resize(nc, [0.0; 2]);
         let flagged: u64 = self
@@ -205,38 +220,19 @@ impl<const D: usize> System<D> {
             .zip(self.partials[..nc].par_iter_mut())
             .enumerate()
             .map(|(c, ((fs, nf), part))| {
-                let mut e_s = 0.0;
-                let mut e_r = 0.0;
-                let mut flagged = 0u64;
-                for (slot, i) in chunk_range(c, n).enumerate() {
-                    let xi = x[i];
-                    let mut fi = Vector::<D>::zeros();
-                    let mut fails = 0u32;
-                    let row = &net.entries[net.row(i)];
-                    let (f_row, n_fail, es, er) = bond_row::<D, COH, REP, FAIL, EN>(i, &xi, row, x, &k);
-                    fi += f_row;
-                    fails += n_fail;
-                    e_s += es;
-                    e_r += er;
-                    if REP {
-                        let cd0 = k.contact_d0;
-                        let cd0sq = cd0 * cd0;
-                        for &j in &con.neighbours[con.row(i)] {
-                            let d = x[j as usize] - xi;
-                            let r2 = d.norm_squared();
-                            if r2 < cd0sq {
-                                fi += d * k.repulsion_coef(cd0sq, r2);
-                                if EN {
-                                    e_r += 0.5 * k.repulsion_energy(cd0sq, r2);
-                                }
-                            }
-                        }
-                    }
-                    fs[slot] = fi;
-                    nf[slot] = fails;
-                    flagged += fails as u64;
+                let range = chunk_range(c, n);
+                #[cfg(target_arch = "x86_64")]
+                if avx2 {
+                    // SAFETY: AVX2 was detected on this CPU when the system was made.
+                    let (e, flagged) = unsafe {
+                        chunk_forces_avx2::<D, COH, REP, FAIL, EN>(range, x, net, con, &k, fs, nf)
+                    };
+                    *part = e;
+                    return flagged;
                 }
-                *part = [e_s, e_r];
+                let (e, flagged) =
+                    chunk_forces::<D, F2, COH, REP, FAIL, EN>(range, x, net, con, &k, fs, nf);
+                *part = e;
                 flagged
             })
             .sum();
@@ -298,7 +294,11 @@ impl<const D: usize> System<D> {
                         FailureMode::Compression
                     };
                     let bond = self.network.entry_bond[e];
-                    self.break_log.push(BreakEvent { bond, time: self.time, mode });
+                    self.break_log.push(BreakEvent {
+                        bond,
+                        time: self.time,
+                        mode,
+                    });
                 }
                 broken += 1;
             }
@@ -311,7 +311,11 @@ impl<const D: usize> System<D> {
     /// number of bonds broken.
     pub fn evaluate(&mut self, energy: bool) -> usize {
         let flagged = self.compute_forces(energy);
-        if self.interactions.failure { self.apply_breaks(flagged) } else { 0 }
+        if self.interactions.failure {
+            self.apply_breaks(flagged)
+        } else {
+            0
+        }
     }
 
     /// Kinetic energy Σ ½ m v² (J), summed deterministically.
@@ -341,7 +345,10 @@ impl<const D: usize> System<D> {
     /// Largest force magnitude on a mobile particle (N).
     pub fn max_force(&self) -> f64 {
         let (f, im) = (&self.f, &self.inv_mass);
-        super::par::par_max(self.x.len(), |i| if im[i] > 0.0 { f[i].norm() } else { 0.0 })
+        super::par::par_max(
+            self.x.len(),
+            |i| if im[i] > 0.0 { f[i].norm() } else { 0.0 },
+        )
     }
 
     /// Smallest rest length among all bonds (m), or 2R0 if there are none.
@@ -380,7 +387,100 @@ impl<const D: usize> System<D> {
     }
 }
 
-/// Force (N) on particle `i` at `xi` from the bonds of its `row`, two bonds per SIMD
+/// Whether the force kernel uses its four-lane AVX2 path (detected once per system; set
+/// `DEM_FIT_SIMD=sse2` to force the two-lane path). The paths differ only in how lanes
+/// are grouped in sums, so results agree to round-off; on one machine, results never
+/// depend on the thread count.
+pub fn simd_avx2_available() -> bool {
+    #[cfg(target_arch = "x86_64")]
+    {
+        std::env::var("DEM_FIT_SIMD")
+            .map(|v| v != "sse2")
+            .unwrap_or(true)
+            && std::arch::is_x86_feature_detected!("avx2")
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    {
+        false
+    }
+}
+
+/// The force gather of one chunk of particles: bonds of each particle's row in SIMD
+/// blocks, then its never-bonded contacts. Writes forces and failure counts, returns the
+/// chunk's (spring, repulsion) energies and the number of bonds flagged for breaking.
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+fn chunk_forces<
+    const D: usize,
+    L: Lanes,
+    const COH: bool,
+    const REP: bool,
+    const FAIL: bool,
+    const EN: bool,
+>(
+    range: std::ops::Range<usize>,
+    x: &[Vector<D>],
+    net: &BondNetwork,
+    con: &ContactList<D>,
+    k: &PairKernel,
+    fs: &mut [Vector<D>],
+    nf: &mut [u32],
+) -> ([f64; 2], u64) {
+    let mut e_s = 0.0;
+    let mut e_r = 0.0;
+    let mut flagged = 0u64;
+    let cd0sq = k.contact_d0 * k.contact_d0;
+    for (slot, i) in range.enumerate() {
+        let xi = x[i];
+        let row = &net.entries[net.row(i)];
+        let (mut fi, fails, es, er) = bond_row::<D, L, COH, REP, FAIL, EN>(i, &xi, row, x, k);
+        e_s += es;
+        e_r += er;
+        if REP {
+            for &j in &con.neighbours[con.row(i)] {
+                let d = x[j as usize] - xi;
+                let r2 = d.norm_squared();
+                if r2 < cd0sq {
+                    fi += d * k.repulsion_coef(cd0sq, r2);
+                    if EN {
+                        e_r += 0.5 * k.repulsion_energy(cd0sq, r2);
+                    }
+                }
+            }
+        }
+        fs[slot] = fi;
+        nf[slot] = fails;
+        flagged += fails as u64;
+    }
+    ([e_s, e_r], flagged)
+}
+
+/// [`chunk_forces`] with four-lane AVX2 blocks.
+///
+/// # Safety
+/// The CPU must support AVX2 (see [`simd_avx2_available`]).
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+#[allow(clippy::too_many_arguments)]
+unsafe fn chunk_forces_avx2<
+    const D: usize,
+    const COH: bool,
+    const REP: bool,
+    const FAIL: bool,
+    const EN: bool,
+>(
+    range: std::ops::Range<usize>,
+    x: &[Vector<D>],
+    net: &BondNetwork,
+    con: &ContactList<D>,
+    k: &PairKernel,
+    fs: &mut [Vector<D>],
+    nf: &mut [u32],
+) -> ([f64; 2], u64) {
+    chunk_forces::<D, super::simd::F4, COH, REP, FAIL, EN>(range, x, net, con, k, fs, nf)
+}
+
+/// Force (N) on particle `i` at `xi` from the bonds of its `row`, `L::N` bonds per SIMD
 /// instruction: Eq. 2 on intact bonds, Eq. 1 on all ever-bonded pairs. Returns the force,
 /// the number of bonds to j > i that meet a failure criterion (Eqs. 3-4), and with `EN`
 /// the halves of the spring and repulsion energies (J) that belong to particle i.
@@ -388,53 +488,71 @@ impl<const D: usize> System<D> {
 /// One square root and one division per bond. The repulsion reuses 1/d² and is cut off
 /// at d ≥ d0 by clamping (d0/d)² to ≥ 1, which makes its force and energy exactly zero
 /// there without a branch: about half the bonds of a vibrating solid are compressed, so
-/// a branch would be mispredicted half of the time. A padding lane (odd rows) has d0 = 0
-/// and no spring, so it contributes exactly zero.
+/// a branch would be mispredicted half of the time. Padding lanes (a row shorter than a
+/// multiple of `L::N`) have d0 = 0, no spring and a unit distance, so they contribute
+/// exactly zero.
 #[inline(always)]
-fn bond_row<const D: usize, const COH: bool, const REP: bool, const FAIL: bool, const EN: bool>(
+fn bond_row<
+    const D: usize,
+    L: Lanes,
+    const COH: bool,
+    const REP: bool,
+    const FAIL: bool,
+    const EN: bool,
+>(
     i: usize,
     xi: &Vector<D>,
     row: &[BondEntry],
     x: &[Vector<D>],
     k: &PairKernel,
 ) -> (Vector<D>, u32, f64, f64) {
-    const PAD: BondEntry = BondEntry { j: u32::MAX, intact: 0, d0: 0.0 };
-    let one = F2::splat(1.0);
-    let k_spring = F2::splat(k.k_spring);
-    let k_rep = F2::splat(k.k_rep);
-    let mut acc = [F2::splat(0.0); D];
-    let mut e_s = F2::splat(0.0);
-    let mut e_r = F2::splat(0.0);
+    let one = L::splat(1.0);
+    let k_spring = L::splat(k.k_spring);
+    let k_rep = L::splat(k.k_rep);
+    let tension_sq = L::splat(k.break_tension_sq);
+    let gamma_sq = L::splat(k.gamma_sq);
+    let mut acc = [L::splat(0.0); D];
+    let mut e_s = L::splat(0.0);
+    let mut e_r = L::splat(0.0);
     let mut fails = 0u32;
-    let mut pairs = row.chunks_exact(2);
-    let rest = pairs.remainder();
-    let mut body = |a: &BondEntry, b: &BondEntry| {
-        let xa = x[a.j as usize];
-        let xb = if b.j == u32::MAX { xi + Vector::<D>::from_fn(|k, _| if k == 0 { 1.0 } else { 0.0 }) } else { x[b.j as usize] };
-        let mut dk = [F2::splat(0.0); D];
-        let mut r2 = F2::splat(0.0);
+    let pad = BondEntry {
+        j: u32::MAX,
+        intact: 0,
+        d0: 0.0,
+    };
+    let unit = xi + Vector::<D>::from_fn(|c, _| if c == 0 { 1.0 } else { 0.0 });
+    for block in row.chunks(L::N) {
+        let e = |m: usize| block.get(m).unwrap_or(&pad);
+        let xs: [Vector<D>; 4] = std::array::from_fn(|m| {
+            if m < block.len() {
+                x[block[m].j as usize]
+            } else {
+                unit
+            }
+        });
+        let mut dk = [L::splat(0.0); D];
+        let mut r2 = L::splat(0.0);
         for c in 0..D {
-            dk[c] = F2::new(xa[c] - xi[c], xb[c] - xi[c]);
+            dk[c] = L::from_fn(|m| xs[m][c] - xi[c]);
             r2 = r2.add(dk[c].mul(dk[c]));
         }
         let inv_r = one.div(r2.sqrt());
         let inv_r2 = inv_r.mul(inv_r);
-        let d0 = F2::new(a.d0, b.d0);
+        let d0 = L::from_fn(|m| e(m).d0);
         let d0sq = d0.mul(d0);
-        let mut coef = F2::splat(0.0);
+        let mut coef = L::splat(0.0);
         if COH {
-            let intact = F2::new(a.intact as f64, b.intact as f64);
-            coef = k_spring.mul(one.sub(d0.mul(inv_r))).mul(intact);
+            let intact_l = L::from_fn(|m| e(m).intact as f64);
+            coef = k_spring.mul(one.sub(d0.mul(inv_r))).mul(intact_l);
             if EN {
                 let dr = r2.mul(inv_r).sub(d0);
-                e_s = e_s.add(dr.mul(dr).mul(intact));
+                e_s = e_s.add(dr.mul(dr).mul(intact_l));
             }
             if FAIL {
-                let m = r2.gt_mask(F2::splat(k.break_tension_sq))
-                    | r2.lt_mask(d0sq.mul(F2::splat(k.gamma_sq)));
+                let m = r2.gt_mask(tension_sq) | r2.lt_mask(d0sq.mul(gamma_sq));
                 if m != 0 {
-                    for (bit, e) in [a, b].into_iter().enumerate() {
-                        if m & (1 << bit) != 0 && e.intact != 0 && e.j != u32::MAX && e.j as usize > i {
+                    for (bit, e) in block.iter().enumerate() {
+                        if m & (1 << bit) != 0 && e.intact != 0 && e.j as usize > i {
                             fails += 1;
                         }
                     }
@@ -452,20 +570,10 @@ fn bond_row<const D: usize, const COH: bool, const REP: bool, const FAIL: bool, 
         for c in 0..D {
             acc[c] = acc[c].add(coef.mul(dk[c]));
         }
-    };
-    for p in &mut pairs {
-        body(&p[0], &p[1]);
     }
-    if let [a] = rest {
-        body(a, &PAD);
-    }
-    let f = Vector::<D>::from_fn(|c, _| {
-        let l = acc[c].lanes();
-        l[0] + l[1]
-    });
+    let f = Vector::<D>::from_fn(|c, _| acc[c].sum());
     let (es, er) = if EN {
-        let (s, r) = (e_s.lanes(), e_r.lanes());
-        (0.5 * k.e_spring * (s[0] + s[1]), 0.5 * k.e_rep * (r[0] + r[1]))
+        (0.5 * k.e_spring * e_s.sum(), 0.5 * k.e_rep * e_r.sum())
     } else {
         (0.0, 0.0)
     };

@@ -72,14 +72,18 @@ pub fn step<const D: usize>(sys: &mut System<D>, dt: f64, energy: bool) -> usize
 pub fn kick_drift<const D: usize>(sys: &mut System<D>, kick: f64, dt: f64) {
     let t = Instant::now();
     let (f, im) = (&sys.f, &sys.inv_mass);
-    sys.x.par_chunks_mut(CHUNK).zip(sys.v.par_chunks_mut(CHUNK)).enumerate().for_each(|(c, (xs, vs))| {
-        let base = c * CHUNK;
-        for (k, (x, v)) in xs.iter_mut().zip(vs.iter_mut()).enumerate() {
-            let i = base + k;
-            *v += f[i] * (kick * im[i]);
-            *x += *v * dt;
-        }
-    });
+    sys.x
+        .par_chunks_mut(CHUNK)
+        .zip(sys.v.par_chunks_mut(CHUNK))
+        .enumerate()
+        .for_each(|(c, (xs, vs))| {
+            let base = c * CHUNK;
+            for (k, (x, v)) in xs.iter_mut().zip(vs.iter_mut()).enumerate() {
+                let i = base + k;
+                *v += f[i] * (kick * im[i]);
+                *x += *v * dt;
+            }
+        });
     sys.times.integrate += t.elapsed();
 }
 

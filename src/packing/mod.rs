@@ -69,6 +69,10 @@ pub struct Packing<const D: usize> {
     pub network: BondNetwork,
 }
 
+/// Version of the packing algorithms; part of the cache key, so that a change of the
+/// protocols never reuses packings made by an older version.
+pub const PACKING_ALGORITHM_VERSION: u32 = 1;
+
 /// Default packing fraction of the relaxed protocol (2D: brittle like a ceramic, MODEL.md).
 pub fn default_theta<const D: usize>() -> f64 {
     if D == 2 { 0.9 } else { 0.75 }
@@ -79,20 +83,32 @@ impl<const D: usize> Packing<D> {
     /// shapes about `n`, from a box packing cut to the shape).
     pub fn generate(shape: &Shape, n: usize, spec: &PackingSpec) -> Result<Self> {
         if !shape.has_dim(D) {
-            return Err(DemError::invalid("shape", format!("{shape:?}"), format!("{D} coordinates")));
+            return Err(DemError::invalid(
+                "shape",
+                format!("{shape:?}"),
+                format!("{D} coordinates"),
+            ));
         }
         let (lo, hi) = shape.bounds::<D>();
         let size = hi - lo;
         for k in 0..D {
             if !(size[k].is_finite() && size[k] > 0.0) {
-                return Err(DemError::invalid("size", size[k], "a positive length in m on every axis"));
+                return Err(DemError::invalid(
+                    "size",
+                    size[k],
+                    "a positive length in m on every axis",
+                ));
             }
         }
         if n == 0 {
             return Err(DemError::invalid("n", 0, "at least 1 particle"));
         }
         if !(spec.theta.is_finite() && spec.theta > 0.0) {
-            return Err(DemError::invalid("theta", spec.theta, "a positive packing fraction"));
+            return Err(DemError::invalid(
+                "theta",
+                spec.theta,
+                "a positive packing fraction",
+            ));
         }
         let measure = shape.measure::<D>();
         let r0 = dim::radius_for_theta::<D>(n, spec.theta, measure);
@@ -100,7 +116,9 @@ impl<const D: usize> Packing<D> {
         let n_box = ((n as f64) * box_measure / measure).round().max(1.0) as usize;
         let mut rng = <rand_chacha::ChaCha8Rng as rand::SeedableRng>::seed_from_u64(spec.seed);
         let mut x = match spec.protocol {
-            Protocol::Random { d_min_r0 } => random::place::<D>(n_box, size, r0, d_min_r0, spec.theta, &mut rng)?,
+            Protocol::Random { d_min_r0 } => {
+                random::place::<D>(n_box, size, r0, d_min_r0, spec.theta, &mut rng)?
+            }
             Protocol::Relaxed => relaxed::place::<D>(n_box, size, r0, spec.theta, &mut rng)?,
         };
         for p in &mut x {
@@ -108,11 +126,19 @@ impl<const D: usize> Packing<D> {
         }
         x.retain(|p| shape.contains(p));
         if x.is_empty() {
-            return Err(DemError::Packing(format!("no particle lies inside {shape:?}")));
+            return Err(DemError::Packing(format!(
+                "no particle lies inside {shape:?}"
+            )));
         }
         sort_spatially(&mut x, 2.0 * r0);
         let network = BondNetwork::from_positions(&x, 2.0 * r0);
-        Ok(Packing { x, r0, shape: shape.clone(), spec: *spec, network })
+        Ok(Packing {
+            x,
+            r0,
+            shape: shape.clone(),
+            spec: *spec,
+            network,
+        })
     }
 
     /// Number of particles.
@@ -159,13 +185,27 @@ impl<const D: usize> Packing<D> {
 
     /// A system of these particles at rest with the given parameters and density (kg/m³).
     pub fn to_system(&self, alpha: f64, beta: f64, gamma: f64, density: f64) -> Result<System<D>> {
-        let params = ModelParams { alpha, beta, gamma, r0: self.r0 };
+        let params = ModelParams {
+            alpha,
+            beta,
+            gamma,
+            r0: self.r0,
+        };
         params.validate()?;
         if !(density.is_finite() && density > 0.0) {
-            return Err(DemError::invalid("density", density, "a positive density in kg/m³"));
+            return Err(DemError::invalid(
+                "density",
+                density,
+                "a positive density in kg/m³",
+            ));
         }
         let m = self.particle_mass(density);
-        Ok(System::new(self.x.clone(), vec![m; self.len()], self.network.clone(), params))
+        Ok(System::new(
+            self.x.clone(),
+            vec![m; self.len()],
+            self.network.clone(),
+            params,
+        ))
     }
 }
 
@@ -200,20 +240,40 @@ impl<const D: usize> Packing<D> {
     /// packings keyed by dimension, N, Θ, protocol, seed and shape) and reuses them on the
     /// next call. Relaxed packings of 10⁵ particles take minutes to make; a cached one
     /// loads in milliseconds. A cache file that cannot be read is ignored and rewritten.
-    pub fn generate_cached(shape: &Shape, n: usize, spec: &PackingSpec, dir: &std::path::Path) -> Result<Self> {
-        let key = format!("{D}d-n{n}-{}-{:?}-{:?}", spec.seed, spec, shape);
+    pub fn generate_cached(
+        shape: &Shape,
+        n: usize,
+        spec: &PackingSpec,
+        dir: &std::path::Path,
+    ) -> Result<Self> {
+        let key = format!(
+            "{D}d-n{n}-v{PACKING_ALGORITHM_VERSION}-{:?}-{:?}",
+            spec, shape
+        );
         let mut h: u64 = 0xcbf2_9ce4_8422_2325;
         for b in key.bytes() {
             h = (h ^ b as u64).wrapping_mul(0x0100_0000_01b3);
         }
         let path = dir.join(format!("packing-{D}d-n{n}-{h:016x}.bin"));
         if let Ok(bytes) = std::fs::read(&path) {
-            let vals: Vec<f64> = bytes.chunks_exact(8).map(|c| f64::from_le_bytes(c.try_into().unwrap())).collect();
-            if vals.len() >= 2 && (vals.len() - 1) % D == 0 && vals[0] > 0.0 {
+            let vals: Vec<f64> = bytes
+                .chunks_exact(8)
+                .map(|c| f64::from_le_bytes(c.try_into().unwrap()))
+                .collect();
+            if vals.len() >= 2 && (vals.len() - 1).is_multiple_of(D) && vals[0] > 0.0 {
                 let r0 = vals[0];
-                let x: Vec<Vector<D>> = vals[1..].chunks_exact(D).map(Vector::<D>::from_column_slice).collect();
+                let x: Vec<Vector<D>> = vals[1..]
+                    .chunks_exact(D)
+                    .map(Vector::<D>::from_column_slice)
+                    .collect();
                 let network = BondNetwork::from_positions(&x, 2.0 * r0);
-                return Ok(Packing { x, r0, shape: shape.clone(), spec: *spec, network });
+                return Ok(Packing {
+                    x,
+                    r0,
+                    shape: shape.clone(),
+                    spec: *spec,
+                    network,
+                });
             }
         }
         let p = Self::generate(shape, n, spec)?;

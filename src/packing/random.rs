@@ -15,7 +15,11 @@ pub fn place<const D: usize>(
     rng: &mut impl rand::Rng,
 ) -> Result<Vec<Vector<D>>> {
     if !(d_min_r0.is_finite() && d_min_r0 > 0.0) {
-        return Err(DemError::invalid("d_min", d_min_r0, "a positive distance in units of R0 (e.g. 1.0)"));
+        return Err(DemError::invalid(
+            "d_min",
+            d_min_r0,
+            "a positive distance in units of R0 (e.g. 1.0)",
+        ));
     }
     // Coverage of the exclusion spheres of diameter d_min, against the RSA jamming limit.
     let coverage = theta * (0.5 * d_min_r0).powi(D as i32);
@@ -31,7 +35,9 @@ pub fn place<const D: usize>(
     let cell = Vector::<D>::from_fn(|k, _| size[k] / dims[k] as f64);
     let total: usize = dims.iter().product();
     if total > 400_000_000 {
-        return Err(DemError::Packing(format!("the box needs {total} cells of side d_min; too many")));
+        return Err(DemError::Packing(format!(
+            "the box needs {total} cells of side d_min; too many"
+        )));
     }
     let mut grid: Vec<Vec<u32>> = vec![Vec::new(); total];
     let mut x: Vec<Vector<D>> = Vec::with_capacity(n);

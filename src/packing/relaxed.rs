@@ -36,32 +36,37 @@ impl<const D: usize> Relax<D> for SoftDiscs<D> {
         self.list.update_excluding(&self.x, |_, _| false);
         let n = self.x.len();
         let (x, list) = (&self.x, &self.list);
-        let Boundary::Periodic(l) = self.boundary else { unreachable!() };
+        let Boundary::Periodic(l) = self.boundary else {
+            unreachable!()
+        };
         let half = l * 0.5;
-        self.f.par_chunks_mut(CHUNK).enumerate().for_each(|(c, fs)| {
-            for (slot, i) in chunk_range(c, n).enumerate() {
-                let xi = x[i];
-                let mut fi = Vector::<D>::zeros();
-                for &j in &list.neighbours[list.row(i)] {
-                    let mut d = x[j as usize] - xi;
-                    // Minimum image: positions are not wrapped during the relaxation, but
-                    // move far less than a box length, so one shift suffices.
-                    for k in 0..D {
-                        if d[k] > half[k] {
-                            d[k] -= l[k];
-                        } else if d[k] < -half[k] {
-                            d[k] += l[k];
+        self.f
+            .par_chunks_mut(CHUNK)
+            .enumerate()
+            .for_each(|(c, fs)| {
+                for (slot, i) in chunk_range(c, n).enumerate() {
+                    let xi = x[i];
+                    let mut fi = Vector::<D>::zeros();
+                    for &j in &list.neighbours[list.row(i)] {
+                        let mut d = x[j as usize] - xi;
+                        // Minimum image: positions are not wrapped during the relaxation, but
+                        // move far less than a box length, so one shift suffices.
+                        for k in 0..D {
+                            if d[k] > half[k] {
+                                d[k] -= l[k];
+                            } else if d[k] < -half[k] {
+                                d[k] += l[k];
+                            }
+                        }
+                        let r2 = d.norm_squared();
+                        if r2 < 4.0 && r2 > 0.0 {
+                            let r = r2.sqrt();
+                            fi -= d * ((2.0 - r) / r);
                         }
                     }
-                    let r2 = d.norm_squared();
-                    if r2 < 4.0 && r2 > 0.0 {
-                        let r = r2.sqrt();
-                        fi -= d * ((2.0 - r) / r);
-                    }
+                    fs[slot] = fi;
                 }
-                fs[slot] = fi;
-            }
-        });
+            });
     }
 
     fn relax_state(&mut self) -> (&mut [Vector<D>], &mut [Vector<D>], &[Vector<D>], &[f64]) {
@@ -79,7 +84,11 @@ pub fn place<const D: usize>(
     rng: &mut impl rand::Rng,
 ) -> Result<Vec<Vector<D>>> {
     if theta > 2.5 {
-        return Err(DemError::invalid("theta", theta, "at most 2.5 for the relaxed protocol"));
+        return Err(DemError::invalid(
+            "theta",
+            theta,
+            "at most 2.5 for the relaxed protocol",
+        ));
     }
     let l = size / r0;
     for k in 0..D {
@@ -92,7 +101,8 @@ pub fn place<const D: usize>(
     }
     // Start from random sequential addition with a minimum distance: the same random
     // ensemble without the deepest overlaps, which FIRE would spend most of its time on.
-    let dmin = START_D_MIN.min(0.8 * 2.0 * (crate::dim::rsa_jamming_limit::<D>() / theta).powf(1.0 / D as f64));
+    let dmin = START_D_MIN
+        .min(0.8 * 2.0 * (crate::dim::rsa_jamming_limit::<D>() / theta).powf(1.0 / D as f64));
     let x: Vec<Vector<D>> = super::random::place::<D>(n, l, 1.0, dmin, theta, rng)?;
     let boundary = Boundary::Periodic(l);
     let mut discs = SoftDiscs {
@@ -103,13 +113,21 @@ pub fn place<const D: usize>(
         boundary,
         x,
     };
-    let p = FireParams { dt_max: 0.6, ..FireParams::new(0.05, 0.1, RELAX_F_TOL, RELAX_MAX_ITER) };
+    let p = FireParams {
+        dt_max: 0.6,
+        ..FireParams::new(0.05, 0.1, RELAX_F_TOL, RELAX_MAX_ITER)
+    };
     let report = fire::minimize(&mut discs, &p, &mut Vec::new());
     if std::env::var_os("DEM_FIT_DEBUG").is_some() {
-        eprintln!("relaxation: {report:?}, {} list builds", discs.list.builds());
+        eprintln!(
+            "relaxation: {report:?}, {} list builds",
+            discs.list.builds()
+        );
     }
     if !report.max_force.is_finite() {
-        return Err(DemError::Numerical("the relaxation of the packing diverged".into()));
+        return Err(DemError::Numerical(
+            "the relaxation of the packing diverged".into(),
+        ));
     }
     Ok(discs
         .x

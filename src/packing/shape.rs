@@ -27,7 +27,10 @@ pub enum Shape {
 impl Shape {
     /// A box from the origin to `size` (m).
     pub fn sized_box<const D: usize>(size: Vector<D>) -> Self {
-        Shape::Box { lo: vec![0.0; D], hi: size.iter().copied().collect() }
+        Shape::Box {
+            lo: vec![0.0; D],
+            hi: size.iter().copied().collect(),
+        }
     }
 
     fn vec<const D: usize>(v: &[f64]) -> Vector<D> {
@@ -75,12 +78,23 @@ impl Shape {
     /// Whether two shapes' regions overlap (conservative for ball-box: bounding boxes).
     pub fn overlaps<const D: usize>(&self, other: &Shape) -> bool {
         match (self, other) {
-            (Shape::Ball { center: a, radius: ra }, Shape::Ball { center: b, radius: rb }) => {
-                (Self::vec::<D>(a) - Self::vec::<D>(b)).norm() < ra + rb
-            }
+            (
+                Shape::Ball {
+                    center: a,
+                    radius: ra,
+                },
+                Shape::Ball {
+                    center: b,
+                    radius: rb,
+                },
+            ) => (Self::vec::<D>(a) - Self::vec::<D>(b)).norm() < ra + rb,
             (Shape::Ball { center, radius }, Shape::Box { .. })
             | (Shape::Box { .. }, Shape::Ball { center, radius }) => {
-                let (lo, hi) = if let Shape::Box { .. } = self { self.bounds::<D>() } else { other.bounds::<D>() };
+                let (lo, hi) = if let Shape::Box { .. } = self {
+                    self.bounds::<D>()
+                } else {
+                    other.bounds::<D>()
+                };
                 let c = Self::vec::<D>(center);
                 let nearest = Vector::<D>::from_fn(|k, _| c[k].clamp(lo[k], hi[k]));
                 (nearest - c).norm() < *radius
