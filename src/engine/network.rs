@@ -6,17 +6,20 @@
 use crate::dim::Vector;
 use serde::Serialize;
 
-/// One bond as seen from one of its particles.
+/// One bond as seen from one of its particles (a view of the network's row arrays).
 #[derive(Clone, Copy, Debug, PartialEq)]
-#[repr(C)]
 pub struct BondEntry {
     /// The other particle.
     pub j: u32,
-    /// 1 while the spring is intact, 0 once broken.
-    pub intact: u32,
+    /// Whether the spring is intact.
+    pub intact: bool,
     /// Rest length d0 (m): the initial distance of the pair.
     pub d0: f64,
 }
+
+/// Entries of padding after the last row, so that the force kernel may load four
+/// entries from any row start without reading past the arrays.
+pub const ROW_PADDING: usize = 4;
 
 /// A bond between particles `i < j` with rest length `d0` (m).
 #[derive(Clone, Copy, Debug, PartialEq, Serialize)]
@@ -49,15 +52,23 @@ pub struct BreakEvent {
     pub mode: FailureMode,
 }
 
-/// All bonds of a system, in CSR rows per particle.
+/// All bonds of a system, in CSR rows per particle. The rows are stored as separate
+/// arrays (neighbour, rest length, spring switch) so that the force kernel loads four
+/// entries with one vector instruction each; each array has [`ROW_PADDING`] extra
+/// entries (neighbour 0, d0 = 0, spring off) after the last row.
 #[derive(Clone, Debug)]
 pub struct BondNetwork {
     /// The bonds, each once, with i < j.
     pub bonds: Vec<Bond>,
-    /// Row start of particle i in `entries` (length N + 1).
+    /// Row start of particle i in the row arrays (length N + 1).
     pub row_start: Vec<u32>,
-    /// Row entries (each bond appears in both of its particles' rows).
-    pub entries: Vec<BondEntry>,
+    /// Neighbour of each entry (each bond appears in both of its particles' rows).
+    pub nbr: Vec<u32>,
+    /// Rest length d0 (m) of each entry.
+    pub d0: Vec<f64>,
+    /// 1.0 while the entry's spring is intact, 0.0 once broken (a factor of the spring
+    /// force in the kernel).
+    pub spring: Vec<f64>,
     /// For each entry, the index of the same bond's entry in the other particle's row.
     pub reverse: Vec<u32>,
     /// For each entry, the bond index.
@@ -92,7 +103,7 @@ impl BondNetwork {
         let mut entries = vec![
             BondEntry {
                 j: 0,
-                intact: 1,
+                intact: true,
                 d0: 0.0
             };
             m
@@ -107,7 +118,7 @@ impl BondNetwork {
                 let e = cursor[p as usize] as usize;
                 entries[e] = BondEntry {
                     j: q,
-                    intact: 1,
+                    intact: true,
                     d0: b.d0,
                 };
                 entry_bond[e] = bi as u32;
@@ -135,10 +146,18 @@ impl BondNetwork {
                 reverse[f as usize] = k as u32;
             }
         }
+        let mut nbr: Vec<u32> = entries.iter().map(|e| e.j).collect();
+        let mut d0: Vec<f64> = entries.iter().map(|e| e.d0).collect();
+        let mut spring = vec![1.0; m];
+        nbr.extend([0; ROW_PADDING]);
+        d0.extend([0.0; ROW_PADDING]);
+        spring.extend([0.0; ROW_PADDING]);
         BondNetwork {
             bonds,
             row_start,
-            entries,
+            nbr,
+            d0,
+            spring,
             reverse,
             entry_bond,
             n_broken: 0,
@@ -163,17 +182,27 @@ impl BondNetwork {
         self.row_start[i] as usize..self.row_start[i + 1] as usize
     }
 
+    /// Entry `e` of the row arrays.
+    #[inline]
+    pub fn entry(&self, e: usize) -> BondEntry {
+        BondEntry {
+            j: self.nbr[e],
+            intact: self.spring[e] != 0.0,
+            d0: self.d0[e],
+        }
+    }
+
     /// Whether particles i and j were ever bonded.
     #[inline]
     pub fn ever_bonded(&self, i: usize, j: usize) -> bool {
-        self.entries[self.row(i)].iter().any(|e| e.j as usize == j)
+        self.nbr[self.row(i)].iter().any(|&k| k as usize == j)
     }
 
     /// Number of intact bonds of particle i.
     pub fn intact_degree(&self, i: usize) -> usize {
-        self.entries[self.row(i)]
+        self.spring[self.row(i)]
             .iter()
-            .filter(|e| e.intact == 1)
+            .filter(|&&s| s != 0.0)
             .count()
     }
 
@@ -198,12 +227,12 @@ impl BondNetwork {
 
     /// Marks the bond of entry `e` broken in both rows. Returns false if it already was.
     pub fn break_entry(&mut self, e: usize) -> bool {
-        if self.entries[e].intact == 0 {
+        if self.spring[e] == 0.0 {
             return false;
         }
         let r = self.reverse[e] as usize;
-        self.entries[e].intact = 0;
-        self.entries[r].intact = 0;
+        self.spring[e] = 0.0;
+        self.spring[r] = 0.0;
         self.n_broken += 1;
         true
     }
@@ -211,10 +240,8 @@ impl BondNetwork {
     /// Whether bond `b` is intact.
     pub fn bond_intact(&self, b: usize) -> bool {
         let bond = &self.bonds[b];
-        let row = self.row(bond.i as usize);
-        self.entries[row]
-            .iter()
-            .any(|e| e.j == bond.j && e.intact == 1)
+        self.row(bond.i as usize)
+            .any(|e| self.nbr[e] == bond.j && self.spring[e] != 0.0)
     }
 }
 

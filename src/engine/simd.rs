@@ -148,10 +148,46 @@ pub trait Lanes: Copy {
     fn sqrt(self) -> Self;
     /// Lane-wise maximum (the second operand if either is NaN).
     fn max(self, o: Self) -> Self;
+    /// Lane-wise 1/√x, correctly rounded (a square root and a division). A Newton
+    /// refinement of `rsqrt` was tried and is slower: the kernel is bound by latency and
+    /// branch prediction, not by the divider.
+    #[inline(always)]
+    fn inv_sqrt(self) -> Self {
+        Self::splat(1.0).div(self.sqrt())
+    }
     /// Bit k set where lane k of `self` > lane k of `o`.
     fn gt_mask(self, o: Self) -> u32;
     /// Bit k set where lane k of `self` < lane k of `o`.
     fn lt_mask(self, o: Self) -> u32;
+    /// Loads one block of `N` row entries starting at entry `s` of the row arrays, of
+    /// which the first `len` are live: the displacements x_j − x_i per axis (m), the
+    /// squared distances, the rest lengths d0 and the spring switches. Dead lanes get a
+    /// zero displacement, unit squared distance, d0 = 0 and no spring, so they contribute
+    /// exactly nothing. The arrays must extend at least `N` entries past `s`.
+    #[inline(always)]
+    fn load_block<const D: usize>(
+        x: &[crate::dim::Vector<D>],
+        xi: &crate::dim::Vector<D>,
+        rows: (&[u32], &[f64], &[f64]),
+        s: usize,
+        len: usize,
+    ) -> ([Self; D], Self, Self, Self) {
+        let (nbr, d0, spring) = rows;
+        let live = |m: usize, v: f64| if m < len { v } else { 0.0 };
+        let mut dk = [Self::splat(0.0); D];
+        let mut r2 = Self::splat(0.0);
+        for c in 0..D {
+            dk[c] = Self::from_fn(|m| live(m, x[nbr[s + m] as usize][c] - xi[c]));
+            r2 = r2.add(dk[c].mul(dk[c]));
+        }
+        let r2 = r2.max(Self::from_fn(|m| if m < len { 0.0 } else { 1.0 }));
+        (
+            dk,
+            r2,
+            Self::from_fn(|m| live(m, d0[s + m])),
+            Self::from_fn(|m| live(m, spring[s + m])),
+        )
+    }
     /// Sum of the lanes, in lane order.
     fn sum(self) -> f64 {
         let mut out = [0.0; 4];
@@ -235,6 +271,42 @@ mod imp4 {
         fn from_fn(f: impl Fn(usize) -> f64) -> Self {
             F4(unsafe { _mm256_set_pd(f(3), f(2), f(1), f(0)) })
         }
+        /// AVX2 gathers: one instruction per axis for the four neighbour positions.
+        #[inline(always)]
+        fn load_block<const D: usize>(
+            x: &[crate::dim::Vector<D>],
+            xi: &crate::dim::Vector<D>,
+            rows: (&[u32], &[f64], &[f64]),
+            s: usize,
+            len: usize,
+        ) -> ([Self; D], Self, Self, Self) {
+            let (nbr, d0, spring) = rows;
+            assert!(s + 4 <= nbr.len() && s + 4 <= d0.len() && s + 4 <= spring.len());
+            unsafe {
+                // Live-lane mask: lane m < len.
+                let lane = _mm256_set_epi64x(3, 2, 1, 0);
+                let mask =
+                    _mm256_castsi256_pd(_mm256_cmpgt_epi64(_mm256_set1_epi64x(len as i64), lane));
+                let j = _mm_loadu_si128(nbr.as_ptr().add(s) as *const __m128i);
+                // Element index of x_j's first coordinate: j·D (fits i32 below 7·10⁸ particles).
+                let idx = _mm_mullo_epi32(j, _mm_set1_epi32(D as i32));
+                let base = x.as_ptr() as *const f64;
+                let mut dk = [F4(_mm256_setzero_pd()); D];
+                let mut r2 = _mm256_setzero_pd();
+                for c in 0..D {
+                    // SAFETY: every neighbour index (also in the row padding) is a valid
+                    // particle, so j·D + c < N·D.
+                    let xc = _mm256_i32gather_pd::<8>(base.add(c), idx);
+                    let d = _mm256_and_pd(_mm256_sub_pd(xc, _mm256_set1_pd(xi[c])), mask);
+                    r2 = _mm256_add_pd(r2, _mm256_mul_pd(d, d));
+                    dk[c] = F4(d);
+                }
+                let r2 = _mm256_blendv_pd(_mm256_set1_pd(1.0), r2, mask);
+                let d0v = _mm256_and_pd(_mm256_loadu_pd(d0.as_ptr().add(s)), mask);
+                let sv = _mm256_and_pd(_mm256_loadu_pd(spring.as_ptr().add(s)), mask);
+                (dk, F4(r2), F4(d0v), F4(sv))
+            }
+        }
         #[inline(always)]
         fn store(self, out: &mut [f64]) {
             assert!(out.len() >= 4);
@@ -264,6 +336,7 @@ mod imp4 {
         fn max(self, o: Self) -> Self {
             F4(unsafe { _mm256_max_pd(self.0, o.0) })
         }
+
         #[inline(always)]
         fn gt_mask(self, o: Self) -> u32 {
             unsafe { _mm256_movemask_pd(_mm256_cmp_pd::<_CMP_GT_OQ>(self.0, o.0)) as u32 }

@@ -8,8 +8,8 @@
 
 use super::contacts::ContactList;
 use super::ledger::EnergyLedger;
-use super::network::BondEntry;
-use super::network::{BondNetwork, BreakEvent, FailureMode};
+use super::network::BondNetwork;
+use super::network::{BreakEvent, FailureMode};
 use super::par::{CHUNK, chunk_range, chunked_sum, n_chunks};
 use super::simd::{F2, Lanes};
 use crate::dim::Vector;
@@ -266,9 +266,9 @@ impl<const D: usize> System<D> {
             }
             self.n_fail[i] = 0;
             for e in self.network.row(i) {
-                let en = self.network.entries[e];
+                let en = self.network.entry(e);
                 let j = en.j as usize;
-                if en.intact == 0 || j <= i {
+                if !en.intact || j <= i {
                     continue;
                 }
                 let d = self.x[j] - self.x[i];
@@ -370,9 +370,9 @@ impl<const D: usize> System<D> {
             if self.inv_mass[i] == 0.0 {
                 continue;
             }
-            let ksum: f64 = self.network.entries[self.network.row(i)]
+            let ksum: f64 = self.network.d0[self.network.row(i)]
                 .iter()
-                .map(|e| p.max_pair_stiffness(e.d0))
+                .map(|&d0| p.max_pair_stiffness(d0))
                 .sum::<f64>()
                 .max(p.max_pair_stiffness(2.0 * p.r0));
             w2 = w2.max(2.0 * ksum * self.inv_mass[i]);
@@ -432,8 +432,7 @@ fn chunk_forces<
     let cd0sq = k.contact_d0 * k.contact_d0;
     for (slot, i) in range.enumerate() {
         let xi = x[i];
-        let row = &net.entries[net.row(i)];
-        let (mut fi, fails, es, er) = bond_row::<D, L, COH, REP, FAIL, EN>(i, &xi, row, x, k);
+        let (mut fi, fails, es, er) = bond_row::<D, L, COH, REP, FAIL, EN>(i, &xi, net, x, k);
         e_s += es;
         e_r += er;
         if REP {
@@ -502,7 +501,7 @@ fn bond_row<
 >(
     i: usize,
     xi: &Vector<D>,
-    row: &[BondEntry],
+    net: &BondNetwork,
     x: &[Vector<D>],
     k: &PairKernel,
 ) -> (Vector<D>, u32, f64, f64) {
@@ -515,34 +514,17 @@ fn bond_row<
     let mut e_s = L::splat(0.0);
     let mut e_r = L::splat(0.0);
     let mut fails = 0u32;
-    let pad = BondEntry {
-        j: u32::MAX,
-        intact: 0,
-        d0: 0.0,
-    };
-    let unit = xi + Vector::<D>::from_fn(|c, _| if c == 0 { 1.0 } else { 0.0 });
-    for block in row.chunks(L::N) {
-        let e = |m: usize| block.get(m).unwrap_or(&pad);
-        let xs: [Vector<D>; 4] = std::array::from_fn(|m| {
-            if m < block.len() {
-                x[block[m].j as usize]
-            } else {
-                unit
-            }
-        });
-        let mut dk = [L::splat(0.0); D];
-        let mut r2 = L::splat(0.0);
-        for c in 0..D {
-            dk[c] = L::from_fn(|m| xs[m][c] - xi[c]);
-            r2 = r2.add(dk[c].mul(dk[c]));
-        }
-        let inv_r = one.div(r2.sqrt());
+    let row = net.row(i);
+    let (start, end) = (row.start, row.end);
+    let rows = (&net.nbr[..], &net.d0[..], &net.spring[..]);
+    for s in (start..end).step_by(L::N) {
+        let len = (end - s).min(L::N);
+        let (dk, r2, d0, intact_l) = L::load_block::<D>(x, xi, rows, s, len);
+        let inv_r = r2.inv_sqrt();
         let inv_r2 = inv_r.mul(inv_r);
-        let d0 = L::from_fn(|m| e(m).d0);
         let d0sq = d0.mul(d0);
         let mut coef = L::splat(0.0);
         if COH {
-            let intact_l = L::from_fn(|m| e(m).intact as f64);
             coef = k_spring.mul(one.sub(d0.mul(inv_r))).mul(intact_l);
             if EN {
                 let dr = r2.mul(inv_r).sub(d0);
@@ -551,8 +533,11 @@ fn bond_row<
             if FAIL {
                 let m = r2.gt_mask(tension_sq) | r2.lt_mask(d0sq.mul(gamma_sq));
                 if m != 0 {
-                    for (bit, e) in block.iter().enumerate() {
-                        if m & (1 << bit) != 0 && e.intact != 0 && e.j as usize > i {
+                    for bit in 0..len {
+                        if m & (1 << bit) != 0
+                            && net.spring[s + bit] != 0.0
+                            && net.nbr[s + bit] as usize > i
+                        {
                             fails += 1;
                         }
                     }
