@@ -1,12 +1,14 @@
-//! The bond network: one spring per initially overlapping pair, stored twice (once in
-//! each particle's row, CSR layout) so that forces can be gathered per particle without
-//! write conflicts. Broken bonds stay in the rows: their rest length d0 still sets the
-//! repulsion of Eq. 1 ("ever-bonded pairs keep d0").
+//! The bond network: one spring per initially overlapping pair. Bonds are stored once,
+//! sorted by their first particle, as separate arrays (first, second, d0, spring switch)
+//! so that the force kernel evaluates each bond once, four at a time; and each
+//! particle's bonds are listed in a CSR row, so that it can gather its force without
+//! write conflicts. Broken bonds stay: their rest length d0 still sets the repulsion of
+//! Eq. 1 ("ever-bonded pairs keep d0").
 
 use crate::dim::Vector;
 use serde::Serialize;
 
-/// One bond as seen from one of its particles (a view of the network's row arrays).
+/// One bond as seen from one of its particles (a view of the network's arrays).
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct BondEntry {
     /// The other particle.
@@ -17,9 +19,10 @@ pub struct BondEntry {
     pub d0: f64,
 }
 
-/// Entries of padding after the last row, so that the force kernel may load four
-/// entries from any row start without reading past the arrays.
-pub const ROW_PADDING: usize = 4;
+/// Entries of padding after the last bond of the per-bond arrays (first and second
+/// particle 0, d0 = 0, spring off), so that the force kernel may load four bonds from any
+/// start without reading past the arrays.
+pub const BOND_PADDING: usize = 4;
 
 /// A bond between particles `i < j` with rest length `d0` (m).
 #[derive(Clone, Copy, Debug, PartialEq, Serialize)]
@@ -52,34 +55,37 @@ pub struct BreakEvent {
     pub mode: FailureMode,
 }
 
-/// All bonds of a system, in CSR rows per particle. The rows are stored as separate
-/// arrays (neighbour, rest length, spring switch) so that the force kernel loads four
-/// entries with one vector instruction each; each array has [`ROW_PADDING`] extra
-/// entries (neighbour 0, d0 = 0, spring off) after the last row.
+/// All bonds of a system: per-bond arrays plus a CSR row per particle.
 #[derive(Clone, Debug)]
 pub struct BondNetwork {
-    /// The bonds, each once, with i < j.
+    /// The bonds, each once, with i < j, sorted by (i, j).
     pub bonds: Vec<Bond>,
-    /// Row start of particle i in the row arrays (length N + 1).
+    /// `bond_start[i]..bond_start[i + 1]` are the bonds whose first particle is i.
+    pub bond_start: Vec<u32>,
+    /// First particle of each bond, then [`BOND_PADDING`] zeros.
+    pub bi: Vec<u32>,
+    /// Second particle of each bond, then padding.
+    pub bj: Vec<u32>,
+    /// Rest length d0 (m) of each bond, then padding.
+    pub bd0: Vec<f64>,
+    /// 1.0 while the spring is intact, 0.0 once broken (a factor of the spring force in
+    /// the kernel), then padding.
+    pub bspring: Vec<f64>,
+    /// Row start of particle i in `nbr` and `code` (length N + 1).
     pub row_start: Vec<u32>,
-    /// Neighbour of each entry (each bond appears in both of its particles' rows).
+    /// The other particle of each row entry, sorted within the row.
     pub nbr: Vec<u32>,
-    /// Rest length d0 (m) of each entry.
-    pub d0: Vec<f64>,
-    /// 1.0 while the entry's spring is intact, 0.0 once broken (a factor of the spring
-    /// force in the kernel).
-    pub spring: Vec<f64>,
-    /// For each entry, the index of the same bond's entry in the other particle's row.
-    pub reverse: Vec<u32>,
-    /// For each entry, the bond index.
-    pub entry_bond: Vec<u32>,
+    /// Bond of each row entry, times two, plus one when the row's particle is the bond's
+    /// second particle (its force then enters with the opposite sign); then
+    /// [`BOND_PADDING`] zeros.
+    pub code: Vec<u32>,
     /// Number of broken bonds.
     pub n_broken: usize,
 }
 
 impl BondNetwork {
     /// Builds the network of `n` particles from pairs (i, j, d0); the pairs may come in
-    /// any order, each pair once. Rows are sorted by neighbour index.
+    /// any order, each pair once.
     pub fn from_pairs(n: usize, pairs: &[(u32, u32, f64)]) -> Self {
         let mut bonds: Vec<Bond> = pairs
             .iter()
@@ -90,76 +96,53 @@ impl BondNetwork {
             })
             .collect();
         bonds.sort_by_key(|b| (b.i, b.j));
-        let mut count = vec![0u32; n + 1];
+        let mut bond_start = vec![0u32; n + 1];
+        let mut row_start = vec![0u32; n + 1];
         for b in &bonds {
-            count[b.i as usize + 1] += 1;
-            count[b.j as usize + 1] += 1;
+            bond_start[b.i as usize + 1] += 1;
+            row_start[b.i as usize + 1] += 1;
+            row_start[b.j as usize + 1] += 1;
         }
         for i in 0..n {
-            count[i + 1] += count[i];
+            bond_start[i + 1] += bond_start[i];
+            row_start[i + 1] += row_start[i];
         }
-        let row_start = count.clone();
-        let m = 2 * bonds.len();
-        let mut entries = vec![
-            BondEntry {
-                j: 0,
-                intact: true,
-                d0: 0.0
-            };
-            m
-        ];
-        let mut entry_bond = vec![0u32; m];
-        let mut cursor = count;
-        // Rows in increasing neighbour order: first the entries of bonds (k, i) with k < i,
-        // which come sorted by k when bonds are sorted by (i, j) and visited per j, then
-        // (i, j) with j > i. A simple way: fill, then sort each row.
+        let m = row_start[n] as usize;
+        let mut rows: Vec<(u32, u32)> = vec![(0, 0); m];
+        let mut cursor = row_start.clone();
         for (bi, b) in bonds.iter().enumerate() {
-            for (p, q) in [(b.i, b.j), (b.j, b.i)] {
+            for (p, q, second) in [(b.i, b.j, 0u32), (b.j, b.i, 1u32)] {
                 let e = cursor[p as usize] as usize;
-                entries[e] = BondEntry {
-                    j: q,
-                    intact: true,
-                    d0: b.d0,
-                };
-                entry_bond[e] = bi as u32;
+                rows[e] = (q, 2 * bi as u32 + second);
                 cursor[p as usize] += 1;
             }
         }
         for i in 0..n {
-            let (s, e) = (row_start[i] as usize, row_start[i + 1] as usize);
-            let mut row: Vec<(BondEntry, u32)> =
-                (s..e).map(|k| (entries[k], entry_bond[k])).collect();
-            row.sort_by_key(|(en, _)| en.j);
-            for (k, (en, b)) in (s..e).zip(row) {
-                entries[k] = en;
-                entry_bond[k] = b;
-            }
+            rows[row_start[i] as usize..row_start[i + 1] as usize].sort_unstable();
         }
-        let mut reverse = vec![0u32; m];
-        let mut first = vec![u32::MAX; bonds.len()];
-        for (k, &b) in entry_bond.iter().enumerate() {
-            if first[b as usize] == u32::MAX {
-                first[b as usize] = k as u32;
-            } else {
-                let f = first[b as usize];
-                reverse[k] = f;
-                reverse[f as usize] = k as u32;
-            }
-        }
-        let mut nbr: Vec<u32> = entries.iter().map(|e| e.j).collect();
-        let mut d0: Vec<f64> = entries.iter().map(|e| e.d0).collect();
-        let mut spring = vec![1.0; m];
-        nbr.extend([0; ROW_PADDING]);
-        d0.extend([0.0; ROW_PADDING]);
-        spring.extend([0.0; ROW_PADDING]);
+        let pad = BOND_PADDING;
+        let mut bi: Vec<u32> = bonds.iter().map(|b| b.i).collect();
+        let mut bj: Vec<u32> = bonds.iter().map(|b| b.j).collect();
+        let mut bd0: Vec<f64> = bonds.iter().map(|b| b.d0).collect();
+        let mut bspring = vec![1.0; bonds.len()];
+        bi.extend(std::iter::repeat_n(0, pad));
+        bj.extend(std::iter::repeat_n(0, pad));
+        bd0.extend(std::iter::repeat_n(0.0, pad));
+        bspring.extend(std::iter::repeat_n(0.0, pad));
         BondNetwork {
             bonds,
+            bond_start,
+            bi,
+            bj,
+            bd0,
+            bspring,
             row_start,
-            nbr,
-            d0,
-            spring,
-            reverse,
-            entry_bond,
+            nbr: rows.iter().map(|r| r.0).collect(),
+            code: rows
+                .iter()
+                .map(|r| r.1)
+                .chain(std::iter::repeat_n(0, pad))
+                .collect(),
             n_broken: 0,
         }
     }
@@ -182,13 +165,20 @@ impl BondNetwork {
         self.row_start[i] as usize..self.row_start[i + 1] as usize
     }
 
-    /// Entry `e` of the row arrays.
+    /// The bonds whose first particle is i.
+    #[inline(always)]
+    pub fn owned_bonds(&self, i: usize) -> std::ops::Range<usize> {
+        self.bond_start[i] as usize..self.bond_start[i + 1] as usize
+    }
+
+    /// Row entry `e`.
     #[inline]
     pub fn entry(&self, e: usize) -> BondEntry {
+        let b = (self.code[e] >> 1) as usize;
         BondEntry {
             j: self.nbr[e],
-            intact: self.spring[e] != 0.0,
-            d0: self.d0[e],
+            intact: self.bspring[b] != 0.0,
+            d0: self.bd0[b],
         }
     }
 
@@ -200,9 +190,9 @@ impl BondNetwork {
 
     /// Number of intact bonds of particle i.
     pub fn intact_degree(&self, i: usize) -> usize {
-        self.spring[self.row(i)]
+        self.code[self.row(i)]
             .iter()
-            .filter(|&&s| s != 0.0)
+            .filter(|&&c| self.bspring[(c >> 1) as usize] != 0.0)
             .count()
     }
 
@@ -225,23 +215,19 @@ impl BondNetwork {
         }
     }
 
-    /// Marks the bond of entry `e` broken in both rows. Returns false if it already was.
-    pub fn break_entry(&mut self, e: usize) -> bool {
-        if self.spring[e] == 0.0 {
+    /// Breaks bond `b`. Returns false if it already was broken.
+    pub fn break_bond(&mut self, b: usize) -> bool {
+        if self.bspring[b] == 0.0 {
             return false;
         }
-        let r = self.reverse[e] as usize;
-        self.spring[e] = 0.0;
-        self.spring[r] = 0.0;
+        self.bspring[b] = 0.0;
         self.n_broken += 1;
         true
     }
 
     /// Whether bond `b` is intact.
     pub fn bond_intact(&self, b: usize) -> bool {
-        let bond = &self.bonds[b];
-        self.row(bond.i as usize)
-            .any(|e| self.nbr[e] == bond.j && self.spring[e] != 0.0)
+        self.bspring[b] != 0.0
     }
 }
 

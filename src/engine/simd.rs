@@ -159,25 +159,24 @@ pub trait Lanes: Copy {
     fn gt_mask(self, o: Self) -> u32;
     /// Bit k set where lane k of `self` < lane k of `o`.
     fn lt_mask(self, o: Self) -> u32;
-    /// Loads one block of `N` row entries starting at entry `s` of the row arrays, of
-    /// which the first `len` are live: the displacements x_j − x_i per axis (m), the
-    /// squared distances, the rest lengths d0 and the spring switches. Dead lanes get a
-    /// zero displacement, unit squared distance, d0 = 0 and no spring, so they contribute
-    /// exactly nothing. The arrays must extend at least `N` entries past `s`.
+    /// Loads the `N` bonds starting at bond `s` of the per-bond arrays (first, second,
+    /// d0, spring), of which the first `len` are live: the displacements x_j − x_i per
+    /// axis (m), the squared distances, the rest lengths and the spring switches. Dead
+    /// lanes get a zero displacement, unit squared distance, d0 = 0 and no spring, so
+    /// they contribute exactly nothing. The arrays must extend at least `N` past `s`.
     #[inline(always)]
-    fn load_block<const D: usize>(
+    fn load_bonds<const D: usize>(
         x: &[crate::dim::Vector<D>],
-        xi: &crate::dim::Vector<D>,
-        rows: (&[u32], &[f64], &[f64]),
+        arrays: (&[u32], &[u32], &[f64], &[f64]),
         s: usize,
         len: usize,
     ) -> ([Self; D], Self, Self, Self) {
-        let (nbr, d0, spring) = rows;
+        let (bi, bj, d0, spring) = arrays;
         let live = |m: usize, v: f64| if m < len { v } else { 0.0 };
         let mut dk = [Self::splat(0.0); D];
         let mut r2 = Self::splat(0.0);
         for c in 0..D {
-            dk[c] = Self::from_fn(|m| live(m, x[nbr[s + m] as usize][c] - xi[c]));
+            dk[c] = Self::from_fn(|m| live(m, x[bj[s + m] as usize][c] - x[bi[s + m] as usize][c]));
             r2 = r2.add(dk[c].mul(dk[c]));
         }
         let r2 = r2.max(Self::from_fn(|m| if m < len { 0.0 } else { 1.0 }));
@@ -187,6 +186,35 @@ pub trait Lanes: Copy {
             Self::from_fn(|m| live(m, d0[s + m])),
             Self::from_fn(|m| live(m, spring[s + m])),
         )
+    }
+    /// The signed bond forces of row entries `s..s + len` (`N` lanes, dead ones zero):
+    /// lane m holds ±`bond_force[code >> 1]` per axis, + for the bond's first particle.
+    /// `codes` must extend at least `N` past `s`, and every code's bond must exist.
+    #[inline(always)]
+    fn gather_row<const D: usize>(
+        bond_force: &[crate::dim::Vector<D>],
+        codes: &[u32],
+        s: usize,
+        len: usize,
+    ) -> [Self; D] {
+        let sign = |m: usize| {
+            if m >= len {
+                0.0
+            } else if codes[s + m] & 1 == 0 {
+                1.0
+            } else {
+                -1.0
+            }
+        };
+        std::array::from_fn(|c| {
+            Self::from_fn(|m| {
+                if m < len {
+                    bond_force[(codes[s + m] >> 1) as usize][c] * sign(m)
+                } else {
+                    0.0
+                }
+            })
+        })
     }
     /// Sum of the lanes, in lane order.
     fn sum(self) -> f64 {
@@ -271,33 +299,77 @@ mod imp4 {
         fn from_fn(f: impl Fn(usize) -> f64) -> Self {
             F4(unsafe { _mm256_set_pd(f(3), f(2), f(1), f(0)) })
         }
-        /// AVX2 gathers: one instruction per axis for the four neighbour positions.
+        /// AVX2 gathers: one instruction per axis for four bond forces; the sign comes from
+        /// the code's low bit moved into the sign bit.
         #[inline(always)]
-        fn load_block<const D: usize>(
+        fn gather_row<const D: usize>(
+            bond_force: &[crate::dim::Vector<D>],
+            codes: &[u32],
+            s: usize,
+            len: usize,
+        ) -> [Self; D] {
+            debug_assert!(s + 4 <= codes.len());
+            unsafe {
+                let lane = _mm256_set_epi64x(3, 2, 1, 0);
+                let mask =
+                    _mm256_castsi256_pd(_mm256_cmpgt_epi64(_mm256_set1_epi64x(len as i64), lane));
+                let code = _mm_loadu_si128(codes.as_ptr().add(s) as *const __m128i);
+                let b = _mm_srli_epi32::<1>(code);
+                let idx = _mm_mullo_epi32(b, _mm_set1_epi32(D as i32));
+                // Low bit of each code into bit 63 of its lane: XOR flips the sign.
+                let flip = _mm256_slli_epi64::<63>(_mm256_cvtepu32_epi64(_mm_and_si128(
+                    code,
+                    _mm_set1_epi32(1),
+                )));
+                let flip = _mm256_castsi256_pd(flip);
+                let base = bond_force.as_ptr() as *const f64;
+                let mut out = [F4(_mm256_setzero_pd()); D];
+                for c in 0..D {
+                    // SAFETY: every code (also in the padding) names an existing bond.
+                    let g = _mm256_i32gather_pd::<8>(base.add(c), idx);
+                    out[c] = F4(_mm256_and_pd(_mm256_xor_pd(g, flip), mask));
+                }
+                out
+            }
+        }
+        /// AVX2 gathers: two instructions per axis for the positions of four bonds.
+        #[inline(always)]
+        fn load_bonds<const D: usize>(
             x: &[crate::dim::Vector<D>],
-            xi: &crate::dim::Vector<D>,
-            rows: (&[u32], &[f64], &[f64]),
+            arrays: (&[u32], &[u32], &[f64], &[f64]),
             s: usize,
             len: usize,
         ) -> ([Self; D], Self, Self, Self) {
-            let (nbr, d0, spring) = rows;
-            assert!(s + 4 <= nbr.len() && s + 4 <= d0.len() && s + 4 <= spring.len());
+            let (bi, bj, d0, spring) = arrays;
+            // The caller checked once per evaluation that the arrays extend BOND_PADDING
+            // (≥ 4) entries past the last bond.
+            debug_assert!(
+                s + 4 <= bi.len()
+                    && s + 4 <= bj.len()
+                    && s + 4 <= d0.len()
+                    && s + 4 <= spring.len()
+            );
             unsafe {
                 // Live-lane mask: lane m < len.
                 let lane = _mm256_set_epi64x(3, 2, 1, 0);
                 let mask =
                     _mm256_castsi256_pd(_mm256_cmpgt_epi64(_mm256_set1_epi64x(len as i64), lane));
-                let j = _mm_loadu_si128(nbr.as_ptr().add(s) as *const __m128i);
-                // Element index of x_j's first coordinate: j·D (fits i32 below 7·10⁸ particles).
-                let idx = _mm_mullo_epi32(j, _mm_set1_epi32(D as i32));
+                let dmul = _mm_set1_epi32(D as i32);
+                // Element index of a particle's first coordinate: index·D (fits i32 below
+                // 7·10⁸ particles).
+                let ii =
+                    _mm_mullo_epi32(_mm_loadu_si128(bi.as_ptr().add(s) as *const __m128i), dmul);
+                let jj =
+                    _mm_mullo_epi32(_mm_loadu_si128(bj.as_ptr().add(s) as *const __m128i), dmul);
                 let base = x.as_ptr() as *const f64;
                 let mut dk = [F4(_mm256_setzero_pd()); D];
                 let mut r2 = _mm256_setzero_pd();
                 for c in 0..D {
-                    // SAFETY: every neighbour index (also in the row padding) is a valid
-                    // particle, so j·D + c < N·D.
-                    let xc = _mm256_i32gather_pd::<8>(base.add(c), idx);
-                    let d = _mm256_and_pd(_mm256_sub_pd(xc, _mm256_set1_pd(xi[c])), mask);
+                    // SAFETY: every particle index (also in the padding) is valid, so
+                    // index·D + c < N·D.
+                    let xi = _mm256_i32gather_pd::<8>(base.add(c), ii);
+                    let xj = _mm256_i32gather_pd::<8>(base.add(c), jj);
+                    let d = _mm256_and_pd(_mm256_sub_pd(xj, xi), mask);
                     r2 = _mm256_add_pd(r2, _mm256_mul_pd(d, d));
                     dk[c] = F4(d);
                 }

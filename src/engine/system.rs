@@ -10,7 +10,7 @@ use super::contacts::ContactList;
 use super::ledger::EnergyLedger;
 use super::network::BondNetwork;
 use super::network::{BreakEvent, FailureMode};
-use super::par::{CHUNK, chunk_range, chunked_sum, n_chunks};
+use super::par::{CHUNK, SharedMut, chunk_range, chunked_sum, n_chunks};
 use super::simd::{F2, Lanes};
 use crate::dim::Vector;
 use crate::model::{ModelParams, PairKernel};
@@ -86,8 +86,11 @@ pub struct System<const D: usize> {
     /// Time per stage.
     pub times: StageTimes,
     kernel: PairKernel,
+    /// Force on the first particle of each bond from the last evaluation (N).
+    bond_force: Vec<Vector<D>>,
     n_fail: Vec<u32>,
     partials: Vec<[f64; 2]>,
+    partials2: Vec<f64>,
     energies_current: bool,
     avx2: bool,
 }
@@ -131,7 +134,9 @@ impl<const D: usize> System<D> {
             break_log: Vec::new(),
             log_breaks: false,
             times: StageTimes::default(),
+            bond_force: Vec::new(),
             n_fail: vec![0; n],
+            partials2: Vec::new(),
             partials: Vec::new(),
             energies_current: false,
             avx2: simd_avx2_available(),
@@ -206,36 +211,78 @@ impl<const D: usize> System<D> {
         &mut self,
     ) -> usize {
         let n = self.x.len();
+        let nb = self.network.bonds.len();
         let x = &self.x;
         let net = &self.network;
         let con = &self.contacts;
         let k = self.kernel;
         let avx2 = self.avx2;
+        // The SIMD block loads read up to 4 bonds past a chunk's last bond: the per-bond
+        // arrays must carry their padding (checked once here; the loads are unchecked).
+        let padded = nb + super::network::BOND_PADDING;
+        assert!(
+            net.bi.len() >= padded
+                && net.bj.len() >= padded
+                && net.bd0.len() >= padded
+                && net.bspring.len() >= padded,
+            "bond arrays lost their padding"
+        );
         let nc = n_chunks(n);
         self.partials.resize(nc, [0.0; 2]);
+        self.bond_force.resize(nb.max(1), Vector::<D>::zeros());
+        self.partials2.resize(nc, 0.0);
+        // Stage 1: every bond once, four (or two) at a time; a chunk of particles owns the
+        // bonds whose first particle it holds (a contiguous range, as bonds are sorted).
+        let fb = SharedMut(self.bond_force.as_mut_ptr());
         let flagged: u64 = self
-            .f
+            .n_fail
             .par_chunks_mut(CHUNK)
-            .zip(self.n_fail.par_chunks_mut(CHUNK))
             .zip(self.partials[..nc].par_iter_mut())
             .enumerate()
-            .map(|(c, ((fs, nf), part))| {
-                let range = chunk_range(c, n);
+            .map(|(c, (nf, part))| {
+                let r = chunk_range(c, n);
+                let bonds = net.bond_start[r.start] as usize..net.bond_start[r.end] as usize;
                 #[cfg(target_arch = "x86_64")]
                 if avx2 {
-                    // SAFETY: AVX2 was detected on this CPU when the system was made.
+                    // SAFETY: AVX2 was detected on this CPU when the system was made; the
+                    // chunk writes only the forces of the bonds it owns.
                     let (e, flagged) = unsafe {
-                        chunk_forces_avx2::<D, COH, REP, FAIL, EN>(range, x, net, con, &k, fs, nf)
+                        bond_forces_avx2::<D, COH, REP, FAIL, EN>(
+                            bonds, r.start, x, net, &k, fb, nf,
+                        )
                     };
                     *part = e;
                     return flagged;
                 }
-                let (e, flagged) =
-                    chunk_forces::<D, F2, COH, REP, FAIL, EN>(range, x, net, con, &k, fs, nf);
+                // SAFETY: as above, disjoint bond ranges per chunk.
+                let (e, flagged) = unsafe {
+                    bond_forces::<D, F2, COH, REP, FAIL, EN>(bonds, r.start, x, net, &k, fb, nf)
+                };
                 *part = e;
                 flagged
             })
             .sum();
+        // Stage 2: every particle sums its bonds' forces (with the sign of its side) and
+        // its contacts, in a fixed order.
+        let fbr = &self.bond_force;
+        // Every code names an existing bond, and the code array carries its padding; a
+        // network without bonds has nothing to gather (its padding codes name bond 0).
+        assert!(net.code.len() >= net.row_start[n] as usize + super::network::BOND_PADDING);
+        self.f
+            .par_chunks_mut(CHUNK)
+            .zip(self.partials2[..nc].par_iter_mut())
+            .enumerate()
+            .for_each(|(c, (fs, part))| {
+                let range = chunk_range(c, n);
+                #[cfg(target_arch = "x86_64")]
+                if avx2 {
+                    // SAFETY: AVX2 was detected on this CPU when the system was made.
+                    *part = unsafe { gather_avx2::<D, REP, EN>(range, x, net, con, fbr, &k, fs) };
+                    return;
+                }
+                *part = gather_chunk::<D, F2, REP, EN>(range, x, net, con, fbr, &k, fs);
+            });
+        let contact_energy: f64 = self.partials2[..nc].iter().sum();
         if EN {
             let mut s = 0.0;
             let mut r = 0.0;
@@ -244,7 +291,7 @@ impl<const D: usize> System<D> {
                 r += p[1];
             }
             self.ledger.spring = s;
-            self.ledger.repulsion = r;
+            self.ledger.repulsion = r + contact_energy;
         }
         flagged as usize
     }
@@ -265,37 +312,35 @@ impl<const D: usize> System<D> {
                 continue;
             }
             self.n_fail[i] = 0;
-            for e in self.network.row(i) {
-                let en = self.network.entry(e);
-                let j = en.j as usize;
-                if !en.intact || j <= i {
+            for b in self.network.owned_bonds(i) {
+                if self.network.bspring[b] == 0.0 {
                     continue;
                 }
+                let j = self.network.bj[b] as usize;
+                let d0 = self.network.bd0[b];
                 let d = self.x[j] - self.x[i];
                 let r2 = d.norm_squared();
-                let d0sq = en.d0 * en.d0;
-                if !k.fails(d0sq, r2) {
+                if !k.fails(d0 * d0, r2) {
                     continue;
                 }
                 let r = r2.sqrt();
-                let coef = k.spring_coef(en.d0, 1.0 / r);
-                let energy = k.spring_energy(en.d0, r);
+                let coef = k.spring_coef(d0, 1.0 / r);
+                let energy = k.spring_energy(d0, r);
                 self.f[i] -= d * coef;
                 self.f[j] += d * coef;
                 if self.energies_current {
                     self.ledger.spring -= energy;
                 }
                 self.ledger.dissipated += energy;
-                self.network.break_entry(e);
+                self.network.break_bond(b);
                 if self.log_breaks {
                     let mode = if k.fails_in_tension(r2) {
                         FailureMode::Tension
                     } else {
                         FailureMode::Compression
                     };
-                    let bond = self.network.entry_bond[e];
                     self.break_log.push(BreakEvent {
-                        bond,
+                        bond: b as u32,
                         time: self.time,
                         mode,
                     });
@@ -370,9 +415,10 @@ impl<const D: usize> System<D> {
             if self.inv_mass[i] == 0.0 {
                 continue;
             }
-            let ksum: f64 = self.network.d0[self.network.row(i)]
+            let net = &self.network;
+            let ksum: f64 = net.code[net.row(i)]
                 .iter()
-                .map(|&d0| p.max_pair_stiffness(d0))
+                .map(|&c| p.max_pair_stiffness(net.bd0[(c >> 1) as usize]))
                 .sum::<f64>()
                 .max(p.max_pair_stiffness(2.0 * p.r0));
             w2 = w2.max(2.0 * ksum * self.inv_mass[i]);
@@ -405,12 +451,26 @@ pub fn simd_avx2_available() -> bool {
     }
 }
 
-/// The force gather of one chunk of particles: bonds of each particle's row in SIMD
-/// blocks, then its never-bonded contacts. Writes forces and failure counts, returns the
-/// chunk's (spring, repulsion) energies and the number of bonds flagged for breaking.
+/// Stage 1 of the force evaluation for the bonds `bonds` (owned by the chunk of
+/// particles starting at `first`): the force on each bond's first particle into
+/// `bond_force`, `L::N` bonds per SIMD instruction. Eq. 2 on intact bonds, Eq. 1 on all
+/// ever-bonded pairs. Counts the intact bonds that meet a failure criterion (Eqs. 3-4)
+/// per first particle in `n_fail`, and returns them with, under `EN`, the spring and
+/// repulsion energies of the bonds (J).
+///
+/// One square root and one division per bond. The repulsion reuses 1/d² and is cut off
+/// at d ≥ d0 by clamping (d0/d)² to ≥ 1, which makes its force and energy exactly zero
+/// there without a branch: about half the bonds of a vibrating solid are compressed, so
+/// a branch would be mispredicted half of the time. Lanes past the end of the range are
+/// dead (d0 = 0, no spring, unit distance): they contribute exactly nothing and are not
+/// stored.
+///
+/// # Safety
+/// `bond_force` must point to an array of at least `bonds.end` vectors, and no other
+/// thread may access `bonds` of it during the call.
 #[inline(always)]
 #[allow(clippy::too_many_arguments)]
-fn chunk_forces<
+unsafe fn bond_forces<
     const D: usize,
     L: Lanes,
     const COH: bool,
@@ -418,24 +478,162 @@ fn chunk_forces<
     const FAIL: bool,
     const EN: bool,
 >(
+    bonds: std::ops::Range<usize>,
+    first: usize,
+    x: &[Vector<D>],
+    net: &BondNetwork,
+    k: &PairKernel,
+    bond_force: SharedMut<Vector<D>>,
+    n_fail: &mut [u32],
+) -> ([f64; 2], u64) {
+    let one = L::splat(1.0);
+    let k_spring = L::splat(k.k_spring);
+    let k_rep = L::splat(k.k_rep);
+    let tension_sq = L::splat(k.break_tension_sq);
+    let gamma_sq = L::splat(k.gamma_sq);
+    let mut e_s = L::splat(0.0);
+    let mut e_r = L::splat(0.0);
+    let mut flagged = 0u64;
+    n_fail.iter_mut().for_each(|c| *c = 0);
+    let arrays = (&net.bi[..], &net.bj[..], &net.bd0[..], &net.bspring[..]);
+    let mut s = bonds.start;
+    while s < bonds.end {
+        let len = if bonds.end - s < L::N {
+            bonds.end - s
+        } else {
+            L::N
+        };
+        let (dk, r2, d0, spring) = L::load_bonds::<D>(x, arrays, s, len);
+        let inv_r = r2.inv_sqrt();
+        let inv_r2 = inv_r.mul(inv_r);
+        let d0sq = d0.mul(d0);
+        let mut coef = L::splat(0.0);
+        if COH {
+            coef = k_spring.mul(one.sub(d0.mul(inv_r))).mul(spring);
+            if EN {
+                let dr = r2.mul(inv_r).sub(d0);
+                e_s = e_s.add(dr.mul(dr).mul(spring));
+            }
+            if FAIL {
+                let m = r2.gt_mask(tension_sq) | r2.lt_mask(d0sq.mul(gamma_sq));
+                if m != 0 {
+                    for bit in 0..len {
+                        if m & (1 << bit) != 0 && net.bspring[s + bit] != 0.0 {
+                            n_fail[net.bi[s + bit] as usize - first] += 1;
+                            flagged += 1;
+                        }
+                    }
+                }
+            }
+        }
+        if REP {
+            let q = d0sq.mul(inv_r2).max(one);
+            let q3 = q.mul(q).mul(q);
+            coef = coef.add(k_rep.mul(q3.sub(q3.mul(q3))).mul(inv_r2));
+            if EN {
+                e_r = e_r.add(q3.mul(q3).sub(q3.add(q3)).add(one));
+            }
+        }
+        let mut cl = [0.0f64; 4];
+        coef.store(&mut cl);
+        let mut dl = [[0.0f64; 4]; D];
+        for c in 0..D {
+            dk[c].store(&mut dl[c]);
+        }
+        for m in 0..len {
+            // SAFETY: s + m < bonds.end, inside this chunk's own range.
+            unsafe { *bond_force.get().add(s + m) = Vector::<D>::from_fn(|c, _| dl[c][m] * cl[m]) };
+        }
+        s += L::N;
+    }
+    let e = if EN {
+        [k.e_spring * e_s.sum(), k.e_rep * e_r.sum()]
+    } else {
+        [0.0, 0.0]
+    };
+    (e, flagged)
+}
+
+/// [`bond_forces`] with four-lane AVX2 blocks.
+///
+/// # Safety
+/// The CPU must support AVX2 (see [`simd_avx2_available`]), and the conditions of
+/// [`bond_forces`] hold.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+#[allow(clippy::too_many_arguments)]
+unsafe fn bond_forces_avx2<
+    const D: usize,
+    const COH: bool,
+    const REP: bool,
+    const FAIL: bool,
+    const EN: bool,
+>(
+    bonds: std::ops::Range<usize>,
+    first: usize,
+    x: &[Vector<D>],
+    net: &BondNetwork,
+    k: &PairKernel,
+    bond_force: SharedMut<Vector<D>>,
+    n_fail: &mut [u32],
+) -> ([f64; 2], u64) {
+    unsafe {
+        bond_forces::<D, super::simd::F4, COH, REP, FAIL, EN>(
+            bonds, first, x, net, k, bond_force, n_fail,
+        )
+    }
+}
+
+/// Stage 2 of the force evaluation for a chunk of particles: each particle's signed bond
+/// forces, `L::N` row entries per SIMD instruction, plus its never-bonded contacts
+/// (Eq. 1 with d0 = 2R0). Writes the forces; returns the chunk's contact energy (J)
+/// under `EN` (half per particle, as each contact is in both rows).
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+fn gather_chunk<const D: usize, L: Lanes, const REP: bool, const EN: bool>(
     range: std::ops::Range<usize>,
     x: &[Vector<D>],
     net: &BondNetwork,
     con: &ContactList<D>,
+    bond_force: &[Vector<D>],
     k: &PairKernel,
     fs: &mut [Vector<D>],
-    nf: &mut [u32],
-) -> ([f64; 2], u64) {
-    let mut e_s = 0.0;
-    let mut e_r = 0.0;
-    let mut flagged = 0u64;
+) -> f64 {
     let cd0sq = k.contact_d0 * k.contact_d0;
+    let mut e_r = 0.0;
     for (slot, i) in range.enumerate() {
-        let xi = x[i];
-        let (mut fi, fails, es, er) = bond_row::<D, L, COH, REP, FAIL, EN>(i, &xi, net, x, k);
-        e_s += es;
-        e_r += er;
+        let row = net.row(i);
+        let mut fi = if L::N >= 4 {
+            let mut acc = [L::splat(0.0); D];
+            let mut s = row.start;
+            while s < row.end {
+                let len = if row.end - s < L::N {
+                    row.end - s
+                } else {
+                    L::N
+                };
+                let g = L::gather_row::<D>(bond_force, &net.code, s, len);
+                for c in 0..D {
+                    acc[c] = acc[c].add(g[c]);
+                }
+                s += L::N;
+            }
+            Vector::<D>::from_fn(|c, _| acc[c].sum())
+        } else {
+            // Without hardware gathers a plain loop is fastest.
+            let mut fi = Vector::<D>::zeros();
+            for &code in &net.code[row] {
+                let f = bond_force[(code >> 1) as usize];
+                if code & 1 == 0 {
+                    fi += f;
+                } else {
+                    fi -= f;
+                }
+            }
+            fi
+        };
         if REP {
+            let xi = x[i];
             for &j in &con.neighbours[con.row(i)] {
                 let d = x[j as usize] - xi;
                 let r2 = d.norm_squared();
@@ -448,119 +646,25 @@ fn chunk_forces<
             }
         }
         fs[slot] = fi;
-        nf[slot] = fails;
-        flagged += fails as u64;
     }
-    ([e_s, e_r], flagged)
+    e_r
 }
 
-/// [`chunk_forces`] with four-lane AVX2 blocks.
+/// [`gather_chunk`] with four-lane AVX2 gathers.
 ///
 /// # Safety
 /// The CPU must support AVX2 (see [`simd_avx2_available`]).
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2")]
 #[allow(clippy::too_many_arguments)]
-unsafe fn chunk_forces_avx2<
-    const D: usize,
-    const COH: bool,
-    const REP: bool,
-    const FAIL: bool,
-    const EN: bool,
->(
+unsafe fn gather_avx2<const D: usize, const REP: bool, const EN: bool>(
     range: std::ops::Range<usize>,
     x: &[Vector<D>],
     net: &BondNetwork,
     con: &ContactList<D>,
+    bond_force: &[Vector<D>],
     k: &PairKernel,
     fs: &mut [Vector<D>],
-    nf: &mut [u32],
-) -> ([f64; 2], u64) {
-    chunk_forces::<D, super::simd::F4, COH, REP, FAIL, EN>(range, x, net, con, k, fs, nf)
-}
-
-/// Force (N) on particle `i` at `xi` from the bonds of its `row`, `L::N` bonds per SIMD
-/// instruction: Eq. 2 on intact bonds, Eq. 1 on all ever-bonded pairs. Returns the force,
-/// the number of bonds to j > i that meet a failure criterion (Eqs. 3-4), and with `EN`
-/// the halves of the spring and repulsion energies (J) that belong to particle i.
-///
-/// One square root and one division per bond. The repulsion reuses 1/d² and is cut off
-/// at d ≥ d0 by clamping (d0/d)² to ≥ 1, which makes its force and energy exactly zero
-/// there without a branch: about half the bonds of a vibrating solid are compressed, so
-/// a branch would be mispredicted half of the time. Padding lanes (a row shorter than a
-/// multiple of `L::N`) have d0 = 0, no spring and a unit distance, so they contribute
-/// exactly zero.
-#[inline(always)]
-fn bond_row<
-    const D: usize,
-    L: Lanes,
-    const COH: bool,
-    const REP: bool,
-    const FAIL: bool,
-    const EN: bool,
->(
-    i: usize,
-    xi: &Vector<D>,
-    net: &BondNetwork,
-    x: &[Vector<D>],
-    k: &PairKernel,
-) -> (Vector<D>, u32, f64, f64) {
-    let one = L::splat(1.0);
-    let k_spring = L::splat(k.k_spring);
-    let k_rep = L::splat(k.k_rep);
-    let tension_sq = L::splat(k.break_tension_sq);
-    let gamma_sq = L::splat(k.gamma_sq);
-    let mut acc = [L::splat(0.0); D];
-    let mut e_s = L::splat(0.0);
-    let mut e_r = L::splat(0.0);
-    let mut fails = 0u32;
-    let row = net.row(i);
-    let (start, end) = (row.start, row.end);
-    let rows = (&net.nbr[..], &net.d0[..], &net.spring[..]);
-    for s in (start..end).step_by(L::N) {
-        let len = (end - s).min(L::N);
-        let (dk, r2, d0, intact_l) = L::load_block::<D>(x, xi, rows, s, len);
-        let inv_r = r2.inv_sqrt();
-        let inv_r2 = inv_r.mul(inv_r);
-        let d0sq = d0.mul(d0);
-        let mut coef = L::splat(0.0);
-        if COH {
-            coef = k_spring.mul(one.sub(d0.mul(inv_r))).mul(intact_l);
-            if EN {
-                let dr = r2.mul(inv_r).sub(d0);
-                e_s = e_s.add(dr.mul(dr).mul(intact_l));
-            }
-            if FAIL {
-                let m = r2.gt_mask(tension_sq) | r2.lt_mask(d0sq.mul(gamma_sq));
-                if m != 0 {
-                    for bit in 0..len {
-                        if m & (1 << bit) != 0
-                            && net.spring[s + bit] != 0.0
-                            && net.nbr[s + bit] as usize > i
-                        {
-                            fails += 1;
-                        }
-                    }
-                }
-            }
-        }
-        if REP {
-            let s = d0sq.mul(inv_r2).max(one);
-            let s3 = s.mul(s).mul(s);
-            coef = coef.add(k_rep.mul(s3.sub(s3.mul(s3))).mul(inv_r2));
-            if EN {
-                e_r = e_r.add(s3.mul(s3).sub(s3.add(s3)).add(one));
-            }
-        }
-        for c in 0..D {
-            acc[c] = acc[c].add(coef.mul(dk[c]));
-        }
-    }
-    let f = Vector::<D>::from_fn(|c, _| acc[c].sum());
-    let (es, er) = if EN {
-        (0.5 * k.e_spring * e_s.sum(), 0.5 * k.e_rep * e_r.sum())
-    } else {
-        (0.0, 0.0)
-    };
-    (f, fails, es, er)
+) -> f64 {
+    gather_chunk::<D, super::simd::F4, REP, EN>(range, x, net, con, bond_force, k, fs)
 }
