@@ -187,12 +187,25 @@ pub trait Lanes: Copy {
             Self::from_fn(|m| live(m, spring[s + m])),
         )
     }
+    /// Stores the first `len` lanes to `out`.
+    ///
+    /// # Safety
+    /// `out` must be valid for writing `len` values.
+    #[inline(always)]
+    unsafe fn store_partial(self, out: *mut f64, len: usize) {
+        let mut l = [0.0f64; 4];
+        self.store(&mut l);
+        for (m, v) in l.iter().enumerate().take(len.min(Self::N)) {
+            unsafe { *out.add(m) = *v };
+        }
+    }
     /// The signed bond forces of row entries `s..s + len` (`N` lanes, dead ones zero):
-    /// lane m holds ±`bond_force[code >> 1]` per axis, + for the bond's first particle.
-    /// `codes` must extend at least `N` past `s`, and every code's bond must exist.
+    /// lane m holds ±(force of bond `code >> 1`) per axis, + for the bond's first
+    /// particle. `forces` holds D arrays of the given stride. `codes` must extend at
+    /// least `N` past `s`, and every code's bond must exist.
     #[inline(always)]
     fn gather_row<const D: usize>(
-        bond_force: &[crate::dim::Vector<D>],
+        forces: (&[f64], usize),
         codes: &[u32],
         s: usize,
         len: usize,
@@ -209,7 +222,7 @@ pub trait Lanes: Copy {
         std::array::from_fn(|c| {
             Self::from_fn(|m| {
                 if m < len {
-                    bond_force[(codes[s + m] >> 1) as usize][c] * sign(m)
+                    forces.0[c * forces.1 + (codes[s + m] >> 1) as usize] * sign(m)
                 } else {
                     0.0
                 }
@@ -303,7 +316,7 @@ mod imp4 {
         /// the code's low bit moved into the sign bit.
         #[inline(always)]
         fn gather_row<const D: usize>(
-            bond_force: &[crate::dim::Vector<D>],
+            forces: (&[f64], usize),
             codes: &[u32],
             s: usize,
             len: usize,
@@ -314,22 +327,30 @@ mod imp4 {
                 let mask =
                     _mm256_castsi256_pd(_mm256_cmpgt_epi64(_mm256_set1_epi64x(len as i64), lane));
                 let code = _mm_loadu_si128(codes.as_ptr().add(s) as *const __m128i);
-                let b = _mm_srli_epi32::<1>(code);
-                let idx = _mm_mullo_epi32(b, _mm_set1_epi32(D as i32));
+                let idx = _mm_srli_epi32::<1>(code);
                 // Low bit of each code into bit 63 of its lane: XOR flips the sign.
                 let flip = _mm256_slli_epi64::<63>(_mm256_cvtepu32_epi64(_mm_and_si128(
                     code,
                     _mm_set1_epi32(1),
                 )));
                 let flip = _mm256_castsi256_pd(flip);
-                let base = bond_force.as_ptr() as *const f64;
                 let mut out = [F4(_mm256_setzero_pd()); D];
                 for c in 0..D {
-                    // SAFETY: every code (also in the padding) names an existing bond.
-                    let g = _mm256_i32gather_pd::<8>(base.add(c), idx);
+                    // SAFETY: every code (also in the padding) names an existing bond, and
+                    // axis c's array starts at c·stride.
+                    let g = _mm256_i32gather_pd::<8>(forces.0.as_ptr().add(c * forces.1), idx);
                     out[c] = F4(_mm256_and_pd(_mm256_xor_pd(g, flip), mask));
                 }
                 out
+            }
+        }
+        /// Masked store of the first `len` lanes.
+        #[inline(always)]
+        unsafe fn store_partial(self, out: *mut f64, len: usize) {
+            unsafe {
+                let lane = _mm256_set_epi64x(3, 2, 1, 0);
+                let mask = _mm256_cmpgt_epi64(_mm256_set1_epi64x(len as i64), lane);
+                _mm256_maskstore_pd(out, mask, self.0);
             }
         }
         /// AVX2 gathers: two instructions per axis for the positions of four bonds.

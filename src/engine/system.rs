@@ -86,8 +86,9 @@ pub struct System<const D: usize> {
     /// Time per stage.
     pub times: StageTimes,
     kernel: PairKernel,
-    /// Force on the first particle of each bond from the last evaluation (N).
-    bond_force: Vec<Vector<D>>,
+    /// Force on the first particle of each bond from the last evaluation (N), one array
+    /// per axis (axis c at `c·stride ..`, stride = bonds + padding).
+    bond_force: Vec<f64>,
     n_fail: Vec<u32>,
     partials: Vec<[f64; 2]>,
     partials2: Vec<f64>,
@@ -229,11 +230,12 @@ impl<const D: usize> System<D> {
         );
         let nc = n_chunks(n);
         self.partials.resize(nc, [0.0; 2]);
-        self.bond_force.resize(nb.max(1), Vector::<D>::zeros());
+        let stride = padded;
+        self.bond_force.resize(D * stride, 0.0);
         self.partials2.resize(nc, 0.0);
         // Stage 1: every bond once, four (or two) at a time; a chunk of particles owns the
         // bonds whose first particle it holds (a contiguous range, as bonds are sorted).
-        let fb = SharedMut(self.bond_force.as_mut_ptr());
+        let fb = (SharedMut(self.bond_force.as_mut_ptr()), stride);
         let flagged: u64 = self
             .n_fail
             .par_chunks_mut(CHUNK)
@@ -264,7 +266,7 @@ impl<const D: usize> System<D> {
             .sum();
         // Stage 2: every particle sums its bonds' forces (with the sign of its side) and
         // its contacts, in a fixed order.
-        let fbr = &self.bond_force;
+        let fbr = (&self.bond_force[..], stride);
         // Every code names an existing bond, and the code array carries its padding; a
         // network without bonds has nothing to gather (its padding codes name bond 0).
         assert!(net.code.len() >= net.row_start[n] as usize + super::network::BOND_PADDING);
@@ -466,8 +468,8 @@ pub fn simd_avx2_available() -> bool {
 /// stored.
 ///
 /// # Safety
-/// `bond_force` must point to an array of at least `bonds.end` vectors, and no other
-/// thread may access `bonds` of it during the call.
+/// `bond_force` must point to D arrays (of the given stride) of at least `bonds.end`
+/// values each, and no other thread may access `bonds` of them during the call.
 #[inline(always)]
 #[allow(clippy::too_many_arguments)]
 unsafe fn bond_forces<
@@ -483,7 +485,7 @@ unsafe fn bond_forces<
     x: &[Vector<D>],
     net: &BondNetwork,
     k: &PairKernel,
-    bond_force: SharedMut<Vector<D>>,
+    bond_force: (SharedMut<f64>, usize),
     n_fail: &mut [u32],
 ) -> ([f64; 2], u64) {
     let one = L::splat(1.0);
@@ -534,15 +536,12 @@ unsafe fn bond_forces<
                 e_r = e_r.add(q3.mul(q3).sub(q3.add(q3)).add(one));
             }
         }
-        let mut cl = [0.0f64; 4];
-        coef.store(&mut cl);
-        let mut dl = [[0.0f64; 4]; D];
         for c in 0..D {
-            dk[c].store(&mut dl[c]);
-        }
-        for m in 0..len {
-            // SAFETY: s + m < bonds.end, inside this chunk's own range.
-            unsafe { *bond_force.get().add(s + m) = Vector::<D>::from_fn(|c, _| dl[c][m] * cl[m]) };
+            // SAFETY: lanes s..s + len lie in this chunk's own bond range of axis c.
+            unsafe {
+                coef.mul(dk[c])
+                    .store_partial(bond_force.0.get().add(c * bond_force.1 + s), len)
+            };
         }
         s += L::N;
     }
@@ -574,7 +573,7 @@ unsafe fn bond_forces_avx2<
     x: &[Vector<D>],
     net: &BondNetwork,
     k: &PairKernel,
-    bond_force: SharedMut<Vector<D>>,
+    bond_force: (SharedMut<f64>, usize),
     n_fail: &mut [u32],
 ) -> ([f64; 2], u64) {
     unsafe {
@@ -595,7 +594,7 @@ fn gather_chunk<const D: usize, L: Lanes, const REP: bool, const EN: bool>(
     x: &[Vector<D>],
     net: &BondNetwork,
     con: &ContactList<D>,
-    bond_force: &[Vector<D>],
+    bond_force: (&[f64], usize),
     k: &PairKernel,
     fs: &mut [Vector<D>],
 ) -> f64 {
@@ -623,7 +622,8 @@ fn gather_chunk<const D: usize, L: Lanes, const REP: bool, const EN: bool>(
             // Without hardware gathers a plain loop is fastest.
             let mut fi = Vector::<D>::zeros();
             for &code in &net.code[row] {
-                let f = bond_force[(code >> 1) as usize];
+                let b = (code >> 1) as usize;
+                let f = Vector::<D>::from_fn(|c, _| bond_force.0[c * bond_force.1 + b]);
                 if code & 1 == 0 {
                     fi += f;
                 } else {
@@ -662,7 +662,7 @@ unsafe fn gather_avx2<const D: usize, const REP: bool, const EN: bool>(
     x: &[Vector<D>],
     net: &BondNetwork,
     con: &ContactList<D>,
-    bond_force: &[Vector<D>],
+    bond_force: (&[f64], usize),
     k: &PairKernel,
     fs: &mut [Vector<D>],
 ) -> f64 {
