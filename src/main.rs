@@ -12,8 +12,7 @@ use std::path::PathBuf;
 #[command(
     name = "dem-fit",
     version,
-    about = "Steinhauser's discrete particle model of brittle ceramics: packings, engine benchmark, quasi-static tests and calibration",
-    args_conflicts_with_subcommands = true
+    about = "Steinhauser's discrete particle model of brittle ceramics: packings, engine benchmark, quasi-static tests and calibration"
 )]
 struct Cli {
     /// Worker threads (default: all cores). Results are identical for any count.
@@ -62,7 +61,12 @@ struct PackArgs {
     #[arg(long, default_value_t = 1)]
     seed: u64,
     /// Sample size in m: one value (square or cube) or one per axis, comma-separated.
-    #[arg(long, value_delimiter = ',', default_value = "0.01")]
+    #[arg(
+        long,
+        value_delimiter = ',',
+        default_value = "0.01",
+        allow_negative_numbers = true
+    )]
     size: Vec<f64>,
     /// Output folder.
     #[arg(long, default_value = "out/pack")]
@@ -178,8 +182,9 @@ fn main() -> std::process::ExitCode {
         }
         let pool = builder.build().context("cannot start the thread pool")?;
         pool.install(|| match (&cli.command, &cli.material) {
-            (Some(Command::Pack(a)), _) => pack_cmd(a),
-            (Some(Command::Bench(a)), _) => bench_cmd(a),
+            (Some(_), Some(_)) => bail!("--material belongs to the default action (`dem-fit --material M`), not to a subcommand"),
+            (Some(Command::Pack(a)), None) => pack_cmd(a),
+            (Some(Command::Bench(a)), None) => bench_cmd(a),
             (None, Some(m)) => bail!(
                 "calibration (`dem-fit --material {m}`) is not implemented yet in this version: see README.md, 'Status'"
             ),

@@ -69,7 +69,7 @@ pub fn particles_svg<const D: usize>(
         let mut chart = ChartBuilder::on(&root)
             .caption(title, ("sans-serif", 18))
             .margin(10)
-            .margin_right(120)
+            .margin_right(130)
             .x_label_area_size(35)
             .y_label_area_size(50)
             .build_cartesian_2d(x0..x1, y0..y1)
@@ -92,27 +92,18 @@ pub fn particles_svg<const D: usize>(
                 )
             }))
             .map_err(|e| plot_err(path, e))?;
+        // Legend in the right margin, outside the particles.
         let zmax = z.iter().copied().max().unwrap_or(0).min(9);
+        let lx = px_w as i32 + 10;
         for zz in 0..=zmax {
+            let y = 40 + 22 * zz as i32;
             let c = coordination_colour(zz);
-            chart
-                .draw_series(std::iter::once(Circle::new(
-                    (x1 + 1.0, y1),
-                    0.0,
-                    c.filled(),
-                )))
-                .map_err(|e| plot_err(path, e))?
-                .label(format!("z = {zz}{}", if zz == 9 { "+" } else { "" }))
-                .legend(move |(px, py)| Circle::new((px + 5, py), 5, c.filled()));
+            root.draw(&Circle::new((lx, y), 6, c.filled()))
+                .map_err(|e| plot_err(path, e))?;
+            let label = format!("z = {zz}{}", if zz == 9 { "+" } else { "" });
+            root.draw(&Text::new(label, (lx + 12, y - 7), ("sans-serif", 14)))
+                .map_err(|e| plot_err(path, e))?;
         }
-        chart
-            .configure_series_labels()
-            .position(SeriesLabelPosition::UpperRight)
-            .margin(-110)
-            .background_style(WHITE.mix(0.9))
-            .border_style(BLACK)
-            .draw()
-            .map_err(|e| plot_err(path, e))?;
         root.present().map_err(|e| plot_err(path, e))?;
     }
     write_atomic(path, svg.as_bytes())

@@ -412,3 +412,37 @@ fn theta_and_density_are_as_requested_2d() {
 fn theta_and_density_are_as_requested_3d() {
     theta_and_density_are_as_requested::<3>();
 }
+
+/// Shapes for impact scenes: a packing cut to a ball keeps only particles inside, with
+/// about the requested number and the requested Θ.
+fn ball_packing<const D: usize>() {
+    let center = vec![0.005; D];
+    let shape = Shape::Ball {
+        center: center.clone(),
+        radius: 0.005,
+    };
+    let spec = PackingSpec {
+        theta: default_theta::<D>(),
+        protocol: Protocol::Relaxed,
+        seed: 3,
+    };
+    let p = Packing::<D>::generate(&shape, 800, &spec).unwrap();
+    let c = Vector::<D>::from_column_slice(&center);
+    assert!(p.x.iter().all(|x| (x - c).norm() < 0.005));
+    let n = p.len() as f64;
+    assert!((n - 800.0).abs() < 0.1 * 800.0, "got {n} particles");
+    let theta = n * dim::particle_measure::<D>(p.r0) / shape.measure::<D>();
+    assert!((theta - default_theta::<D>()).abs() < 0.1 * default_theta::<D>());
+    // Bonds never cross the cut: every bonded pair is closer than 2R0.
+    assert!(p.network.bonds.iter().all(|b| b.d0 < 2.0 * p.r0));
+}
+
+#[test]
+fn ball_packing_2d() {
+    ball_packing::<2>();
+}
+
+#[test]
+fn ball_packing_3d() {
+    ball_packing::<3>();
+}

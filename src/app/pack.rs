@@ -109,8 +109,8 @@ fn write_outputs<const D: usize>(out: &Path, p: &Packing<D>, file: &PackingFile)
             p.spec.protocol.name()
         ),
         "d0 / R0",
-        0.0,
-        2.0 / s.d0_bins as f64,
+        s.d0_hist_lo_r0,
+        (s.d0_hist_hi_r0 - s.d0_hist_lo_r0) / s.d0_bins as f64,
         &s.d0_histogram,
     )
 }

@@ -23,10 +23,14 @@ pub struct PackingStats {
     pub d0_mean: f64,
     /// Standard deviation of d0 (m).
     pub d0_std: f64,
-    /// Histogram of d0/R0 over [0, 2) in `d0_bins` equal bins.
+    /// Histogram of d0/R0 in `d0_bins` equal bins from `d0_hist_lo_r0` to `d0_hist_hi_r0`.
     pub d0_histogram: Vec<usize>,
     /// Number of bins of `d0_histogram`.
     pub d0_bins: usize,
+    /// Lower edge of the histogram (d0/R0): the smallest d0, rounded down.
+    pub d0_hist_lo_r0: f64,
+    /// Upper edge of the histogram (d0/R0): 2 (the bonding cut-off).
+    pub d0_hist_hi_r0: f64,
 }
 
 impl PackingStats {
@@ -47,8 +51,13 @@ impl PackingStats {
         let var = d0.iter().map(|d| (d - mean).powi(2)).sum::<f64>() / m;
         let bins = 50;
         let mut hist = vec![0usize; bins];
+        // From the smallest d0 (to 0.01 R0 below) to the cut-off 2R0, so that the peaks of a
+        // relaxed packing (all d0 within a few per cent of 2R0) are resolved.
+        let dmin = d0.iter().copied().fold(2.0 * r0, f64::min) / r0;
+        let lo = ((dmin * 100.0).floor() / 100.0).clamp(0.0, 1.99);
+        let hi = 2.0;
         for d in &d0 {
-            let b = ((d / r0) / 2.0 * bins as f64) as usize;
+            let b = ((d / r0 - lo) / (hi - lo) * bins as f64).max(0.0) as usize;
             hist[b.min(bins - 1)] += 1;
         }
         PackingStats {
@@ -62,6 +71,8 @@ impl PackingStats {
             d0_std: var.sqrt(),
             d0_histogram: hist,
             d0_bins: bins,
+            d0_hist_lo_r0: lo,
+            d0_hist_hi_r0: hi,
         }
     }
 }

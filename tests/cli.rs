@@ -1,0 +1,199 @@
+//! The `dem-fit` binary: outputs, thread-count independence and clear errors.
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+fn bin() -> Command {
+    Command::new(env!("CARGO_BIN_EXE_dem-fit"))
+}
+
+fn tmp(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("dem-fit-cli-{}-{name}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    d
+}
+
+fn run(args: &[&str]) -> (bool, String, String) {
+    let out = bin().args(args).output().expect("run dem-fit");
+    (
+        out.status.success(),
+        String::from_utf8_lossy(&out.stdout).into_owned(),
+        String::from_utf8_lossy(&out.stderr).into_owned(),
+    )
+}
+
+fn json(path: &Path) -> serde_json::Value {
+    serde_json::from_str(&std::fs::read_to_string(path).unwrap()).unwrap()
+}
+
+#[test]
+fn pack_writes_its_outputs_and_threads_do_not_change_them() {
+    let a = tmp("pack-a");
+    let b = tmp("pack-b");
+    let (ok, _, err) = run(&[
+        "--threads",
+        "1",
+        "pack",
+        "--n",
+        "1500",
+        "--out",
+        a.to_str().unwrap(),
+    ]);
+    assert!(ok, "{err}");
+    let (ok, _, err) = run(&[
+        "pack",
+        "--n",
+        "1500",
+        "--out",
+        b.to_str().unwrap(),
+        "--threads",
+        "2",
+    ]);
+    assert!(ok, "{err}");
+    for f in [
+        "packing.json",
+        "particles.csv",
+        "packing.svg",
+        "d0-histogram.svg",
+    ] {
+        assert!(a.join(f).is_file(), "missing {f}");
+    }
+    let ja = json(&a.join("packing.json"));
+    let jb = json(&b.join("packing.json"));
+    for key in [
+        "n",
+        "bonds",
+        "mean_z",
+        "z_histogram",
+        "d0_min",
+        "d0_max",
+        "d0_mean",
+        "d0_std",
+        "d0_histogram",
+        "r0_m",
+    ] {
+        assert!(ja.get(key).is_some(), "packing.json lacks {key}");
+        assert_eq!(ja[key], jb[key], "{key} differs between 1 and 2 threads");
+    }
+    assert_eq!(ja["n"], 1500);
+    assert_eq!(ja["rigid"], true);
+    let z: f64 = ja["mean_z"].as_f64().unwrap();
+    let hist_total: u64 = ja["z_histogram"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|v| v.as_u64().unwrap())
+        .sum();
+    assert_eq!(hist_total, 1500);
+    assert!(z > 4.0 && z < 6.5, "mean z = {z}");
+    assert_eq!(
+        std::fs::read(a.join("particles.csv")).unwrap(),
+        std::fs::read(b.join("particles.csv")).unwrap()
+    );
+    let svg = std::fs::read_to_string(a.join("packing.svg")).unwrap();
+    assert!(
+        svg.starts_with("<svg") && svg.contains("x (mm)") && svg.matches("<circle").count() >= 1500
+    );
+}
+
+#[test]
+fn pack_reports_a_network_that_is_not_rigid() {
+    let d = tmp("soft");
+    let (ok, _, err) = run(&[
+        "pack",
+        "--n",
+        "400",
+        "--theta",
+        "0.8",
+        "--out",
+        d.to_str().unwrap(),
+    ]);
+    assert!(!ok);
+    assert!(
+        err.contains("not rigid") && err.contains("--theta"),
+        "{err}"
+    );
+    assert_eq!(json(&d.join("packing.json"))["rigid"], false);
+}
+
+#[test]
+fn bad_options_are_clear_errors() {
+    let d = tmp("bad");
+    let out = d.to_str().unwrap();
+    for (args, needle) in [
+        (vec!["pack", "--dim", "4", "--out", out], "--dim"),
+        (vec!["pack", "--n", "0", "--out", out], "n = 0"),
+        (vec!["pack", "--size", "-0.01", "--out", out], "--size"),
+        (
+            vec![
+                "pack",
+                "--packing",
+                "random",
+                "--theta",
+                "4",
+                "--d-min",
+                "1.5",
+                "--out",
+                out,
+            ],
+            "theta",
+        ),
+        (vec!["--threads", "0", "pack", "--out", out], "--threads"),
+        (vec!["--material", "sic"], "not implemented"),
+    ] {
+        let (ok, _, err) = run(&args);
+        assert!(!ok, "{args:?} should fail");
+        assert!(err.contains(needle), "{args:?}: {err}");
+        assert!(!err.contains("panicked"), "{args:?} panicked: {err}");
+    }
+}
+
+#[test]
+fn bench_prints_one_json_line_with_the_figures() {
+    let cache = tmp("cache");
+    let (ok, stdout, err) = run(&[
+        "bench",
+        "--n",
+        "1500",
+        "--steps",
+        "20",
+        "--threads",
+        "1",
+        "--cache",
+        cache.to_str().unwrap(),
+    ]);
+    assert!(ok, "{err}");
+    let lines: Vec<&str> = stdout.lines().collect();
+    assert_eq!(lines.len(), 1);
+    let r: serde_json::Value = serde_json::from_str(lines[0]).unwrap();
+    for key in [
+        "particle_steps_per_s",
+        "n",
+        "bonds",
+        "steps",
+        "threads",
+        "seconds",
+    ] {
+        assert!(r.get(key).is_some(), "bench output lacks {key}");
+    }
+    assert_eq!(r["n"], 1500);
+    assert_eq!(r["steps"], 20);
+    assert_eq!(r["threads"], 1);
+    assert!(r["particle_steps_per_s"].as_f64().unwrap() > 0.0);
+    // The second run uses the cached packing and gives the same system.
+    let (ok, stdout2, _) = run(&[
+        "bench",
+        "--n",
+        "1500",
+        "--steps",
+        "20",
+        "--threads",
+        "1",
+        "--cache",
+        cache.to_str().unwrap(),
+    ]);
+    assert!(ok);
+    let r2: serde_json::Value = serde_json::from_str(stdout2.trim()).unwrap();
+    assert_eq!(r["bonds"], r2["bonds"]);
+    assert_eq!(r["broken"], r2["broken"]);
+}
