@@ -26,6 +26,7 @@ pub mod dim;
 pub mod engine;
 pub mod error;
 pub mod io;
+pub mod loading;
 pub mod model;
 pub mod packing;
 pub mod plot;

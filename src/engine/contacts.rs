@@ -7,7 +7,7 @@
 
 use super::cells::{Boundary, CellList};
 use super::network::BondNetwork;
-use super::par::{CHUNK, SharedMut, chunk_range, n_chunks};
+use super::par::{CHUNK, MIN_TASK, SharedMut, chunk_range, n_chunks};
 use crate::dim::Vector;
 use rayon::prelude::*;
 
@@ -80,6 +80,7 @@ impl<const D: usize> ContactList<D> {
             let moved = x
                 .par_iter()
                 .zip(xr.par_iter())
+                .with_min_len(MIN_TASK * CHUNK)
                 .any(|(a, r)| b.delta(r, a).norm_squared() > h2);
             if !moved {
                 return false;
@@ -116,6 +117,7 @@ impl<const D: usize> ContactList<D> {
         self.counts.resize(n, 0);
         self.counts
             .par_chunks_mut(CHUNK)
+            .with_min_len(MIN_TASK)
             .enumerate()
             .for_each(|(c, cnt)| {
                 for (k, i) in chunk_range(c, n).enumerate() {
@@ -133,29 +135,35 @@ impl<const D: usize> ContactList<D> {
         self.neighbours.resize(total, 0);
         let out = SharedMut(self.neighbours.as_mut_ptr());
         let rs = &self.row_start;
-        (0..n_chunks(n)).into_par_iter().for_each(|c| {
-            for i in chunk_range(c, n) {
-                let mut k = rs[i] as usize;
-                candidates(i, &mut |j| {
-                    // SAFETY: row i spans rs[i]..rs[i + 1], counted by the same candidate
-                    // enumeration above; rows of different particles are disjoint, and
-                    // each particle belongs to exactly one chunk.
-                    unsafe { *out.get().add(k) = j };
-                    k += 1;
-                });
-                debug_assert_eq!(k, rs[i + 1] as usize);
-            }
-        });
+        (0..n_chunks(n))
+            .into_par_iter()
+            .with_min_len(MIN_TASK)
+            .for_each(|c| {
+                for i in chunk_range(c, n) {
+                    let mut k = rs[i] as usize;
+                    candidates(i, &mut |j| {
+                        // SAFETY: row i spans rs[i]..rs[i + 1], counted by the same candidate
+                        // enumeration above; rows of different particles are disjoint, and
+                        // each particle belongs to exactly one chunk.
+                        unsafe { *out.get().add(k) = j };
+                        k += 1;
+                    });
+                    debug_assert_eq!(k, rs[i + 1] as usize);
+                }
+            });
         // Sort each row so that the gather order does not depend on the cell layout.
         let nb = SharedMut(self.neighbours.as_mut_ptr());
-        (0..n_chunks(n)).into_par_iter().for_each(|c| {
-            for i in chunk_range(c, n) {
-                let (s, e) = (rs[i] as usize, rs[i + 1] as usize);
-                // SAFETY: disjoint rows, as above.
-                let row = unsafe { std::slice::from_raw_parts_mut(nb.get().add(s), e - s) };
-                row.sort_unstable();
-            }
-        });
+        (0..n_chunks(n))
+            .into_par_iter()
+            .with_min_len(MIN_TASK)
+            .for_each(|c| {
+                for i in chunk_range(c, n) {
+                    let (s, e) = (rs[i] as usize, rs[i + 1] as usize);
+                    // SAFETY: disjoint rows, as above.
+                    let row = unsafe { std::slice::from_raw_parts_mut(nb.get().add(s), e - s) };
+                    row.sort_unstable();
+                }
+            });
         self.x_ref.clear();
         self.x_ref.extend_from_slice(x);
         self.builds += 1;

@@ -3,7 +3,7 @@
 //! of any particle per iteration so that a relaxation can never jump a particle through
 //! the r⁻¹² wall.
 
-use super::par::{CHUNK, chunked_sum, par_max};
+use super::par::{CHUNK, MIN_TASK, chunked_sum, par_max};
 use crate::dim::Vector;
 use rayon::prelude::*;
 
@@ -81,7 +81,9 @@ pub fn minimize<const D: usize, S: Relax<D>>(
 ) -> FireReport {
     {
         let (_, v, _, _) = sys.relax_state();
-        v.par_iter_mut().for_each(|v| *v = Vector::<D>::zeros());
+        v.par_iter_mut()
+            .with_min_len(MIN_TASK * CHUNK)
+            .for_each(|v| *v = Vector::<D>::zeros());
     }
     sys.relax_forces();
     let mut dt = p.dt_start;
@@ -101,7 +103,9 @@ pub fn minimize<const D: usize, S: Relax<D>>(
             };
         }
         if fmax < p.f_tol || it >= p.max_iter {
-            v.par_iter_mut().for_each(|v| *v = Vector::<D>::zeros());
+            v.par_iter_mut()
+                .with_min_len(MIN_TASK * CHUNK)
+                .for_each(|v| *v = Vector::<D>::zeros());
             return FireReport {
                 iterations: it,
                 converged: fmax < p.f_tol,
@@ -132,7 +136,8 @@ pub fn minimize<const D: usize, S: Relax<D>>(
             // FIRE 2.0: step half back and stop.
             let half = 0.5 * dt;
             x.par_chunks_mut(CHUNK)
-                .zip(v.par_chunks_mut(CHUNK))
+                .with_min_len(MIN_TASK)
+                .zip(v.par_chunks_mut(CHUNK).with_min_len(MIN_TASK))
                 .for_each(|(xs, vs)| {
                     for (x, v) in xs.iter_mut().zip(vs.iter_mut()) {
                         *x -= *v * half;
@@ -141,13 +146,16 @@ pub fn minimize<const D: usize, S: Relax<D>>(
                 });
         }
         // Kick, then the norms for the mixing.
-        v.par_chunks_mut(CHUNK).enumerate().for_each(|(c, vs)| {
-            let base = c * CHUNK;
-            for (k, v) in vs.iter_mut().enumerate() {
-                let i = base + k;
-                *v += f[i] * (dt * im[i]);
-            }
-        });
+        v.par_chunks_mut(CHUNK)
+            .with_min_len(MIN_TASK)
+            .enumerate()
+            .for_each(|(c, vs)| {
+                let base = c * CHUNK;
+                for (k, v) in vs.iter_mut().enumerate() {
+                    let i = base + k;
+                    *v += f[i] * (dt * im[i]);
+                }
+            });
         let vv: &[Vector<D>] = v;
         let [v2, f2] = {
             let s = chunked_sum::<3>(n, scratch, |r| {
@@ -168,7 +176,8 @@ pub fn minimize<const D: usize, S: Relax<D>>(
             0.0
         };
         x.par_chunks_mut(CHUNK)
-            .zip(v.par_chunks_mut(CHUNK))
+            .with_min_len(MIN_TASK)
+            .zip(v.par_chunks_mut(CHUNK).with_min_len(MIN_TASK))
             .enumerate()
             .for_each(|(c, (xs, vs))| {
                 let base = c * CHUNK;

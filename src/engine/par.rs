@@ -8,6 +8,11 @@ use std::ops::Range;
 /// Particles per chunk of parallel work. Fixed, so that results do not depend on threads.
 pub const CHUNK: usize = 1024;
 
+/// Fewest chunks per parallel task: a system of fewer than `MIN_TASK` chunks runs on the
+/// calling thread alone, without waking another (whose cost, several microseconds per
+/// parallel loop, would exceed the work of a small system). Results do not depend on it.
+pub const MIN_TASK: usize = 4;
+
 /// Number of chunks covering `n` items.
 pub fn n_chunks(n: usize) -> usize {
     n.div_ceil(CHUNK)
@@ -29,6 +34,7 @@ pub fn chunked_sum<const K: usize>(
     partials.resize(nc, [0.0; K]);
     partials[..nc]
         .par_iter_mut()
+        .with_min_len(MIN_TASK)
         .enumerate()
         .for_each(|(c, p)| *p = f(chunk_range(c, n)));
     let mut total = [0.0; K];
@@ -42,7 +48,11 @@ pub fn chunked_sum<const K: usize>(
 
 /// Maximum of a per-item quantity (order-independent, hence deterministic).
 pub fn par_max(n: usize, f: impl Fn(usize) -> f64 + Sync + Send) -> f64 {
-    (0..n).into_par_iter().map(f).reduce(|| 0.0, f64::max)
+    (0..n)
+        .into_par_iter()
+        .with_min_len(MIN_TASK * CHUNK)
+        .map(f)
+        .reduce(|| 0.0, f64::max)
 }
 
 /// A raw pointer that may be shared between threads, for writes to disjoint index ranges

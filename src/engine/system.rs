@@ -10,7 +10,7 @@ use super::contacts::ContactList;
 use super::ledger::EnergyLedger;
 use super::network::BondNetwork;
 use super::network::{BreakEvent, FailureMode};
-use super::par::{CHUNK, SharedMut, chunk_range, chunked_sum, n_chunks};
+use super::par::{CHUNK, MIN_TASK, SharedMut, chunk_range, chunked_sum, n_chunks};
 use super::simd::{F2, Lanes};
 use crate::dim::Vector;
 use crate::model::{ModelParams, PairKernel};
@@ -239,7 +239,8 @@ impl<const D: usize> System<D> {
         let flagged: u64 = self
             .n_fail
             .par_chunks_mut(CHUNK)
-            .zip(self.partials[..nc].par_iter_mut())
+            .with_min_len(MIN_TASK)
+            .zip(self.partials[..nc].par_iter_mut().with_min_len(MIN_TASK))
             .enumerate()
             .map(|(c, (nf, part))| {
                 let r = chunk_range(c, n);
@@ -272,7 +273,8 @@ impl<const D: usize> System<D> {
         assert!(net.code.len() >= net.row_start[n] as usize + super::network::BOND_PADDING);
         self.f
             .par_chunks_mut(CHUNK)
-            .zip(self.partials2[..nc].par_iter_mut())
+            .with_min_len(MIN_TASK)
+            .zip(self.partials2[..nc].par_iter_mut().with_min_len(MIN_TASK))
             .enumerate()
             .for_each(|(c, (fs, part))| {
                 let range = chunk_range(c, n);

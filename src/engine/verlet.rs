@@ -1,7 +1,7 @@
 //! Velocity Verlet, split into its halves so that platens, damping, walls and projectiles
 //! can hook in between: `half_kick → drift → evaluate → half_kick`.
 
-use super::par::CHUNK;
+use super::par::{CHUNK, MIN_TASK};
 use super::system::System;
 use rayon::prelude::*;
 use std::time::Instant;
@@ -11,13 +11,17 @@ pub fn half_kick<const D: usize>(sys: &mut System<D>, dt: f64) {
     let t = Instant::now();
     let h = 0.5 * dt;
     let (f, im) = (&sys.f, &sys.inv_mass);
-    sys.v.par_chunks_mut(CHUNK).enumerate().for_each(|(c, vs)| {
-        let base = c * CHUNK;
-        for (k, v) in vs.iter_mut().enumerate() {
-            let i = base + k;
-            *v += f[i] * (h * im[i]);
-        }
-    });
+    sys.v
+        .par_chunks_mut(CHUNK)
+        .with_min_len(MIN_TASK)
+        .enumerate()
+        .for_each(|(c, vs)| {
+            let base = c * CHUNK;
+            for (k, v) in vs.iter_mut().enumerate() {
+                let i = base + k;
+                *v += f[i] * (h * im[i]);
+            }
+        });
     sys.times.integrate += t.elapsed();
 }
 
@@ -30,6 +34,7 @@ pub fn drift<const D: usize>(sys: &mut System<D>, dt: f64, max_disp: Option<f64>
     let capped: usize = sys
         .x
         .par_chunks_mut(CHUNK)
+        .with_min_len(MIN_TASK)
         .enumerate()
         .map(|(c, xs)| {
             let base = c * CHUNK;
@@ -74,7 +79,8 @@ pub fn kick_drift<const D: usize>(sys: &mut System<D>, kick: f64, dt: f64) {
     let (f, im) = (&sys.f, &sys.inv_mass);
     sys.x
         .par_chunks_mut(CHUNK)
-        .zip(sys.v.par_chunks_mut(CHUNK))
+        .with_min_len(MIN_TASK)
+        .zip(sys.v.par_chunks_mut(CHUNK).with_min_len(MIN_TASK))
         .enumerate()
         .for_each(|(c, (xs, vs))| {
             let base = c * CHUNK;

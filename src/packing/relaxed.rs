@@ -8,7 +8,7 @@
 
 use crate::dim::Vector;
 use crate::engine::fire::{self, FireParams, Relax};
-use crate::engine::par::{CHUNK, chunk_range};
+use crate::engine::par::{CHUNK, MIN_TASK, chunk_range};
 use crate::engine::{Boundary, ContactList};
 use crate::error::{DemError, Result};
 use rayon::prelude::*;
@@ -42,6 +42,7 @@ impl<const D: usize> Relax<D> for SoftDiscs<D> {
         let half = l * 0.5;
         self.f
             .par_chunks_mut(CHUNK)
+            .with_min_len(MIN_TASK)
             .enumerate()
             .for_each(|(c, fs)| {
                 for (slot, i) in chunk_range(c, n).enumerate() {

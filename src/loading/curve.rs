@@ -1,0 +1,78 @@
+//! Reading Young's modulus, strength and damage from a stress-strain curve.
+
+use super::Curve;
+use serde::Serialize;
+
+/// What a curve says about the material.
+#[derive(Clone, Copy, Debug, Serialize)]
+pub struct CurveSummary {
+    /// Initial tangent modulus E (Pa): the elastic probe's slope at zero strain.
+    pub youngs_modulus_pa: f64,
+    /// Modulus fitted to the recorded curve (Pa): least-squares slope through the origin
+    /// over the pre-damage part (see [`analyse`]). Equal to E for a sample that stays
+    /// intact at small strains; lower when bonds break from the first increments.
+    pub youngs_modulus_fit_pa: f64,
+    /// Peak stress, the strength (Pa).
+    pub strength_pa: f64,
+    /// Strain at the peak.
+    pub strain_at_peak: f64,
+    /// Broken-bond fraction at the peak.
+    pub broken_fraction_at_peak: f64,
+    /// Broken-bond fraction at the end of the test.
+    pub broken_fraction_end: f64,
+    /// Number of points used for E.
+    pub modulus_points: usize,
+}
+
+/// Analyses a curve.
+///
+/// E is the initial tangent modulus from the elastic probe (one relaxation at strain
+/// 10⁻⁶ with failure off, before the test). It is exact for the intact network, whereas
+/// a relaxed packing breaks its most stretched bonds (d0 within 0.1 % of 2R0) from the
+/// first strain increments, which leaves no damage-free part of the curve to fit.
+///
+/// The pre-damage part, over which E is fitted, is every point before the first broken
+/// bond whose stress is at most half the peak stress (so that the fit stays in the linear
+/// range even for a sample that breaks its first bond only at the peak); if that leaves
+/// fewer than two loaded points, the first two loaded points are used. The fit is the
+/// least-squares slope through the origin, E = Σσε / Σε², since the unloaded sample is
+/// stress-free.
+pub fn analyse(c: &Curve) -> CurveSummary {
+    let pts = &c.points;
+    let (ipk, peak) = pts
+        .iter()
+        .enumerate()
+        .fold((0, f64::NEG_INFINITY), |(bi, bv), (i, p)| {
+            if p.stress_pa > bv {
+                (i, p.stress_pa)
+            } else {
+                (bi, bv)
+            }
+        });
+    let mut used: Vec<usize> = pts
+        .iter()
+        .enumerate()
+        .skip(1)
+        .take_while(|(_, p)| p.broken_bonds == 0)
+        .filter(|(_, p)| p.stress_pa <= 0.5 * peak)
+        .map(|(i, _)| i)
+        .collect();
+    if used.len() < 2 {
+        used = (1..pts.len().min(3)).collect();
+    }
+    let (mut sxy, mut sxx) = (0.0, 0.0);
+    for &i in &used {
+        sxy += pts[i].strain * pts[i].stress_pa;
+        sxx += pts[i].strain * pts[i].strain;
+    }
+    let e = if sxx > 0.0 { sxy / sxx } else { 0.0 };
+    CurveSummary {
+        youngs_modulus_pa: c.probe_modulus_pa,
+        youngs_modulus_fit_pa: e,
+        strength_pa: peak.max(0.0),
+        strain_at_peak: pts[ipk].strain,
+        broken_fraction_at_peak: pts[ipk].broken_fraction,
+        broken_fraction_end: pts.last().map(|p| p.broken_fraction).unwrap_or(0.0),
+        modulus_points: used.len(),
+    }
+}

@@ -1,0 +1,330 @@
+//! Quasi-static uniaxial tension and compression tests: the calibration driver (the
+//! paper's "uni-axial, quasi-static load simulations").
+//!
+//! Protocol (MODEL.md, standard in bonded-particle work):
+//! 1. a layer of thickness `platen_r0`·R0 at each loading face is clamped (a platen);
+//!    lateral faces are free;
+//! 2. each strain increment moves the top platen, maps the free particles affinely and
+//!    relaxes them with FIRE (displacement cap) to the force tolerance;
+//! 3. bonds meeting a failure criterion are broken and the sample relaxed again, until no
+//!    bond breaks: an avalanche is resolved at fixed strain;
+//! 4. strain, platen stress, broken bonds and energies are recorded;
+//! 5. the test stops once the stress has fallen below `stop_fraction` of its peak, or at
+//!    `max_strain`.
+//!
+//! Strains and stresses are reported as positive magnitudes in both tests.
+
+mod curve;
+
+pub use curve::{CurveSummary, analyse};
+
+use crate::dim::{self, Vector};
+use crate::engine::fire::{self, FireParams};
+use crate::engine::{DEFAULT_DT_FACTOR, System};
+use crate::error::{DemError, Result};
+use serde::{Deserialize, Serialize};
+
+/// Which test.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum TestKind {
+    /// Uniaxial tension.
+    Tension,
+    /// Uniaxial compression.
+    Compression,
+}
+
+impl TestKind {
+    /// +1 for tension, −1 for compression: the sign of the platen displacement.
+    pub fn sign(&self) -> f64 {
+        match self {
+            TestKind::Tension => 1.0,
+            TestKind::Compression => -1.0,
+        }
+    }
+
+    /// The name, as on the command line.
+    pub fn name(&self) -> &'static str {
+        match self {
+            TestKind::Tension => "tension",
+            TestKind::Compression => "compression",
+        }
+    }
+}
+
+/// Settings of a quasi-static test. The accuracy knobs are `strain_increment` and
+/// `f_tol_rel` (see `dem-fit study accuracy`).
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct LoadSpec {
+    /// Tension or compression.
+    pub kind: TestKind,
+    /// Strain per increment (dimensionless).
+    pub strain_increment: f64,
+    /// FIRE force tolerance relative to β·R0² (the force of a bond strained by 1/(2·R0)·R0).
+    pub f_tol_rel: f64,
+    /// Stop when the stress has fallen below this fraction of its peak.
+    pub stop_fraction: f64,
+    /// Stop at this strain at the latest.
+    pub max_strain: f64,
+    /// Platen thickness in units of R0.
+    pub platen_r0: f64,
+    /// FIRE iteration limit per relaxation.
+    pub max_fire_iter: usize,
+}
+
+impl LoadSpec {
+    /// Default settings for a test (chosen from `dem-fit study accuracy`, see README).
+    pub fn new(kind: TestKind) -> Self {
+        LoadSpec {
+            kind,
+            strain_increment: 2e-4,
+            f_tol_rel: 1e-4,
+            stop_fraction: 0.3,
+            max_strain: match kind {
+                TestKind::Tension => 0.1,
+                TestKind::Compression => 0.3,
+            },
+            platen_r0: 2.0,
+            max_fire_iter: 20_000,
+        }
+    }
+
+    /// Checks the settings, naming the offending one.
+    pub fn validate(&self) -> Result<()> {
+        let pos = |name: &str, v: f64| {
+            if v.is_finite() && v > 0.0 {
+                Ok(())
+            } else {
+                Err(DemError::invalid(name, v, "a positive number"))
+            }
+        };
+        pos("strain_increment", self.strain_increment)?;
+        pos("f_tol_rel", self.f_tol_rel)?;
+        pos("max_strain", self.max_strain)?;
+        pos("platen_r0", self.platen_r0)?;
+        if !(0.0..1.0).contains(&self.stop_fraction) {
+            return Err(DemError::invalid(
+                "stop_fraction",
+                self.stop_fraction,
+                "a fraction in [0, 1)",
+            ));
+        }
+        Ok(())
+    }
+}
+
+/// One recorded point of a stress-strain curve.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
+pub struct CurvePoint {
+    /// Strain (magnitude).
+    pub strain: f64,
+    /// Platen stress (Pa, magnitude: tensile in tension, compressive in compression).
+    pub stress_pa: f64,
+    /// Bonds broken so far.
+    pub broken_bonds: usize,
+    /// Fraction of the initial bonds broken so far.
+    pub broken_fraction: f64,
+    /// Spring energy (J).
+    pub spring_j: f64,
+    /// Repulsion energy (J).
+    pub repulsion_j: f64,
+    /// Energy dissipated by breaking so far (J).
+    pub dissipated_j: f64,
+    /// FIRE iterations spent at this strain.
+    pub fire_iterations: usize,
+}
+
+/// A stress-strain curve with what is needed to analyse it.
+#[derive(Clone, Debug, Serialize)]
+pub struct Curve {
+    /// The test.
+    pub spec: LoadSpec,
+    /// Recorded points, the unloaded state first.
+    pub points: Vec<CurvePoint>,
+    /// Number of initial bonds.
+    pub bonds: usize,
+    /// Number of particles.
+    pub n: usize,
+    /// Whether a relaxation hit its iteration limit (the curve is then less accurate).
+    pub unconverged_relaxations: usize,
+    /// Total FIRE iterations.
+    pub fire_iterations: usize,
+    /// Initial tangent modulus (Pa) from a probe at strain [`PROBE_STRAIN`] without
+    /// failure: the slope of the curve at zero strain.
+    pub probe_modulus_pa: f64,
+}
+
+/// Strain of the elastic probe that measures the initial tangent modulus.
+pub const PROBE_STRAIN: f64 = 1e-6;
+
+/// Runs a quasi-static test on `sys`, a box-shaped sample from `lo` to `hi` (m) loaded
+/// along the last axis. The system's velocities are ignored and its bonds break as the
+/// test goes. Deterministic for any thread count.
+pub fn run<const D: usize>(
+    sys: &mut System<D>,
+    lo: Vector<D>,
+    hi: Vector<D>,
+    spec: &LoadSpec,
+) -> Result<Curve> {
+    spec.validate()?;
+    let axis = D - 1;
+    let r0 = sys.params.r0;
+    let length = hi[axis] - lo[axis];
+    let width: f64 = (0..axis).map(|k| hi[k] - lo[k]).product();
+    let area = width * dim::thickness::<D>(r0);
+    let platen = spec.platen_r0 * r0;
+    if length <= 4.0 * platen {
+        return Err(DemError::invalid(
+            "sample length",
+            length,
+            format!(
+                "more than 4 platen thicknesses ({:.3e} m): use more particles",
+                4.0 * platen
+            ),
+        ));
+    }
+    // Platens: bottom (fixed) and top (moved). Their particles have 1/m = 0.
+    let mut top = Vec::new();
+    let mut mobile = Vec::new();
+    for i in 0..sys.len() {
+        let y = sys.x[i][axis];
+        if y < lo[axis] + platen {
+            sys.inv_mass[i] = 0.0;
+        } else if y > hi[axis] - platen {
+            sys.inv_mass[i] = 0.0;
+            top.push(i);
+        } else {
+            mobile.push(i);
+        }
+    }
+    if top.is_empty() || mobile.is_empty() {
+        return Err(DemError::invalid(
+            "sample",
+            sys.len(),
+            "enough particles for two platens and a free part",
+        ));
+    }
+    let dt = sys.default_dt(DEFAULT_DT_FACTOR);
+    let beta_r0sq = sys.params.beta * r0 * r0;
+    let mut fp = FireParams::new(
+        dt,
+        0.02 * r0,
+        spec.f_tol_rel * beta_r0sq,
+        spec.max_fire_iter,
+    );
+    fp.dt_max = 10.0 * dt;
+    let y_bottom = lo[axis] + platen;
+    let l_free = length - 2.0 * platen;
+    let x_ref: Vec<Vector<D>> = sys.x.clone();
+    let mut unconverged_probe = false;
+    let mut scratch = Vec::new();
+    // The elastic probe: the initial tangent modulus, from one relaxation at a strain far
+    // below the first break (linear response), with a tolerance scaled to its forces.
+    let probe_modulus_pa = {
+        let e = PROBE_STRAIN;
+        let dy = spec.kind.sign() * length * e;
+        for &i in &top {
+            sys.x[i][axis] = x_ref[i][axis] + dy;
+        }
+        let ratio = 1.0 + spec.kind.sign() * e * length / l_free;
+        for &i in &mobile {
+            sys.x[i][axis] = y_bottom + (x_ref[i][axis] - y_bottom) * ratio;
+        }
+        let mut pp = fp;
+        pp.f_tol = 1e-3 * e * beta_r0sq;
+        pp.max_disp = 1e-3 * r0;
+        let report = fire::minimize(sys, &pp, &mut scratch);
+        if !report.converged {
+            unconverged_probe = true;
+        }
+        sys.compute_forces(false);
+        let reaction: f64 = top.iter().map(|&i| sys.f[i][axis]).sum();
+        sys.x.copy_from_slice(&x_ref);
+        -spec.kind.sign() * reaction / area / e
+    };
+    let mut points = vec![CurvePoint {
+        strain: 0.0,
+        stress_pa: 0.0,
+        broken_bonds: 0,
+        broken_fraction: 0.0,
+        spring_j: 0.0,
+        repulsion_j: 0.0,
+        dissipated_j: 0.0,
+        fire_iterations: 0,
+    }];
+    let mut unconverged = usize::from(unconverged_probe);
+    let mut total_iter = 0;
+    let mut peak: f64 = 0.0;
+    let mut step = 0usize;
+    loop {
+        step += 1;
+        let strain = step as f64 * spec.strain_increment;
+        if strain > spec.max_strain + 1e-12 {
+            break;
+        }
+        // Move the top platen to the new strain and map the free particles affinely from
+        // their positions at the previous strain.
+        let prev = (step - 1) as f64 * spec.strain_increment;
+        let dy = spec.kind.sign() * length * strain;
+        for &i in &top {
+            sys.x[i][axis] = x_ref[i][axis] + dy;
+        }
+        let ratio = (1.0 + spec.kind.sign() * strain * length / l_free)
+            / (1.0 + spec.kind.sign() * prev * length / l_free);
+        for &i in &mobile {
+            let y = sys.x[i][axis];
+            sys.x[i][axis] = y_bottom + (y - y_bottom) * ratio;
+        }
+        // Relax, break, relax again until no bond breaks.
+        let mut iters = 0;
+        loop {
+            let report = fire::minimize(sys, &fp, &mut scratch);
+            iters += report.iterations;
+            if !report.max_force.is_finite() {
+                return Err(DemError::Numerical(format!(
+                    "the relaxation diverged at strain {strain:.4} ({} test)",
+                    spec.kind.name()
+                )));
+            }
+            if !report.converged {
+                unconverged += 1;
+            }
+            let flagged = sys.compute_forces(false);
+            if sys.apply_breaks(flagged) == 0 {
+                break;
+            }
+        }
+        total_iter += iters;
+        sys.refresh_energies();
+        let reaction: f64 = top.iter().map(|&i| sys.f[i][axis]).sum();
+        let stress = -spec.kind.sign() * reaction / area;
+        if !stress.is_finite() {
+            return Err(DemError::Numerical(format!(
+                "non-finite stress at strain {strain:.4}"
+            )));
+        }
+        peak = peak.max(stress);
+        points.push(CurvePoint {
+            strain,
+            stress_pa: stress,
+            broken_bonds: sys.network.n_broken,
+            broken_fraction: sys.network.broken_fraction(),
+            spring_j: sys.ledger.spring,
+            repulsion_j: sys.ledger.repulsion,
+            dissipated_j: sys.ledger.dissipated,
+            fire_iterations: iters,
+        });
+        if peak > 0.0 && stress < spec.stop_fraction * peak && sys.network.n_broken > 0 {
+            break;
+        }
+    }
+    Ok(Curve {
+        spec: *spec,
+        points,
+        bonds: sys.network.bonds.len(),
+        n: sys.len(),
+        unconverged_relaxations: unconverged,
+        fire_iterations: total_iter,
+        probe_modulus_pa,
+    })
+}
