@@ -31,6 +31,68 @@ enum Command {
     Pack(PackArgs),
     /// Time S dynamic steps of a relaxed bonded packing; prints one JSON line.
     Bench(BenchArgs),
+    /// Quasi-static tension or compression test: DIR/curve.csv, summary.json, curve.svg.
+    Curve(CurveArgs),
+}
+
+#[derive(Args, Debug)]
+struct CurveArgs {
+    /// Test: tension or compression.
+    #[arg(long, default_value = "tension")]
+    test: String,
+    /// Dimension: 2 or 3.
+    #[arg(long, default_value_t = 2)]
+    dim: usize,
+    /// Number of particles.
+    #[arg(long, default_value_t = 2500)]
+    n: usize,
+    /// Packing fraction Θ (default 0.9 in 2D, 0.75 in 3D for `relaxed`; 1.5 for `random`).
+    #[arg(long)]
+    theta: Option<f64>,
+    /// Placement protocol.
+    #[arg(long, value_enum, default_value_t = ProtocolArg::Relaxed)]
+    packing: ProtocolArg,
+    /// Minimum centre distance of the `random` protocol, in units of R0.
+    #[arg(long, default_value_t = 1.0)]
+    d_min: f64,
+    /// Repulsion prefactor α (Pa).
+    #[arg(long, default_value_t = 20e9, allow_negative_numbers = true)]
+    alpha: f64,
+    /// Cohesion prefactor β (Pa).
+    #[arg(long, default_value_t = 350e9, allow_negative_numbers = true)]
+    beta: f64,
+    /// Compressive failure ratio γ (0 < γ < 1).
+    #[arg(long, default_value_t = 0.9, allow_negative_numbers = true)]
+    gamma: f64,
+    /// Density (kg/m³).
+    #[arg(long, default_value_t = 3210.0)]
+    density: f64,
+    /// Sample size in m: one value or one per axis (loaded along the last axis).
+    #[arg(
+        long,
+        value_delimiter = ',',
+        default_value = "0.01",
+        allow_negative_numbers = true
+    )]
+    size: Vec<f64>,
+    /// Seed of the first realisation (the others use seed + 1, seed + 2, ...).
+    #[arg(long, default_value_t = 1)]
+    seed: u64,
+    /// Number of realisations, run in parallel; the summary holds means and `_std`.
+    #[arg(long, default_value_t = 1)]
+    realizations: usize,
+    /// Strain per increment.
+    #[arg(long)]
+    strain_increment: Option<f64>,
+    /// FIRE force tolerance relative to β·R0².
+    #[arg(long)]
+    f_tol: Option<f64>,
+    /// Strain at which the test stops at the latest.
+    #[arg(long)]
+    max_strain: Option<f64>,
+    /// Output folder.
+    #[arg(long, default_value = "out/curve")]
+    out: PathBuf,
 }
 
 #[derive(Clone, Copy, Debug, ValueEnum)]
@@ -142,6 +204,101 @@ fn pack_cmd(a: &PackArgs) -> Result<()> {
     Ok(())
 }
 
+fn curve_cmd(a: &CurveArgs) -> Result<()> {
+    use dem_fit::app::curve::{self, CurveOptions};
+    use dem_fit::loading::LoadSpec;
+    use dem_fit::packing::PackingSpec;
+    use std::io::IsTerminal;
+    check_dim(a.dim)?;
+    let kind = curve::test_kind(&a.test)?;
+    let protocol = match a.packing {
+        ProtocolArg::Random => Protocol::Random { d_min_r0: a.d_min },
+        ProtocolArg::Relaxed => Protocol::Relaxed,
+    };
+    let theta = a.theta.unwrap_or(match (a.packing, a.dim) {
+        (ProtocolArg::Random, _) => 1.5,
+        (ProtocolArg::Relaxed, 2) => default_theta::<2>(),
+        _ => default_theta::<3>(),
+    });
+    let mut load = LoadSpec::new(kind);
+    if let Some(v) = a.strain_increment {
+        load.strain_increment = v;
+    }
+    if let Some(v) = a.f_tol {
+        load.f_tol_rel = v;
+    }
+    if let Some(v) = a.max_strain {
+        load.max_strain = v;
+    }
+    load.validate().map_err(|e| {
+        anyhow::anyhow!(
+            "{}",
+            e.to_string()
+                .replace("invalid strain_increment", "invalid --strain-increment")
+                .replace("invalid f_tol_rel", "invalid --f-tol")
+                .replace("invalid max_strain", "invalid --max-strain")
+        )
+    })?;
+    dem_fit::model::ModelParams {
+        alpha: a.alpha,
+        beta: a.beta,
+        gamma: a.gamma,
+        r0: 1.0,
+    }
+    .validate()
+    .map_err(|e| {
+        anyhow::anyhow!(
+            "{}",
+            e.to_string()
+                .replace("invalid alpha", "invalid --alpha")
+                .replace("invalid beta", "invalid --beta")
+                .replace("invalid gamma", "invalid --gamma")
+        )
+    })?;
+    let opt = CurveOptions {
+        n: a.n,
+        packing: PackingSpec {
+            theta,
+            protocol,
+            seed: a.seed,
+        },
+        size: a.size.clone(),
+        alpha: a.alpha,
+        beta: a.beta,
+        gamma: a.gamma,
+        density: a.density,
+        load,
+        realizations: a.realizations,
+        out: a.out.clone(),
+        progress: std::io::stderr().is_terminal(),
+    };
+    let t = std::time::Instant::now();
+    let s = if a.dim == 2 {
+        curve::run::<2>(&opt)
+    } else {
+        curve::run::<3>(&opt)
+    }
+    .with_context(|| {
+        format!(
+            "dem-fit curve --test {} --dim {} --n {}",
+            a.test, a.dim, a.n
+        )
+    })?;
+    eprintln!(
+        "{} {}D N = {}: E = {:.4} GPa, strength = {:.4} MPa at strain {:.4} %, {} realisation(s) in {:.2} s; wrote {}",
+        a.test,
+        a.dim,
+        a.n,
+        s.youngs_modulus_pa / 1e9,
+        s.strength_pa / 1e6,
+        s.strain_at_peak * 100.0,
+        a.realizations,
+        t.elapsed().as_secs_f64(),
+        a.out.display()
+    );
+    Ok(())
+}
+
 fn bench_cmd(a: &BenchArgs) -> Result<()> {
     check_dim(a.dim)?;
     let theta = a.theta.unwrap_or(if a.dim == 2 {
@@ -185,6 +342,7 @@ fn main() -> std::process::ExitCode {
             (Some(_), Some(_)) => bail!("--material belongs to the default action (`dem-fit --material M`), not to a subcommand"),
             (Some(Command::Pack(a)), None) => pack_cmd(a),
             (Some(Command::Bench(a)), None) => bench_cmd(a),
+            (Some(Command::Curve(a)), None) => curve_cmd(a),
             (None, Some(m)) => bail!(
                 "calibration (`dem-fit --material {m}`) is not implemented yet in this version: see README.md, 'Status'"
             ),

@@ -150,3 +150,123 @@ pub fn histogram_svg(
     }
     write_atomic(path, svg.as_bytes())
 }
+
+/// Stress-strain curves: stress in MPa against strain in %, one line per curve (the
+/// first drawn strongest), the broken-bond fraction (%) of the first curve on a second
+/// axis, and the initial modulus `e_pa` as a dashed line from the origin.
+pub fn curve_svg(
+    path: &Path,
+    title: &str,
+    curves: &[(String, &crate::loading::Curve)],
+    e_pa: Option<f64>,
+) -> Result<()> {
+    let mut svg = String::new();
+    {
+        let root = SVGBackend::with_string(&mut svg, (900, 560)).into_drawing_area();
+        root.fill(&WHITE).map_err(|e| plot_err(path, e))?;
+        let xmax = curves
+            .iter()
+            .flat_map(|(_, c)| c.points.iter().map(|p| p.strain * 100.0))
+            .fold(0.0f64, f64::max)
+            .max(1e-6);
+        let ymax = curves
+            .iter()
+            .flat_map(|(_, c)| c.points.iter().map(|p| p.stress_pa / 1e6))
+            .fold(0.0f64, f64::max)
+            .max(1e-9)
+            * 1.1;
+        let dmax = curves
+            .first()
+            .map(|(_, c)| {
+                c.points
+                    .iter()
+                    .map(|p| p.broken_fraction * 100.0)
+                    .fold(0.0f64, f64::max)
+            })
+            .unwrap_or(0.0)
+            .max(1e-3)
+            * 1.1;
+        let mut chart = ChartBuilder::on(&root)
+            .caption(title, ("sans-serif", 16))
+            .margin(15)
+            .x_label_area_size(40)
+            .y_label_area_size(70)
+            .right_y_label_area_size(70)
+            .build_cartesian_2d(0.0..xmax, 0.0..ymax)
+            .map_err(|e| plot_err(path, e))?
+            .set_secondary_coord(0.0..xmax, 0.0..dmax);
+        chart
+            .configure_mesh()
+            .x_desc("strain (%)")
+            .y_desc("stress (MPa)")
+            .draw()
+            .map_err(|e| plot_err(path, e))?;
+        chart
+            .configure_secondary_axes()
+            .y_desc("broken bonds (%)")
+            .draw()
+            .map_err(|e| plot_err(path, e))?;
+        for (k, (label, c)) in curves.iter().enumerate() {
+            let colour = Palette99::pick(k).to_rgba();
+            let style = if k == 0 {
+                colour.stroke_width(2)
+            } else {
+                colour.mix(0.5).stroke_width(1)
+            };
+            chart
+                .draw_series(LineSeries::new(
+                    c.points
+                        .iter()
+                        .map(|p| (p.strain * 100.0, p.stress_pa / 1e6)),
+                    style,
+                ))
+                .map_err(|e| plot_err(path, e))?
+                .label(label.clone())
+                .legend(move |(x, y)| {
+                    PathElement::new(vec![(x, y), (x + 20, y)], colour.stroke_width(2))
+                });
+        }
+        if let Some((_, c)) = curves.first() {
+            let grey = RGBColor(120, 120, 120);
+            chart
+                .draw_secondary_series(LineSeries::new(
+                    c.points
+                        .iter()
+                        .map(|p| (p.strain * 100.0, p.broken_fraction * 100.0)),
+                    grey.stroke_width(1),
+                ))
+                .map_err(|e| plot_err(path, e))?
+                .label("broken bonds (%), right axis")
+                .legend(move |(x, y)| {
+                    PathElement::new(vec![(x, y), (x + 20, y)], grey.stroke_width(1))
+                });
+        }
+        if let Some(e) = e_pa {
+            // The initial modulus up to the peak stress.
+            let x_end = (ymax / 1.1) / (e / 1e6) * 100.0;
+            let pts: Vec<(f64, f64)> = (0..=20)
+                .map(|k| k as f64 / 20.0 * x_end.min(xmax))
+                .map(|x| (x, e / 1e6 * x / 100.0))
+                .collect();
+            chart
+                .draw_series(
+                    pts.chunks(2)
+                        .map(|w| PathElement::new(w.to_vec(), BLACK.stroke_width(1))),
+                )
+                .map_err(|e| plot_err(path, e))?
+                .label(format!("initial modulus E = {:.1} GPa", e / 1e9))
+                .legend(|(x, y)| {
+                    PathElement::new(vec![(x, y), (x + 20, y)], BLACK.stroke_width(1))
+                });
+        }
+        chart
+            .configure_series_labels()
+            .position(SeriesLabelPosition::UpperRight)
+            .background_style(WHITE.mix(0.9))
+            .border_style(BLACK)
+            .draw()
+            .map_err(|e| plot_err(path, e))?;
+        root.present().map_err(|e| plot_err(path, e))?;
+    }
+    write_atomic(path, svg.as_bytes())
+}

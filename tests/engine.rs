@@ -280,8 +280,10 @@ fn same_result_for_any_thread_count<const D: usize>() {
             .build()
             .unwrap();
         pool.install(|| {
-            // N above several chunks of parallel work, so that the threads really split it.
-            let mut sys = system::<D>(5000, 11);
+            // N of several parallel tasks (each at least MIN_TASK chunks of CHUNK
+            // particles), so that the two threads really split the work.
+            let n = 3 * dem_fit::engine::par::MIN_TASK * dem_fit::engine::par::CHUNK;
+            let mut sys = system::<D>(n, 11);
             let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(5);
             for v in &mut sys.v {
                 *v = Vector::<D>::from_fn(|_, _| rng.random_range(-5.0..5.0));

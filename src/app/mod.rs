@@ -1,4 +1,5 @@
 //! The commands of the `dem-fit` binary, as library functions (the binary only parses
 //! arguments and reports errors). Each command validates its inputs before any work.
 
+pub mod curve;
 pub mod pack;

@@ -62,7 +62,8 @@ pub struct LoadSpec {
     pub strain_increment: f64,
     /// FIRE force tolerance relative to β·R0² (the force of a bond strained by 1/(2·R0)·R0).
     pub f_tol_rel: f64,
-    /// Stop when the stress has fallen below this fraction of its peak.
+    /// Stop when the stress has fallen below this fraction of its peak (after bonds have
+    /// broken); 0 runs to `max_strain`.
     pub stop_fraction: f64,
     /// Stop at this strain at the latest.
     pub max_strain: f64,
@@ -314,7 +315,11 @@ pub fn run<const D: usize>(
             dissipated_j: sys.ledger.dissipated,
             fire_iterations: iters,
         });
-        if peak > 0.0 && stress < spec.stop_fraction * peak && sys.network.n_broken > 0 {
+        if spec.stop_fraction > 0.0
+            && peak > 0.0
+            && stress < spec.stop_fraction * peak
+            && sys.network.n_broken > 0
+        {
             break;
         }
     }

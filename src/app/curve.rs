@@ -1,0 +1,260 @@
+//! `dem-fit curve`: quasi-static tension or compression tests over K realisations, with
+//! the curve, its summary and a figure.
+
+use crate::dim::Vector;
+use crate::error::{DemError, Result};
+use crate::io::{write_atomic, write_json};
+use crate::loading::{self, Curve, CurveSummary, LoadSpec, TestKind};
+use crate::packing::{Packing, PackingSpec, Shape};
+use crate::plot;
+use rayon::prelude::*;
+use serde::Serialize;
+use std::fmt::Write as _;
+use std::path::PathBuf;
+
+/// Options of `dem-fit curve`.
+#[derive(Clone, Debug)]
+pub struct CurveOptions {
+    /// Number of particles.
+    pub n: usize,
+    /// Packing (Θ, protocol, seed of the first realisation).
+    pub packing: PackingSpec,
+    /// Sample size per axis (m).
+    pub size: Vec<f64>,
+    /// α (Pa).
+    pub alpha: f64,
+    /// β (Pa).
+    pub beta: f64,
+    /// γ.
+    pub gamma: f64,
+    /// Density (kg/m³).
+    pub density: f64,
+    /// Test settings.
+    pub load: LoadSpec,
+    /// Number of realisations (seeds seed, seed + 1, …), run in parallel.
+    pub realizations: usize,
+    /// Output folder.
+    pub out: PathBuf,
+    /// Show a progress bar on stderr.
+    pub progress: bool,
+}
+
+/// One realisation's result.
+#[derive(Clone, Debug)]
+pub struct Realization {
+    /// The curve.
+    pub curve: Curve,
+    /// Its analysis.
+    pub summary: CurveSummary,
+    /// Wall time (s).
+    pub seconds: f64,
+}
+
+/// Runs one realisation with packing seed `seed`.
+pub fn run_one<const D: usize>(opt: &CurveOptions, seed: u64) -> Result<Realization> {
+    let t = std::time::Instant::now();
+    let size = super::pack::size_vector::<D>(&opt.size)?;
+    let shape = Shape::sized_box(size);
+    let spec = PackingSpec {
+        seed,
+        ..opt.packing
+    };
+    let packing = Packing::<D>::generate(&shape, opt.n, &spec)?;
+    packing.check_rigid()?;
+    let mut sys = packing.to_system(opt.alpha, opt.beta, opt.gamma, opt.density)?;
+    let curve = loading::run(&mut sys, Vector::<D>::zeros(), size, &opt.load)?;
+    let summary = loading::analyse(&curve);
+    Ok(Realization {
+        curve,
+        summary,
+        seconds: t.elapsed().as_secs_f64(),
+    })
+}
+
+/// Runs `opt.realizations` realisations in parallel, in seed order.
+pub fn run_all<const D: usize>(opt: &CurveOptions) -> Result<Vec<Realization>> {
+    if opt.realizations == 0 {
+        return Err(DemError::invalid("--realizations", 0, "at least 1"));
+    }
+    let bar = opt.progress.then(|| {
+        let b = indicatif::ProgressBar::new(opt.realizations as u64);
+        b.set_style(
+            indicatif::ProgressStyle::with_template(
+                "{prefix} [{bar:30}] {pos}/{len} realisations, {elapsed} elapsed, ETA {eta}",
+            )
+            .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
+        );
+        b.set_prefix(format!("{} N={}", opt.load.kind.name(), opt.n));
+        b
+    });
+    let results: Vec<Result<Realization>> = (0..opt.realizations as u64)
+        .into_par_iter()
+        .map(|k| {
+            let r = run_one::<D>(opt, opt.packing.seed + k);
+            if let Some(b) = &bar {
+                b.inc(1);
+            }
+            r
+        })
+        .collect();
+    if let Some(b) = bar {
+        b.finish_and_clear();
+    }
+    results.into_iter().collect()
+}
+
+/// Mean and standard deviation (sample, n − 1; 0 for one value).
+pub fn mean_std(v: &[f64]) -> (f64, f64) {
+    let n = v.len() as f64;
+    let m = v.iter().sum::<f64>() / n;
+    let s = if v.len() > 1 {
+        (v.iter().map(|x| (x - m).powi(2)).sum::<f64>() / (n - 1.0)).sqrt()
+    } else {
+        0.0
+    };
+    (m, s)
+}
+
+/// What `summary.json` holds: means over realisations under the summary's names, and
+/// standard deviations under `<name>_std`.
+#[derive(Serialize)]
+struct SummaryFile {
+    schema: &'static str,
+    version: &'static str,
+    test: &'static str,
+    dim: usize,
+    n: usize,
+    bonds: usize,
+    realizations: usize,
+    alpha_pa: f64,
+    beta_pa: f64,
+    gamma: f64,
+    density_kg_m3: f64,
+    packing: PackingSpec,
+    load: LoadSpec,
+    youngs_modulus_pa: f64,
+    youngs_modulus_pa_std: f64,
+    youngs_modulus_fit_pa: f64,
+    youngs_modulus_fit_pa_std: f64,
+    strength_pa: f64,
+    strength_pa_std: f64,
+    strain_at_peak: f64,
+    strain_at_peak_std: f64,
+    broken_fraction_at_peak: f64,
+    broken_fraction_at_peak_std: f64,
+    broken_fraction_end: f64,
+    broken_fraction_end_std: f64,
+    unconverged_relaxations: usize,
+    fire_iterations: usize,
+    seconds: f64,
+}
+
+/// Runs the realisations and writes DIR/curve.csv (first realisation), DIR/summary.json
+/// and DIR/curve.svg. Returns the summary's mean values.
+pub fn run<const D: usize>(opt: &CurveOptions) -> Result<CurveSummary> {
+    let t = std::time::Instant::now();
+    let rs = run_all::<D>(opt)?;
+    let seconds = t.elapsed().as_secs_f64();
+    let col = |f: &dyn Fn(&CurveSummary) -> f64| {
+        mean_std(&rs.iter().map(|r| f(&r.summary)).collect::<Vec<_>>())
+    };
+    let (e, e_s) = col(&|s| s.youngs_modulus_pa);
+    let (ef, ef_s) = col(&|s| s.youngs_modulus_fit_pa);
+    let (st, st_s) = col(&|s| s.strength_pa);
+    let (sp, sp_s) = col(&|s| s.strain_at_peak);
+    let (bp, bp_s) = col(&|s| s.broken_fraction_at_peak);
+    let (be, be_s) = col(&|s| s.broken_fraction_end);
+    let first = &rs[0];
+    let file = SummaryFile {
+        schema: "dem-fit/curve-summary/1",
+        version: env!("CARGO_PKG_VERSION"),
+        test: opt.load.kind.name(),
+        dim: D,
+        n: first.curve.n,
+        bonds: first.curve.bonds,
+        realizations: rs.len(),
+        alpha_pa: opt.alpha,
+        beta_pa: opt.beta,
+        gamma: opt.gamma,
+        density_kg_m3: opt.density,
+        packing: opt.packing,
+        load: opt.load,
+        youngs_modulus_pa: e,
+        youngs_modulus_pa_std: e_s,
+        youngs_modulus_fit_pa: ef,
+        youngs_modulus_fit_pa_std: ef_s,
+        strength_pa: st,
+        strength_pa_std: st_s,
+        strain_at_peak: sp,
+        strain_at_peak_std: sp_s,
+        broken_fraction_at_peak: bp,
+        broken_fraction_at_peak_std: bp_s,
+        broken_fraction_end: be,
+        broken_fraction_end_std: be_s,
+        unconverged_relaxations: rs.iter().map(|r| r.curve.unconverged_relaxations).sum(),
+        fire_iterations: rs.iter().map(|r| r.curve.fire_iterations).sum(),
+        seconds,
+    };
+    write_atomic(
+        &opt.out.join("curve.csv"),
+        curve_csv(&first.curve).as_bytes(),
+    )?;
+    write_json(&opt.out.join("summary.json"), &file)?;
+    let title = format!(
+        "{}D {}: N = {}, Θ = {}, α = {:.3e} Pa, β = {:.3e} Pa, γ = {}",
+        D,
+        opt.load.kind.name(),
+        first.curve.n,
+        opt.packing.theta,
+        opt.alpha,
+        opt.beta,
+        opt.gamma
+    );
+    let curves: Vec<(String, &Curve)> = rs
+        .iter()
+        .enumerate()
+        .map(|(k, r)| (format!("seed {}", opt.packing.seed + k as u64), &r.curve))
+        .collect();
+    plot::curve_svg(&opt.out.join("curve.svg"), &title, &curves, Some(e))?;
+    Ok(CurveSummary {
+        youngs_modulus_pa: e,
+        youngs_modulus_fit_pa: ef,
+        strength_pa: st,
+        strain_at_peak: sp,
+        broken_fraction_at_peak: bp,
+        broken_fraction_end: be,
+        modulus_points: first.summary.modulus_points,
+    })
+}
+
+/// The CSV of a curve: `strain,stress_pa,broken_bonds,broken_fraction,spring_j,
+/// repulsion_j,dissipated_j,fire_iterations`.
+pub fn curve_csv(c: &Curve) -> String {
+    let mut s = String::from(
+        "strain,stress_pa,broken_bonds,broken_fraction,spring_j,repulsion_j,dissipated_j,fire_iterations\n",
+    );
+    for p in &c.points {
+        let _ = writeln!(
+            s,
+            "{},{},{},{},{},{},{},{}",
+            p.strain,
+            p.stress_pa,
+            p.broken_bonds,
+            p.broken_fraction,
+            p.spring_j,
+            p.repulsion_j,
+            p.dissipated_j,
+            p.fire_iterations
+        );
+    }
+    s
+}
+
+/// Parses a test name.
+pub fn test_kind(s: &str) -> Result<TestKind> {
+    match s {
+        "tension" => Ok(TestKind::Tension),
+        "compression" => Ok(TestKind::Compression),
+        _ => Err(DemError::invalid("--test", s, "tension or compression")),
+    }
+}

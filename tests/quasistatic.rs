@@ -1,0 +1,268 @@
+//! Quasi-static tests (issue: "Quasi-static tension and compression tests"): the paper's
+//! Fig. 4 at small N, bimodularity, and hard cases that must stay numerically stable.
+
+use dem_fit::app::curve::{CurveOptions, curve_csv, run_one};
+use dem_fit::dim::Vector;
+use dem_fit::engine::System;
+use dem_fit::loading::{self, Curve, LoadSpec, TestKind};
+use dem_fit::packing::{Packing, PackingSpec, Protocol, Shape};
+
+const SIZE: f64 = 0.01;
+
+fn sample<const D: usize>(
+    n: usize,
+    theta: f64,
+    protocol: Protocol,
+    seed: u64,
+    alpha: f64,
+    gamma: f64,
+) -> System<D> {
+    let spec = PackingSpec {
+        theta,
+        protocol,
+        seed,
+    };
+    let p = Packing::<D>::generate(&Shape::sized_box(Vector::<D>::repeat(SIZE)), n, &spec).unwrap();
+    p.to_system(alpha, 350e9, gamma, 3210.0).unwrap()
+}
+
+fn run<const D: usize>(sys: &mut System<D>, spec: &LoadSpec) -> Curve {
+    loading::run(sys, Vector::<D>::zeros(), Vector::<D>::repeat(SIZE), spec).unwrap()
+}
+
+/// The curve is finite and no particle went anywhere absurd (beyond one sample length
+/// around the sample).
+fn assert_sane<const D: usize>(c: &Curve, sys: &System<D>, what: &str) {
+    assert!(c.points.len() >= 2, "{what}: no loaded point");
+    for p in &c.points {
+        assert!(
+            p.stress_pa.is_finite() && p.spring_j.is_finite() && p.repulsion_j.is_finite(),
+            "{what}: {p:?}"
+        );
+    }
+    for x in &sys.x {
+        assert!(
+            x.iter()
+                .all(|v| v.is_finite() && *v > -SIZE && *v < 2.0 * SIZE),
+            "{what}: particle at {x:?}"
+        );
+    }
+    assert!(
+        c.probe_modulus_pa.is_finite() && c.probe_modulus_pa > 0.0,
+        "{what}: E = {}",
+        c.probe_modulus_pa
+    );
+}
+
+/// Fig. 4b: the tensile modulus does not depend on N (α = 20, β = 350 in the paper's
+/// units, here GPa; relaxed packing at Θ = 0.9), averaged over two seeds.
+#[test]
+fn tensile_modulus_does_not_depend_on_n() {
+    let modulus = |n: usize| -> f64 {
+        (1..=2u64)
+            .map(|seed| {
+                let mut sys = sample::<2>(n, 0.9, Protocol::Relaxed, seed, 20e9, 0.9);
+                let mut spec = LoadSpec::new(TestKind::Tension);
+                spec.max_strain = 1e-12; // the elastic probe only
+                run(&mut sys, &spec).probe_modulus_pa
+            })
+            .sum::<f64>()
+            / 2.0
+    };
+    let (e1, e2) = (modulus(2500), modulus(5000));
+    eprintln!(
+        "E(N = 2500) = {:.1} GPa, E(N = 5000) = {:.1} GPa",
+        e1 / 1e9,
+        e2 / 1e9
+    );
+    assert!(
+        (e1 - e2).abs() < 0.05 * e1.max(e2),
+        "E(2500) = {e1:e}, E(5000) = {e2:e}"
+    );
+}
+
+/// The model is bimodular: stiffer in compression (the repulsion adds 72αR0³/d0² to
+/// compressed bonds) and much stronger in compression than in tension.
+#[test]
+fn compression_is_stiffer_and_stronger_than_tension() {
+    let mut t = sample::<2>(800, 0.9, Protocol::Relaxed, 3, 20e9, 0.9);
+    let mut c = t.clone();
+    let ct = run(&mut t, &LoadSpec::new(TestKind::Tension));
+    let cc = run(&mut c, &LoadSpec::new(TestKind::Compression));
+    let (st, sc) = (loading::analyse(&ct), loading::analyse(&cc));
+    assert!(
+        sc.youngs_modulus_pa > 1.05 * st.youngs_modulus_pa,
+        "E_c {:e} vs E_t {:e}",
+        sc.youngs_modulus_pa,
+        st.youngs_modulus_pa
+    );
+    assert!(
+        sc.strength_pa > 2.0 * st.strength_pa,
+        "σc {:e} vs σt {:e}",
+        sc.strength_pa,
+        st.strength_pa
+    );
+    // The tension test went past its peak and stopped by the stop rule.
+    let last = ct.points.last().unwrap();
+    assert!(last.stress_pa < 0.3 * st.strength_pa + 1.0, "{last:?}");
+    assert!(st.broken_fraction_end > st.broken_fraction_at_peak);
+}
+
+/// An avalanche: one strain increment far past the failure strain breaks a large part of
+/// the network at once, resolved at fixed strain.
+#[test]
+fn avalanche_in_one_step_stays_stable() {
+    let mut sys = sample::<2>(400, 0.9, Protocol::Relaxed, 1, 20e9, 0.9);
+    let mut spec = LoadSpec::new(TestKind::Tension);
+    spec.strain_increment = 0.03;
+    spec.max_strain = 0.06;
+    let c = run(&mut sys, &spec);
+    assert_sane(&c, &sys, "avalanche");
+    assert!(
+        c.points[1].broken_fraction > 0.1,
+        "first step broke only {}",
+        c.points[1].broken_fraction
+    );
+}
+
+/// Compression far past the peak (30 % strain): broken pieces are pushed onto the stiff
+/// r⁻¹² wall.
+#[test]
+fn compression_to_thirty_percent_stays_stable() {
+    let mut sys = sample::<2>(300, 0.9, Protocol::Relaxed, 2, 20e9, 0.9);
+    let mut spec = LoadSpec::new(TestKind::Compression);
+    spec.strain_increment = 0.01;
+    spec.max_strain = 0.3;
+    spec.stop_fraction = 0.0;
+    let c = run(&mut sys, &spec);
+    assert_sane(&c, &sys, "30 % compression");
+    assert!(
+        (c.points.last().unwrap().strain - 0.3).abs() < 1e-9,
+        "{:?}",
+        c.points.last()
+    );
+    assert!(c.points.last().unwrap().repulsion_j > 0.0);
+}
+
+/// γ = 0.99: bonds fail in compression at 1 % shortening.
+#[test]
+fn gamma_close_to_one_stays_stable() {
+    let mut sys = sample::<2>(400, 0.9, Protocol::Relaxed, 4, 20e9, 0.99);
+    sys.log_breaks = true;
+    let mut spec = LoadSpec::new(TestKind::Compression);
+    spec.strain_increment = 1e-3;
+    spec.max_strain = 0.03;
+    let c = run(&mut sys, &spec);
+    assert_sane(&c, &sys, "gamma 0.99");
+    assert!(
+        sys.break_log
+            .iter()
+            .any(|b| b.mode == dem_fit::engine::FailureMode::Compression),
+        "no compressive failure"
+    );
+}
+
+/// α/β over three decades, in tension and compression.
+#[test]
+fn alpha_over_beta_over_three_decades_stays_stable() {
+    for alpha in [0.35e9, 3.5e9, 35e9, 350e9] {
+        for kind in [TestKind::Tension, TestKind::Compression] {
+            let mut sys = sample::<2>(300, 0.9, Protocol::Relaxed, 5, alpha, 0.9);
+            let mut spec = LoadSpec::new(kind);
+            spec.strain_increment = 1e-3;
+            spec.max_strain = 0.04;
+            let c = run(&mut sys, &spec);
+            assert_sane(
+                &c,
+                &sys,
+                &format!("alpha/beta = {} {}", alpha / 350e9, kind.name()),
+            );
+        }
+    }
+}
+
+/// N as small as 50, also with the random protocol, and in 3D.
+#[test]
+fn fifty_particles_stay_stable() {
+    for kind in [TestKind::Tension, TestKind::Compression] {
+        let mut spec = LoadSpec::new(kind);
+        spec.strain_increment = 1e-3;
+        spec.max_strain = 0.05;
+        let mut sys = sample::<2>(50, 0.9, Protocol::Relaxed, 6, 20e9, 0.9);
+        let c = run(&mut sys, &spec);
+        assert_sane(&c, &sys, "N = 50 relaxed");
+        let mut sys = sample::<2>(50, 1.5, Protocol::Random { d_min_r0: 1.0 }, 6, 20e9, 0.9);
+        let c = run(&mut sys, &spec);
+        assert_sane(&c, &sys, "N = 50 random");
+    }
+}
+
+#[test]
+fn three_dimensional_tests_run() {
+    for kind in [TestKind::Tension, TestKind::Compression] {
+        let mut sys = sample::<3>(1500, 0.75, Protocol::Relaxed, 1, 20e9, 0.9);
+        let mut spec = LoadSpec::new(kind);
+        spec.strain_increment = 5e-4;
+        spec.max_strain = 0.05;
+        let c = run(&mut sys, &spec);
+        assert_sane(&c, &sys, "3D");
+        let s = loading::analyse(&c);
+        assert!(s.strength_pa > 0.0 && s.strain_at_peak > 0.0);
+    }
+}
+
+/// 1 and 2 threads give byte-identical curve.csv, on a sample large enough that the
+/// force loops really split between the threads.
+#[test]
+fn curve_csv_is_identical_for_one_and_two_threads() {
+    let n = 3 * dem_fit::engine::par::MIN_TASK * dem_fit::engine::par::CHUNK;
+    let mut load = LoadSpec::new(TestKind::Tension);
+    load.strain_increment = 1e-3;
+    load.max_strain = 0.006;
+    let opt = CurveOptions {
+        n,
+        packing: PackingSpec {
+            theta: 0.9,
+            protocol: Protocol::Relaxed,
+            seed: 1,
+        },
+        size: vec![SIZE],
+        alpha: 20e9,
+        beta: 350e9,
+        gamma: 0.9,
+        density: 3210.0,
+        load,
+        realizations: 1,
+        out: std::env::temp_dir(),
+        progress: false,
+    };
+    let csv = |threads: usize| {
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .build()
+            .unwrap();
+        pool.install(|| curve_csv(&run_one::<2>(&opt, 1).unwrap().curve))
+    };
+    let (a, b) = (csv(1), csv(2));
+    assert!(a.lines().count() > 3);
+    assert!(
+        a.lines().skip(2).any(|l| !l.contains(",0,0,")),
+        "no bond broke: {a}"
+    );
+    assert_eq!(a, b);
+}
+
+#[test]
+fn bad_settings_name_the_option() {
+    let mut sys = sample::<2>(100, 0.9, Protocol::Relaxed, 1, 20e9, 0.9);
+    let mut spec = LoadSpec::new(TestKind::Tension);
+    spec.strain_increment = -1.0;
+    let e = loading::run(
+        &mut sys,
+        Vector::<2>::zeros(),
+        Vector::<2>::repeat(SIZE),
+        &spec,
+    )
+    .unwrap_err();
+    assert!(e.to_string().contains("strain_increment"), "{e}");
+}
