@@ -33,6 +33,23 @@ enum Command {
     Bench(BenchArgs),
     /// Quasi-static tension or compression test: DIR/curve.csv, summary.json, curve.svg.
     Curve(CurveArgs),
+    /// Measured trade-offs: `study accuracy` (error of E, σt, σc against wall time).
+    Study(StudyArgs),
+}
+
+#[derive(Args, Debug)]
+struct StudyArgs {
+    /// Which study: accuracy.
+    which: String,
+    /// A small, fast version (N = 400-800), for a quick look or a test.
+    #[arg(long)]
+    quick: bool,
+    /// Packing seeds per setting.
+    #[arg(long, default_value_t = 2)]
+    seeds: usize,
+    /// Output folder.
+    #[arg(long, default_value = "out/study")]
+    out: PathBuf,
 }
 
 #[derive(Args, Debug)]
@@ -299,6 +316,33 @@ fn curve_cmd(a: &CurveArgs) -> Result<()> {
     Ok(())
 }
 
+fn study_cmd(a: &StudyArgs) -> Result<()> {
+    use dem_fit::app::study;
+    if a.which != "accuracy" {
+        bail!("unknown study {:?}: expected accuracy", a.which);
+    }
+    if a.seeds == 0 {
+        bail!("invalid --seeds 0: expected at least 1");
+    }
+    let t = std::time::Instant::now();
+    let rows = study::accuracy(a.quick, a.seeds).context("dem-fit study accuracy")?;
+    study::write_accuracy(&a.out, &rows)?;
+    println!("knob,value,seconds,err_E,err_sigma_t,err_sigma_c");
+    for r in &rows {
+        println!(
+            "{},{},{:.2},{:.4},{:.4},{:.4}",
+            r.knob, r.value, r.seconds, r.err[0], r.err[1], r.err[2]
+        );
+    }
+    eprintln!(
+        "study accuracy: {} settings in {:.1} s; wrote {}",
+        rows.len(),
+        t.elapsed().as_secs_f64(),
+        a.out.display()
+    );
+    Ok(())
+}
+
 fn bench_cmd(a: &BenchArgs) -> Result<()> {
     check_dim(a.dim)?;
     let theta = a.theta.unwrap_or(if a.dim == 2 {
@@ -343,6 +387,7 @@ fn main() -> std::process::ExitCode {
             (Some(Command::Pack(a)), None) => pack_cmd(a),
             (Some(Command::Bench(a)), None) => bench_cmd(a),
             (Some(Command::Curve(a)), None) => curve_cmd(a),
+            (Some(Command::Study(a)), None) => study_cmd(a),
             (None, Some(m)) => bail!(
                 "calibration (`dem-fit --material {m}`) is not implemented yet in this version: see README.md, 'Status'"
             ),

@@ -3,3 +3,4 @@
 
 pub mod curve;
 pub mod pack;
+pub mod study;
