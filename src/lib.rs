@@ -22,6 +22,7 @@
 
 pub mod app;
 pub mod bench;
+pub mod card;
 pub mod dim;
 pub mod engine;
 pub mod error;

@@ -57,33 +57,37 @@ struct CurveArgs {
     /// Test: tension or compression.
     #[arg(long, default_value = "tension")]
     test: String,
-    /// Dimension: 2 or 3.
-    #[arg(long, default_value_t = 2)]
-    dim: usize,
+    /// Take α, β, γ, the packing, the density and the dimension from a material card;
+    /// the other options still override.
+    #[arg(long)]
+    card: Option<PathBuf>,
+    /// Dimension: 2 or 3 (default 2, or the card's).
+    #[arg(long)]
+    dim: Option<usize>,
     /// Number of particles.
     #[arg(long, default_value_t = 2500)]
     n: usize,
     /// Packing fraction Θ (default 0.9 in 2D, 0.75 in 3D for `relaxed`; 1.5 for `random`).
     #[arg(long)]
     theta: Option<f64>,
-    /// Placement protocol.
-    #[arg(long, value_enum, default_value_t = ProtocolArg::Relaxed)]
-    packing: ProtocolArg,
-    /// Minimum centre distance of the `random` protocol, in units of R0.
-    #[arg(long, default_value_t = 1.0)]
-    d_min: f64,
-    /// Repulsion prefactor α (Pa).
-    #[arg(long, default_value_t = 20e9, allow_negative_numbers = true)]
-    alpha: f64,
-    /// Cohesion prefactor β (Pa).
-    #[arg(long, default_value_t = 350e9, allow_negative_numbers = true)]
-    beta: f64,
-    /// Compressive failure ratio γ (0 < γ < 1).
-    #[arg(long, default_value_t = 0.9, allow_negative_numbers = true)]
-    gamma: f64,
-    /// Density (kg/m³).
-    #[arg(long, default_value_t = 3210.0)]
-    density: f64,
+    /// Placement protocol (default relaxed).
+    #[arg(long, value_enum)]
+    packing: Option<ProtocolArg>,
+    /// Minimum centre distance of the `random` protocol, in units of R0 (default 1).
+    #[arg(long)]
+    d_min: Option<f64>,
+    /// Repulsion prefactor α (Pa; default 20e9).
+    #[arg(long, allow_negative_numbers = true)]
+    alpha: Option<f64>,
+    /// Cohesion prefactor β (Pa; default 350e9).
+    #[arg(long, allow_negative_numbers = true)]
+    beta: Option<f64>,
+    /// Compressive failure ratio γ, 0 < γ < 1 (default 0.9).
+    #[arg(long, allow_negative_numbers = true)]
+    gamma: Option<f64>,
+    /// Density (kg/m³; default 3210).
+    #[arg(long)]
+    density: Option<f64>,
     /// Sample size in m: one value or one per axis (loaded along the last axis).
     #[arg(
         long,
@@ -226,17 +230,43 @@ fn curve_cmd(a: &CurveArgs) -> Result<()> {
     use dem_fit::loading::LoadSpec;
     use dem_fit::packing::PackingSpec;
     use std::io::IsTerminal;
-    check_dim(a.dim)?;
-    let kind = curve::test_kind(&a.test)?;
-    let protocol = match a.packing {
-        ProtocolArg::Random => Protocol::Random { d_min_r0: a.d_min },
-        ProtocolArg::Relaxed => Protocol::Relaxed,
+    let card = match &a.card {
+        Some(p) => Some(dem_fit::card::MaterialCard::read(p).context("--card")?),
+        None => None,
     };
-    let theta = a.theta.unwrap_or(match (a.packing, a.dim) {
-        (ProtocolArg::Random, _) => 1.5,
-        (ProtocolArg::Relaxed, 2) => default_theta::<2>(),
-        _ => default_theta::<3>(),
-    });
+    let dim = a.dim.or(card.as_ref().map(|c| c.dim)).unwrap_or(2);
+    check_dim(dim)?;
+    let kind = curve::test_kind(&a.test)?;
+    let card_protocol = card.as_ref().map(|c| c.protocol()).transpose()?;
+    let protocol = match (a.packing, card_protocol) {
+        (Some(ProtocolArg::Random), _) => Protocol::Random {
+            d_min_r0: a.d_min.unwrap_or(1.0),
+        },
+        (Some(ProtocolArg::Relaxed), _) => Protocol::Relaxed,
+        (None, Some(Protocol::Random { d_min_r0 })) => Protocol::Random {
+            d_min_r0: a.d_min.unwrap_or(d_min_r0),
+        },
+        (None, Some(p)) => p,
+        (None, None) => Protocol::Relaxed,
+    };
+    let theta = a
+        .theta
+        .or(card.as_ref().map(|c| c.packing.theta))
+        .unwrap_or(match (protocol, dim) {
+            (Protocol::Random { .. }, _) => 1.5,
+            (Protocol::Relaxed, 2) => default_theta::<2>(),
+            _ => default_theta::<3>(),
+        });
+    let alpha = a
+        .alpha
+        .or(card.as_ref().map(|c| c.alpha_pa))
+        .unwrap_or(20e9);
+    let beta = a.beta.or(card.as_ref().map(|c| c.beta_pa)).unwrap_or(350e9);
+    let gamma = a.gamma.or(card.as_ref().map(|c| c.gamma)).unwrap_or(0.9);
+    let density = a
+        .density
+        .or(card.as_ref().map(|c| c.density_kg_m3))
+        .unwrap_or(3210.0);
     let mut load = LoadSpec::new(kind);
     if let Some(v) = a.strain_increment {
         load.strain_increment = v;
@@ -257,9 +287,9 @@ fn curve_cmd(a: &CurveArgs) -> Result<()> {
         )
     })?;
     dem_fit::model::ModelParams {
-        alpha: a.alpha,
-        beta: a.beta,
-        gamma: a.gamma,
+        alpha,
+        beta,
+        gamma,
         r0: 1.0,
     }
     .validate()
@@ -280,31 +310,26 @@ fn curve_cmd(a: &CurveArgs) -> Result<()> {
             seed: a.seed,
         },
         size: a.size.clone(),
-        alpha: a.alpha,
-        beta: a.beta,
-        gamma: a.gamma,
-        density: a.density,
+        alpha,
+        beta,
+        gamma,
+        density,
         load,
         realizations: a.realizations,
         out: a.out.clone(),
         progress: std::io::stderr().is_terminal(),
     };
     let t = std::time::Instant::now();
-    let s = if a.dim == 2 {
+    let s = if dim == 2 {
         curve::run::<2>(&opt)
     } else {
         curve::run::<3>(&opt)
     }
-    .with_context(|| {
-        format!(
-            "dem-fit curve --test {} --dim {} --n {}",
-            a.test, a.dim, a.n
-        )
-    })?;
+    .with_context(|| format!("dem-fit curve --test {} --dim {} --n {}", a.test, dim, a.n))?;
     eprintln!(
         "{} {}D N = {}: E = {:.4} GPa, strength = {:.4} MPa at strain {:.4} %, {} realisation(s) in {:.2} s; wrote {}",
         a.test,
-        a.dim,
+        dim,
         a.n,
         s.youngs_modulus_pa / 1e9,
         s.strength_pa / 1e6,

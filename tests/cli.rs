@@ -197,3 +197,89 @@ fn bench_prints_one_json_line_with_the_figures() {
     assert_eq!(r["bonds"], r2["bonds"]);
     assert_eq!(r["broken"], r2["broken"]);
 }
+
+const CARD: &str = r#"{
+  "schema": "dem-fit/card/1",
+  "material": "test",
+  "dim": 2,
+  "alpha_pa": 30e9,
+  "beta_pa": 300e9,
+  "gamma": 0.8,
+  "packing": { "protocol": "relaxed", "theta": 0.9 },
+  "density_kg_m3": 3000.0
+}"#;
+
+#[test]
+fn curve_takes_its_parameters_from_a_card_and_options_override() {
+    let d = tmp("card");
+    std::fs::create_dir_all(&d).unwrap();
+    let card = d.join("card.json");
+    std::fs::write(&card, CARD).unwrap();
+    let out = d.join("out");
+    let (ok, _, err) = run(&[
+        "curve",
+        "--card",
+        card.to_str().unwrap(),
+        "--n",
+        "300",
+        "--gamma",
+        "0.7",
+        "--strain-increment",
+        "1e-3",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(ok, "{err}");
+    let s = json(&out.join("summary.json"));
+    assert_eq!(s["alpha_pa"], 30e9);
+    assert_eq!(s["beta_pa"], 300e9);
+    assert_eq!(s["gamma"], 0.7);
+    assert_eq!(s["density_kg_m3"], 3000.0);
+    assert_eq!(s["n"], 300);
+    for key in [
+        "youngs_modulus_pa",
+        "strength_pa",
+        "strain_at_peak",
+        "n",
+        "bonds",
+        "seconds",
+        "youngs_modulus_pa_std",
+    ] {
+        assert!(s.get(key).is_some(), "summary lacks {key}");
+    }
+    let csv = std::fs::read_to_string(out.join("curve.csv")).unwrap();
+    assert!(csv.starts_with("strain,stress_pa,broken_bonds,broken_fraction"));
+    assert!(out.join("curve.svg").is_file());
+}
+
+#[test]
+fn a_bad_card_names_the_file_and_the_field() {
+    let d = tmp("badcard");
+    std::fs::create_dir_all(&d).unwrap();
+    for (name, text, needle) in [
+        (
+            "unknown.json",
+            CARD.replace("\"gamma\"", "\"gama\""),
+            "gama",
+        ),
+        (
+            "missing.json",
+            CARD.replace("\"alpha_pa\": 30e9,", ""),
+            "alpha_pa",
+        ),
+        ("negative.json", CARD.replace("300e9", "-300e9"), "beta_pa"),
+        ("dim.json", CARD.replace("\"dim\": 2", "\"dim\": 4"), "dim"),
+    ] {
+        let path = d.join(name);
+        std::fs::write(&path, text).unwrap();
+        let (ok, _, err) = run(&[
+            "curve",
+            "--card",
+            path.to_str().unwrap(),
+            "--out",
+            d.join("o").to_str().unwrap(),
+        ]);
+        assert!(!ok, "{name} should fail");
+        assert!(err.contains(name) && err.contains(needle), "{name}: {err}");
+    }
+}

@@ -182,9 +182,10 @@ pub fn write_accuracy(dir: &Path, rows: &[AccuracyRow]) -> Result<()> {
         knobs
             .iter()
             .map(|k| {
+                // The reference settings (zero error by definition) are left out.
                 let pts = rows
                     .iter()
-                    .filter(|r| r.knob == *k)
+                    .filter(|r| r.knob == *k && r.err.iter().any(|&e| e > 0.0))
                     .map(|r| {
                         (
                             r.seconds,
