@@ -33,13 +33,15 @@ enum Command {
     Bench(BenchArgs),
     /// Quasi-static tension or compression test: DIR/curve.csv, summary.json, curve.svg.
     Curve(CurveArgs),
-    /// Measured trade-offs: `study accuracy` (error of E, σt, σc against wall time).
+    /// Measured studies: `study accuracy` (error of E, σt, σc against wall time) and
+    /// `study fig4` (the paper's Fig. 4b).
     Study(StudyArgs),
 }
 
 #[derive(Args, Debug)]
 struct StudyArgs {
-    /// Which study: accuracy.
+    /// Which study: `accuracy` (error against wall time per knob) or `fig4` (the paper's
+    /// Fig. 4b: mean tension curves for N = 625, 2500, 10⁴).
     which: String,
     /// A small, fast version (N = 400-800), for a quick look or a test.
     #[arg(long)]
@@ -343,11 +345,30 @@ fn curve_cmd(a: &CurveArgs) -> Result<()> {
 
 fn study_cmd(a: &StudyArgs) -> Result<()> {
     use dem_fit::app::study;
-    if a.which != "accuracy" {
-        bail!("unknown study {:?}: expected accuracy", a.which);
-    }
     if a.seeds == 0 {
         bail!("invalid --seeds 0: expected at least 1");
+    }
+    if a.which == "fig4" {
+        let t = std::time::Instant::now();
+        let ns: &[usize] = if a.quick {
+            &[400, 1600]
+        } else {
+            &[625, 2500, 10_000]
+        };
+        let rows = study::fig4(ns, a.seeds).context("dem-fit study fig4")?;
+        study::write_fig4(&a.out, &rows)?;
+        for (n, _, e, es) in &rows {
+            println!("N = {n}: E = {:.1} ± {:.1} GPa", e / 1e9, es / 1e9);
+        }
+        eprintln!(
+            "study fig4 in {:.1} s; wrote {}",
+            t.elapsed().as_secs_f64(),
+            a.out.display()
+        );
+        return Ok(());
+    }
+    if a.which != "accuracy" {
+        bail!("unknown study {:?}: expected accuracy or fig4", a.which);
     }
     let t = std::time::Instant::now();
     let rows = study::accuracy(a.quick, a.seeds).context("dem-fit study accuracy")?;

@@ -324,3 +324,57 @@ pub fn pareto_svg(path: &Path, title: &str, series: &[(String, Vec<(f64, f64)>)]
     }
     write_atomic(path, svg.as_bytes())
 }
+
+/// Stress-strain lines (stress in MPa against strain in %), one per series of
+/// (strain, stress in Pa).
+pub fn lines_svg(path: &Path, title: &str, series: &[(String, Vec<(f64, f64)>)]) -> Result<()> {
+    let mut svg = String::new();
+    {
+        let root = SVGBackend::with_string(&mut svg, (900, 560)).into_drawing_area();
+        root.fill(&WHITE).map_err(|e| plot_err(path, e))?;
+        let xmax = series
+            .iter()
+            .flat_map(|(_, p)| p.iter().map(|q| q.0 * 100.0))
+            .fold(1e-6, f64::max);
+        let ymax = series
+            .iter()
+            .flat_map(|(_, p)| p.iter().map(|q| q.1 / 1e6))
+            .fold(1e-9, f64::max)
+            * 1.1;
+        let mut chart = ChartBuilder::on(&root)
+            .caption(title, ("sans-serif", 16))
+            .margin(15)
+            .x_label_area_size(40)
+            .y_label_area_size(70)
+            .build_cartesian_2d(0.0..xmax, 0.0..ymax)
+            .map_err(|e| plot_err(path, e))?;
+        chart
+            .configure_mesh()
+            .x_desc("strain (%)")
+            .y_desc("stress (MPa)")
+            .draw()
+            .map_err(|e| plot_err(path, e))?;
+        for (k, (label, pts)) in series.iter().enumerate() {
+            let c = Palette99::pick(k).to_rgba();
+            chart
+                .draw_series(LineSeries::new(
+                    pts.iter().map(|q| (q.0 * 100.0, q.1 / 1e6)),
+                    c.stroke_width(2),
+                ))
+                .map_err(|e| plot_err(path, e))?
+                .label(label.clone())
+                .legend(move |(x, y)| {
+                    PathElement::new(vec![(x, y), (x + 20, y)], c.stroke_width(2))
+                });
+        }
+        chart
+            .configure_series_labels()
+            .position(SeriesLabelPosition::UpperRight)
+            .background_style(WHITE.mix(0.9))
+            .border_style(BLACK)
+            .draw()
+            .map_err(|e| plot_err(path, e))?;
+        root.present().map_err(|e| plot_err(path, e))?;
+    }
+    write_atomic(path, svg.as_bytes())
+}

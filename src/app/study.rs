@@ -36,6 +36,9 @@ pub struct AccuracyRow {
     pub err: [f64; 3],
 }
 
+/// (setting index, test, seconds, E, strength) of one run.
+type TaskResult = (usize, TestKind, f64, f64, f64);
+
 /// The knobs and their settings; the last value of each is the finest (the reference).
 pub fn knobs(quick: bool) -> Vec<(&'static str, Vec<f64>)> {
     if quick {
@@ -104,7 +107,7 @@ pub fn accuracy(quick: bool, seeds: usize) -> Result<Vec<AccuracyRow>> {
             }
         }
     }
-    let results: Vec<Result<(usize, TestKind, f64, f64, f64)>> = tasks
+    let results: Vec<Result<TaskResult>> = tasks
         .par_iter()
         .map(|&(j, s, kind)| {
             let mut o = jobs[j].2.clone();
@@ -200,6 +203,76 @@ pub fn write_accuracy(dir: &Path, rows: &[AccuracyRow]) -> Result<()> {
     crate::plot::pareto_svg(
         &dir.join("accuracy.svg"),
         "What accuracy costs: worst relative error of E, σt, σc against wall time",
+        &series,
+    )
+}
+
+/// The paper's Fig. 4b: tension curves averaged over `seeds` packings for each N (2D,
+/// relaxed Θ = 0.9, α = 20 GPa, β = 350 GPa, γ = 0.9). Returns, per N, the mean curve
+/// (strain, mean stress over the realisations that reached that strain) and the mean and
+/// standard deviation of the initial modulus.
+pub fn fig4(ns: &[usize], seeds: usize) -> Result<Vec<(usize, Vec<(f64, f64)>, f64, f64)>> {
+    let tasks: Vec<(usize, u64)> = ns
+        .iter()
+        .flat_map(|&n| (1..=seeds as u64).map(move |s| (n, s)))
+        .collect();
+    let runs: Vec<Result<(usize, super::curve::Realization)>> = tasks
+        .par_iter()
+        .map(|&(n, s)| {
+            let mut o = base(n);
+            o.load.max_strain = 0.02;
+            Ok((n, run_one::<2>(&o, s)?))
+        })
+        .collect();
+    let runs: Vec<(usize, super::curve::Realization)> = runs.into_iter().collect::<Result<_>>()?;
+    let mut out = Vec::new();
+    for &n in ns {
+        let rs: Vec<&super::curve::Realization> =
+            runs.iter().filter(|r| r.0 == n).map(|r| &r.1).collect();
+        let len = rs.iter().map(|r| r.curve.points.len()).max().unwrap_or(0);
+        let mut mean = Vec::with_capacity(len);
+        for k in 0..len {
+            let vals: Vec<f64> = rs
+                .iter()
+                .filter_map(|r| r.curve.points.get(k).map(|p| p.stress_pa))
+                .collect();
+            let strain = rs
+                .iter()
+                .find_map(|r| r.curve.points.get(k).map(|p| p.strain))
+                .unwrap_or(0.0);
+            mean.push((strain, vals.iter().sum::<f64>() / vals.len() as f64));
+        }
+        let (e, e_std) = mean_std(
+            &rs.iter()
+                .map(|r| r.summary.youngs_modulus_pa)
+                .collect::<Vec<_>>(),
+        );
+        out.push((n, mean, e, e_std));
+    }
+    Ok(out)
+}
+
+/// Writes DIR/fig4.csv (`n,strain,mean_stress_pa`) and DIR/fig4.svg.
+pub fn write_fig4(dir: &Path, rows: &[(usize, Vec<(f64, f64)>, f64, f64)]) -> Result<()> {
+    let mut csv = String::from("n,strain,mean_stress_pa\n");
+    for (n, pts, _, _) in rows {
+        for (e, s) in pts {
+            let _ = writeln!(csv, "{n},{e},{s}");
+        }
+    }
+    write_atomic(&dir.join("fig4.csv"), csv.as_bytes())?;
+    let series: Vec<(String, Vec<(f64, f64)>)> = rows
+        .iter()
+        .map(|(n, pts, e, es)| {
+            (
+                format!("N = {n}: E = {:.0} ± {:.0} GPa", e / 1e9, es / 1e9),
+                pts.clone(),
+            )
+        })
+        .collect();
+    crate::plot::lines_svg(
+        &dir.join("fig4.svg"),
+        "Fig. 4b: tension, relaxed Θ = 0.9, α = 20 GPa, β = 350 GPa, mean over seeds",
         &series,
     )
 }
