@@ -207,11 +207,15 @@ pub fn write_accuracy(dir: &Path, rows: &[AccuracyRow]) -> Result<()> {
     )
 }
 
+/// One N of Fig. 4b: N, the mean curve (strain, stress in Pa), and the mean and standard
+/// deviation of E (Pa).
+pub type Fig4Row = (usize, Vec<(f64, f64)>, f64, f64);
+
 /// The paper's Fig. 4b: tension curves averaged over `seeds` packings for each N (2D,
 /// relaxed Θ = 0.9, α = 20 GPa, β = 350 GPa, γ = 0.9). Returns, per N, the mean curve
 /// (strain, mean stress over the realisations that reached that strain) and the mean and
 /// standard deviation of the initial modulus.
-pub fn fig4(ns: &[usize], seeds: usize) -> Result<Vec<(usize, Vec<(f64, f64)>, f64, f64)>> {
+pub fn fig4(ns: &[usize], seeds: usize) -> Result<Vec<Fig4Row>> {
     let tasks: Vec<(usize, u64)> = ns
         .iter()
         .flat_map(|&n| (1..=seeds as u64).map(move |s| (n, s)))
@@ -253,7 +257,7 @@ pub fn fig4(ns: &[usize], seeds: usize) -> Result<Vec<(usize, Vec<(f64, f64)>, f
 }
 
 /// Writes DIR/fig4.csv (`n,strain,mean_stress_pa`) and DIR/fig4.svg.
-pub fn write_fig4(dir: &Path, rows: &[(usize, Vec<(f64, f64)>, f64, f64)]) -> Result<()> {
+pub fn write_fig4(dir: &Path, rows: &[Fig4Row]) -> Result<()> {
     let mut csv = String::from("n,strain,mean_stress_pa\n");
     for (n, pts, _, _) in rows {
         for (e, s) in pts {
