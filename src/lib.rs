@@ -28,6 +28,7 @@ pub mod engine;
 pub mod error;
 pub mod io;
 pub mod loading;
+pub mod material;
 pub mod model;
 pub mod packing;
 pub mod plot;

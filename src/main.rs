@@ -434,9 +434,16 @@ fn main() -> std::process::ExitCode {
             (Some(Command::Bench(a)), None) => bench_cmd(a),
             (Some(Command::Curve(a)), None) => curve_cmd(a),
             (Some(Command::Study(a)), None) => study_cmd(a),
-            (None, Some(m)) => bail!(
-                "calibration (`dem-fit --material {m}`) is not implemented yet in this version: see README.md, 'Status'"
-            ),
+            (None, Some(m)) => {
+                // The targets are read and checked now; the fit itself is issue 4's.
+                let dir = dem_fit::material::default_dir();
+                let t = dem_fit::material::MaterialTargets::load(m, &dir)?;
+                bail!(
+                    "calibration (`dem-fit --material {m}`) is not implemented yet in this version (targets for {} read from {}): see README.md, 'Status'",
+                    t.name,
+                    dir.join(format!("{m}.json")).display()
+                )
+            }
             (None, None) => {
                 use clap::CommandFactory;
                 Cli::command().print_help()?;

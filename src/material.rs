@@ -1,0 +1,193 @@
+//! Target properties of real materials (`materials/*.json`, schema `dem-fit/material/1`):
+//! what the calibration fits to. Every value carries its unit, its accepted range and its
+//! source; unknown fields are rejected and every check names the file and the field.
+
+use crate::error::{DemError, Result};
+use serde::{Deserialize, Serialize};
+use std::path::{Path, PathBuf};
+
+/// One property: value, unit, accepted range and source.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Property {
+    /// The target value, in `unit`.
+    pub value: f64,
+    /// Unit: `Pa`, `kg/m3` or `1` (dimensionless).
+    pub unit: String,
+    /// Accepted range [low, high] (the spread of the sources), in `unit`.
+    pub range: [f64; 2],
+    /// Where the value comes from (secondary sources are marked so).
+    pub source: String,
+    /// For the tensile strength only: `tensile` or `flexural` (the test it comes from).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub kind: Option<String>,
+}
+
+/// The five properties every target file holds.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Properties {
+    /// Young's modulus (Pa).
+    pub youngs_modulus: Property,
+    /// Tensile strength (Pa), from a tensile or a flexural test (`kind`).
+    pub tensile_strength: Property,
+    /// Compressive strength (Pa).
+    pub compressive_strength: Property,
+    /// Density (kg/m³).
+    pub density: Property,
+    /// Poisson's ratio.
+    pub poissons_ratio: Property,
+}
+
+/// A target file.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct MaterialTargets {
+    /// `dem-fit/material/1`.
+    pub schema: String,
+    /// Short name, equal to the file name without `.json` (`sic`).
+    pub material: String,
+    /// Full name and grade.
+    pub name: String,
+    /// The properties.
+    pub properties: Properties,
+    /// Free text (other data worth knowing).
+    #[serde(default)]
+    pub notes: String,
+}
+
+/// The folder of the bundled target files: `materials/` of the crate.
+pub fn default_dir() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("materials")
+}
+
+/// The materials with a target file in `dir`, sorted.
+pub fn known(dir: &Path) -> Vec<String> {
+    let mut v: Vec<String> = std::fs::read_dir(dir)
+        .map(|rd| {
+            rd.filter_map(|e| e.ok())
+                .filter_map(|e| {
+                    e.file_name()
+                        .to_str()
+                        .and_then(|n| n.strip_suffix(".json"))
+                        .map(str::to_owned)
+                })
+                .collect()
+        })
+        .unwrap_or_default();
+    v.sort();
+    v
+}
+
+impl MaterialTargets {
+    /// Loads `dir/<material>.json`; an unknown material lists the known ones.
+    pub fn load(material: &str, dir: &Path) -> Result<Self> {
+        let path = dir.join(format!("{material}.json"));
+        if material.is_empty() || material.contains(['/', '\\']) || !path.is_file() {
+            return Err(DemError::invalid(
+                "--material",
+                material,
+                format!(
+                    "one of: {} (target files in {})",
+                    known(dir).join(", "),
+                    dir.display()
+                ),
+            ));
+        }
+        let t = Self::read(&path)?;
+        if t.material != material {
+            return Err(DemError::Parse {
+                path: path.display().to_string(),
+                message: format!(
+                    "field `material`: expected \"{material}\" (the file name), found \"{}\"",
+                    t.material
+                ),
+            });
+        }
+        Ok(t)
+    }
+
+    /// Reads and checks one target file.
+    pub fn read(path: &Path) -> Result<Self> {
+        let p = path.display().to_string();
+        let text = std::fs::read_to_string(path).map_err(|source| DemError::Io {
+            path: p.clone(),
+            source,
+        })?;
+        let t: MaterialTargets = serde_json::from_str(&text).map_err(|e| DemError::Parse {
+            path: p.clone(),
+            message: e.to_string(),
+        })?;
+        let bad = |field: &str, msg: String| DemError::Parse {
+            path: p.clone(),
+            message: format!("field `{field}`: {msg}"),
+        };
+        if t.schema != "dem-fit/material/1" {
+            return Err(bad(
+                "schema",
+                format!("expected \"dem-fit/material/1\", found \"{}\"", t.schema),
+            ));
+        }
+        let pr = &t.properties;
+        for (name, prop, unit) in [
+            ("youngs_modulus", &pr.youngs_modulus, "Pa"),
+            ("tensile_strength", &pr.tensile_strength, "Pa"),
+            ("compressive_strength", &pr.compressive_strength, "Pa"),
+            ("density", &pr.density, "kg/m3"),
+            ("poissons_ratio", &pr.poissons_ratio, "1"),
+        ] {
+            let f = format!("properties.{name}");
+            if prop.unit != unit {
+                return Err(bad(
+                    &format!("{f}.unit"),
+                    format!("expected \"{unit}\", found \"{}\"", prop.unit),
+                ));
+            }
+            if !(prop.value.is_finite() && prop.value > 0.0) {
+                return Err(bad(
+                    &format!("{f}.value"),
+                    format!("expected a positive number, found {}", prop.value),
+                ));
+            }
+            let [lo, hi] = prop.range;
+            if !(lo.is_finite() && hi.is_finite() && lo <= prop.value && prop.value <= hi) {
+                return Err(bad(
+                    &format!("{f}.range"),
+                    format!(
+                        "expected [low, high] around the value {}, found [{lo}, {hi}]",
+                        prop.value
+                    ),
+                ));
+            }
+            if prop.source.trim().is_empty() {
+                return Err(bad(
+                    &format!("{f}.source"),
+                    "expected the source of the value".into(),
+                ));
+            }
+            match (name, prop.kind.as_deref()) {
+                ("tensile_strength", Some("tensile" | "flexural")) => {}
+                ("tensile_strength", k) => {
+                    return Err(bad(
+                        &format!("{f}.kind"),
+                        format!("expected \"tensile\" or \"flexural\", found {k:?}"),
+                    ));
+                }
+                (_, Some(_)) => {
+                    return Err(bad(
+                        &format!("{f}.kind"),
+                        "only the tensile strength has a kind".into(),
+                    ));
+                }
+                _ => {}
+            }
+        }
+        if pr.poissons_ratio.value >= 0.5 {
+            return Err(bad(
+                "properties.poissons_ratio.value",
+                "expected a ratio below 0.5".into(),
+            ));
+        }
+        Ok(t)
+    }
+}
