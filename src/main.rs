@@ -36,6 +36,28 @@ enum Command {
     /// Measured studies: `study accuracy` (error of E, σt, σc against wall time) and
     /// `study fig4` (the paper's Fig. 4b).
     Study(StudyArgs),
+    /// Chart the reachable region: σt/E and σc/E over Θ, α/β and γ (2D), with the
+    /// ceramics' targets marked: DIR/reach.csv, reach.svg.
+    Reach(ReachArgs),
+}
+
+#[derive(Args, Debug)]
+struct ReachArgs {
+    /// Dimension (2 only for now).
+    #[arg(long, default_value_t = 2)]
+    dim: usize,
+    /// Particles per sample.
+    #[arg(long, default_value_t = 800)]
+    n: usize,
+    /// Packing seeds per point.
+    #[arg(long, default_value_t = 2)]
+    seeds: usize,
+    /// A 4-point grid instead of 18.
+    #[arg(long)]
+    quick: bool,
+    /// Output folder.
+    #[arg(long, default_value = "out/reach")]
+    out: PathBuf,
 }
 
 #[derive(Args, Debug)]
@@ -389,6 +411,44 @@ fn study_cmd(a: &StudyArgs) -> Result<()> {
     Ok(())
 }
 
+fn reach_cmd(a: &ReachArgs) -> Result<()> {
+    use dem_fit::app::study;
+    if a.dim != 2 {
+        bail!(
+            "invalid --dim {}: the reach chart is 2D only in this version",
+            a.dim
+        );
+    }
+    if a.seeds == 0 {
+        bail!("invalid --seeds 0: expected at least 1");
+    }
+    let t = std::time::Instant::now();
+    let pts = study::reach(a.quick, a.n, a.seeds).context("dem-fit reach")?;
+    study::write_reach(&a.out, &pts)?;
+    println!("theta,alpha_over_beta,gamma,rigid,E_t/beta,E_c/beta,st/E_c,sc/E_c,sc/st");
+    for p in &pts {
+        println!(
+            "{},{},{},{},{:.3},{:.3},{:.2e},{:.2e},{:.2}",
+            p.theta,
+            p.alpha_over_beta,
+            p.gamma,
+            p.rigid,
+            p.e_t_over_beta,
+            p.e_c_over_beta,
+            p.st_over_ec,
+            p.sc_over_ec,
+            p.sc_over_st
+        );
+    }
+    eprintln!(
+        "reach: {} points in {:.1} s; wrote {}",
+        pts.len(),
+        t.elapsed().as_secs_f64(),
+        a.out.display()
+    );
+    Ok(())
+}
+
 fn bench_cmd(a: &BenchArgs) -> Result<()> {
     check_dim(a.dim)?;
     let theta = a.theta.unwrap_or(if a.dim == 2 {
@@ -434,6 +494,7 @@ fn main() -> std::process::ExitCode {
             (Some(Command::Bench(a)), None) => bench_cmd(a),
             (Some(Command::Curve(a)), None) => curve_cmd(a),
             (Some(Command::Study(a)), None) => study_cmd(a),
+            (Some(Command::Reach(a)), None) => reach_cmd(a),
             (None, Some(m)) => {
                 // The targets are read and checked now; the fit itself is issue 4's.
                 let dir = dem_fit::material::default_dir();

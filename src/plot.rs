@@ -378,3 +378,92 @@ pub fn lines_svg(path: &Path, title: &str, series: &[(String, Vec<(f64, f64)>)])
     }
     write_atomic(path, svg.as_bytes())
 }
+
+/// The reachable region: model points (label, σt/E, σc/E) as dots with their labels, and
+/// the targets (name, σt/E, σc/E) as crosses, on log-log axes.
+pub fn reach_svg(
+    path: &Path,
+    points: &[(String, f64, f64)],
+    targets: &[(String, f64, f64)],
+) -> Result<()> {
+    let mut svg = String::new();
+    {
+        let root = SVGBackend::with_string(&mut svg, (1000, 700)).into_drawing_area();
+        root.fill(&WHITE).map_err(|e| plot_err(path, e))?;
+        let all: Vec<(f64, f64)> = points
+            .iter()
+            .map(|p| (p.1, p.2))
+            .chain(targets.iter().map(|t| (t.1, t.2)))
+            .collect();
+        let (x0, x1) = all.iter().fold((f64::INFINITY, 0.0f64), |(a, b), p| {
+            (a.min(p.0), b.max(p.0))
+        });
+        let (y0, y1) = all.iter().fold((f64::INFINITY, 0.0f64), |(a, b), p| {
+            (a.min(p.1), b.max(p.1))
+        });
+        let mut chart = ChartBuilder::on(&root)
+            .caption(
+                "Reachable region (2D, relaxed packings): strengths over the compressive modulus",
+                ("sans-serif", 16),
+            )
+            .margin(15)
+            .x_label_area_size(40)
+            .y_label_area_size(70)
+            .build_cartesian_2d(
+                (x0 * 0.7..x1 * 1.5).log_scale(),
+                (y0 * 0.7..y1 * 1.5).log_scale(),
+            )
+            .map_err(|e| plot_err(path, e))?;
+        chart
+            .configure_mesh()
+            .x_desc("σt / E_c")
+            .y_desc("σc / E_c")
+            .draw()
+            .map_err(|e| plot_err(path, e))?;
+        let blue = RGBColor(40, 90, 190);
+        chart
+            .draw_series(
+                points
+                    .iter()
+                    .map(|p| Circle::new((p.1, p.2), 4, blue.filled())),
+            )
+            .map_err(|e| plot_err(path, e))?
+            .label("model (Θ, α/β, γ)")
+            .legend(move |(x, y)| Circle::new((x + 10, y), 4, blue.filled()));
+        chart
+            .draw_series(
+                points
+                    .iter()
+                    .map(|p| Text::new(p.0.clone(), (p.1, p.2), ("sans-serif", 10))),
+            )
+            .map_err(|e| plot_err(path, e))?;
+        let red = RGBColor(200, 30, 30);
+        chart
+            .draw_series(
+                targets
+                    .iter()
+                    .map(|t| Cross::new((t.1, t.2), 7, red.stroke_width(3))),
+            )
+            .map_err(|e| plot_err(path, e))?
+            .label("targets (materials/*.json)")
+            .legend(move |(x, y)| Cross::new((x + 10, y), 5, red.stroke_width(2)));
+        chart
+            .draw_series(targets.iter().map(|t| {
+                Text::new(
+                    t.0.clone(),
+                    (t.1 * 1.05, t.2),
+                    ("sans-serif", 14).into_font().color(&red),
+                )
+            }))
+            .map_err(|e| plot_err(path, e))?;
+        chart
+            .configure_series_labels()
+            .position(SeriesLabelPosition::UpperLeft)
+            .background_style(WHITE.mix(0.9))
+            .border_style(BLACK)
+            .draw()
+            .map_err(|e| plot_err(path, e))?;
+        root.present().map_err(|e| plot_err(path, e))?;
+    }
+    write_atomic(path, svg.as_bytes())
+}

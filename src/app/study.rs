@@ -280,3 +280,165 @@ pub fn write_fig4(dir: &Path, rows: &[Fig4Row]) -> Result<()> {
         &series,
     )
 }
+
+/// One point of the reachable region: the shape parameters and the scale-free ratios
+/// they give (by homogeneity, scaling α and β together scales every stress and leaves
+/// these unchanged).
+#[derive(Clone, Debug)]
+pub struct ReachPoint {
+    /// Packing fraction Θ (relaxed protocol).
+    pub theta: f64,
+    /// α/β.
+    pub alpha_over_beta: f64,
+    /// γ.
+    pub gamma: f64,
+    /// E_t/β and E_c/β (moduli from tension and compression).
+    pub e_t_over_beta: f64,
+    /// E_c/β.
+    pub e_c_over_beta: f64,
+    /// σt/E_c.
+    pub st_over_ec: f64,
+    /// σc/E_c.
+    pub sc_over_ec: f64,
+    /// σc/σt.
+    pub sc_over_st: f64,
+    /// Whether the packing was rigid (otherwise the ratios are NaN).
+    pub rigid: bool,
+}
+
+/// The grid of `dem-fit reach`: (Θ, α/β, γ).
+pub fn reach_grid(quick: bool) -> Vec<(f64, f64, f64)> {
+    let thetas: &[f64] = if quick {
+        &[0.9, 0.93]
+    } else {
+        &[0.88, 0.9, 0.92, 0.94, 0.96]
+    };
+    let ratios: &[f64] = if quick {
+        &[0.06, 1.0]
+    } else {
+        &[0.03, 0.3, 3.0]
+    };
+    let mut g: Vec<(f64, f64, f64)> = thetas
+        .iter()
+        .flat_map(|&t| ratios.iter().map(move |&r| (t, r, 0.9)))
+        .collect();
+    if !quick {
+        for gamma in [0.7, 0.97, 0.99] {
+            g.push((0.92, 0.3, gamma));
+        }
+    }
+    g
+}
+
+/// Charts the reachable region in 2D with `n` particles and `seeds` packings per point.
+pub fn reach(quick: bool, n: usize, seeds: usize) -> Result<Vec<ReachPoint>> {
+    let grid = reach_grid(quick);
+    let tasks: Vec<(usize, u64, TestKind)> = (0..grid.len())
+        .flat_map(|g| {
+            (1..=seeds as u64)
+                .flat_map(move |s| [TestKind::Tension, TestKind::Compression].map(|k| (g, s, k)))
+        })
+        .collect();
+    let beta = 350e9;
+    let results: Vec<Option<(usize, TestKind, f64, f64)>> = tasks
+        .par_iter()
+        .map(|&(g, s, kind)| {
+            let (theta, ratio, gamma) = grid[g];
+            let mut o = base(n);
+            o.packing.theta = theta;
+            o.alpha = ratio * beta;
+            o.beta = beta;
+            o.gamma = gamma;
+            o.load = LoadSpec::new(kind);
+            // A packing that is not a rigid solid gives no point, not an error.
+            run_one::<2>(&o, s)
+                .ok()
+                .map(|r| (g, kind, r.summary.youngs_modulus_pa, r.summary.strength_pa))
+        })
+        .collect();
+    let mut out = Vec::new();
+    for (g, &(theta, ratio, gamma)) in grid.iter().enumerate() {
+        let pick = |kind: TestKind, i: usize| -> Vec<f64> {
+            results
+                .iter()
+                .flatten()
+                .filter(|r| r.0 == g && r.1 == kind)
+                .map(|r| if i == 0 { r.2 } else { r.3 })
+                .collect()
+        };
+        let (et, ec, st, sc) = (
+            pick(TestKind::Tension, 0),
+            pick(TestKind::Compression, 0),
+            pick(TestKind::Tension, 1),
+            pick(TestKind::Compression, 1),
+        );
+        let rigid = !et.is_empty() && !ec.is_empty();
+        let m = |v: &[f64]| {
+            if v.is_empty() {
+                f64::NAN
+            } else {
+                mean_std(v).0
+            }
+        };
+        let (et, ec, st, sc) = (m(&et), m(&ec), m(&st), m(&sc));
+        out.push(ReachPoint {
+            theta,
+            alpha_over_beta: ratio,
+            gamma,
+            e_t_over_beta: et / beta,
+            e_c_over_beta: ec / beta,
+            st_over_ec: st / ec,
+            sc_over_ec: sc / ec,
+            sc_over_st: sc / st,
+            rigid,
+        });
+    }
+    Ok(out)
+}
+
+/// Writes DIR/reach.csv and DIR/reach.svg (σc/E_c against σt/E_c, with the targets of
+/// the bundled ceramics marked).
+pub fn write_reach(dir: &Path, pts: &[ReachPoint]) -> Result<()> {
+    let mut csv = String::from(
+        "theta,alpha_over_beta,gamma,rigid,e_t_over_beta,e_c_over_beta,st_over_ec,sc_over_ec,sc_over_st\n",
+    );
+    for p in pts {
+        let _ = writeln!(
+            csv,
+            "{},{},{},{},{},{},{},{},{}",
+            p.theta,
+            p.alpha_over_beta,
+            p.gamma,
+            p.rigid,
+            p.e_t_over_beta,
+            p.e_c_over_beta,
+            p.st_over_ec,
+            p.sc_over_ec,
+            p.sc_over_st
+        );
+    }
+    write_atomic(&dir.join("reach.csv"), csv.as_bytes())?;
+    let mut targets = Vec::new();
+    for m in ["alon", "al2o3", "sic"] {
+        if let Ok(t) = crate::material::MaterialTargets::load(m, &crate::material::default_dir()) {
+            let p = &t.properties;
+            targets.push((
+                m.to_string(),
+                p.tensile_strength.value / p.youngs_modulus.value,
+                p.compressive_strength.value / p.youngs_modulus.value,
+            ));
+        }
+    }
+    let points: Vec<(String, f64, f64)> = pts
+        .iter()
+        .filter(|p| p.rigid && p.st_over_ec > 0.0 && p.sc_over_ec > 0.0)
+        .map(|p| {
+            (
+                format!("Θ={} α/β={} γ={}", p.theta, p.alpha_over_beta, p.gamma),
+                p.st_over_ec,
+                p.sc_over_ec,
+            )
+        })
+        .collect();
+    crate::plot::reach_svg(&dir.join("reach.svg"), &points, &targets)
+}
