@@ -64,14 +64,7 @@ impl MaterialCard {
     /// Reads and checks a card; errors name the file and the field.
     pub fn read(path: &Path) -> Result<Self> {
         let p = path.display().to_string();
-        let text = std::fs::read_to_string(path).map_err(|source| DemError::Io {
-            path: p.clone(),
-            source,
-        })?;
-        let card: MaterialCard = serde_json::from_str(&text).map_err(|e| DemError::Parse {
-            path: p.clone(),
-            message: e.to_string(),
-        })?;
+        let card: MaterialCard = crate::io::read_json(path)?;
         let bad = |field: &str, expected: &str| DemError::Parse {
             path: p.clone(),
             message: format!("field `{field}`: expected {expected}"),

@@ -43,3 +43,17 @@ pub fn write_json<T: serde::Serialize>(path: &Path, value: &T) -> Result<()> {
     s.push('\n');
     write_atomic(path, s.as_bytes())
 }
+
+/// Reads `path` as JSON into `T`; an error names the file (and serde names the field and
+/// the line).
+pub fn read_json<T: serde::de::DeserializeOwned>(path: &Path) -> Result<T> {
+    let p = path.display().to_string();
+    let text = std::fs::read_to_string(path).map_err(|source| DemError::Io {
+        path: p.clone(),
+        source,
+    })?;
+    serde_json::from_str(&text).map_err(|e| DemError::Parse {
+        path: p,
+        message: e.to_string(),
+    })
+}

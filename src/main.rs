@@ -205,6 +205,15 @@ struct BenchArgs {
     no_cache: bool,
 }
 
+/// The default Θ of a protocol: 1.5 for `random`, the relaxed default of the dimension.
+fn default_theta_for(protocol: Protocol, dim: usize) -> f64 {
+    match (protocol, dim) {
+        (Protocol::Random { .. }, _) => 1.5,
+        (Protocol::Relaxed, 2) => default_theta::<2>(),
+        _ => default_theta::<3>(),
+    }
+}
+
 fn check_dim(dim: usize) -> Result<()> {
     if dim != 2 && dim != 3 {
         bail!("invalid --dim {dim}: expected 2 (discs) or 3 (spheres)");
@@ -218,11 +227,7 @@ fn pack_cmd(a: &PackArgs) -> Result<()> {
         ProtocolArg::Random => Protocol::Random { d_min_r0: a.d_min },
         ProtocolArg::Relaxed => Protocol::Relaxed,
     };
-    let theta = a.theta.unwrap_or(match (a.packing, a.dim) {
-        (ProtocolArg::Random, _) => 1.5,
-        (ProtocolArg::Relaxed, 2) => default_theta::<2>(),
-        _ => default_theta::<3>(),
-    });
+    let theta = a.theta.unwrap_or(default_theta_for(protocol, a.dim));
     let opt = PackOptions {
         n: a.n,
         theta,
@@ -276,11 +281,7 @@ fn curve_cmd(a: &CurveArgs) -> Result<()> {
     let theta = a
         .theta
         .or(card.as_ref().map(|c| c.packing.theta))
-        .unwrap_or(match (protocol, dim) {
-            (Protocol::Random { .. }, _) => 1.5,
-            (Protocol::Relaxed, 2) => default_theta::<2>(),
-            _ => default_theta::<3>(),
-        });
+        .unwrap_or(default_theta_for(protocol, dim));
     let alpha = a
         .alpha
         .or(card.as_ref().map(|c| c.alpha_pa))
@@ -451,11 +452,9 @@ fn reach_cmd(a: &ReachArgs) -> Result<()> {
 
 fn bench_cmd(a: &BenchArgs) -> Result<()> {
     check_dim(a.dim)?;
-    let theta = a.theta.unwrap_or(if a.dim == 2 {
-        default_theta::<2>()
-    } else {
-        default_theta::<3>()
-    });
+    let theta = a
+        .theta
+        .unwrap_or(default_theta_for(Protocol::Relaxed, a.dim));
     let spec = BenchSpec {
         cache: if a.no_cache {
             None

@@ -110,14 +110,7 @@ impl MaterialTargets {
     /// Reads and checks one target file.
     pub fn read(path: &Path) -> Result<Self> {
         let p = path.display().to_string();
-        let text = std::fs::read_to_string(path).map_err(|source| DemError::Io {
-            path: p.clone(),
-            source,
-        })?;
-        let t: MaterialTargets = serde_json::from_str(&text).map_err(|e| DemError::Parse {
-            path: p.clone(),
-            message: e.to_string(),
-        })?;
+        let t: MaterialTargets = crate::io::read_json(path)?;
         let bad = |field: &str, msg: String| DemError::Parse {
             path: p.clone(),
             message: format!("field `{field}`: {msg}"),
