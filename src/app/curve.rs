@@ -146,6 +146,7 @@ struct SummaryFile {
     broken_fraction_end_std: f64,
     unconverged_relaxations: usize,
     fire_iterations: usize,
+    neighbour_builds: u64,
     seconds: f64,
 }
 
@@ -193,6 +194,7 @@ pub fn run<const D: usize>(opt: &CurveOptions) -> Result<CurveSummary> {
         broken_fraction_end_std: be_s,
         unconverged_relaxations: rs.iter().map(|r| r.curve.unconverged_relaxations).sum(),
         fire_iterations: rs.iter().map(|r| r.curve.fire_iterations).sum(),
+        neighbour_builds: rs.iter().map(|r| r.curve.neighbour_builds).sum(),
         seconds,
     };
     write_atomic(

@@ -150,6 +150,8 @@ pub struct Curve {
     pub unconverged_relaxations: usize,
     /// Total FIRE iterations.
     pub fire_iterations: usize,
+    /// Contact-list builds during the test.
+    pub neighbour_builds: u64,
     /// Initial tangent modulus (Pa) from a probe at strain [`PROBE_STRAIN`] without
     /// failure: the slope of the curve at zero strain.
     pub probe_modulus_pa: f64,
@@ -217,6 +219,7 @@ pub fn run<const D: usize>(
     let y_bottom = lo[axis] + platen;
     let l_free = length - 2.0 * platen;
     let x_ref: Vec<Vector<D>> = sys.x.clone();
+    let builds0 = sys.contacts.builds();
     let mut unconverged_probe = false;
     let mut scratch = Vec::new();
     // The elastic probe: the initial tangent modulus, from one relaxation at a strain far
@@ -330,6 +333,7 @@ pub fn run<const D: usize>(
         n: sys.len(),
         unconverged_relaxations: unconverged,
         fire_iterations: total_iter,
+        neighbour_builds: sys.contacts.builds() - builds0,
         probe_modulus_pa,
     })
 }

@@ -19,7 +19,13 @@ pub const RELAX_F_TOL: f64 = 1e-5;
 const START_D_MIN: f64 = 1.3;
 /// Iteration limit of the relaxation.
 pub const RELAX_MAX_ITER: usize = 20_000;
-const SKIN: f64 = 0.4;
+/// Skin of the relaxation's neighbour list (units of R0). Any skin gives bitwise the same
+/// packing (the forces are summed over the same pairs in the same order); these minimise
+/// the time (measured: 2D N = 2·10⁴, 10.9 s at 0.4 and 8.5 s at 1.0; 3D N = 8000, 8.8 s at
+/// 0.4 and 9.6 s at 1.0).
+fn skin<const D: usize>() -> f64 {
+    if D == 2 { 1.0 } else { 0.4 }
+}
 
 struct SoftDiscs<const D: usize> {
     x: Vec<Vector<D>>,
@@ -110,7 +116,7 @@ pub fn place<const D: usize>(
         v: vec![Vector::<D>::zeros(); n],
         f: vec![Vector::<D>::zeros(); n],
         im: vec![1.0; n],
-        list: ContactList::with_boundary(2.0, SKIN, boundary),
+        list: ContactList::with_boundary(2.0, skin::<D>(), boundary),
         boundary,
         x,
     };
