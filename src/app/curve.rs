@@ -147,6 +147,7 @@ struct SummaryFile {
     unconverged_relaxations: usize,
     fire_iterations: usize,
     neighbour_builds: u64,
+    relaxations: usize,
     seconds: f64,
 }
 
@@ -195,6 +196,7 @@ pub fn run<const D: usize>(opt: &CurveOptions) -> Result<CurveSummary> {
         unconverged_relaxations: rs.iter().map(|r| r.curve.unconverged_relaxations).sum(),
         fire_iterations: rs.iter().map(|r| r.curve.fire_iterations).sum(),
         neighbour_builds: rs.iter().map(|r| r.curve.neighbour_builds).sum(),
+        relaxations: rs.iter().map(|r| r.curve.relaxations).sum(),
         seconds,
     };
     write_atomic(

@@ -152,6 +152,8 @@ pub struct Curve {
     pub fire_iterations: usize,
     /// Contact-list builds during the test.
     pub neighbour_builds: u64,
+    /// FIRE relaxations (one per increment plus one per round of breaks).
+    pub relaxations: usize,
     /// Initial tangent modulus (Pa) from a probe at strain [`PROBE_STRAIN`] without
     /// failure: the slope of the curve at zero strain.
     pub probe_modulus_pa: f64,
@@ -258,6 +260,7 @@ pub fn run<const D: usize>(
     }];
     let mut unconverged = usize::from(unconverged_probe);
     let mut total_iter = 0;
+    let mut relaxations = 0usize;
     let mut peak: f64 = 0.0;
     let mut step = 0usize;
     loop {
@@ -284,6 +287,7 @@ pub fn run<const D: usize>(
         loop {
             let report = fire::minimize(sys, &fp, &mut scratch);
             iters += report.iterations;
+            relaxations += 1;
             if !report.max_force.is_finite() {
                 return Err(DemError::Numerical(format!(
                     "the relaxation diverged at strain {strain:.4} ({} test)",
@@ -334,6 +338,7 @@ pub fn run<const D: usize>(
         unconverged_relaxations: unconverged,
         fire_iterations: total_iter,
         neighbour_builds: sys.contacts.builds() - builds0,
+        relaxations,
         probe_modulus_pa,
     })
 }
