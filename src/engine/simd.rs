@@ -1,6 +1,8 @@
-//! A two-lane f64 vector for the force kernel: packed SSE2 on x86-64 (part of every
-//! x86-64 CPU, so no run-time detection is needed), plain arrays elsewhere. Every
-//! operation is an IEEE operation per lane, so both paths give identical results.
+//! SIMD lanes for the force kernel, behind one trait ([`Lanes`]) so that the kernel is
+//! written once: `F2`, two f64 lanes as packed SSE2 on x86-64 (part of every x86-64 CPU,
+//! so no run-time detection is needed) or plain arrays elsewhere, and `F4`, four lanes
+//! in an AVX register for the AVX2 path chosen at run time. Every operation is an IEEE
+//! operation per lane, so the F2 variants give identical results.
 
 #[cfg(target_arch = "x86_64")]
 mod imp {
@@ -10,8 +12,6 @@ mod imp {
     #[derive(Clone, Copy, Debug)]
     pub struct F2(__m128d);
 
-    // SAFETY (whole impl): SSE2 is always enabled on x86-64, and these intrinsics only
-    // read and write their register arguments.
     #[allow(unused_unsafe)]
     impl F2 {
         #[inline(always)]
@@ -19,48 +19,63 @@ mod imp {
             F2(unsafe { _mm_set_pd(b, a) })
         }
         #[inline(always)]
-        pub fn splat(a: f64) -> Self {
-            F2(unsafe { _mm_set1_pd(a) })
-        }
-        #[inline(always)]
-        pub fn add(self, o: Self) -> Self {
-            F2(unsafe { _mm_add_pd(self.0, o.0) })
-        }
-        #[inline(always)]
-        pub fn sub(self, o: Self) -> Self {
-            F2(unsafe { _mm_sub_pd(self.0, o.0) })
-        }
-        #[inline(always)]
-        pub fn mul(self, o: Self) -> Self {
-            F2(unsafe { _mm_mul_pd(self.0, o.0) })
-        }
-        #[inline(always)]
-        pub fn div(self, o: Self) -> Self {
-            F2(unsafe { _mm_div_pd(self.0, o.0) })
-        }
-        #[inline(always)]
-        pub fn sqrt(self) -> Self {
-            F2(unsafe { _mm_sqrt_pd(self.0) })
-        }
-        #[inline(always)]
-        pub fn max(self, o: Self) -> Self {
-            F2(unsafe { _mm_max_pd(self.0, o.0) })
-        }
-        /// Bit k set when lane k of `self` > lane k of `o`.
-        #[inline(always)]
-        pub fn gt_mask(self, o: Self) -> u32 {
-            unsafe { _mm_movemask_pd(_mm_cmpgt_pd(self.0, o.0)) as u32 }
-        }
-        /// Bit k set when lane k of `self` < lane k of `o`.
-        #[inline(always)]
-        pub fn lt_mask(self, o: Self) -> u32 {
-            unsafe { _mm_movemask_pd(_mm_cmplt_pd(self.0, o.0)) as u32 }
-        }
-        #[inline(always)]
         pub fn lanes(self) -> [f64; 2] {
             let mut out = [0.0; 2];
             unsafe { _mm_storeu_pd(out.as_mut_ptr(), self.0) };
             out
+        }
+    }
+
+    // SAFETY (whole impl): SSE2 is always enabled on x86-64, and these intrinsics only
+    // read and write their register arguments.
+    #[allow(unused_unsafe)]
+    impl super::Lanes for F2 {
+        const N: usize = 2;
+        #[inline(always)]
+        fn from_fn(f: impl Fn(usize) -> f64) -> Self {
+            Self::new(f(0), f(1))
+        }
+        #[inline(always)]
+        fn store(self, out: &mut [f64]) {
+            let l = self.lanes();
+            out[0] = l[0];
+            out[1] = l[1];
+        }
+        #[inline(always)]
+        fn splat(a: f64) -> Self {
+            F2(unsafe { _mm_set1_pd(a) })
+        }
+        #[inline(always)]
+        fn add(self, o: Self) -> Self {
+            F2(unsafe { _mm_add_pd(self.0, o.0) })
+        }
+        #[inline(always)]
+        fn sub(self, o: Self) -> Self {
+            F2(unsafe { _mm_sub_pd(self.0, o.0) })
+        }
+        #[inline(always)]
+        fn mul(self, o: Self) -> Self {
+            F2(unsafe { _mm_mul_pd(self.0, o.0) })
+        }
+        #[inline(always)]
+        fn div(self, o: Self) -> Self {
+            F2(unsafe { _mm_div_pd(self.0, o.0) })
+        }
+        #[inline(always)]
+        fn sqrt(self) -> Self {
+            F2(unsafe { _mm_sqrt_pd(self.0) })
+        }
+        #[inline(always)]
+        fn max(self, o: Self) -> Self {
+            F2(unsafe { _mm_max_pd(self.0, o.0) })
+        }
+        #[inline(always)]
+        fn gt_mask(self, o: Self) -> u32 {
+            unsafe { _mm_movemask_pd(_mm_cmpgt_pd(self.0, o.0)) as u32 }
+        }
+        #[inline(always)]
+        fn lt_mask(self, o: Self) -> u32 {
+            unsafe { _mm_movemask_pd(_mm_cmplt_pd(self.0, o.0)) as u32 }
         }
     }
 }
@@ -77,46 +92,60 @@ mod imp {
             F2([a, b])
         }
         #[inline(always)]
-        pub fn splat(a: f64) -> Self {
+        pub fn lanes(self) -> [f64; 2] {
+            self.0
+        }
+    }
+
+    impl super::Lanes for F2 {
+        const N: usize = 2;
+        #[inline(always)]
+        fn from_fn(f: impl Fn(usize) -> f64) -> Self {
+            Self::new(f(0), f(1))
+        }
+        #[inline(always)]
+        fn store(self, out: &mut [f64]) {
+            let l = self.lanes();
+            out[0] = l[0];
+            out[1] = l[1];
+        }
+        #[inline(always)]
+        fn splat(a: f64) -> Self {
             F2([a, a])
         }
         #[inline(always)]
-        pub fn add(self, o: Self) -> Self {
+        fn add(self, o: Self) -> Self {
             F2([self.0[0] + o.0[0], self.0[1] + o.0[1]])
         }
         #[inline(always)]
-        pub fn sub(self, o: Self) -> Self {
+        fn sub(self, o: Self) -> Self {
             F2([self.0[0] - o.0[0], self.0[1] - o.0[1]])
         }
         #[inline(always)]
-        pub fn mul(self, o: Self) -> Self {
+        fn mul(self, o: Self) -> Self {
             F2([self.0[0] * o.0[0], self.0[1] * o.0[1]])
         }
         #[inline(always)]
-        pub fn div(self, o: Self) -> Self {
+        fn div(self, o: Self) -> Self {
             F2([self.0[0] / o.0[0], self.0[1] / o.0[1]])
         }
         #[inline(always)]
-        pub fn sqrt(self) -> Self {
+        fn sqrt(self) -> Self {
             F2([self.0[0].sqrt(), self.0[1].sqrt()])
         }
         #[inline(always)]
-        pub fn max(self, o: Self) -> Self {
+        fn max(self, o: Self) -> Self {
             // maxpd semantics: the second operand when either is NaN.
             let m = |a: f64, b: f64| if a > b { a } else { b };
             F2([m(self.0[0], o.0[0]), m(self.0[1], o.0[1])])
         }
         #[inline(always)]
-        pub fn gt_mask(self, o: Self) -> u32 {
+        fn gt_mask(self, o: Self) -> u32 {
             (self.0[0] > o.0[0]) as u32 | (((self.0[1] > o.0[1]) as u32) << 1)
         }
         #[inline(always)]
-        pub fn lt_mask(self, o: Self) -> u32 {
+        fn lt_mask(self, o: Self) -> u32 {
             (self.0[0] < o.0[0]) as u32 | (((self.0[1] < o.0[1]) as u32) << 1)
-        }
-        #[inline(always)]
-        pub fn lanes(self) -> [f64; 2] {
-            self.0
         }
     }
 }
@@ -234,56 +263,6 @@ pub trait Lanes: Copy {
         let mut out = [0.0; 4];
         self.store(&mut out);
         out[..Self::N].iter().sum()
-    }
-}
-
-impl Lanes for F2 {
-    const N: usize = 2;
-    #[inline(always)]
-    fn splat(a: f64) -> Self {
-        F2::splat(a)
-    }
-    #[inline(always)]
-    fn from_fn(f: impl Fn(usize) -> f64) -> Self {
-        F2::new(f(0), f(1))
-    }
-    #[inline(always)]
-    fn store(self, out: &mut [f64]) {
-        let l = self.lanes();
-        out[0] = l[0];
-        out[1] = l[1];
-    }
-    #[inline(always)]
-    fn add(self, o: Self) -> Self {
-        F2::add(self, o)
-    }
-    #[inline(always)]
-    fn sub(self, o: Self) -> Self {
-        F2::sub(self, o)
-    }
-    #[inline(always)]
-    fn mul(self, o: Self) -> Self {
-        F2::mul(self, o)
-    }
-    #[inline(always)]
-    fn div(self, o: Self) -> Self {
-        F2::div(self, o)
-    }
-    #[inline(always)]
-    fn sqrt(self) -> Self {
-        F2::sqrt(self)
-    }
-    #[inline(always)]
-    fn max(self, o: Self) -> Self {
-        F2::max(self, o)
-    }
-    #[inline(always)]
-    fn gt_mask(self, o: Self) -> u32 {
-        F2::gt_mask(self, o)
-    }
-    #[inline(always)]
-    fn lt_mask(self, o: Self) -> u32 {
-        F2::lt_mask(self, o)
     }
 }
 
