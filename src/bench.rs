@@ -139,3 +139,71 @@ pub fn default_spec<const D: usize>() -> BenchSpec {
         seed: 1,
     }
 }
+
+/// The figures `dem-fit bench --curve KIND` prints: one quasi-static test at the default
+/// accuracy on a (cached) relaxed packing, timed without making the packing.
+#[derive(Clone, Debug, Serialize)]
+pub struct CurveBenchResult {
+    /// `tension` or `compression`.
+    pub curve: &'static str,
+    /// Dimension.
+    pub dim: usize,
+    /// Particles.
+    pub n: usize,
+    /// Bonds.
+    pub bonds: usize,
+    /// Worker threads.
+    pub threads: usize,
+    /// Wall time of the test (s), without making the packing.
+    pub seconds: f64,
+    /// Seconds spent making (or loading) the packing.
+    pub setup_seconds: f64,
+    /// FIRE iterations.
+    pub fire_iterations: usize,
+    /// FIRE relaxations.
+    pub relaxations: usize,
+    /// Throughput of the relaxations: particles × FIRE iterations / seconds.
+    pub particle_iterations_per_s: f64,
+    /// The strength the test measured (Pa), to check that a faster run measures the same.
+    pub strength_pa: f64,
+}
+
+/// Runs one quasi-static test of `kind` with the defaults of `dem-fit curve` (10 mm
+/// sample, α = 20 GPa, β = 350 GPa, γ = 0.9, ρ = 3210 kg/m³).
+pub fn run_curve<const D: usize>(
+    spec: &BenchSpec,
+    kind: crate::loading::TestKind,
+) -> Result<CurveBenchResult> {
+    use crate::loading::{self, LoadSpec};
+    let t0 = Instant::now();
+    let size = Vector::<D>::repeat(0.01);
+    let shape = Shape::sized_box(size);
+    let pspec = PackingSpec {
+        theta: spec.theta,
+        protocol: Protocol::Relaxed,
+        seed: spec.seed,
+    };
+    let packing = match &spec.cache {
+        Some(dir) => Packing::<D>::generate_cached(&shape, spec.n, &pspec, dir)?,
+        None => Packing::<D>::generate(&shape, spec.n, &pspec)?,
+    };
+    packing.check_rigid()?;
+    let mut sys = packing.to_system(BENCH_ALPHA, BENCH_BETA, BENCH_GAMMA, BENCH_DENSITY)?;
+    let setup_seconds = t0.elapsed().as_secs_f64();
+    let t = Instant::now();
+    let c = loading::run(&mut sys, Vector::<D>::zeros(), size, &LoadSpec::new(kind))?;
+    let seconds = t.elapsed().as_secs_f64();
+    Ok(CurveBenchResult {
+        curve: kind.name(),
+        dim: D,
+        n: sys.len(),
+        bonds: sys.network.bonds.len(),
+        threads: rayon::current_num_threads(),
+        seconds,
+        setup_seconds,
+        fire_iterations: c.fire_iterations,
+        relaxations: c.relaxations,
+        particle_iterations_per_s: (sys.len() * c.fire_iterations) as f64 / seconds,
+        strength_pa: loading::analyse(&c).strength_pa,
+    })
+}

@@ -203,6 +203,10 @@ struct BenchArgs {
     /// Make a new packing even if one is cached.
     #[arg(long)]
     no_cache: bool,
+    /// Time one quasi-static test (`tension` or `compression`) at the default accuracy
+    /// instead of dynamic steps (use with e.g. `--n 2500`).
+    #[arg(long)]
+    curve: Option<String>,
 }
 
 /// The default Θ of a protocol: 1.5 for `random`, the relaxed default of the dimension.
@@ -466,6 +470,19 @@ fn bench_cmd(a: &BenchArgs) -> Result<()> {
         theta,
         seed: a.seed,
     };
+    if let Some(kind) = &a.curve {
+        let kind = dem_fit::app::curve::test_kind(kind).map_err(|_| {
+            anyhow::anyhow!("invalid --curve {kind:?}: expected tension or compression")
+        })?;
+        let r = if a.dim == 2 {
+            bench::run_curve::<2>(&spec, kind)
+        } else {
+            bench::run_curve::<3>(&spec, kind)
+        }
+        .context("dem-fit bench --curve")?;
+        println!("{}", serde_json::to_string(&r)?);
+        return Ok(());
+    }
     let r = if a.dim == 2 {
         bench::run::<2>(&spec)
     } else {
