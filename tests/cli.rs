@@ -287,11 +287,30 @@ fn a_bad_card_names_the_file_and_the_field() {
 #[test]
 fn bench_curve_times_one_quasi_static_test() {
     let cache = tmp("cache-curve");
-    let (ok, stdout, err) =
-        run(&["bench", "--curve", "tension", "--n", "300", "--threads", "1", "--cache", cache.to_str().unwrap()]);
+    let (ok, stdout, err) = run(&[
+        "bench",
+        "--curve",
+        "tension",
+        "--n",
+        "300",
+        "--threads",
+        "1",
+        "--cache",
+        cache.to_str().unwrap(),
+    ]);
     assert!(ok, "{err}");
     let r: serde_json::Value = serde_json::from_str(stdout.trim()).unwrap();
-    for key in ["curve", "n", "bonds", "seconds", "setup_seconds", "fire_iterations", "relaxations", "particle_iterations_per_s", "strength_pa"] {
+    for key in [
+        "curve",
+        "n",
+        "bonds",
+        "seconds",
+        "setup_seconds",
+        "fire_iterations",
+        "relaxations",
+        "particle_iterations_per_s",
+        "strength_pa",
+    ] {
         assert!(r.get(key).is_some(), "bench --curve output lacks {key}");
     }
     assert_eq!(r["curve"], "tension");
