@@ -68,10 +68,10 @@ pub const BENCH_GAMMA: f64 = 0.9;
 /// Density of the benchmark (kg/m³).
 pub const BENCH_DENSITY: f64 = 3210.0;
 
-/// Builds the benchmark system: a relaxed square (cube) sample of side 10 mm, particles
-/// given random velocities of 1 m/s scale so that bonds stretch and some break.
-pub fn setup<const D: usize>(spec: &BenchSpec) -> Result<System<D>> {
-    let shape = Shape::sized_box(Vector::<D>::repeat(0.01));
+/// The benchmark sample at rest: a relaxed, rigid packing of a 10 mm square (cube),
+/// taken from the cache when `spec.cache` is set, with the benchmark's material.
+fn bench_system<const D: usize>(spec: &BenchSpec) -> Result<System<D>> {
+    let shape = Shape::sized_box(Vector::<D>::repeat(BENCH_SIZE));
     let pspec = PackingSpec {
         theta: spec.theta,
         protocol: Protocol::Relaxed,
@@ -81,7 +81,17 @@ pub fn setup<const D: usize>(spec: &BenchSpec) -> Result<System<D>> {
         Some(dir) => Packing::<D>::generate_cached(&shape, spec.n, &pspec, dir)?,
         None => Packing::<D>::generate(&shape, spec.n, &pspec)?,
     };
-    let mut sys = packing.to_system(BENCH_ALPHA, BENCH_BETA, BENCH_GAMMA, BENCH_DENSITY)?;
+    packing.check_rigid()?;
+    packing.to_system(BENCH_ALPHA, BENCH_BETA, BENCH_GAMMA, BENCH_DENSITY)
+}
+
+/// Side of the benchmark sample (m).
+pub const BENCH_SIZE: f64 = 0.01;
+
+/// Builds the benchmark system: a relaxed square (cube) sample of side 10 mm, particles
+/// given random velocities of 1 m/s scale so that bonds stretch and some break.
+pub fn setup<const D: usize>(spec: &BenchSpec) -> Result<System<D>> {
+    let mut sys = bench_system::<D>(spec)?;
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(spec.seed ^ 0xBE4C);
     for v in &mut sys.v {
         *v = Vector::<D>::from_fn(|_, _| rng.random_range(-1.0..1.0));
@@ -176,19 +186,8 @@ pub fn run_curve<const D: usize>(
 ) -> Result<CurveBenchResult> {
     use crate::loading::{self, LoadSpec};
     let t0 = Instant::now();
-    let size = Vector::<D>::repeat(0.01);
-    let shape = Shape::sized_box(size);
-    let pspec = PackingSpec {
-        theta: spec.theta,
-        protocol: Protocol::Relaxed,
-        seed: spec.seed,
-    };
-    let packing = match &spec.cache {
-        Some(dir) => Packing::<D>::generate_cached(&shape, spec.n, &pspec, dir)?,
-        None => Packing::<D>::generate(&shape, spec.n, &pspec)?,
-    };
-    packing.check_rigid()?;
-    let mut sys = packing.to_system(BENCH_ALPHA, BENCH_BETA, BENCH_GAMMA, BENCH_DENSITY)?;
+    let size = Vector::<D>::repeat(BENCH_SIZE);
+    let mut sys = bench_system::<D>(spec)?;
     let setup_seconds = t0.elapsed().as_secs_f64();
     let t = Instant::now();
     let c = loading::run(&mut sys, Vector::<D>::zeros(), size, &LoadSpec::new(kind))?;

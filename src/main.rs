@@ -430,21 +430,7 @@ fn reach_cmd(a: &ReachArgs) -> Result<()> {
     let t = std::time::Instant::now();
     let pts = study::reach(a.quick, a.n, a.seeds).context("dem-fit reach")?;
     study::write_reach(&a.out, &pts)?;
-    println!("theta,alpha_over_beta,gamma,rigid,E_t/beta,E_c/beta,st/E_c,sc/E_c,sc/st");
-    for p in &pts {
-        println!(
-            "{},{},{},{},{:.3},{:.3},{:.2e},{:.2e},{:.2}",
-            p.theta,
-            p.alpha_over_beta,
-            p.gamma,
-            p.rigid,
-            p.e_t_over_beta,
-            p.e_c_over_beta,
-            p.st_over_ec,
-            p.sc_over_ec,
-            p.sc_over_st
-        );
-    }
+    print!("{}", study::reach_csv(&pts));
     eprintln!(
         "reach: {} points in {:.1} s; wrote {}",
         pts.len(),

@@ -14,6 +14,21 @@ fn plot_err(path: &Path, e: impl std::fmt::Display) -> DemError {
     }
 }
 
+/// Draws the series legend of `chart` at `pos`, on a white box with a black border.
+fn legend<'a, DB: DrawingBackend + 'a, CT: plotters::coord::CoordTranslate>(
+    chart: &mut ChartContext<'a, DB, CT>,
+    pos: SeriesLabelPosition,
+    path: &Path,
+) -> Result<()> {
+    chart
+        .configure_series_labels()
+        .position(pos)
+        .background_style(WHITE.mix(0.9))
+        .border_style(BLACK)
+        .draw()
+        .map_err(|e| plot_err(path, e))
+}
+
 /// Colour of coordination number `z` (paper Fig. 3b: blue 0, green 2, yellow 4, then
 /// orange and red for 6 and 8 or more).
 pub fn coordination_colour(z: usize) -> RGBColor {
@@ -259,13 +274,7 @@ pub fn curve_svg(
                     PathElement::new(vec![(x, y), (x + 20, y)], BLACK.stroke_width(1))
                 });
         }
-        chart
-            .configure_series_labels()
-            .position(SeriesLabelPosition::UpperRight)
-            .background_style(WHITE.mix(0.9))
-            .border_style(BLACK)
-            .draw()
-            .map_err(|e| plot_err(path, e))?;
+        legend(&mut chart, SeriesLabelPosition::UpperRight, path)?;
         root.present().map_err(|e| plot_err(path, e))?;
     }
     write_atomic(path, svg.as_bytes())
@@ -313,13 +322,7 @@ pub fn pareto_svg(path: &Path, title: &str, series: &[(String, Vec<(f64, f64)>)]
                 .draw_series(pts.iter().map(|&p| Circle::new(p, 4, c.filled())))
                 .map_err(|e| plot_err(path, e))?;
         }
-        chart
-            .configure_series_labels()
-            .position(SeriesLabelPosition::UpperRight)
-            .background_style(WHITE.mix(0.9))
-            .border_style(BLACK)
-            .draw()
-            .map_err(|e| plot_err(path, e))?;
+        legend(&mut chart, SeriesLabelPosition::UpperRight, path)?;
         root.present().map_err(|e| plot_err(path, e))?;
     }
     write_atomic(path, svg.as_bytes())
@@ -367,13 +370,7 @@ pub fn lines_svg(path: &Path, title: &str, series: &[(String, Vec<(f64, f64)>)])
                     PathElement::new(vec![(x, y), (x + 20, y)], c.stroke_width(2))
                 });
         }
-        chart
-            .configure_series_labels()
-            .position(SeriesLabelPosition::UpperRight)
-            .background_style(WHITE.mix(0.9))
-            .border_style(BLACK)
-            .draw()
-            .map_err(|e| plot_err(path, e))?;
+        legend(&mut chart, SeriesLabelPosition::UpperRight, path)?;
         root.present().map_err(|e| plot_err(path, e))?;
     }
     write_atomic(path, svg.as_bytes())
@@ -456,13 +453,7 @@ pub fn reach_svg(
                 )
             }))
             .map_err(|e| plot_err(path, e))?;
-        chart
-            .configure_series_labels()
-            .position(SeriesLabelPosition::UpperLeft)
-            .background_style(WHITE.mix(0.9))
-            .border_style(BLACK)
-            .draw()
-            .map_err(|e| plot_err(path, e))?;
+        legend(&mut chart, SeriesLabelPosition::UpperLeft, path)?;
         root.present().map_err(|e| plot_err(path, e))?;
     }
     write_atomic(path, svg.as_bytes())

@@ -396,9 +396,8 @@ pub fn reach(quick: bool, n: usize, seeds: usize) -> Result<Vec<ReachPoint>> {
     Ok(out)
 }
 
-/// Writes DIR/reach.csv and DIR/reach.svg (σc/E_c against σt/E_c, with the targets of
-/// the bundled ceramics marked).
-pub fn write_reach(dir: &Path, pts: &[ReachPoint]) -> Result<()> {
+/// The reach table as CSV (what `reach.csv` holds and `dem-fit reach` prints).
+pub fn reach_csv(pts: &[ReachPoint]) -> String {
     let mut csv = String::from(
         "theta,alpha_over_beta,gamma,rigid,e_t_over_beta,e_c_over_beta,st_over_ec,sc_over_ec,sc_over_st\n",
     );
@@ -417,7 +416,13 @@ pub fn write_reach(dir: &Path, pts: &[ReachPoint]) -> Result<()> {
             p.sc_over_st
         );
     }
-    write_atomic(&dir.join("reach.csv"), csv.as_bytes())?;
+    csv
+}
+
+/// Writes DIR/reach.csv and DIR/reach.svg (σc/E_c against σt/E_c, with the targets of
+/// the bundled ceramics marked).
+pub fn write_reach(dir: &Path, pts: &[ReachPoint]) -> Result<()> {
+    write_atomic(&dir.join("reach.csv"), reach_csv(pts).as_bytes())?;
     let mut targets = Vec::new();
     for m in ["alon", "al2o3", "sic"] {
         if let Ok(t) = crate::material::MaterialTargets::load(m, &crate::material::default_dir()) {
