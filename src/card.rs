@@ -55,6 +55,9 @@ pub struct MaterialCard {
     /// How the card was fitted.
     #[serde(default)]
     pub fit: serde_json::Value,
+    /// Plain-words notes of the fit: what was matched, what is out of reach and why.
+    #[serde(default)]
+    pub notes: Vec<String>,
     /// dem-fit version that wrote the card.
     #[serde(default)]
     pub version: String,

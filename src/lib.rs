@@ -26,6 +26,7 @@ pub mod card;
 pub mod dim;
 pub mod engine;
 pub mod error;
+pub mod fit;
 pub mod io;
 pub mod loading;
 pub mod material;

@@ -18,15 +18,69 @@ struct Cli {
     /// Worker threads (default: all cores). Results are identical for any count.
     #[arg(long, global = true, value_name = "T")]
     threads: Option<usize>,
-    /// Material to calibrate (the default action, `dem-fit fit --material M`).
-    #[arg(long)]
-    material: Option<String>,
+    /// The default action (`dem-fit --material M ...`, same as `dem-fit fit`).
+    #[command(flatten)]
+    fit: FitArgs,
     #[command(subcommand)]
     command: Option<Command>,
 }
 
+#[derive(Args, Debug)]
+struct FitArgs {
+    /// Material to calibrate: a target file materials/M.json (sic, al2o3, alon, ...).
+    #[arg(long)]
+    material: Option<String>,
+    /// Accuracy: quick (N = 800, 1 iteration), standard (N = 800, 8 iterations) or
+    /// precise (N = 2500, 3 realisations, 15 iterations).
+    #[arg(long, default_value = "standard")]
+    accuracy: String,
+    /// Dimension: 2 or 3.
+    #[arg(long, default_value_t = 2)]
+    dim: usize,
+    /// Seed of the first packing realisation (common random numbers: seed, seed + 1, ...).
+    #[arg(long, default_value_t = 1)]
+    seed: u64,
+    /// Target weights, e.g. `et=0,ec=1,st=1,sc=1` (tensile and compressive modulus,
+    /// tensile and compressive strength; unnamed keys keep their defaults).
+    #[arg(long, default_value = "")]
+    weights: String,
+    /// Override the level's particles per sample.
+    #[arg(long)]
+    n: Option<usize>,
+    /// Override the level's realisations per evaluation.
+    #[arg(long)]
+    realizations: Option<usize>,
+    /// Override the level's Nelder-Mead iteration limit.
+    #[arg(long)]
+    max_iters: Option<u64>,
+    /// Folder of the target files (default: the bundled materials/).
+    #[arg(long)]
+    materials: Option<PathBuf>,
+    /// Output folder: DIR/M.json (the card), M-tension.svg, M-compression.svg, M-history.csv.
+    #[arg(long, default_value = "fits")]
+    out: PathBuf,
+}
+
+impl FitArgs {
+    /// Whether any fit option differs from its default (given on the command line).
+    fn given(&self) -> bool {
+        self.material.is_some()
+            || self.accuracy != "standard"
+            || self.dim != 2
+            || self.seed != 1
+            || !self.weights.is_empty()
+            || self.n.is_some()
+            || self.realizations.is_some()
+            || self.max_iters.is_some()
+            || self.materials.is_some()
+            || self.out != std::path::Path::new("fits")
+    }
+}
+
 #[derive(Subcommand, Debug)]
 enum Command {
+    /// Calibrate a material (same as the default action `dem-fit --material M`).
+    Fit(FitArgs),
     /// Make a packing: DIR/packing.json, particles.csv, packing.svg, d0-histogram.svg.
     Pack(PackArgs),
     /// Time S dynamic steps of a relaxed bonded packing; prints one JSON line.
@@ -440,6 +494,89 @@ fn reach_cmd(a: &ReachArgs) -> Result<()> {
     Ok(())
 }
 
+fn fit_cmd(a: &FitArgs) -> Result<()> {
+    use dem_fit::fit::{self, Accuracy, FitOptions, objective::Weights};
+    use std::io::IsTerminal;
+    let Some(m) = &a.material else {
+        bail!("missing --material: name a target file of materials/ (e.g. --material sic)");
+    };
+    check_dim(a.dim)?;
+    let accuracy = Accuracy::parse(&a.accuracy)?;
+    let weights = Weights::parse(&a.weights)?;
+    let dir = a
+        .materials
+        .clone()
+        .unwrap_or_else(dem_fit::material::default_dir);
+    let material = dem_fit::material::MaterialTargets::load(m, &dir)?;
+    if a.n == Some(0) {
+        bail!("invalid --n 0: expected at least 1 particle");
+    }
+    let opt = FitOptions {
+        material,
+        dim: a.dim,
+        accuracy,
+        n: a.n,
+        realizations: a.realizations,
+        max_iters: a.max_iters,
+        seed: a.seed,
+        weights,
+        out: a.out.clone(),
+        size: 0.01,
+        progress: std::io::stderr().is_terminal(),
+    };
+    let set = accuracy.settings();
+    eprintln!(
+        "fit {m} ({}D, {} accuracy: N = {}, {} realisations, <= {} iterations; weights E_t {}, E_c {}, σt {}, σc {})",
+        a.dim,
+        accuracy.name(),
+        a.n.unwrap_or(set.n),
+        a.realizations.unwrap_or(set.realizations),
+        a.max_iters.unwrap_or(set.max_iters),
+        weights.0[0],
+        weights.0[1],
+        weights.0[2],
+        weights.0[3]
+    );
+    let r = fit::run(&opt).with_context(|| format!("dem-fit --material {m}"))?;
+    let c = &r.card;
+    let pred = |k: &str| c.predicted[k].as_f64().unwrap_or(f64::NAN);
+    let err = |k: &str| c.relative_error[k].as_f64().unwrap_or(f64::NAN) * 100.0;
+    println!(
+        "{m}: alpha = {:.4e} Pa, beta = {:.4e} Pa, gamma = {:.4}, relaxed theta = {:.4}",
+        c.alpha_pa, c.beta_pa, c.gamma, c.packing.theta
+    );
+    for (label, key, unit, scale) in [
+        ("E (tension)", "youngs_modulus_tension", "GPa", 1e9),
+        ("E (compression)", "youngs_modulus_compression", "GPa", 1e9),
+        ("tensile strength", "tensile_strength", "MPa", 1e6),
+        ("compressive strength", "compressive_strength", "MPa", 1e6),
+    ] {
+        println!(
+            "  {label:<21} {:>9.1} ± {:>7.1} {unit}  ({:+.1} %)",
+            pred(&format!("{key}_pa")) / scale,
+            pred(&format!("{key}_pa_std")) / scale,
+            err(key)
+        );
+    }
+    if !c.out_of_reach.is_empty() {
+        eprintln!("out of reach: {}", c.out_of_reach.join(", "));
+    }
+    for n in &c.notes {
+        eprintln!("note: {n}");
+    }
+    eprintln!(
+        "{} simulations in {:.1} s; wrote {}",
+        c.fit["simulations"],
+        c.fit["seconds"].as_f64().unwrap_or(0.0),
+        r.files
+            .iter()
+            .map(|p| p.display().to_string())
+            .collect::<Vec<_>>()
+            .join(", ")
+    );
+    Ok(())
+}
+
 fn bench_cmd(a: &BenchArgs) -> Result<()> {
     check_dim(a.dim)?;
     let theta = a
@@ -490,23 +627,19 @@ fn main() -> std::process::ExitCode {
             builder = builder.num_threads(t);
         }
         let pool = builder.build().context("cannot start the thread pool")?;
-        pool.install(|| match (&cli.command, &cli.material) {
-            (Some(_), Some(_)) => bail!("--material belongs to the default action (`dem-fit --material M`), not to a subcommand"),
-            (Some(Command::Pack(a)), None) => pack_cmd(a),
-            (Some(Command::Bench(a)), None) => bench_cmd(a),
-            (Some(Command::Curve(a)), None) => curve_cmd(a),
-            (Some(Command::Study(a)), None) => study_cmd(a),
-            (Some(Command::Reach(a)), None) => reach_cmd(a),
-            (None, Some(m)) => {
-                // The targets are read and checked now; the fit itself is issue 4's.
-                let dir = dem_fit::material::default_dir();
-                let t = dem_fit::material::MaterialTargets::load(m, &dir)?;
-                bail!(
-                    "calibration (`dem-fit --material {m}`) is not implemented yet in this version (targets for {} read from {}): see README.md, 'Status'",
-                    t.name,
-                    dir.join(format!("{m}.json")).display()
-                )
-            }
+        if cli.command.is_some() && cli.fit.given() {
+            bail!(
+                "the fit options (--material, --accuracy, --dim, ...) before a subcommand belong to the default action `dem-fit --material M`: put the subcommand's options after its name"
+            );
+        }
+        pool.install(|| match (&cli.command, &cli.fit.material) {
+            (Some(Command::Fit(a)), _) => fit_cmd(a),
+            (Some(Command::Pack(a)), _) => pack_cmd(a),
+            (Some(Command::Bench(a)), _) => bench_cmd(a),
+            (Some(Command::Curve(a)), _) => curve_cmd(a),
+            (Some(Command::Study(a)), _) => study_cmd(a),
+            (Some(Command::Reach(a)), _) => reach_cmd(a),
+            (None, Some(_)) => fit_cmd(&cli.fit),
             (None, None) => {
                 use clap::CommandFactory;
                 Cli::command().print_help()?;

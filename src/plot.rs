@@ -174,6 +174,7 @@ pub fn curve_svg(
     title: &str,
     curves: &[(String, &crate::loading::Curve)],
     e_pa: Option<f64>,
+    target: Option<(f64, f64)>,
 ) -> Result<()> {
     let mut svg = String::new();
     {
@@ -188,6 +189,7 @@ pub fn curve_svg(
             .iter()
             .flat_map(|(_, c)| c.points.iter().map(|p| p.stress_pa / 1e6))
             .fold(0.0f64, f64::max)
+            .max(target.map_or(0.0, |t| t.1 / 1e6))
             .max(1e-9)
             * 1.1;
         let dmax = curves
@@ -272,6 +274,36 @@ pub fn curve_svg(
                 .label(format!("initial modulus E = {:.1} GPa", e / 1e9))
                 .legend(|(x, y)| {
                     PathElement::new(vec![(x, y), (x + 20, y)], BLACK.stroke_width(1))
+                });
+        }
+        if let Some((te, ts)) = target {
+            // The material's target: its modulus as a slope up to its strength, and the
+            // strength as a horizontal line.
+            let red = RGBColor(200, 30, 30);
+            let x_end = (ts / te * 100.0).min(xmax);
+            chart
+                .draw_series(LineSeries::new(
+                    [(0.0, 0.0), (x_end, te / 1e6 * x_end / 100.0)],
+                    red.stroke_width(2),
+                ))
+                .map_err(|e| plot_err(path, e))?
+                .label(format!("target E = {:.0} GPa", te / 1e9))
+                .legend(move |(x, y)| {
+                    PathElement::new(vec![(x, y), (x + 20, y)], red.stroke_width(2))
+                });
+            let dashes: Vec<(f64, f64)> = (0..=40)
+                .map(|k| (k as f64 / 40.0 * xmax, ts / 1e6))
+                .collect();
+            chart
+                .draw_series(
+                    dashes
+                        .chunks(2)
+                        .map(|w| PathElement::new(w.to_vec(), red.stroke_width(2))),
+                )
+                .map_err(|e| plot_err(path, e))?
+                .label(format!("target strength = {:.0} MPa", ts / 1e6))
+                .legend(move |(x, y)| {
+                    PathElement::new(vec![(x, y), (x + 8, y)], red.stroke_width(2))
                 });
         }
         legend(&mut chart, SeriesLabelPosition::UpperRight, path)?;

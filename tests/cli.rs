@@ -139,7 +139,21 @@ fn bad_options_are_clear_errors() {
             "theta",
         ),
         (vec!["--threads", "0", "pack", "--out", out], "--threads"),
-        (vec!["--material", "sic"], "not implemented"),
+        (vec!["--material", "nosuch", "--out", out], "sic"),
+        (
+            vec!["--material", "sic", "--accuracy", "sloppy", "--out", out],
+            "--accuracy",
+        ),
+        (
+            vec!["--material", "sic", "--weights", "et=x", "--out", out],
+            "--weights",
+        ),
+        (
+            vec!["--material", "sic", "--dim", "5", "--out", out],
+            "--dim",
+        ),
+        (vec!["--dim", "3", "curve", "--out", out], "subcommand"),
+        (vec!["fit", "--out", out], "--material"),
     ] {
         let (ok, _, err) = run(&args);
         assert!(!ok, "{args:?} should fail");

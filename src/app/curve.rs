@@ -219,7 +219,7 @@ pub fn run<const D: usize>(opt: &CurveOptions) -> Result<CurveSummary> {
         .enumerate()
         .map(|(k, r)| (format!("seed {}", opt.packing.seed + k as u64), &r.curve))
         .collect();
-    plot::curve_svg(&opt.out.join("curve.svg"), &title, &curves, Some(e))?;
+    plot::curve_svg(&opt.out.join("curve.svg"), &title, &curves, Some(e), None)?;
     Ok(CurveSummary {
         youngs_modulus_pa: e,
         youngs_modulus_fit_pa: ef,

@@ -311,12 +311,12 @@ pub fn reach_grid(quick: bool) -> Vec<(f64, f64, f64)> {
     let thetas: &[f64] = if quick {
         &[0.9, 0.93]
     } else {
-        &[0.88, 0.9, 0.92, 0.94, 0.96]
+        &[0.88, 0.9, 0.92, 0.94, 0.96, 0.98, 1.0]
     };
     let ratios: &[f64] = if quick {
         &[0.06, 1.0]
     } else {
-        &[0.03, 0.3, 3.0]
+        &[0.03, 0.1, 0.3, 1.0, 3.0, 10.0, 30.0]
     };
     let mut g: Vec<(f64, f64, f64)> = thetas
         .iter()

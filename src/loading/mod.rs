@@ -9,8 +9,9 @@
 //! 3. bonds meeting a failure criterion are broken and the sample relaxed again, until no
 //!    bond breaks: an avalanche is resolved at fixed strain;
 //! 4. strain, platen stress, broken bonds and energies are recorded;
-//! 5. the test stops once the stress has fallen below `stop_fraction` of its peak, or at
-//!    `max_strain`.
+//! 5. the test stops once the stress has fallen below `stop_fraction` of its peak, once
+//!    the strain has passed `peak_strain_factor` times the strain at the peak (after
+//!    damage), or at `max_strain`.
 //!
 //! Strains and stresses are reported as positive magnitudes in both tests.
 
@@ -65,6 +66,11 @@ pub struct LoadSpec {
     /// Stop when the stress has fallen below this fraction of its peak (after bonds have
     /// broken); 0 runs to `max_strain`.
     pub stop_fraction: f64,
+    /// Stop once bonds have broken and the strain exceeds this multiple of the strain at
+    /// the peak so far; 0 switches the rule off. A later peak beyond that strain is not
+    /// recorded: it would belong to a sample that is no longer one brittle solid.
+    #[serde(default)]
+    pub peak_strain_factor: f64,
     /// Stop at this strain at the latest.
     pub max_strain: f64,
     /// Platen thickness in units of R0.
@@ -81,6 +87,7 @@ impl LoadSpec {
             strain_increment: 2e-4,
             f_tol_rel: 1e-4,
             stop_fraction: 0.3,
+            peak_strain_factor: 2.0,
             max_strain: match kind {
                 TestKind::Tension => 0.1,
                 TestKind::Compression => 0.3,
@@ -103,6 +110,13 @@ impl LoadSpec {
         pos("f_tol_rel", self.f_tol_rel)?;
         pos("max_strain", self.max_strain)?;
         pos("platen_r0", self.platen_r0)?;
+        if !(self.peak_strain_factor == 0.0 || self.peak_strain_factor > 1.0) {
+            return Err(DemError::invalid(
+                "peak_strain_factor",
+                self.peak_strain_factor,
+                "0 (off) or a factor above 1",
+            ));
+        }
         if !(0.0..1.0).contains(&self.stop_fraction) {
             return Err(DemError::invalid(
                 "stop_fraction",
@@ -262,6 +276,7 @@ pub fn run<const D: usize>(
     let mut total_iter = 0;
     let mut relaxations = 0usize;
     let mut peak: f64 = 0.0;
+    let mut peak_strain: f64 = 0.0;
     let mut step = 0usize;
     loop {
         step += 1;
@@ -311,7 +326,10 @@ pub fn run<const D: usize>(
                 "non-finite stress at strain {strain:.4}"
             )));
         }
-        peak = peak.max(stress);
+        if stress > peak {
+            peak = stress;
+            peak_strain = strain;
+        }
         points.push(CurvePoint {
             strain,
             stress_pa: stress,
@@ -326,6 +344,12 @@ pub fn run<const D: usize>(
             && peak > 0.0
             && stress < spec.stop_fraction * peak
             && sys.network.n_broken > 0
+        {
+            break;
+        }
+        if spec.peak_strain_factor > 0.0
+            && sys.network.n_broken > 0
+            && strain > spec.peak_strain_factor * peak_strain
         {
             break;
         }

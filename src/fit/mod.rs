@@ -1,0 +1,870 @@
+//! Calibration: `dem-fit --material M` fits α, β, γ and the packing Θ so that the model
+//! reproduces a material's Young's modulus, tensile strength and compressive strength.
+//!
+//! Stages:
+//! 1. **Packing and start point** from the charted reachable region ([`chart`]), scored
+//!    with the closed-form stress scale at no simulation cost (2D; in 3D a small grid is
+//!    simulated).
+//! 2. **Nelder-Mead** (argmin) over the shape (Θ, ln α/β, γ). Each evaluation runs the
+//!    tension and the compression test on K packings with fixed seeds (common random
+//!    numbers, so the objective is a deterministic function of the shape), at a reference
+//!    β; β itself is the closed-form optimum ([`objective::scale`]).
+//! 3. **Verification**: the best shape is rerun at the card's own α and β, so that the
+//!    card's predictions are exactly what `dem-fit curve --card` computes for the same
+//!    seeds and N. Targets still more than 5 % off are listed in `out_of_reach`, with
+//!    the chart's reachable range as the reason.
+
+pub mod chart;
+mod history;
+pub mod objective;
+
+use crate::card::{CardPacking, MaterialCard};
+use crate::dim::Vector;
+use crate::error::{DemError, Result};
+use crate::io::write_json;
+use crate::loading::{self, Curve, LoadSpec, TestKind};
+use crate::material::MaterialTargets;
+use crate::packing::{Packing, PackingSpec, Protocol, Shape};
+use argmin::core::observers::ObserverMode;
+use argmin::core::{CostFunction, Executor, State};
+use argmin::solver::neldermead::NelderMead;
+use history::{History, Row};
+use objective::{Scaled, TARGET_NAMES, Weights, scale, target_values};
+use rayon::prelude::*;
+use serde::Serialize;
+use serde_json::json;
+use std::collections::HashMap;
+use std::path::PathBuf;
+use std::sync::atomic::{AtomicUsize, Ordering};
+use std::sync::{Arc, Mutex};
+use std::time::Instant;
+
+/// The reference β (Pa) of the shape evaluations (any value gives the same shape).
+pub const BETA_REF: f64 = 350e9;
+
+/// A target is reached when its relative error is within this.
+pub const REACH_TOLERANCE: f64 = 0.05;
+
+/// Cost of a shape whose packing is not a rigid solid or cannot be made.
+const PENALTY_NOT_RIGID: f64 = 50.0;
+
+/// Cost of a shape outside the bounds (plus the distance to them).
+const PENALTY_OUT_OF_BOUNDS: f64 = 100.0;
+
+/// Accuracy levels of the fit (README, "Calibration", has their measured cost and error).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Accuracy {
+    /// N = 800, 2 realisations, ≤ 1 Nelder-Mead iteration: the charted start, checked
+    /// and nudged.
+    Quick,
+    /// N = 800, 2 realisations, ≤ 8 iterations.
+    Standard,
+    /// N = 2500, 3 realisations, ≤ 15 iterations.
+    Precise,
+}
+
+/// What an accuracy level sets.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
+pub struct AccuracySettings {
+    /// Particles per sample.
+    pub n: usize,
+    /// Realisations (packing seeds) per evaluation.
+    pub realizations: usize,
+    /// Nelder-Mead iteration limit.
+    pub max_iters: u64,
+}
+
+impl Accuracy {
+    /// Parses `quick`, `standard` or `precise`.
+    pub fn parse(s: &str) -> Result<Self> {
+        match s {
+            "quick" => Ok(Accuracy::Quick),
+            "standard" => Ok(Accuracy::Standard),
+            "precise" => Ok(Accuracy::Precise),
+            _ => Err(DemError::invalid(
+                "--accuracy",
+                s,
+                "quick, standard or precise",
+            )),
+        }
+    }
+
+    /// The level's name.
+    pub fn name(self) -> &'static str {
+        match self {
+            Accuracy::Quick => "quick",
+            Accuracy::Standard => "standard",
+            Accuracy::Precise => "precise",
+        }
+    }
+
+    /// The level's settings.
+    pub fn settings(self) -> AccuracySettings {
+        match self {
+            Accuracy::Quick => AccuracySettings {
+                n: 800,
+                realizations: 2,
+                max_iters: 1,
+            },
+            Accuracy::Standard => AccuracySettings {
+                n: 800,
+                realizations: 2,
+                max_iters: 8,
+            },
+            Accuracy::Precise => AccuracySettings {
+                n: 2500,
+                realizations: 3,
+                max_iters: 15,
+            },
+        }
+    }
+}
+
+/// Options of a fit.
+#[derive(Clone, Debug)]
+pub struct FitOptions {
+    /// The material's targets.
+    pub material: MaterialTargets,
+    /// Dimension (2 or 3).
+    pub dim: usize,
+    /// Accuracy level.
+    pub accuracy: Accuracy,
+    /// Overrides of the level's settings.
+    pub n: Option<usize>,
+    /// Override of the level's realisations.
+    pub realizations: Option<usize>,
+    /// Override of the level's iteration limit.
+    pub max_iters: Option<u64>,
+    /// Seed of the first realisation (the others use seed + 1, …).
+    pub seed: u64,
+    /// Target weights.
+    pub weights: Weights,
+    /// Output folder (fits/).
+    pub out: PathBuf,
+    /// Edge length of the square or cubic sample (m).
+    pub size: f64,
+    /// Show a progress bar on stderr.
+    pub progress: bool,
+}
+
+/// A shape of the model: everything but the stress scale.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
+pub struct ShapeParams {
+    /// Packing fraction Θ (relaxed protocol).
+    pub theta: f64,
+    /// α/β.
+    pub alpha_over_beta: f64,
+    /// γ.
+    pub gamma: f64,
+}
+
+impl ShapeParams {
+    fn to_vec(self) -> Vec<f64> {
+        vec![self.theta, self.alpha_over_beta.ln(), self.gamma]
+    }
+    fn from_slice(p: &[f64]) -> Self {
+        ShapeParams {
+            theta: p[0],
+            alpha_over_beta: p[1].exp(),
+            gamma: p[2],
+        }
+    }
+    fn key(self) -> [u64; 3] {
+        [
+            self.theta.to_bits(),
+            self.alpha_over_beta.to_bits(),
+            self.gamma.to_bits(),
+        ]
+    }
+}
+
+/// Bounds of the shape search.
+#[derive(Clone, Copy, Debug)]
+struct Bounds {
+    theta: [f64; 2],
+    ln_ratio: [f64; 2],
+    gamma: [f64; 2],
+}
+
+impl Bounds {
+    /// Distance outside the bounds (0 inside).
+    fn excess(&self, s: &ShapeParams) -> f64 {
+        let out = |v: f64, [a, b]: [f64; 2]| (a - v).max(0.0) + (v - b).max(0.0);
+        out(s.theta, self.theta)
+            + out(s.alpha_over_beta.ln(), self.ln_ratio)
+            + out(s.gamma, self.gamma)
+    }
+}
+
+/// The results of one shape at one β: per realisation, E_t, E_c, σt, σc (Pa) and the
+/// two curves.
+#[derive(Clone, Debug)]
+pub struct Evaluation {
+    /// The shape.
+    pub shape: ShapeParams,
+    /// β (Pa) it ran at.
+    pub beta: f64,
+    /// E_t, E_c, σt, σc (Pa) of each realisation.
+    pub samples: Vec<[f64; 4]>,
+    /// Tension and compression curve of each realisation.
+    pub curves: Vec<(Curve, Curve)>,
+}
+
+impl Evaluation {
+    /// Means and sample standard deviations over realisations (Pa).
+    pub fn mean_std(&self) -> ([f64; 4], [f64; 4]) {
+        let mut m = [0.0; 4];
+        let mut s = [0.0; 4];
+        for k in 0..4 {
+            let v: Vec<f64> = self.samples.iter().map(|x| x[k]).collect();
+            (m[k], s[k]) = crate::app::curve::mean_std(&v);
+        }
+        (m, s)
+    }
+}
+
+/// State shared by the objective, the observer and the driver.
+struct Shared<const D: usize> {
+    n: usize,
+    realizations: usize,
+    seed: u64,
+    size: f64,
+    density: f64,
+    targets: [f64; 4],
+    weights: Weights,
+    bounds: Bounds,
+    packings: Mutex<HashMap<(u64, u64), Arc<Packing<D>>>>,
+    memo: Mutex<HashMap<[u64; 3], Option<Scaled>>>,
+    simulations: AtomicUsize,
+    evaluations: AtomicUsize,
+    start: Instant,
+    bar: Option<indicatif::ProgressBar>,
+    best: Mutex<f64>,
+}
+
+impl<const D: usize> Shared<D> {
+    /// The packing of (Θ, seed), made once.
+    fn packing(&self, theta: f64, seed: u64) -> Result<Arc<Packing<D>>> {
+        let key = (theta.to_bits(), seed);
+        if let Some(p) = self
+            .packings
+            .lock()
+            .unwrap_or_else(|e| e.into_inner())
+            .get(&key)
+        {
+            return Ok(p.clone());
+        }
+        let size = Vector::<D>::repeat(self.size);
+        let spec = PackingSpec {
+            theta,
+            protocol: Protocol::Relaxed,
+            seed,
+        };
+        let p = Arc::new(Packing::<D>::generate(
+            &Shape::sized_box(size),
+            self.n,
+            &spec,
+        )?);
+        p.check_rigid()?;
+        self.packings
+            .lock()
+            .unwrap_or_else(|e| e.into_inner())
+            .insert(key, p.clone());
+        Ok(p)
+    }
+
+    /// Runs both tests on every realisation at (shape, β). None when the packing is not
+    /// a rigid solid or cannot be made.
+    fn evaluate(&self, shape: ShapeParams, beta: f64) -> Result<Option<Evaluation>> {
+        let tasks: Vec<(usize, TestKind)> = (0..self.realizations)
+            .flat_map(|k| [TestKind::Tension, TestKind::Compression].map(|t| (k, t)))
+            .collect();
+        let size = Vector::<D>::repeat(self.size);
+        let runs: Vec<Result<Option<Curve>>> = tasks
+            .par_iter()
+            .map(|&(k, kind)| {
+                let p = match self.packing(shape.theta, self.seed + k as u64) {
+                    Ok(p) => p,
+                    Err(DemError::NotRigid { .. } | DemError::Packing(_)) => return Ok(None),
+                    Err(e) => return Err(e),
+                };
+                let mut sys = p.to_system(
+                    shape.alpha_over_beta * beta,
+                    beta,
+                    shape.gamma,
+                    self.density,
+                )?;
+                let c = loading::run(&mut sys, Vector::<D>::zeros(), size, &LoadSpec::new(kind))?;
+                self.simulations.fetch_add(1, Ordering::Relaxed);
+                Ok(Some(c))
+            })
+            .collect();
+        let mut curves: Vec<Option<Curve>> = Vec::new();
+        for r in runs {
+            curves.push(r?);
+        }
+        if curves.iter().any(|c| c.is_none()) {
+            return Ok(None);
+        }
+        let curves: Vec<Curve> = curves.into_iter().flatten().collect();
+        let mut samples = Vec::new();
+        let mut pairs = Vec::new();
+        for pair in curves.chunks(2) {
+            let (t, c) = (&pair[0], &pair[1]);
+            let (st, sc) = (loading::analyse(t), loading::analyse(c));
+            samples.push([
+                st.youngs_modulus_pa,
+                sc.youngs_modulus_pa,
+                st.strength_pa,
+                sc.strength_pa,
+            ]);
+            pairs.push((t.clone(), c.clone()));
+        }
+        Ok(Some(Evaluation {
+            shape,
+            beta,
+            samples,
+            curves: pairs,
+        }))
+    }
+
+    /// The objective of a shape (memoised): the closed-form scale and its cost.
+    fn score(&self, shape: ShapeParams) -> Result<Option<Scaled>> {
+        if let Some(s) = self
+            .memo
+            .lock()
+            .unwrap_or_else(|e| e.into_inner())
+            .get(&shape.key())
+        {
+            return Ok(*s);
+        }
+        let s = self.evaluate(shape, BETA_REF)?.and_then(|ev| {
+            let (m, _) = ev.mean_std();
+            scale(&m.map(|v| v / BETA_REF), &self.targets, &self.weights)
+        });
+        self.memo
+            .lock()
+            .unwrap_or_else(|e| e.into_inner())
+            .insert(shape.key(), s);
+        let n = self.evaluations.fetch_add(1, Ordering::Relaxed) + 1;
+        if let Some(s) = s {
+            let mut b = self.best.lock().unwrap_or_else(|e| e.into_inner());
+            *b = b.min(s.cost);
+        }
+        if let Some(bar) = &self.bar {
+            bar.set_position(n as u64);
+            bar.set_message(format!(
+                "best J = {:.4}, {} simulations",
+                *self.best.lock().unwrap_or_else(|e| e.into_inner()),
+                self.simulations.load(Ordering::Relaxed)
+            ));
+        }
+        Ok(s)
+    }
+
+    fn row(&self, stage: &str, iter: u64, shape: ShapeParams, s: Option<Scaled>) -> Row {
+        Row {
+            stage: stage.to_string(),
+            iteration: iter,
+            evaluations: self.evaluations.load(Ordering::Relaxed),
+            simulations: self.simulations.load(Ordering::Relaxed),
+            seconds: self.start.elapsed().as_secs_f64(),
+            shape,
+            scaled: s,
+        }
+    }
+}
+
+/// The argmin problem: cost of a shape vector [Θ, ln α/β, γ].
+struct Problem<const D: usize>(Arc<Shared<D>>);
+
+impl<const D: usize> CostFunction for Problem<D> {
+    type Param = Vec<f64>;
+    type Output = f64;
+
+    fn cost(&self, p: &Vec<f64>) -> std::result::Result<f64, argmin::core::Error> {
+        let shape = ShapeParams::from_slice(p);
+        let excess = self.0.bounds.excess(&shape);
+        if excess > 0.0 || !p.iter().all(|v| v.is_finite()) {
+            return Ok(PENALTY_OUT_OF_BOUNDS + excess);
+        }
+        match self.0.score(shape) {
+            Ok(Some(s)) => Ok(s.cost),
+            Ok(None) => Ok(PENALTY_NOT_RIGID),
+            Err(e) => Err(argmin::core::Error::msg(e.to_string())),
+        }
+    }
+}
+
+/// The observer: one history row per Nelder-Mead iteration (the best shape so far),
+/// written to the history CSV at once, so that a killed fit leaves a complete history.
+struct Observer<const D: usize> {
+    shared: Arc<Shared<D>>,
+    history: Arc<Mutex<History>>,
+}
+
+type NmState = argmin::core::IterState<Vec<f64>, (), (), (), (), f64>;
+
+impl<const D: usize> argmin::core::observers::Observe<NmState> for Observer<D> {
+    fn observe_iter(
+        &mut self,
+        state: &NmState,
+        _kv: &argmin::core::KV,
+    ) -> std::result::Result<(), argmin::core::Error> {
+        let Some(p) = state.get_best_param() else {
+            return Ok(());
+        };
+        let shape = ShapeParams::from_slice(p);
+        let s = self
+            .shared
+            .memo
+            .lock()
+            .unwrap_or_else(|e| e.into_inner())
+            .get(&shape.key())
+            .copied()
+            .flatten();
+        let row = self.shared.row("nelder-mead", state.get_iter(), shape, s);
+        let mut h = self.history.lock().unwrap_or_else(|e| e.into_inner());
+        h.push(row);
+        h.write()
+            .map_err(|e| argmin::core::Error::msg(e.to_string()))
+    }
+}
+
+/// What a fit produced.
+#[derive(Clone, Debug)]
+pub struct FitResult {
+    /// The card (also written to DIR/<material>.json).
+    pub card: MaterialCard,
+    /// The verification run at the card's α and β.
+    pub evaluation: Evaluation,
+    /// Files written.
+    pub files: Vec<PathBuf>,
+}
+
+/// Runs the calibration and writes DIR/<m>.json, DIR/<m>-tension.svg,
+/// DIR/<m>-compression.svg and DIR/<m>-history.csv. The card is written last, atomically.
+pub fn run(opt: &FitOptions) -> Result<FitResult> {
+    match opt.dim {
+        2 => run_dim::<2>(opt),
+        3 => run_dim::<3>(opt),
+        d => Err(DemError::invalid("--dim", d, "2 or 3")),
+    }
+}
+
+fn run_dim<const D: usize>(opt: &FitOptions) -> Result<FitResult> {
+    let set = opt.accuracy.settings();
+    let n = opt.n.unwrap_or(set.n);
+    let realizations = opt.realizations.unwrap_or(set.realizations);
+    let max_iters = opt.max_iters.unwrap_or(set.max_iters);
+    if realizations == 0 {
+        return Err(DemError::invalid("--realizations", 0, "at least 1"));
+    }
+    if !(opt.size.is_finite() && opt.size > 0.0) {
+        return Err(DemError::invalid(
+            "--size",
+            opt.size,
+            "a positive length in m",
+        ));
+    }
+    let m = &opt.material;
+    let targets = target_values(m);
+    let name = m.material.clone();
+    let history_path = opt.out.join(format!("{name}-history.csv"));
+    let history = Arc::new(Mutex::new(History::new(history_path.clone(), targets)));
+
+    // Stage 1: the packing and a start point.
+    let chart_points = if D == 2 {
+        Some(chart::parse(
+            chart::CHART_2D,
+            "fits/reach-2d.csv (bundled)",
+        )?)
+    } else {
+        None
+    };
+    let bounds = match &chart_points {
+        Some(pts) => Bounds {
+            theta: [
+                pts.iter().map(|p| p.theta).fold(f64::INFINITY, f64::min),
+                pts.iter().map(|p| p.theta).fold(0.0, f64::max),
+            ],
+            ln_ratio: [(1e-3f64).ln(), (1e3f64).ln()],
+            gamma: [0.5, 0.995],
+        },
+        None => Bounds {
+            theta: [0.72, 0.9],
+            ln_ratio: [(1e-3f64).ln(), (1e3f64).ln()],
+            gamma: [0.5, 0.995],
+        },
+    };
+    let bar = opt.progress.then(|| {
+        let b = indicatif::ProgressBar::new(max_iters * 2 + 8);
+        b.set_style(
+            indicatif::ProgressStyle::with_template(
+                "{prefix} [{bar:30}] {pos} evaluations, {elapsed}, {msg}",
+            )
+            .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
+        );
+        b.set_prefix(format!("fit {name} {D}D N={n} K={realizations}"));
+        b
+    });
+    let shared = Arc::new(Shared::<D> {
+        n,
+        realizations,
+        seed: opt.seed,
+        size: opt.size,
+        density: m.properties.density.value,
+        targets,
+        weights: opt.weights,
+        bounds,
+        packings: Mutex::new(HashMap::new()),
+        memo: Mutex::new(HashMap::new()),
+        simulations: AtomicUsize::new(0),
+        evaluations: AtomicUsize::new(0),
+        start: Instant::now(),
+        bar,
+        best: Mutex::new(f64::INFINITY),
+    });
+    let start = match &chart_points {
+        Some(pts) => {
+            let (p, s) = chart::best(pts, &targets, &opt.weights)
+                .ok_or_else(|| DemError::Numerical("no charted point can be scored".into()))?;
+            let shape = ShapeParams {
+                theta: p.theta,
+                alpha_over_beta: p.alpha_over_beta,
+                gamma: p.gamma,
+            };
+            let mut h = history.lock().unwrap_or_else(|e| e.into_inner());
+            h.push(shared.row("chart", 0, shape, Some(s)));
+            h.write()?;
+            shape
+        }
+        None => {
+            // No bundled chart in 3D: a small simulated grid.
+            let mut best: Option<(ShapeParams, Scaled)> = None;
+            for theta in [0.75, 0.8, 0.85] {
+                for ratio in [0.1, 1.0, 10.0] {
+                    let shape = ShapeParams {
+                        theta,
+                        alpha_over_beta: ratio,
+                        gamma: 0.9,
+                    };
+                    let s = shared.score(shape)?;
+                    let mut h = history.lock().unwrap_or_else(|e| e.into_inner());
+                    h.push(shared.row("grid", 0, shape, s));
+                    h.write()?;
+                    if let Some(s) = s
+                        && best.is_none_or(|b| s.cost < b.1.cost)
+                    {
+                        best = Some((shape, s));
+                    }
+                }
+            }
+            best.ok_or_else(|| {
+                DemError::Packing("no grid point of the 3D start grid is a rigid solid".into())
+            })?
+            .0
+        }
+    };
+
+    // Stage 2: Nelder-Mead over the shape.
+    let x0 = start.to_vec();
+    let dtheta = if x0[0] + 0.01 <= bounds.theta[1] {
+        0.01
+    } else {
+        -0.01
+    };
+    let simplex = vec![
+        x0.clone(),
+        vec![x0[0] + dtheta, x0[1], x0[2]],
+        vec![x0[0], x0[1] + 3f64.ln(), x0[2]],
+        vec![x0[0], x0[1], x0[2] - 0.04],
+    ];
+    let solver = NelderMead::new(simplex)
+        .with_sd_tolerance(1e-4)
+        .map_err(|e| DemError::Numerical(e.to_string()))?;
+    let observer = Observer {
+        shared: shared.clone(),
+        history: history.clone(),
+    };
+    let res = Executor::new(Problem(shared.clone()), solver)
+        .configure(|s| s.max_iters(max_iters))
+        .add_observer(observer, ObserverMode::Always)
+        .run()
+        .map_err(|e| DemError::Numerical(format!("the optimiser failed: {e}")))?;
+    let best_vec = res
+        .state
+        .get_best_param()
+        .cloned()
+        .unwrap_or_else(|| x0.clone());
+    let mut best = ShapeParams::from_slice(&best_vec);
+    let mut best_scaled = shared.score(best)?;
+    let start_scaled = shared.score(start)?;
+    // The simplex can only improve on the start; keep the start if it was better.
+    if let (Some(b), Some(s0)) = (best_scaled, start_scaled)
+        && s0.cost < b.cost
+    {
+        best = start;
+        best_scaled = Some(s0);
+    }
+    let scaled = best_scaled.ok_or_else(|| {
+        DemError::Packing(format!(
+            "the fit ended on a shape that is not a rigid solid ({best:?})"
+        ))
+    })?;
+
+    // Stage 3: verification at the card's own α and β.
+    let beta = scaled.beta;
+    let alpha = best.alpha_over_beta * beta;
+    let ev = shared.evaluate(best, beta)?.ok_or_else(|| {
+        DemError::Packing(format!("the fitted shape {best:?} is not a rigid solid"))
+    })?;
+    let (mean, std) = ev.mean_std();
+    let rel: [f64; 4] = std::array::from_fn(|k| mean[k] / targets[k] - 1.0);
+    {
+        let mut h = history.lock().unwrap_or_else(|e| e.into_inner());
+        let final_scaled = Scaled {
+            beta,
+            cost: (0..4)
+                .map(|k| opt.weights.0[k] * (mean[k] / targets[k]).ln().powi(2))
+                .sum::<f64>()
+                / opt.weights.0.iter().sum::<f64>(),
+            rel_err: rel,
+        };
+        h.push(shared.row("verify", res.state.get_iter(), best, Some(final_scaled)));
+        h.write()?;
+    }
+    if let Some(b) = &shared.bar {
+        b.finish_and_clear();
+    }
+    let seconds = shared.start.elapsed().as_secs_f64();
+    let simulations = shared.simulations.load(Ordering::Relaxed);
+
+    // Out of reach, in plain words.
+    let out_of_reach: Vec<String> = (0..4)
+        .filter(|&k| rel[k].abs() > REACH_TOLERANCE)
+        .map(|k| TARGET_NAMES[k].to_string())
+        .collect();
+    let notes = explain(
+        m,
+        &chart_points,
+        &mean,
+        &rel,
+        &out_of_reach,
+        &opt.weights,
+        D,
+    );
+
+    let p = &m.properties;
+    let card = MaterialCard {
+        schema: "dem-fit/card/1".into(),
+        material: name.clone(),
+        dim: D,
+        alpha_pa: alpha,
+        beta_pa: beta,
+        gamma: best.gamma,
+        packing: CardPacking {
+            protocol: "relaxed".into(),
+            theta: best.theta,
+            d_min: None,
+        },
+        density_kg_m3: p.density.value,
+        targets: json!({
+            "name": m.name,
+            "youngs_modulus_pa": p.youngs_modulus.value,
+            "tensile_strength_pa": p.tensile_strength.value,
+            "tensile_strength_kind": p.tensile_strength.kind,
+            "compressive_strength_pa": p.compressive_strength.value,
+            "density_kg_m3": p.density.value,
+            "poissons_ratio": p.poissons_ratio.value,
+            "source": format!("materials/{name}.json"),
+        }),
+        predicted: json!({
+            "youngs_modulus_tension_pa": mean[0],
+            "youngs_modulus_tension_pa_std": std[0],
+            "youngs_modulus_compression_pa": mean[1],
+            "youngs_modulus_compression_pa_std": std[1],
+            "tensile_strength_pa": mean[2],
+            "tensile_strength_pa_std": std[2],
+            "compressive_strength_pa": mean[3],
+            "compressive_strength_pa_std": std[3],
+        }),
+        relative_error: json!({
+            TARGET_NAMES[0]: rel[0],
+            TARGET_NAMES[1]: rel[1],
+            TARGET_NAMES[2]: rel[2],
+            TARGET_NAMES[3]: rel[3],
+        }),
+        out_of_reach,
+        fit: json!({
+            "n": ev.curves.first().map_or(n, |c| c.0.n),
+            "n_requested": n,
+            "realizations": realizations,
+            "seed": opt.seed,
+            "accuracy": opt.accuracy.name(),
+            "simulations": simulations,
+            "evaluations": shared.evaluations.load(Ordering::Relaxed),
+            "iterations": res.state.get_iter(),
+            "seconds": seconds,
+            "sample_size_m": opt.size,
+            "weights": {
+                "youngs_modulus_tension": opt.weights.0[0],
+                "youngs_modulus_compression": opt.weights.0[1],
+                "tensile_strength": opt.weights.0[2],
+                "compressive_strength": opt.weights.0[3],
+            },
+            "objective": "weighted mean of ln²(predicted/target); β closed-form",
+            "objective_value": scaled.cost,
+            "start": {"theta": start.theta, "alpha_over_beta": start.alpha_over_beta, "gamma": start.gamma},
+            "alpha_over_beta": best.alpha_over_beta,
+            "load": {"tension": LoadSpec::new(TestKind::Tension), "compression": LoadSpec::new(TestKind::Compression)},
+        }),
+        notes,
+        version: env!("CARGO_PKG_VERSION").into(),
+    };
+
+    // Figures, then the card last (atomically), so that a card always has its figures.
+    let mut files = vec![history_path];
+    for (kind, idx, target_strength) in [
+        (TestKind::Tension, 0usize, p.tensile_strength.value),
+        (TestKind::Compression, 1, p.compressive_strength.value),
+    ] {
+        let path = opt.out.join(format!("{name}-{}.svg", kind.name()));
+        let curves: Vec<(String, &Curve)> = ev
+            .curves
+            .iter()
+            .enumerate()
+            .map(|(k, c)| {
+                (
+                    format!("seed {}", opt.seed + k as u64),
+                    if idx == 0 { &c.0 } else { &c.1 },
+                )
+            })
+            .collect();
+        let title = format!(
+            "{name} {D}D {}: fitted α = {:.3e} Pa, β = {:.3e} Pa, γ = {:.3}, Θ = {:.4}, N = {}",
+            kind.name(),
+            alpha,
+            beta,
+            best.gamma,
+            best.theta,
+            ev.curves.first().map_or(n, |c| c.0.n),
+        );
+        crate::plot::curve_svg(
+            &path,
+            &title,
+            &curves,
+            Some(mean[idx]),
+            Some((p.youngs_modulus.value, target_strength)),
+        )?;
+        files.push(path);
+    }
+    let card_path = opt.out.join(format!("{name}.json"));
+    write_json(&card_path, &card)?;
+    files.push(card_path);
+    Ok(FitResult {
+        card,
+        evaluation: ev,
+        files,
+    })
+}
+
+/// Plain-words notes for the card: what was matched, what was not and why (with the
+/// chart's reachable ranges), and what γ does.
+fn explain(
+    m: &MaterialTargets,
+    chart_points: &Option<Vec<chart::ChartPoint>>,
+    mean: &[f64; 4],
+    rel: &[f64; 4],
+    out: &[String],
+    w: &Weights,
+    dim: usize,
+) -> Vec<String> {
+    let p = &m.properties;
+    let e = p.youngs_modulus.value;
+    let (st, sc) = (p.tensile_strength.value, p.compressive_strength.value);
+    let mut notes = Vec::new();
+    if out.is_empty() {
+        notes.push(format!(
+            "All four targets are within {:.0} % (E_t, E_c against one E; σt; σc).",
+            REACH_TOLERANCE * 100.0
+        ));
+    } else {
+        let units = |k: usize, v: f64| {
+            if k < 2 {
+                format!("{:.0} GPa", v / 1e9)
+            } else {
+                format!("{:.0} MPa", v / 1e6)
+            }
+        };
+        let t = [e, e, st, sc];
+        let parts: Vec<String> = (0..4)
+            .filter(|k| out.contains(&TARGET_NAMES[*k].to_string()))
+            .map(|k| {
+                format!(
+                    "{} is {} against {} ({:+.0} %, weight {})",
+                    TARGET_NAMES[k],
+                    units(k, mean[k]),
+                    units(k, t[k]),
+                    rel[k] * 100.0,
+                    w.0[k]
+                )
+            })
+            .collect();
+        notes.push(format!(
+            "Out of reach: {}. The fit kept the nearest reachable point (lowest weighted log-error).",
+            parts.join("; ")
+        ));
+    }
+    if let Some(pts) = chart_points {
+        let r = chart::ratio_ranges(pts);
+        notes.push(format!(
+            "{} needs σt/E = {:.2e}, σc/E = {:.2e}, σc/σt = {:.1} and E_c/E_t = 1. The charted {dim}D region (relaxed packings, fits/reach-2d.csv) reaches σt/E_c {:.1e}-{:.1e}, σc/E_c {:.1e}-{:.1e}, σc/σt {:.1}-{:.1} and E_c/E_t {:.2}-{:.0}, but not every combination: a high σc/σt needs a large α/β, which makes the model strongly bimodular (E_c ≫ E_t) and lowers σt/E_c.",
+            m.name,
+            st / e,
+            sc / e,
+            sc / st,
+            r[0][0],
+            r[0][1],
+            r[1][0],
+            r[1][1],
+            r[2][0],
+            r[2][1],
+            r[3][0],
+            r[3][1]
+        ));
+        // γ sensitivity from the chart's γ variations.
+        let mut spread: Option<(f64, f64, f64)> = None;
+        for a in pts {
+            for b in pts {
+                if a.theta == b.theta && a.alpha_over_beta == b.alpha_over_beta && a.gamma < b.gamma
+                {
+                    let d = (b.per_beta[3] / a.per_beta[3] - 1.0).abs();
+                    if spread.is_none_or(|s| d > s.2) {
+                        spread = Some((a.gamma, b.gamma, d));
+                    }
+                }
+            }
+        }
+        if let Some((g0, g1, d)) = spread {
+            notes.push(format!(
+                "γ is weakly identifiable from uniaxial tests: between γ = {g0} and {g1} the charted σc changes by at most {:.1} % (lateral bonds break in tension before any bond is compressed to γ·d0); it acts under confinement, as in an impact.",
+                d * 100.0
+            ));
+        }
+    }
+    if rel[0].abs() > REACH_TOLERANCE && rel[1].abs() <= REACH_TOLERANCE {
+        notes.push(
+            "E_c follows the target and E_t does not: the compressive modulus sets an impact's wave speed, so this is the useful card when both cannot be matched (MODEL.md)."
+                .into(),
+        );
+    }
+    if p.tensile_strength.kind.as_deref() == Some("flexural") {
+        notes.push(
+            "The tensile target is a flexural strength (higher than a direct tensile strength)."
+                .into(),
+        );
+    }
+    notes
+}

@@ -1,0 +1,265 @@
+//! The calibration: the card it writes, its reproducibility, its predictions on fresh
+//! seeds and at 4× N, the homogeneity it relies on, and its outputs and errors.
+
+use dem_fit::app::curve::{CurveOptions, mean_std, run_all};
+use dem_fit::card::MaterialCard;
+use dem_fit::fit::{self, Accuracy, FitOptions, objective::Weights};
+use dem_fit::loading::{LoadSpec, TestKind};
+use dem_fit::material::{MaterialTargets, default_dir};
+use dem_fit::packing::{PackingSpec, Protocol};
+use std::path::PathBuf;
+use std::process::Command;
+
+fn tmp(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("dem-fit-fit-{}-{name}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    d
+}
+
+fn options(out: PathBuf, n: usize) -> FitOptions {
+    FitOptions {
+        material: MaterialTargets::load("sic", &default_dir()).unwrap(),
+        dim: 2,
+        accuracy: Accuracy::Quick,
+        n: Some(n),
+        realizations: Some(2),
+        max_iters: Some(1),
+        seed: 1,
+        weights: Weights::default(),
+        out,
+        size: 0.01,
+        progress: false,
+    }
+}
+
+/// The card's test settings as `dem-fit curve --card` would use them.
+fn curve_options(
+    card: &MaterialCard,
+    kind: TestKind,
+    n: usize,
+    seed: u64,
+    k: usize,
+) -> CurveOptions {
+    CurveOptions {
+        n,
+        packing: PackingSpec {
+            theta: card.packing.theta,
+            protocol: Protocol::Relaxed,
+            seed,
+        },
+        size: vec![0.01],
+        alpha: card.alpha_pa,
+        beta: card.beta_pa,
+        gamma: card.gamma,
+        density: card.density_kg_m3,
+        load: LoadSpec::new(kind),
+        realizations: k,
+        out: PathBuf::new(),
+        progress: false,
+    }
+}
+
+/// Mean and std of (E, strength) over realisations of a card's test.
+fn predict(card: &MaterialCard, kind: TestKind, n: usize, seed: u64, k: usize) -> [(f64, f64); 2] {
+    let rs = run_all::<2>(&curve_options(card, kind, n, seed, k)).unwrap();
+    let e: Vec<f64> = rs.iter().map(|r| r.summary.youngs_modulus_pa).collect();
+    let s: Vec<f64> = rs.iter().map(|r| r.summary.strength_pa).collect();
+    [mean_std(&e), mean_std(&s)]
+}
+
+fn pred(card: &MaterialCard, key: &str) -> (f64, f64) {
+    (
+        card.predicted[key].as_f64().unwrap(),
+        card.predicted[format!("{key}_std")].as_f64().unwrap(),
+    )
+}
+
+#[test]
+fn a_fit_writes_a_complete_card_that_reproduces_and_holds_on_fresh_seeds_and_4x_n() {
+    let out = tmp("sic");
+    let n = 400;
+    let r = fit::run(&options(out.clone(), n)).unwrap();
+    for f in [
+        "sic.json",
+        "sic-tension.svg",
+        "sic-compression.svg",
+        "sic-history.csv",
+    ] {
+        assert!(out.join(f).is_file(), "{f} missing");
+    }
+    let card = MaterialCard::read(&out.join("sic.json")).unwrap();
+    assert_eq!(card, r.card);
+    assert_eq!(card.dim, 2);
+    assert!(card.alpha_pa > 0.0 && card.beta_pa > 0.0 && card.gamma > 0.0 && card.gamma < 1.0);
+    assert_eq!(card.fit["n"], n);
+    assert_eq!(card.fit["realizations"], 2);
+    assert!(card.fit["simulations"].as_u64().unwrap() >= 4);
+    assert!(!card.notes.is_empty());
+    // Relative errors agree with the predictions and the targets; out_of_reach is
+    // exactly the targets more than 5 % off.
+    let e = card.targets["youngs_modulus_pa"].as_f64().unwrap();
+    let t = [
+        e,
+        e,
+        card.targets["tensile_strength_pa"].as_f64().unwrap(),
+        card.targets["compressive_strength_pa"].as_f64().unwrap(),
+    ];
+    for (k, name) in fit::objective::TARGET_NAMES.iter().enumerate() {
+        let (p, s) = pred(&card, &format!("{name}_pa"));
+        assert!(
+            p.is_finite() && p > 0.0 && s.is_finite() && s >= 0.0,
+            "{name}"
+        );
+        let rel = card.relative_error[*name].as_f64().unwrap();
+        assert!((rel - (p / t[k] - 1.0)).abs() < 1e-12, "{name}");
+        assert_eq!(
+            card.out_of_reach.contains(&name.to_string()),
+            rel.abs() > fit::REACH_TOLERANCE,
+            "{name}"
+        );
+    }
+    // The history has the chart start, the optimiser's iterations and the verification.
+    let h = std::fs::read_to_string(out.join("sic-history.csv")).unwrap();
+    assert!(h.lines().nth(1).unwrap().starts_with("chart,"));
+    assert!(h.lines().any(|l| l.starts_with("nelder-mead,")));
+    assert!(h.lines().last().unwrap().starts_with("verify,"));
+
+    // Reproducible: the card's own tests on the fit's seeds give exactly its predictions.
+    let [tension_e, tension_s] = predict(&card, TestKind::Tension, n, 1, 2);
+    let [comp_e, comp_s] = predict(&card, TestKind::Compression, n, 1, 2);
+    assert_eq!(tension_e.0, pred(&card, "youngs_modulus_tension_pa").0);
+    assert_eq!(tension_s.0, pred(&card, "tensile_strength_pa").0);
+    assert_eq!(comp_e.0, pred(&card, "youngs_modulus_compression_pa").0);
+    assert_eq!(comp_s.0, pred(&card, "compressive_strength_pa").0);
+
+    // Fresh seeds at 4× N: within the reported spread (two standard deviations of the
+    // card's realisations, plus that of the new ones).
+    let [fe, fs] = predict(&card, TestKind::Compression, 4 * n, 101, 2);
+    let [_, ft] = predict(&card, TestKind::Tension, 4 * n, 101, 2);
+    for (name, new, key) in [
+        ("E_c", fe, "youngs_modulus_compression_pa"),
+        ("σc", fs, "compressive_strength_pa"),
+        ("σt", ft, "tensile_strength_pa"),
+    ] {
+        let (m, s) = pred(&card, key);
+        let band = 2.0 * (s * s + new.1 * new.1).sqrt();
+        assert!(
+            (new.0 - m).abs() <= band,
+            "{name}: card {m:.4e} ± {s:.2e}, fresh seeds at 4N {:.4e} ± {:.2e}",
+            new.0,
+            new.1
+        );
+    }
+}
+
+#[test]
+fn homogeneity_scaling_alpha_and_beta_scales_every_stress() {
+    // The closed-form β of the fit rests on this: the same shape at 3× (α, β) gives 3×
+    // the moduli and strengths at the same strains.
+    let card = MaterialCard {
+        schema: "dem-fit/card/1".into(),
+        material: "t".into(),
+        dim: 2,
+        alpha_pa: 3.0 * 350e9,
+        beta_pa: 350e9,
+        gamma: 0.9,
+        packing: dem_fit::card::CardPacking {
+            protocol: "relaxed".into(),
+            theta: 0.98,
+            d_min: None,
+        },
+        density_kg_m3: 3210.0,
+        targets: serde_json::Value::Null,
+        predicted: serde_json::Value::Null,
+        relative_error: serde_json::Value::Null,
+        out_of_reach: vec![],
+        fit: serde_json::Value::Null,
+        notes: vec![],
+        version: String::new(),
+    };
+    let mut big = card.clone();
+    big.alpha_pa *= 3.0;
+    big.beta_pa *= 3.0;
+    for kind in [TestKind::Tension, TestKind::Compression] {
+        let a = run_all::<2>(&curve_options(&card, kind, 300, 1, 1)).unwrap();
+        let b = run_all::<2>(&curve_options(&big, kind, 300, 1, 1)).unwrap();
+        let (sa, sb) = (a[0].summary, b[0].summary);
+        let rel = |x: f64, y: f64| (y / (3.0 * x) - 1.0).abs();
+        assert!(
+            rel(sa.youngs_modulus_pa, sb.youngs_modulus_pa) < 1e-6,
+            "{kind:?} E"
+        );
+        assert!(
+            rel(sa.strength_pa, sb.strength_pa) < 1e-3,
+            "{kind:?} strength"
+        );
+        assert!(
+            (sa.strain_at_peak - sb.strain_at_peak).abs() < 1e-12,
+            "{kind:?} peak strain"
+        );
+    }
+}
+
+#[test]
+fn a_failed_fit_leaves_an_existing_card_untouched() {
+    let out = tmp("keep");
+    std::fs::create_dir_all(&out).unwrap();
+    let card = out.join("sic.json");
+    std::fs::write(&card, "{\"old\": true}\n").unwrap();
+    // Three particles cannot make a rigid sample: the fit fails before writing a card.
+    let e = fit::run(&options(out.clone(), 3)).unwrap_err().to_string();
+    assert!(!e.is_empty());
+    assert_eq!(std::fs::read_to_string(&card).unwrap(), "{\"old\": true}\n");
+    let stray: Vec<_> = std::fs::read_dir(&out)
+        .unwrap()
+        .flatten()
+        .filter(|f| f.file_name().to_string_lossy().contains(".tmp"))
+        .collect();
+    assert!(stray.is_empty(), "temporary files left: {stray:?}");
+}
+
+#[test]
+fn the_default_action_and_fit_subcommand_write_the_same_card() {
+    let a = tmp("cli-a");
+    let b = tmp("cli-b");
+    let common = [
+        "--n",
+        "150",
+        "--realizations",
+        "1",
+        "--max-iters",
+        "1",
+        "--accuracy",
+        "quick",
+    ];
+    let run = |args: Vec<&str>| {
+        let o = Command::new(env!("CARGO_BIN_EXE_dem-fit"))
+            .args(args)
+            .output()
+            .unwrap();
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        String::from_utf8_lossy(&o.stdout).into_owned()
+    };
+    let mut args = vec!["--material", "sic", "--out", a.to_str().unwrap()];
+    args.extend(common);
+    let stdout = run(args);
+    assert!(stdout.contains("compressive strength"), "{stdout}");
+    let mut args = vec![
+        "fit",
+        "--material",
+        "sic",
+        "--out",
+        b.to_str().unwrap(),
+        "--threads",
+        "1",
+    ];
+    args.extend(common);
+    run(args);
+    let ca = MaterialCard::read(&a.join("sic.json")).unwrap();
+    let cb = MaterialCard::read(&b.join("sic.json")).unwrap();
+    // Same seeds, same card, for any thread count (only the timing differs).
+    assert_eq!(ca.alpha_pa, cb.alpha_pa);
+    assert_eq!(ca.beta_pa, cb.beta_pa);
+    assert_eq!(ca.gamma, cb.gamma);
+    assert_eq!(ca.predicted, cb.predicted);
+}
