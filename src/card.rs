@@ -52,6 +52,12 @@ pub struct MaterialCard {
     /// Targets the model cannot reach.
     #[serde(default)]
     pub out_of_reach: Vec<String>,
+    /// Targets whose prediction changed beyond the spread at a larger N (the size check).
+    #[serde(default)]
+    pub size_dependent: Vec<String>,
+    /// The size check: predictions at a larger N on fresh seeds, and whether they hold.
+    #[serde(default)]
+    pub check: serde_json::Value,
     /// How the card was fitted.
     #[serde(default)]
     pub fit: serde_json::Value,

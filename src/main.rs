@@ -53,6 +53,14 @@ struct FitArgs {
     /// Override the level's Nelder-Mead iteration limit.
     #[arg(long)]
     max_iters: Option<u64>,
+    /// Size check: rerun the fitted card at this many times N on fresh seeds and record
+    /// which predictions hold (0 skips it).
+    #[arg(long, default_value_t = 4)]
+    check: usize,
+    /// Put γ into the optimiser's simplex (by default γ comes from the chart: uniaxial
+    /// tests hardly depend on it).
+    #[arg(long)]
+    fit_gamma: bool,
     /// Folder of the target files (default: the bundled materials/).
     #[arg(long)]
     materials: Option<PathBuf>,
@@ -73,6 +81,8 @@ impl FitArgs {
             || self.realizations.is_some()
             || self.max_iters.is_some()
             || self.materials.is_some()
+            || self.check != 4
+            || self.fit_gamma
             || self.out != std::path::Path::new("fits")
     }
 }
@@ -523,6 +533,8 @@ fn fit_cmd(a: &FitArgs) -> Result<()> {
         out: a.out.clone(),
         size: 0.01,
         progress: std::io::stderr().is_terminal(),
+        check_factor: a.check,
+        fit_gamma: a.fit_gamma,
     };
     let set = accuracy.settings();
     eprintln!(
@@ -560,6 +572,13 @@ fn fit_cmd(a: &FitArgs) -> Result<()> {
     }
     if !c.out_of_reach.is_empty() {
         eprintln!("out of reach: {}", c.out_of_reach.join(", "));
+    }
+    if !c.size_dependent.is_empty() {
+        eprintln!(
+            "size-dependent (changed beyond the spread at N = {}): {}",
+            c.check["n"],
+            c.size_dependent.join(", ")
+        );
     }
     for n in &c.notes {
         eprintln!("note: {n}");

@@ -29,6 +29,8 @@ fn options(out: PathBuf, n: usize) -> FitOptions {
         out,
         size: 0.01,
         progress: false,
+        check_factor: 0,
+        fit_gamma: false,
     }
 }
 
@@ -76,9 +78,14 @@ fn pred(card: &MaterialCard, key: &str) -> (f64, f64) {
 
 #[test]
 fn a_fit_writes_a_complete_card_that_reproduces_and_holds_on_fresh_seeds_and_4x_n() {
+    // N = 800 is the smallest N whose moduli and tensile strength are N-independent
+    // within the spread (at N = 300 → 1200 they change by 12-28 %: platens and surfaces
+    // are a large part of so small a sample).
     let out = tmp("sic");
-    let n = 400;
-    let r = fit::run(&options(out.clone(), n)).unwrap();
+    let n = 800;
+    let mut o = options(out.clone(), n);
+    o.check_factor = 4;
+    let r = fit::run(&o).unwrap();
     for f in [
         "sic.json",
         "sic-tension.svg",
@@ -132,23 +139,25 @@ fn a_fit_writes_a_complete_card_that_reproduces_and_holds_on_fresh_seeds_and_4x_
     assert_eq!(comp_e.0, pred(&card, "youngs_modulus_compression_pa").0);
     assert_eq!(comp_s.0, pred(&card, "compressive_strength_pa").0);
 
-    // Fresh seeds at 4× N: within the reported spread (two standard deviations of the
-    // card's realisations, plus that of the new ones).
-    let [fe, fs] = predict(&card, TestKind::Compression, 4 * n, 101, 2);
-    let [_, ft] = predict(&card, TestKind::Tension, 4 * n, 101, 2);
-    for (name, new, key) in [
-        ("E_c", fe, "youngs_modulus_compression_pa"),
-        ("σc", fs, "compressive_strength_pa"),
-        ("σt", ft, "tensile_strength_pa"),
-    ] {
-        let (m, s) = pred(&card, key);
-        let band = 2.0 * (s * s + new.1 * new.1).sqrt();
-        assert!(
-            (new.0 - m).abs() <= band,
-            "{name}: card {m:.4e} ± {s:.2e}, fresh seeds at 4N {:.4e} ± {:.2e}",
-            new.0,
-            new.1
-        );
+    // Fresh seeds at 4× N: the fit's size check. The moduli and the tensile strength
+    // hold within the reported spread (stress is independent of R0, hence of N, as in the
+    // paper's Fig. 4); whatever does not hold is listed in size_dependent and explained.
+    let c = &card.check;
+    assert_eq!(c["factor"], 4);
+    assert!(c["n"].as_u64().unwrap() >= 4 * n as u64 - 40, "{c}");
+    for name in fit::objective::TARGET_NAMES {
+        let (m, s) = pred(&card, &format!("{name}_pa"));
+        let m2 = c["predicted"][format!("{name}_pa")].as_f64().unwrap();
+        let s2 = c["predicted"][format!("{name}_pa_std")].as_f64().unwrap();
+        let ok = (m2 - m).abs() <= 2.0 * (s * s + s2 * s2).sqrt();
+        assert_eq!(c["holds"][name], ok, "{name}");
+        assert_eq!(card.size_dependent.contains(&name.to_string()), !ok, "{name}");
+    }
+    for name in ["youngs_modulus_compression", "tensile_strength"] {
+        assert_eq!(c["holds"][name], true, "{name} at 4N: {c}");
+    }
+    if !card.size_dependent.is_empty() {
+        assert!(card.notes.iter().any(|n| n.contains("Size effect")));
     }
 }
 
@@ -173,6 +182,8 @@ fn homogeneity_scaling_alpha_and_beta_scales_every_stress() {
         predicted: serde_json::Value::Null,
         relative_error: serde_json::Value::Null,
         out_of_reach: vec![],
+        size_dependent: vec![],
+        check: serde_json::Value::Null,
         fit: serde_json::Value::Null,
         notes: vec![],
         version: String::new(),

@@ -5,7 +5,7 @@
 //! 1. **Packing and start point** from the charted reachable region ([`chart`]), scored
 //!    with the closed-form stress scale at no simulation cost (2D; in 3D a small grid is
 //!    simulated).
-//! 2. **Nelder-Mead** (argmin) over the shape (Θ, ln α/β, γ). Each evaluation runs the
+//! 2. **Nelder-Mead** (argmin) over the shape (Θ, ln α/β), and γ with `fit_gamma`. Each evaluation runs the
 //!    tension and the compression test on K packings with fixed seeds (common random
 //!    numbers, so the objective is a deterministic function of the shape), at a reference
 //!    β; β itself is the closed-form optimum ([`objective::scale`]).
@@ -146,7 +146,15 @@ pub struct FitOptions {
     pub size: f64,
     /// Show a progress bar on stderr.
     pub progress: bool,
+    /// Size check: rerun the card with this many times N on fresh seeds (0 = skip).
+    pub check_factor: usize,
+    /// Put γ into the simplex. By default γ comes from stage 1 (the chart), since
+    /// uniaxial tests hardly depend on it (README, "Calibration").
+    pub fit_gamma: bool,
 }
+
+/// Seeds of the size check start here (fresh: the fit uses seed, seed + 1, …).
+pub const CHECK_SEED_OFFSET: u64 = 1000;
 
 /// A shape of the model: everything but the stress scale.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize)]
@@ -160,14 +168,20 @@ pub struct ShapeParams {
 }
 
 impl ShapeParams {
-    fn to_vec(self) -> Vec<f64> {
-        vec![self.theta, self.alpha_over_beta.ln(), self.gamma]
+    /// The optimiser's vector: [Θ, ln α/β] or, with γ fitted, [Θ, ln α/β, γ].
+    fn to_vec(self, fit_gamma: bool) -> Vec<f64> {
+        let mut v = vec![self.theta, self.alpha_over_beta.ln()];
+        if fit_gamma {
+            v.push(self.gamma);
+        }
+        v
     }
-    fn from_slice(p: &[f64]) -> Self {
+    /// The shape of an optimiser vector; `gamma` where the vector has no γ.
+    fn from_slice(p: &[f64], gamma: f64) -> Self {
         ShapeParams {
             theta: p[0],
             alpha_over_beta: p[1].exp(),
-            gamma: p[2],
+            gamma: p.get(2).copied().unwrap_or(gamma),
         }
     }
     fn key(self) -> [u64; 3] {
@@ -376,15 +390,16 @@ impl<const D: usize> Shared<D> {
     }
 }
 
-/// The argmin problem: cost of a shape vector [Θ, ln α/β, γ].
-struct Problem<const D: usize>(Arc<Shared<D>>);
+/// The argmin problem: cost of a shape vector [Θ, ln α/β(, γ)], with the γ of stage 1
+/// where γ is not fitted.
+struct Problem<const D: usize>(Arc<Shared<D>>, f64);
 
 impl<const D: usize> CostFunction for Problem<D> {
     type Param = Vec<f64>;
     type Output = f64;
 
     fn cost(&self, p: &Vec<f64>) -> std::result::Result<f64, argmin::core::Error> {
-        let shape = ShapeParams::from_slice(p);
+        let shape = ShapeParams::from_slice(p, self.1);
         let excess = self.0.bounds.excess(&shape);
         if excess > 0.0 || !p.iter().all(|v| v.is_finite()) {
             return Ok(PENALTY_OUT_OF_BOUNDS + excess);
@@ -402,6 +417,7 @@ impl<const D: usize> CostFunction for Problem<D> {
 struct Observer<const D: usize> {
     shared: Arc<Shared<D>>,
     history: Arc<Mutex<History>>,
+    gamma: f64,
 }
 
 type NmState = argmin::core::IterState<Vec<f64>, (), (), (), (), f64>;
@@ -415,7 +431,7 @@ impl<const D: usize> argmin::core::observers::Observe<NmState> for Observer<D> {
         let Some(p) = state.get_best_param() else {
             return Ok(());
         };
-        let shape = ShapeParams::from_slice(p);
+        let shape = ShapeParams::from_slice(p, self.gamma);
         let s = self
             .shared
             .memo
@@ -569,26 +585,28 @@ fn run_dim<const D: usize>(opt: &FitOptions) -> Result<FitResult> {
     };
 
     // Stage 2: Nelder-Mead over the shape.
-    let x0 = start.to_vec();
+    // The simplex spans half a chart cell in Θ and a factor 1.5 in α/β (and 0.04 in γ).
+    let x0 = start.to_vec(opt.fit_gamma);
     let dtheta = if x0[0] + 0.01 <= bounds.theta[1] {
         0.01
     } else {
         -0.01
     };
-    let simplex = vec![
-        x0.clone(),
-        vec![x0[0] + dtheta, x0[1], x0[2]],
-        vec![x0[0], x0[1] + 3f64.ln(), x0[2]],
-        vec![x0[0], x0[1], x0[2] - 0.04],
-    ];
+    let mut simplex = vec![x0.clone(); x0.len() + 1];
+    simplex[1][0] += dtheta;
+    simplex[2][1] += 1.5f64.ln();
+    if opt.fit_gamma {
+        simplex[3][2] -= 0.04;
+    }
     let solver = NelderMead::new(simplex)
         .with_sd_tolerance(1e-4)
         .map_err(|e| DemError::Numerical(e.to_string()))?;
     let observer = Observer {
         shared: shared.clone(),
         history: history.clone(),
+        gamma: start.gamma,
     };
-    let res = Executor::new(Problem(shared.clone()), solver)
+    let res = Executor::new(Problem(shared.clone(), start.gamma), solver)
         .configure(|s| s.max_iters(max_iters))
         .add_observer(observer, ObserverMode::Always)
         .run()
@@ -598,7 +616,7 @@ fn run_dim<const D: usize>(opt: &FitOptions) -> Result<FitResult> {
         .get_best_param()
         .cloned()
         .unwrap_or_else(|| x0.clone());
-    let mut best = ShapeParams::from_slice(&best_vec);
+    let mut best = ShapeParams::from_slice(&best_vec, start.gamma);
     let mut best_scaled = shared.score(best)?;
     let start_scaled = shared.score(start)?;
     // The simplex can only improve on the start; keep the start if it was better.
@@ -638,6 +656,67 @@ fn run_dim<const D: usize>(opt: &FitOptions) -> Result<FitResult> {
     if let Some(b) = &shared.bar {
         b.finish_and_clear();
     }
+    let fit_seconds = shared.start.elapsed().as_secs_f64();
+
+    // Stage 4: the size check, at check_factor × N on fresh seeds.
+    let mut size_dependent = Vec::new();
+    let check = if opt.check_factor > 0 {
+        let t = Instant::now();
+        let big = Shared::<D> {
+            n: n * opt.check_factor,
+            seed: opt.seed + CHECK_SEED_OFFSET,
+            bar: None,
+            packings: Mutex::new(HashMap::new()),
+            memo: Mutex::new(HashMap::new()),
+            simulations: AtomicUsize::new(0),
+            evaluations: AtomicUsize::new(0),
+            start: Instant::now(),
+            best: Mutex::new(f64::INFINITY),
+            ..*shared
+        };
+        if opt.progress {
+            eprintln!(
+                "size check: the card at N = {} on seeds {}..{} ...",
+                big.n,
+                big.seed,
+                big.seed + realizations as u64 - 1
+            );
+        }
+        let ev_big = big.evaluate(best, beta)?.ok_or_else(|| {
+            DemError::Packing(format!(
+                "the fitted shape {best:?} is not a rigid solid at N = {}",
+                big.n
+            ))
+        })?;
+        shared
+            .simulations
+            .fetch_add(big.simulations.load(Ordering::Relaxed), Ordering::Relaxed);
+        let (m2, s2) = ev_big.mean_std();
+        let mut holds = serde_json::Map::new();
+        let mut pred = serde_json::Map::new();
+        for k in 0..4 {
+            let band = 2.0 * (std[k] * std[k] + s2[k] * s2[k]).sqrt();
+            let ok = (m2[k] - mean[k]).abs() <= band;
+            if !ok {
+                size_dependent.push(TARGET_NAMES[k].to_string());
+            }
+            holds.insert(TARGET_NAMES[k].into(), json!(ok));
+            pred.insert(format!("{}_pa", TARGET_NAMES[k]), json!(m2[k]));
+            pred.insert(format!("{}_pa_std", TARGET_NAMES[k]), json!(s2[k]));
+            pred.insert(format!("{}_change", TARGET_NAMES[k]), json!(m2[k] / mean[k] - 1.0));
+        }
+        Some(json!({
+            "n": ev_big.curves.first().map_or(big.n, |c| c.0.n),
+            "factor": opt.check_factor,
+            "seeds": (0..realizations as u64).map(|k| big.seed + k).collect::<Vec<_>>(),
+            "predicted": pred,
+            "holds": holds,
+            "rule": "holds when |mean at N×factor − mean at N| ≤ 2·sqrt(std² + std²)",
+            "seconds": t.elapsed().as_secs_f64(),
+        }))
+    } else {
+        None
+    };
     let seconds = shared.start.elapsed().as_secs_f64();
     let simulations = shared.simulations.load(Ordering::Relaxed);
 
@@ -646,16 +725,35 @@ fn run_dim<const D: usize>(opt: &FitOptions) -> Result<FitResult> {
         .filter(|&k| rel[k].abs() > REACH_TOLERANCE)
         .map(|k| TARGET_NAMES[k].to_string())
         .collect();
-    let notes = explain(
-        m,
-        &chart_points,
-        &mean,
-        &rel,
-        &out_of_reach,
-        &opt.weights,
-        D,
-    );
-
+    let mut notes = explain(m, &chart_points, &mean, &rel, &out_of_reach, &opt.weights, D);
+    if let Some(c) = &check {
+        let changes: Vec<String> = TARGET_NAMES
+            .iter()
+            .map(|name| {
+                format!(
+                    "{name} {:+.0} %",
+                    c["predicted"][format!("{name}_change")]
+                        .as_f64()
+                        .unwrap_or(f64::NAN)
+                        * 100.0
+                )
+            })
+            .collect();
+        if size_dependent.is_empty() {
+            notes.push(format!(
+                "Size check passed: at N = {} on fresh seeds ({}) every prediction stays within the spread.",
+                c["n"],
+                changes.join(", ")
+            ));
+        } else {
+            notes.push(format!(
+                "Size effect: at N = {} on fresh seeds the predictions change by {}; {} moved beyond the spread of the fit. These predictions hold only at the fitted N: fit at a larger N (--n, or --accuracy precise) before using them at another resolution.",
+                c["n"],
+                changes.join(", "),
+                size_dependent.join(", ")
+            ));
+        }
+    }
     let p = &m.properties;
     let card = MaterialCard {
         schema: "dem-fit/card/1".into(),
@@ -697,6 +795,8 @@ fn run_dim<const D: usize>(opt: &FitOptions) -> Result<FitResult> {
             TARGET_NAMES[3]: rel[3],
         }),
         out_of_reach,
+        size_dependent,
+        check: check.unwrap_or(serde_json::Value::Null),
         fit: json!({
             "n": ev.curves.first().map_or(n, |c| c.0.n),
             "n_requested": n,
@@ -706,7 +806,9 @@ fn run_dim<const D: usize>(opt: &FitOptions) -> Result<FitResult> {
             "simulations": simulations,
             "evaluations": shared.evaluations.load(Ordering::Relaxed),
             "iterations": res.state.get_iter(),
+            "fit_gamma": opt.fit_gamma,
             "seconds": seconds,
+            "fit_seconds": fit_seconds,
             "sample_size_m": opt.size,
             "weights": {
                 "youngs_modulus_tension": opt.weights.0[0],
