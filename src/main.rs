@@ -30,8 +30,8 @@ struct FitArgs {
     /// Material to calibrate: a target file materials/M.json (sic, al2o3, alon, ...).
     #[arg(long)]
     material: Option<String>,
-    /// Accuracy: quick (N = 800, 1 iteration), standard (N = 800, 8 iterations) or
-    /// precise (N = 2500, 3 realisations, 15 iterations).
+    /// Accuracy: quick (N = 800, the charted start and its simplex, no size check),
+    /// standard (N = 800, 8 iterations) or precise (N = 2500, 3 realisations, 15 iterations).
     #[arg(long, default_value = "standard")]
     accuracy: String,
     /// Dimension: 2 or 3.
@@ -54,9 +54,9 @@ struct FitArgs {
     #[arg(long)]
     max_iters: Option<u64>,
     /// Size check: rerun the fitted card at this many times N on fresh seeds and record
-    /// which predictions hold (0 skips it).
-    #[arg(long, default_value_t = 4)]
-    check: usize,
+    /// which predictions hold (0 skips it; default 4, and 0 for --accuracy quick).
+    #[arg(long)]
+    check: Option<usize>,
     /// Put γ into the optimiser's simplex (by default γ comes from the chart: uniaxial
     /// tests hardly depend on it).
     #[arg(long)]
@@ -81,7 +81,7 @@ impl FitArgs {
             || self.realizations.is_some()
             || self.max_iters.is_some()
             || self.materials.is_some()
-            || self.check != 4
+            || self.check.is_some()
             || self.fit_gamma
             || self.out != std::path::Path::new("fits")
     }

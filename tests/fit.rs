@@ -23,13 +23,13 @@ fn options(out: PathBuf, n: usize) -> FitOptions {
         accuracy: Accuracy::Quick,
         n: Some(n),
         realizations: Some(2),
-        max_iters: Some(1),
+        max_iters: Some(0),
         seed: 1,
         weights: Weights::default(),
         out,
         size: 0.01,
         progress: false,
-        check_factor: 0,
+        check_factor: Some(0),
         fit_gamma: false,
     }
 }
@@ -84,7 +84,7 @@ fn a_fit_writes_a_complete_card_that_reproduces_and_holds_on_fresh_seeds_and_4x_
     let out = tmp("sic");
     let n = 800;
     let mut o = options(out.clone(), n);
-    o.check_factor = 4;
+    o.check_factor = Some(4);
     let r = fit::run(&o).unwrap();
     for f in [
         "sic.json",
@@ -128,7 +128,7 @@ fn a_fit_writes_a_complete_card_that_reproduces_and_holds_on_fresh_seeds_and_4x_
     // The history has the chart start, the optimiser's iterations and the verification.
     let h = std::fs::read_to_string(out.join("sic-history.csv")).unwrap();
     assert!(h.lines().nth(1).unwrap().starts_with("chart,"));
-    assert!(h.lines().any(|l| l.starts_with("nelder-mead,")));
+    assert!(h.lines().any(|l| l.starts_with("simplex,")));
     assert!(h.lines().last().unwrap().starts_with("verify,"));
 
     // Reproducible: the card's own tests on the fit's seeds give exactly its predictions.
@@ -151,7 +151,11 @@ fn a_fit_writes_a_complete_card_that_reproduces_and_holds_on_fresh_seeds_and_4x_
         let s2 = c["predicted"][format!("{name}_pa_std")].as_f64().unwrap();
         let ok = (m2 - m).abs() <= 2.0 * (s * s + s2 * s2).sqrt();
         assert_eq!(c["holds"][name], ok, "{name}");
-        assert_eq!(card.size_dependent.contains(&name.to_string()), !ok, "{name}");
+        assert_eq!(
+            card.size_dependent.contains(&name.to_string()),
+            !ok,
+            "{name}"
+        );
     }
     for name in ["youngs_modulus_compression", "tensile_strength"] {
         assert_eq!(c["holds"][name], true, "{name} at 4N: {c}");

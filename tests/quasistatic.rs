@@ -102,9 +102,14 @@ fn compression_is_stiffer_and_stronger_than_tension() {
         sc.strength_pa,
         st.strength_pa
     );
-    // The tension test went past its peak and stopped by the stop rule.
+    // The tension test went past its peak and stopped by a stop rule: the stress fell
+    // below 30 % of the peak, or the strain passed twice the strain at the peak.
     let last = ct.points.last().unwrap();
-    assert!(last.stress_pa < 0.3 * st.strength_pa + 1.0, "{last:?}");
+    assert!(
+        last.stress_pa < 0.3 * st.strength_pa + 1.0 || last.strain > 2.0 * st.strain_at_peak,
+        "{last:?}"
+    );
+    assert!(last.strain < 0.1, "ran to the strain limit: {last:?}");
     assert!(st.broken_fraction_end > st.broken_fraction_at_peak);
 }
 
@@ -134,6 +139,7 @@ fn compression_to_thirty_percent_stays_stable() {
     spec.strain_increment = 0.01;
     spec.max_strain = 0.3;
     spec.stop_fraction = 0.0;
+    spec.peak_strain_factor = 0.0;
     let c = run(&mut sys, &spec);
     assert_sane(&c, &sys, "30 % compression");
     assert!(

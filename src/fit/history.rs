@@ -11,7 +11,7 @@ use std::path::PathBuf;
 /// One row.
 #[derive(Clone, Debug)]
 pub struct Row {
-    /// `chart`, `grid`, `nelder-mead` or `verify`.
+    /// `chart`, `grid`, `simplex`, `nelder-mead` or `verify`.
     pub stage: String,
     /// Nelder-Mead iteration (0 before the simplex).
     pub iteration: u64,

@@ -55,12 +55,12 @@ const PENALTY_OUT_OF_BOUNDS: f64 = 100.0;
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
 #[serde(rename_all = "lowercase")]
 pub enum Accuracy {
-    /// N = 800, 2 realisations, ≤ 1 Nelder-Mead iteration: the charted start, checked
-    /// and nudged.
+    /// N = 800, 2 realisations, no Nelder-Mead iteration beyond the initial simplex
+    /// (the charted start, checked against its two neighbours), no size check.
     Quick,
-    /// N = 800, 2 realisations, ≤ 8 iterations.
+    /// N = 800, 2 realisations, ≤ 8 iterations, size check at 4 N.
     Standard,
-    /// N = 2500, 3 realisations, ≤ 15 iterations.
+    /// N = 2500, 3 realisations, ≤ 15 iterations, size check at 4 N.
     Precise,
 }
 
@@ -73,6 +73,8 @@ pub struct AccuracySettings {
     pub realizations: usize,
     /// Nelder-Mead iteration limit.
     pub max_iters: u64,
+    /// Size check at this many times N (0: none).
+    pub check_factor: usize,
 }
 
 impl Accuracy {
@@ -105,17 +107,20 @@ impl Accuracy {
             Accuracy::Quick => AccuracySettings {
                 n: 800,
                 realizations: 2,
-                max_iters: 1,
+                max_iters: 0,
+                check_factor: 0,
             },
             Accuracy::Standard => AccuracySettings {
                 n: 800,
                 realizations: 2,
                 max_iters: 8,
+                check_factor: 4,
             },
             Accuracy::Precise => AccuracySettings {
                 n: 2500,
                 realizations: 3,
                 max_iters: 15,
+                check_factor: 4,
             },
         }
     }
@@ -146,8 +151,9 @@ pub struct FitOptions {
     pub size: f64,
     /// Show a progress bar on stderr.
     pub progress: bool,
-    /// Size check: rerun the card with this many times N on fresh seeds (0 = skip).
-    pub check_factor: usize,
+    /// Size check: rerun the card with this many times N on fresh seeds (0 = skip; None:
+    /// the level's).
+    pub check_factor: Option<usize>,
     /// Put γ into the simplex. By default γ comes from stage 1 (the chart), since
     /// uniaxial tests hardly depend on it (README, "Calibration").
     pub fit_gamma: bool,
@@ -422,11 +428,12 @@ struct Observer<const D: usize> {
 
 type NmState = argmin::core::IterState<Vec<f64>, (), (), (), (), f64>;
 
-impl<const D: usize> argmin::core::observers::Observe<NmState> for Observer<D> {
-    fn observe_iter(
+impl<const D: usize> Observer<D> {
+    /// Appends the best shape of `state` to the history and rewrites the file.
+    fn record(
         &mut self,
         state: &NmState,
-        _kv: &argmin::core::KV,
+        stage: &str,
     ) -> std::result::Result<(), argmin::core::Error> {
         let Some(p) = state.get_best_param() else {
             return Ok(());
@@ -440,11 +447,31 @@ impl<const D: usize> argmin::core::observers::Observe<NmState> for Observer<D> {
             .get(&shape.key())
             .copied()
             .flatten();
-        let row = self.shared.row("nelder-mead", state.get_iter(), shape, s);
+        let row = self.shared.row(stage, state.get_iter(), shape, s);
         let mut h = self.history.lock().unwrap_or_else(|e| e.into_inner());
         h.push(row);
         h.write()
             .map_err(|e| argmin::core::Error::msg(e.to_string()))
+    }
+}
+
+impl<const D: usize> argmin::core::observers::Observe<NmState> for Observer<D> {
+    /// The initial simplex, evaluated.
+    fn observe_init(
+        &mut self,
+        _name: &str,
+        state: &NmState,
+        _kv: &argmin::core::KV,
+    ) -> std::result::Result<(), argmin::core::Error> {
+        self.record(state, "simplex")
+    }
+
+    fn observe_iter(
+        &mut self,
+        state: &NmState,
+        _kv: &argmin::core::KV,
+    ) -> std::result::Result<(), argmin::core::Error> {
+        self.record(state, "nelder-mead")
     }
 }
 
@@ -474,6 +501,7 @@ fn run_dim<const D: usize>(opt: &FitOptions) -> Result<FitResult> {
     let n = opt.n.unwrap_or(set.n);
     let realizations = opt.realizations.unwrap_or(set.realizations);
     let max_iters = opt.max_iters.unwrap_or(set.max_iters);
+    let check_factor = opt.check_factor.unwrap_or(set.check_factor);
     if realizations == 0 {
         return Err(DemError::invalid("--realizations", 0, "at least 1"));
     }
@@ -587,6 +615,9 @@ fn run_dim<const D: usize>(opt: &FitOptions) -> Result<FitResult> {
     // Stage 2: Nelder-Mead over the shape.
     // The simplex spans half a chart cell in Θ and a factor 1.5 in α/β (and 0.04 in γ).
     let x0 = start.to_vec(opt.fit_gamma);
+    // The start as the optimiser sees it (exp(ln r) may differ from r in the last bit),
+    // so that its evaluation is shared through the memo.
+    let start = ShapeParams::from_slice(&x0, start.gamma);
     let dtheta = if x0[0] + 0.01 <= bounds.theta[1] {
         0.01
     } else {
@@ -660,10 +691,10 @@ fn run_dim<const D: usize>(opt: &FitOptions) -> Result<FitResult> {
 
     // Stage 4: the size check, at check_factor × N on fresh seeds.
     let mut size_dependent = Vec::new();
-    let check = if opt.check_factor > 0 {
+    let check = if check_factor > 0 {
         let t = Instant::now();
         let big = Shared::<D> {
-            n: n * opt.check_factor,
+            n: n * check_factor,
             seed: opt.seed + CHECK_SEED_OFFSET,
             bar: None,
             packings: Mutex::new(HashMap::new()),
@@ -703,11 +734,14 @@ fn run_dim<const D: usize>(opt: &FitOptions) -> Result<FitResult> {
             holds.insert(TARGET_NAMES[k].into(), json!(ok));
             pred.insert(format!("{}_pa", TARGET_NAMES[k]), json!(m2[k]));
             pred.insert(format!("{}_pa_std", TARGET_NAMES[k]), json!(s2[k]));
-            pred.insert(format!("{}_change", TARGET_NAMES[k]), json!(m2[k] / mean[k] - 1.0));
+            pred.insert(
+                format!("{}_change", TARGET_NAMES[k]),
+                json!(m2[k] / mean[k] - 1.0),
+            );
         }
         Some(json!({
             "n": ev_big.curves.first().map_or(big.n, |c| c.0.n),
-            "factor": opt.check_factor,
+            "factor": check_factor,
             "seeds": (0..realizations as u64).map(|k| big.seed + k).collect::<Vec<_>>(),
             "predicted": pred,
             "holds": holds,
@@ -725,7 +759,18 @@ fn run_dim<const D: usize>(opt: &FitOptions) -> Result<FitResult> {
         .filter(|&k| rel[k].abs() > REACH_TOLERANCE)
         .map(|k| TARGET_NAMES[k].to_string())
         .collect();
-    let mut notes = explain(m, &chart_points, &mean, &rel, &out_of_reach, &opt.weights, D);
+    let mut notes = explain(
+        m,
+        &chart_points,
+        &mean,
+        &rel,
+        &out_of_reach,
+        &opt.weights,
+        D,
+    );
+    if check.is_none() {
+        notes.push("No size check was run (--check 0 or --accuracy quick): the predictions are those of the fitted N only.".into());
+    }
     if let Some(c) = &check {
         let changes: Vec<String> = TARGET_NAMES
             .iter()
