@@ -278,3 +278,22 @@ fn the_default_action_and_fit_subcommand_write_the_same_card() {
     assert_eq!(ca.gamma, cb.gamma);
     assert_eq!(ca.predicted, cb.predicted);
 }
+
+#[test]
+fn a_3d_fit_runs_its_simulated_start_grid_and_writes_a_3d_card() {
+    let out = tmp("sic3d");
+    let mut o = options(out.clone(), 300);
+    o.dim = 3;
+    o.realizations = Some(1);
+    let r = fit::run(&o).unwrap();
+    assert_eq!(r.card.dim, 3);
+    let h = std::fs::read_to_string(out.join("sic-history.csv")).unwrap();
+    assert_eq!(h.lines().filter(|l| l.starts_with("grid,")).count(), 9);
+    for name in fit::objective::TARGET_NAMES {
+        let (p, _) = pred(&r.card, &format!("{name}_pa"));
+        assert!(p.is_finite() && p > 0.0, "{name}");
+    }
+    // A 3D card is read back as 3D and its packing Θ lies in the 3D search bounds.
+    let card = MaterialCard::read(&out.join("sic.json")).unwrap();
+    assert!(card.packing.theta >= 0.72 && card.packing.theta <= 0.9);
+}
