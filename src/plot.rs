@@ -490,3 +490,152 @@ pub fn reach_svg(
     }
     write_atomic(path, svg.as_bytes())
 }
+
+/// A colour ramp for a value in [0, 1]: blue, green, yellow, red.
+pub fn ramp_colour(t: f64) -> RGBColor {
+    const STOPS: [(f64, f64, f64); 4] = [
+        (40.0, 60.0, 200.0),
+        (40.0, 170.0, 70.0),
+        (240.0, 210.0, 30.0),
+        (210.0, 30.0, 30.0),
+    ];
+    let t = if t.is_finite() { t.clamp(0.0, 1.0) } else { 0.0 } * 3.0;
+    let k = (t.floor() as usize).min(2);
+    let f = t - k as f64;
+    let (a, b) = (STOPS[k], STOPS[k + 1]);
+    let mix = |p: f64, q: f64| (p + (q - p) * f).round() as u8;
+    RGBColor(mix(a.0, b.0), mix(a.1, b.1), mix(a.2, b.2))
+}
+
+/// Particles (2D, or the x-y projection in 3D) coloured by a scalar per particle on a
+/// ramp from 0 to `vmax`, with a colour bar labelled `label` (in the scalar's units).
+pub fn field_svg<const D: usize>(
+    path: &Path,
+    title: &str,
+    x: &[Vector<D>],
+    r0: f64,
+    values: &[f64],
+    vmax: f64,
+    label: &str,
+) -> Result<()> {
+    let (mut lo, mut hi) = (
+        Vector::<D>::repeat(f64::INFINITY),
+        Vector::<D>::repeat(f64::NEG_INFINITY),
+    );
+    for p in x {
+        for k in 0..D {
+            lo[k] = lo[k].min(p[k]);
+            hi[k] = hi[k].max(p[k]);
+        }
+    }
+    let (w, h) = ((hi[0] - lo[0] + 2.0 * r0), (hi[1] - lo[1] + 2.0 * r0));
+    let px_w = 800u32;
+    let px_h = ((px_w as f64) * h / w).clamp(200.0, 1600.0) as u32 + 60;
+    let vmax = if vmax > 0.0 && vmax.is_finite() { vmax } else { 1.0 };
+    let mut svg = String::new();
+    {
+        let root = SVGBackend::with_string(&mut svg, (px_w + 140, px_h)).into_drawing_area();
+        root.fill(&WHITE).map_err(|e| plot_err(path, e))?;
+        let (x0, x1) = ((lo[0] - r0) * 1e3, (hi[0] + r0) * 1e3);
+        let (y0, y1) = ((lo[1] - r0) * 1e3, (hi[1] + r0) * 1e3);
+        let mut chart = ChartBuilder::on(&root)
+            .caption(title, ("sans-serif", 16))
+            .margin(10)
+            .margin_right(150)
+            .x_label_area_size(35)
+            .y_label_area_size(50)
+            .build_cartesian_2d(x0..x1, y0..y1)
+            .map_err(|e| plot_err(path, e))?;
+        chart
+            .configure_mesh()
+            .disable_mesh()
+            .x_desc("x (mm)")
+            .y_desc("y (mm)")
+            .draw()
+            .map_err(|e| plot_err(path, e))?;
+        let plot_w = chart.plotting_area().dim_in_pixel().0 as f64;
+        let radius_px = ((r0 * 1e3) / (x1 - x0) * plot_w).max(0.5);
+        chart
+            .draw_series(x.iter().zip(values).map(|(p, &v)| {
+                Circle::new(
+                    (p[0] * 1e3, p[1] * 1e3),
+                    radius_px,
+                    ramp_colour(v / vmax).filled(),
+                )
+            }))
+            .map_err(|e| plot_err(path, e))?;
+        let lx = px_w as i32 + 10;
+        root.draw(&Text::new(label.to_string(), (lx, 20), ("sans-serif", 14)))
+            .map_err(|e| plot_err(path, e))?;
+        for k in 0..=5 {
+            let t = k as f64 / 5.0;
+            let y = 45 + 24 * (5 - k) as i32;
+            root.draw(&Circle::new((lx + 6, y), 7, ramp_colour(t).filled()))
+                .map_err(|e| plot_err(path, e))?;
+            root.draw(&Text::new(
+                format!("{:.3e}", t * vmax),
+                (lx + 18, y - 7),
+                ("sans-serif", 13),
+            ))
+            .map_err(|e| plot_err(path, e))?;
+        }
+        root.present().map_err(|e| plot_err(path, e))?;
+    }
+    write_atomic(path, svg.as_bytes())
+}
+
+/// Plain x-y lines with the given axis labels (no unit scaling).
+pub fn xy_svg(
+    path: &Path,
+    title: &str,
+    x_desc: &str,
+    y_desc: &str,
+    series: &[(String, Vec<(f64, f64)>)],
+) -> Result<()> {
+    let mut svg = String::new();
+    {
+        let root = SVGBackend::with_string(&mut svg, (900, 560)).into_drawing_area();
+        root.fill(&WHITE).map_err(|e| plot_err(path, e))?;
+        let pts = series.iter().flat_map(|(_, p)| p.iter());
+        let (mut xa, mut xb, mut ya, mut yb) = (f64::INFINITY, f64::NEG_INFINITY, 0.0f64, 0.0f64);
+        for &(x, y) in pts {
+            xa = xa.min(x);
+            xb = xb.max(x);
+            ya = ya.min(y);
+            yb = yb.max(y);
+        }
+        if !(xa < xb) {
+            xa = 0.0;
+            xb = 1.0;
+        }
+        if !(ya < yb) {
+            yb = ya + 1.0;
+        }
+        let mut chart = ChartBuilder::on(&root)
+            .caption(title, ("sans-serif", 16))
+            .margin(15)
+            .x_label_area_size(40)
+            .y_label_area_size(80)
+            .build_cartesian_2d(xa..xb, ya..yb * 1.05)
+            .map_err(|e| plot_err(path, e))?;
+        chart
+            .configure_mesh()
+            .x_desc(x_desc)
+            .y_desc(y_desc)
+            .draw()
+            .map_err(|e| plot_err(path, e))?;
+        for (k, (label, p)) in series.iter().enumerate() {
+            let colour = Palette99::pick(k).to_rgba();
+            chart
+                .draw_series(LineSeries::new(p.iter().copied(), colour.stroke_width(2)))
+                .map_err(|e| plot_err(path, e))?
+                .label(label.clone())
+                .legend(move |(x, y)| {
+                    PathElement::new(vec![(x, y), (x + 20, y)], colour.stroke_width(2))
+                });
+        }
+        legend(&mut chart, SeriesLabelPosition::UpperLeft, path)?;
+        root.present().map_err(|e| plot_err(path, e))?;
+    }
+    write_atomic(path, svg.as_bytes())
+}
