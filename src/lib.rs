@@ -27,6 +27,7 @@ pub mod dim;
 pub mod engine;
 pub mod error;
 pub mod fit;
+pub mod impact;
 pub mod io;
 pub mod loading;
 pub mod material;

@@ -91,6 +91,8 @@ impl FitArgs {
 enum Command {
     /// Calibrate a material (same as the default action `dem-fit --material M`).
     Fit(FitArgs),
+    /// Run an impact scene (scenes/*.json): DIR/summary.json and the scene's outputs.
+    Impact(ImpactArgs),
     /// Make a packing: DIR/packing.json, particles.csv, packing.svg, d0-histogram.svg.
     Pack(PackArgs),
     /// Time S dynamic steps of a relaxed bonded packing; prints one JSON line.
@@ -103,6 +105,21 @@ enum Command {
     /// Chart the reachable region: σt/E and σc/E over Θ, α/β and γ (2D), with the
     /// ceramics' targets marked: DIR/reach.csv, reach.svg.
     Reach(ReachArgs),
+}
+
+#[derive(Args, Debug)]
+struct ImpactArgs {
+    /// The scene file (schema dem-fit/scene/1).
+    scene: PathBuf,
+    /// Override the target's particle count.
+    #[arg(long)]
+    n: Option<usize>,
+    /// Folder that caches packings between runs.
+    #[arg(long, default_value = ".dem-fit-cache")]
+    cache: PathBuf,
+    /// Output folder.
+    #[arg(long, default_value = "out/impact")]
+    out: PathBuf,
 }
 
 #[derive(Args, Debug)]
@@ -596,6 +613,69 @@ fn fit_cmd(a: &FitArgs) -> Result<()> {
     Ok(())
 }
 
+fn impact_cmd(a: &ImpactArgs) -> Result<()> {
+    use dem_fit::impact::{self, ImpactOptions, scene::Scene};
+    use std::io::IsTerminal;
+    let (scene, card, card_path) = Scene::read(&a.scene)?;
+    eprintln!(
+        "impact {}: {}D, card {} (α = {:.3e} Pa, β = {:.3e} Pa, γ = {}), N = {}, {:.3e} s; active effects: {}; outputs: {}",
+        scene.name,
+        scene.dim,
+        card_path.display(),
+        card.alpha_pa,
+        card.beta_pa,
+        card.gamma,
+        a.n.unwrap_or(scene.target.n),
+        scene.duration_s,
+        scene.effects.join(", "),
+        {
+            let o = &scene.outputs;
+            let mut v = vec!["summary"];
+            if o.damage_history {
+                v.push("damage history");
+            }
+            if o.energy_ledger {
+                v.push("energy ledger");
+            }
+            if o.snapshots_every_s.is_some() {
+                v.push("snapshots");
+            }
+            v.join(", ")
+        }
+    );
+    let opt = ImpactOptions {
+        scene: a.scene.clone(),
+        out: a.out.clone(),
+        n: a.n,
+        progress: std::io::stderr().is_terminal(),
+        cache: Some(a.cache.clone()),
+    };
+    let s = impact::run(&opt).with_context(|| format!("dem-fit impact {}", a.scene.display()))?;
+    let t = &s.stage_seconds;
+    eprintln!(
+        "{} steps of {:.3e} s, {:.3e} s simulated; broken fraction {:.4}; energy balance {:.2e}, momentum {:.2e} (relative)",
+        s.steps,
+        s.dt_s,
+        s.time_s,
+        s.broken_fraction,
+        s.energy_balance_rel_error,
+        s.momentum_rel_error
+    );
+    eprintln!(
+        "time: setup {:.2} s, force {:.2} s, neighbour {:.2} s, breaking {:.2} s, integrate {:.2} s, outputs {:.2} s; total {:.2} s ({:.1} M particle-steps/s); wrote {}",
+        t.setup,
+        t.force,
+        t.neighbour,
+        t.breaking,
+        t.integrate,
+        t.outputs,
+        s.seconds,
+        s.particle_steps_per_s / 1e6,
+        a.out.display()
+    );
+    Ok(())
+}
+
 fn bench_cmd(a: &BenchArgs) -> Result<()> {
     check_dim(a.dim)?;
     let theta = a
@@ -653,6 +733,7 @@ fn main() -> std::process::ExitCode {
         }
         pool.install(|| match (&cli.command, &cli.fit.material) {
             (Some(Command::Fit(a)), _) => fit_cmd(a),
+            (Some(Command::Impact(a)), _) => impact_cmd(a),
             (Some(Command::Pack(a)), _) => pack_cmd(a),
             (Some(Command::Bench(a)), _) => bench_cmd(a),
             (Some(Command::Curve(a)), _) => curve_cmd(a),

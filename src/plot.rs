@@ -499,7 +499,11 @@ pub fn ramp_colour(t: f64) -> RGBColor {
         (240.0, 210.0, 30.0),
         (210.0, 30.0, 30.0),
     ];
-    let t = if t.is_finite() { t.clamp(0.0, 1.0) } else { 0.0 } * 3.0;
+    let t = if t.is_finite() {
+        t.clamp(0.0, 1.0)
+    } else {
+        0.0
+    } * 3.0;
     let k = (t.floor() as usize).min(2);
     let f = t - k as f64;
     let (a, b) = (STOPS[k], STOPS[k + 1]);
@@ -531,7 +535,11 @@ pub fn field_svg<const D: usize>(
     let (w, h) = ((hi[0] - lo[0] + 2.0 * r0), (hi[1] - lo[1] + 2.0 * r0));
     let px_w = 800u32;
     let px_h = ((px_w as f64) * h / w).clamp(200.0, 1600.0) as u32 + 60;
-    let vmax = if vmax > 0.0 && vmax.is_finite() { vmax } else { 1.0 };
+    let vmax = if vmax > 0.0 && vmax.is_finite() {
+        vmax
+    } else {
+        1.0
+    };
     let mut svg = String::new();
     {
         let root = SVGBackend::with_string(&mut svg, (px_w + 140, px_h)).into_drawing_area();
@@ -569,7 +577,7 @@ pub fn field_svg<const D: usize>(
             .map_err(|e| plot_err(path, e))?;
         for k in 0..=5 {
             let t = k as f64 / 5.0;
-            let y = 45 + 24 * (5 - k) as i32;
+            let y = 45 + 24 * (5 - k);
             root.draw(&Circle::new((lx + 6, y), 7, ramp_colour(t).filled()))
                 .map_err(|e| plot_err(path, e))?;
             root.draw(&Text::new(
@@ -604,11 +612,11 @@ pub fn xy_svg(
             ya = ya.min(y);
             yb = yb.max(y);
         }
-        if !(xa < xb) {
+        if xa.partial_cmp(&xb) != Some(std::cmp::Ordering::Less) {
             xa = 0.0;
             xb = 1.0;
         }
-        if !(ya < yb) {
+        if ya.partial_cmp(&yb) != Some(std::cmp::Ordering::Less) {
             yb = ya + 1.0;
         }
         let mut chart = ChartBuilder::on(&root)
@@ -638,4 +646,84 @@ pub fn xy_svg(
         root.present().map_err(|e| plot_err(path, e))?;
     }
     write_atomic(path, svg.as_bytes())
+}
+
+/// Particles (2D, or the x-y projection in 3D) as a PNG image of `width` pixels,
+/// coloured by a scalar per particle on the ramp from 0 to `vmax`, with a colour bar on
+/// the right (no text: the scale goes in the caller's log or file name). Discs are
+/// rasterised directly, so 10⁵ particles make an image of a few hundred kB where an SVG
+/// would take 10 MB.
+pub fn field_png<const D: usize>(
+    path: &Path,
+    x: &[Vector<D>],
+    r0: f64,
+    values: &[f64],
+    vmax: f64,
+    width: u32,
+) -> Result<()> {
+    let (mut lo, mut hi) = (
+        Vector::<D>::repeat(f64::INFINITY),
+        Vector::<D>::repeat(f64::NEG_INFINITY),
+    );
+    for p in x {
+        for k in 0..D {
+            lo[k] = lo[k].min(p[k] - r0);
+            hi[k] = hi[k].max(p[k] + r0);
+        }
+    }
+    let w_m = (hi[0] - lo[0]).max(1e-30);
+    let h_m = (hi[1] - lo[1]).max(1e-30);
+    let bar = 24u32;
+    let plot_w = width.max(16);
+    let plot_h = ((plot_w as f64 * h_m / w_m).round() as u32).clamp(16, 4 * plot_w);
+    let (iw, ih) = (plot_w + bar + 8, plot_h);
+    let mut img = vec![255u8; (iw * ih * 3) as usize];
+    let scale = plot_w as f64 / w_m;
+    let rad = (r0 * scale).max(0.5);
+    let vmax = if vmax > 0.0 && vmax.is_finite() {
+        vmax
+    } else {
+        1.0
+    };
+    let mut put = |px: i64, py: i64, c: RGBColor| {
+        if px >= 0 && py >= 0 && (px as u32) < iw && (py as u32) < ih {
+            let o = ((py as u32 * iw + px as u32) * 3) as usize;
+            img[o] = c.0;
+            img[o + 1] = c.1;
+            img[o + 2] = c.2;
+        }
+    };
+    for (p, &v) in x.iter().zip(values) {
+        let c = ramp_colour(v / vmax);
+        let cx = (p[0] - lo[0]) * scale;
+        let cy = (hi[1] - p[1]) * scale;
+        let r = rad.ceil() as i64;
+        for dy in -r..=r {
+            for dx in -r..=r {
+                let (fx, fy) = (dx as f64, dy as f64);
+                if fx * fx + fy * fy <= rad * rad {
+                    put(cx as i64 + dx, cy as i64 + dy, c);
+                }
+            }
+        }
+    }
+    for py in 0..ih {
+        let c = ramp_colour(1.0 - py as f64 / (ih.max(2) - 1) as f64);
+        for px in plot_w + 8..iw {
+            put(px as i64, py as i64, c);
+        }
+    }
+    let mut bytes = Vec::new();
+    {
+        let mut enc = png::Encoder::new(&mut bytes, iw, ih);
+        enc.set_color(png::ColorType::Rgb);
+        enc.set_depth(png::BitDepth::Eight);
+        let err = |e: png::EncodingError| DemError::Parse {
+            path: path.display().to_string(),
+            message: format!("cannot encode the PNG: {e}"),
+        };
+        let mut wr = enc.write_header().map_err(err)?;
+        wr.write_image_data(&img).map_err(err)?;
+    }
+    write_atomic(path, &bytes)
 }

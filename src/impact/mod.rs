@@ -1,0 +1,608 @@
+//! The impact runner: `dem-fit impact SCENE --out DIR`. A scene declares its effects and
+//! outputs ([`scene`]); the runner assembles only the declared interactions and computes
+//! only the requested outputs.
+//!
+//! The target is a box of the card's material: a relaxed (or random) packing at the
+//! card's Θ with the card's α, β, γ and density, bonded and force-free. The projectile is
+//! rigid: particles of the target's radius on a square lattice of spacing 2R0 (touching,
+//! so force-free among themselves) filling its box, moving as one body whose mass is the
+//! projectile's (ρ·volume; 2D bodies are plates of thickness 2R0). They act on the
+//! target through the repulsion (new contacts, d0 = 2R0); the body's velocity is
+//! integrated with the same velocity-Verlet halves from the sum of the forces on its
+//! particles, so momentum and energy stay balanced.
+
+pub mod scene;
+
+use crate::dim::{self, Vector};
+use crate::engine::verlet::{drift, half_kick};
+use crate::engine::{BondNetwork, DEFAULT_DT_FACTOR, EnergyLedger, Interactions, System};
+use crate::error::{DemError, Result};
+use crate::io::{write_atomic, write_json};
+use crate::model::ModelParams;
+use crate::packing::{Packing, PackingSpec, Shape};
+use scene::Scene;
+use serde::Serialize;
+use std::fmt::Write as _;
+use std::path::PathBuf;
+use std::time::Instant;
+
+/// Snapshots are SVG up to this many particles, PNG above (an SVG of 10⁵ discs is 10 MB).
+pub const SVG_SNAPSHOT_LIMIT: usize = 20_000;
+
+/// Largest displacement per step at the projectile's speed, in units of R0.
+pub const MAX_STEP_DISPLACEMENT_R0: f64 = 0.01;
+
+/// Options of a run.
+#[derive(Clone, Debug)]
+pub struct ImpactOptions {
+    /// The scene file.
+    pub scene: PathBuf,
+    /// Output folder.
+    pub out: PathBuf,
+    /// Override of the target's particle count.
+    pub n: Option<usize>,
+    /// Show a progress bar on stderr.
+    pub progress: bool,
+    /// Folder that caches packings between runs (None: no cache).
+    pub cache: Option<PathBuf>,
+}
+
+/// Wall time per stage (s).
+#[derive(Clone, Copy, Debug, Default, Serialize)]
+pub struct StageSeconds {
+    /// Making the packing and the system.
+    pub setup: f64,
+    /// Force evaluation (bonds, contacts).
+    pub force: f64,
+    /// Neighbour (contact) lists.
+    pub neighbour: f64,
+    /// Breaking bonds.
+    pub breaking: f64,
+    /// Integration, including the rigid projectile.
+    pub integrate: f64,
+    /// Requested outputs (time series, snapshots).
+    pub outputs: f64,
+}
+
+/// `summary.json` of a run.
+#[derive(Clone, Debug, Serialize)]
+pub struct ImpactSummary {
+    /// `dem-fit/impact-summary/1`.
+    pub schema: &'static str,
+    /// Scene name.
+    pub scene: String,
+    /// The effects assembled (the scene's declaration).
+    pub active_effects: Vec<String>,
+    /// Target particles.
+    pub n_target: usize,
+    /// Projectile particles.
+    pub n_projectile: usize,
+    /// Particle radius R0 (m).
+    pub r0_m: f64,
+    /// Time step (s).
+    pub dt_s: f64,
+    /// Steps run.
+    pub steps: usize,
+    /// Simulated time (s).
+    pub time_s: f64,
+    /// Wall time of the whole run (s).
+    pub seconds: f64,
+    /// Throughput: particles × steps / seconds of stepping.
+    pub particle_steps_per_s: f64,
+    /// Broken-bond fraction at the end.
+    pub broken_fraction: f64,
+    /// How far the projectile was moved back along its velocity so that it starts 2R0
+    /// from the target (m).
+    pub projectile_shift_m: f64,
+    /// Projectile velocity at the end (m/s), if any.
+    pub projectile_velocity_m_s: Option<Vec<f64>>,
+    /// Energy ledger at the start (J).
+    pub energy_start: EnergyLedger,
+    /// Energy ledger at the end (J).
+    pub energy_end: EnergyLedger,
+    /// Smallest distance between any two particles at the end, in units of R0 (the
+    /// repulsion keeps it well above 0: no particle passes through another).
+    pub min_pair_distance_r0: f64,
+    /// Target particles inside the projectile's body at the end (0 unless one passed
+    /// through the projectile's face).
+    pub target_inside_projectile: usize,
+    /// |E_end − E_start| / E_start of kinetic + potential + dissipated.
+    pub energy_balance_rel_error: f64,
+    /// |P_end − P_start| / Σ m|v| at the start.
+    pub momentum_rel_error: f64,
+    /// Fitted speed of the wave front (m/s), with `wave_front` output.
+    pub wave_speed_m_s: Option<f64>,
+    /// √(E_c/ρ) of the card (m/s), the longitudinal bar-wave speed to compare with.
+    pub bar_wave_speed_m_s: Option<f64>,
+    /// Wall time per stage.
+    pub stage_seconds: StageSeconds,
+    /// Files written.
+    pub files: Vec<String>,
+}
+
+/// Runs a scene.
+pub fn run(opt: &ImpactOptions) -> Result<ImpactSummary> {
+    let (scene, card, _) = Scene::read(&opt.scene)?;
+    if opt.n == Some(0) {
+        return Err(DemError::invalid("--n", 0, "at least 10 particles"));
+    }
+    match scene.dim {
+        2 => run_dim::<2>(&scene, &card, opt),
+        _ => run_dim::<3>(&scene, &card, opt),
+    }
+}
+
+fn run_dim<const D: usize>(
+    scene: &Scene,
+    card: &crate::card::MaterialCard,
+    opt: &ImpactOptions,
+) -> Result<ImpactSummary> {
+    let t0 = Instant::now();
+    let n = opt.n.unwrap_or(scene.target.n);
+    let size = Vector::<D>::from_column_slice(&scene.target.size_m);
+    let spec = PackingSpec {
+        theta: card.packing.theta,
+        protocol: card.protocol()?,
+        seed: scene.target.seed,
+    };
+    let shape = Shape::sized_box(size);
+    let packing = match &opt.cache {
+        Some(dir) => Packing::<D>::generate_cached(&shape, n, &spec, dir)?,
+        None => Packing::<D>::generate(&shape, n, &spec)?,
+    };
+    packing.check_rigid()?;
+    let r0 = packing.r0;
+    let n_t = packing.len();
+    let mut x = packing.x.clone();
+    let mut mass = vec![packing.particle_mass(card.density_kg_m3); n_t];
+    // The rigid projectile.
+    let mut body: Option<(Vec<usize>, f64, Vector<D>)> = None;
+    let mut projectile_shift = 0.0;
+    if let Some(p) = &scene.projectile {
+        let spacing = 2.0 * r0 * (1.0 + 1e-9);
+        let lo: Vec<f64> = (0..D).map(|k| p.center_m[k] - 0.5 * p.size_m[k]).collect();
+        let counts: Vec<usize> = (0..D)
+            .map(|k| ((p.size_m[k] / spacing).floor() as usize).max(1))
+            .collect();
+        let total: usize = counts.iter().product();
+        let first = x.len();
+        for idx in 0..total {
+            let mut rem = idx;
+            let mut q = Vector::<D>::zeros();
+            for k in 0..D {
+                let c = rem % counts[k];
+                rem /= counts[k];
+                q[k] = lo[k] + r0 + c as f64 * spacing;
+            }
+            x.push(q);
+        }
+        let volume: f64 = if D == 2 {
+            p.size_m[0] * p.size_m[1] * dim::thickness::<D>(r0)
+        } else {
+            p.size_m.iter().product()
+        };
+        let m_body = p.density_kg_m3 * volume;
+        // Force-free start: no projectile particle within 2R0 of a target particle. A
+        // projectile placed touching the target is moved back along its velocity until
+        // that holds (the shift is reported), so a scene works at any N.
+        let v = Vector::<D>::from_column_slice(&p.velocity_m_s);
+        let back = if v.norm() > 0.0 {
+            -v / v.norm()
+        } else {
+            Vector::<D>::zeros()
+        };
+        let near: Vec<Vector<D>> = {
+            let (mut blo, mut bhi) = (x[first], x[first]);
+            for q in &x[first..] {
+                for k in 0..D {
+                    blo[k] = blo[k].min(q[k]);
+                    bhi[k] = bhi[k].max(q[k]);
+                }
+            }
+            let pad = 8.0 * r0;
+            x[..n_t]
+                .iter()
+                .filter(|t| (0..D).all(|k| t[k] > blo[k] - pad && t[k] < bhi[k] + pad))
+                .copied()
+                .collect()
+        };
+        let mut shift = 0.0;
+        for _ in 0..8 {
+            let mut min_d = f64::INFINITY;
+            for q in &x[first..] {
+                for t in &near {
+                    min_d = min_d.min((q - t).norm());
+                }
+            }
+            if min_d >= 2.0 * r0 || back.norm() == 0.0 {
+                if min_d < 2.0 * r0 {
+                    return Err(DemError::invalid(
+                        "projectile.center_m",
+                        format!("{:?}", p.center_m),
+                        "a projectile at least 2R0 from the target (bodies must not overlap)",
+                    ));
+                }
+                break;
+            }
+            let ds = (2.0 * r0 - min_d) * (1.0 + 1e-6) + 1e-12;
+            for q in &mut x[first..] {
+                *q += back * ds;
+            }
+            shift += ds;
+        }
+        projectile_shift = shift;
+        let ids: Vec<usize> = (first..x.len()).collect();
+        mass.extend(std::iter::repeat_n(m_body / ids.len() as f64, ids.len()));
+        body = Some((ids, m_body, Vector::<D>::from_column_slice(&p.velocity_m_s)));
+    }
+    let pairs: Vec<(u32, u32, f64)> = packing
+        .network
+        .bonds
+        .iter()
+        .map(|b| (b.i, b.j, b.d0))
+        .collect();
+    let network = BondNetwork::from_pairs(x.len(), &pairs);
+    let params = ModelParams {
+        alpha: card.alpha_pa,
+        beta: card.beta_pa,
+        gamma: card.gamma,
+        r0,
+    };
+    params.validate()?;
+    let mut sys = System::new(x, mass, network, params);
+    sys.interactions = Interactions {
+        cohesion: scene.has("cohesion"),
+        repulsion: scene.has("repulsion"),
+        failure: scene.has("failure"),
+    };
+    if let Some((ids, _, v)) = &body {
+        for &i in ids {
+            sys.inv_mass[i] = 0.0;
+            sys.v[i] = *v;
+        }
+    }
+    let speed = body.as_ref().map_or(0.0, |b| b.2.norm());
+    let dt = match scene.dt_s {
+        Some(dt) => dt,
+        None => {
+            let stiff = sys.default_dt(DEFAULT_DT_FACTOR);
+            if speed > 0.0 {
+                stiff.min(MAX_STEP_DISPLACEMENT_R0 * r0 / speed)
+            } else {
+                stiff
+            }
+        }
+    };
+    let steps = (scene.duration_s / dt).ceil().max(1.0) as usize;
+    let dt = scene.duration_s / steps as f64;
+    // Recording and snapshot times are k·interval; a step records when it reaches the
+    // next such time (within half a step), so the last snapshot is at the end.
+    let rec_dt = scene.outputs.record_every_s;
+    let snap_dt = scene.outputs.snapshots_every_s;
+    let mut next_rec = rec_dt;
+    let mut next_snap = snap_dt.unwrap_or(f64::INFINITY);
+    let mut snap_idx = 0usize;
+    sys.evaluate(true);
+    sys.ledger.kinetic = sys.kinetic_energy();
+    let e0 = sys.ledger;
+    let p0 = sys.momentum();
+    let p_scale: f64 = (0..sys.len()).map(|i| sys.mass[i] * sys.v[i].norm()).sum();
+    let setup = t0.elapsed().as_secs_f64();
+    let mut outputs_s = 0.0;
+    let mut rigid_s = 0.0;
+    let mut damage = String::from("time_s,broken_fraction\n");
+    let mut energy = String::from("time_s,kinetic_j,spring_j,repulsion_j,dissipated_j,total_j\n");
+    let mut damage_pts = Vec::new();
+    let mut snapshots = String::from("index,time_s,speed_scale_m_s,broken_fraction\n");
+    let mut files = Vec::new();
+    let bar = opt.progress.then(|| {
+        let b = indicatif::ProgressBar::new(steps as u64);
+        b.set_style(
+            indicatif::ProgressStyle::with_template(
+                "{prefix} [{bar:30}] {pos}/{len} steps, {elapsed}, ETA {eta}",
+            )
+            .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
+        );
+        b.set_prefix(format!("impact {}", scene.name));
+        b
+    });
+    let want_energy = scene.outputs.energy_ledger;
+    let want_front = scene.outputs.wave_front && body.is_some();
+    let dir = body
+        .as_ref()
+        .map_or(Vector::<D>::zeros(), |b| b.2 / b.2.norm().max(1e-300));
+    let face = sys.x[..n_t]
+        .iter()
+        .map(|p| p.dot(&dir))
+        .fold(f64::INFINITY, f64::min);
+    let depth = sys.x[..n_t].iter().map(|p| p.dot(&dir)).fold(f64::NEG_INFINITY, f64::max) - face;
+    let v_threshold = 0.01 * speed;
+    let mut front = String::from("time_s,front_m\n");
+    let mut front_pts: Vec<(f64, f64)> = Vec::new();
+    let want_damage = scene.outputs.damage_history;
+    let rigid_kick = |sys: &mut System<D>, body: &mut Option<(Vec<usize>, f64, Vector<D>)>| {
+        if let Some((ids, m, v)) = body {
+            let mut f = Vector::<D>::zeros();
+            for &i in ids.iter() {
+                f += sys.f[i];
+            }
+            *v += f * (0.5 * dt / *m);
+            for &i in ids.iter() {
+                sys.v[i] = *v;
+            }
+        }
+    };
+    let t_loop = Instant::now();
+    let mut record = |sys: &mut System<D>, snap: Option<usize>, out_s: &mut f64| -> Result<()> {
+        let t = Instant::now();
+        if want_damage {
+            let bf = sys.network.broken_fraction();
+            let _ = writeln!(damage, "{},{}", sys.time, bf);
+            damage_pts.push((sys.time * 1e6, bf * 100.0));
+        }
+        if want_energy {
+            let l = sys.ledger;
+            let _ = writeln!(
+                energy,
+                "{},{},{},{},{},{}",
+                sys.time,
+                l.kinetic,
+                l.spring,
+                l.repulsion,
+                l.dissipated,
+                l.total()
+            );
+        }
+        if want_front {
+            let f = (0..n_t)
+                .filter(|&i| sys.v[i].norm() > v_threshold)
+                .map(|i| sys.x[i].dot(&dir) - face)
+                .fold(0.0, f64::max);
+            let _ = writeln!(front, "{},{}", sys.time, f);
+            front_pts.push((sys.time, f));
+        }
+        if let Some(idx) = snap {
+            let speed: Vec<f64> = sys.v.iter().map(|v| v.norm()).collect();
+            // The target's speeds set the scale (the projectile would swamp it), at their
+            // 99.5th percentile, so that a few ejected particles do not wash out the wave.
+            let vmax = {
+                let mut s: Vec<f64> = speed[..n_t].to_vec();
+                s.sort_by(f64::total_cmp);
+                s[((s.len() - 1) as f64 * 0.995) as usize]
+            };
+            let dmg = particle_damage(&sys.network, sys.len());
+            let t_us = sys.time * 1e6;
+            if sys.len() <= SVG_SNAPSHOT_LIMIT {
+                let p = opt.out.join(format!("snapshot-{idx:03}-speed.svg"));
+                crate::plot::field_svg(
+                    &p,
+                    &format!("{}: t = {t_us:.2} μs, speed", scene.name),
+                    &sys.x,
+                    r0,
+                    &speed,
+                    vmax,
+                    "speed (m/s)",
+                )?;
+                files.push(p.display().to_string());
+                let p = opt.out.join(format!("snapshot-{idx:03}-damage.svg"));
+                crate::plot::field_svg(
+                    &p,
+                    &format!(
+                        "{}: t = {t_us:.2} μs, broken bonds per particle",
+                        scene.name
+                    ),
+                    &sys.x,
+                    r0,
+                    &dmg,
+                    1.0,
+                    "broken fraction",
+                )?;
+                files.push(p.display().to_string());
+            } else {
+                for (kind, vals, top) in [("speed", &speed, vmax), ("damage", &dmg, 1.0)] {
+                    let p = opt.out.join(format!("snapshot-{idx:03}-{kind}.png"));
+                    crate::plot::field_png(&p, &sys.x, r0, vals, top, 1000)?;
+                    files.push(p.display().to_string());
+                }
+            }
+            let _ = writeln!(
+                snapshots,
+                "{idx},{},{vmax},{}",
+                sys.time,
+                sys.network.broken_fraction()
+            );
+        }
+        *out_s += t.elapsed().as_secs_f64();
+        Ok(())
+    };
+    record(&mut sys, snap_dt.map(|_| 0), &mut outputs_s)?;
+    for step in 1..=steps {
+        let t_next = step as f64 * dt;
+        let is_snap = t_next >= next_snap - 0.5 * dt || (snap_dt.is_some() && step == steps);
+        let is_rec = t_next >= next_rec - 0.5 * dt || is_snap || step == steps;
+        let energy_now = (want_energy && is_rec) || step == steps;
+        half_kick(&mut sys, dt);
+        let t = Instant::now();
+        rigid_kick(&mut sys, &mut body);
+        rigid_s += t.elapsed().as_secs_f64();
+        drift(&mut sys, dt, None);
+        sys.evaluate(energy_now);
+        half_kick(&mut sys, dt);
+        let t = Instant::now();
+        rigid_kick(&mut sys, &mut body);
+        rigid_s += t.elapsed().as_secs_f64();
+        sys.time += dt;
+        if energy_now {
+            sys.ledger.kinetic = sys.kinetic_energy();
+        }
+        if !sys
+            .v
+            .iter()
+            .take(64)
+            .all(|v| v.iter().all(|c| c.is_finite()))
+        {
+            return Err(DemError::Numerical(format!(
+                "non-finite velocity at step {step} (t = {:.3e} s)",
+                sys.time
+            )));
+        }
+        if is_rec {
+            while next_rec <= t_next + 0.5 * dt {
+                next_rec += rec_dt;
+            }
+            let snap = is_snap.then(|| {
+                snap_idx += 1;
+                while next_snap <= t_next + 0.5 * dt {
+                    next_snap += snap_dt.unwrap_or(f64::INFINITY);
+                }
+                snap_idx
+            });
+            record(&mut sys, snap, &mut outputs_s)?;
+        }
+        if let Some(b) = &bar
+            && step % 256 == 0
+        {
+            b.set_position(step as u64);
+        }
+    }
+    if let Some(b) = bar {
+        b.finish_and_clear();
+    }
+    let loop_s = t_loop.elapsed().as_secs_f64();
+    if sys.x.iter().any(|p| !p.iter().all(|c| c.is_finite())) {
+        return Err(DemError::Numerical("non-finite position at the end".into()));
+    }
+    if want_damage {
+        let p = opt.out.join("damage.csv");
+        write_atomic(&p, damage.as_bytes())?;
+        files.push(p.display().to_string());
+        let p = opt.out.join("damage.svg");
+        crate::plot::xy_svg(
+            &p,
+            &format!("{}: broken bonds", scene.name),
+            "time (μs)",
+            "broken bonds (%)",
+            &[("broken-bond fraction".to_string(), damage_pts.clone())],
+        )?;
+        files.push(p.display().to_string());
+    }
+    // The front speed: least squares over the records where the front is between 10 %
+    // and 80 % of the target's depth (after the first contact, before the far face).
+    let wave_speed = if want_front {
+        let p = opt.out.join("wave_front.csv");
+        write_atomic(&p, front.as_bytes())?;
+        files.push(p.display().to_string());
+        let pts: Vec<(f64, f64)> = front_pts
+            .iter()
+            .copied()
+            .filter(|&(_, f)| f > 0.1 * depth && f < 0.8 * depth)
+            .collect();
+        if pts.len() >= 3 {
+            let n = pts.len() as f64;
+            let (mt, mf) = (
+                pts.iter().map(|p| p.0).sum::<f64>() / n,
+                pts.iter().map(|p| p.1).sum::<f64>() / n,
+            );
+            let cov: f64 = pts.iter().map(|p| (p.0 - mt) * (p.1 - mf)).sum();
+            let var: f64 = pts.iter().map(|p| (p.0 - mt).powi(2)).sum();
+            Some(cov / var)
+        } else {
+            None
+        }
+    } else {
+        None
+    };
+    let e_c = card.predicted["youngs_modulus_compression_pa"].as_f64();
+    let c_l = e_c.map(|e| (e / card.density_kg_m3).sqrt());
+    if snap_dt.is_some() {
+        let p = opt.out.join("snapshots.csv");
+        write_atomic(&p, snapshots.as_bytes())?;
+        files.push(p.display().to_string());
+    }
+    if want_energy {
+        let p = opt.out.join("energy.csv");
+        write_atomic(&p, energy.as_bytes())?;
+        files.push(p.display().to_string());
+    }
+    let e1 = sys.ledger;
+    let p1 = sys.momentum();
+    let min_pair = crate::engine::pairs_within(&sys.x, 2.0 * r0)
+        .iter()
+        .map(|p| p.2)
+        .fold(2.0 * r0, f64::min)
+        / r0;
+    let inside = match &body {
+        Some((ids, _, _)) => {
+            let (mut blo, mut bhi) = (sys.x[ids[0]], sys.x[ids[0]]);
+            for &i in ids {
+                for k in 0..D {
+                    blo[k] = blo[k].min(sys.x[i][k]);
+                    bhi[k] = bhi[k].max(sys.x[i][k]);
+                }
+            }
+            sys.x[..n_t]
+                .iter()
+                .filter(|t| (0..D).all(|k| t[k] > blo[k] && t[k] < bhi[k]))
+                .count()
+        }
+        None => 0,
+    };
+    let summary = ImpactSummary {
+        schema: "dem-fit/impact-summary/1",
+        scene: scene.name.clone(),
+        active_effects: scene.effects.clone(),
+        n_target: n_t,
+        n_projectile: body.as_ref().map_or(0, |b| b.0.len()),
+        r0_m: r0,
+        dt_s: dt,
+        steps,
+        time_s: sys.time,
+        seconds: t0.elapsed().as_secs_f64(),
+        particle_steps_per_s: (sys.len() * steps) as f64 / loop_s.max(1e-12),
+        broken_fraction: sys.network.broken_fraction(),
+        projectile_shift_m: projectile_shift,
+        projectile_velocity_m_s: body.as_ref().map(|b| b.2.iter().copied().collect()),
+        min_pair_distance_r0: min_pair,
+        target_inside_projectile: inside,
+        energy_start: e0,
+        energy_end: e1,
+        energy_balance_rel_error: (e1.total() - e0.total()).abs() / e0.total().abs().max(1e-300),
+        momentum_rel_error: (p1 - p0).norm() / p_scale.max(1e-300),
+        wave_speed_m_s: wave_speed,
+        bar_wave_speed_m_s: c_l,
+        stage_seconds: StageSeconds {
+            setup,
+            force: sys.times.force.as_secs_f64(),
+            neighbour: sys.times.neighbour.as_secs_f64(),
+            breaking: sys.times.breaking.as_secs_f64(),
+            integrate: sys.times.integrate.as_secs_f64() + rigid_s,
+            outputs: outputs_s,
+        },
+        files: files.clone(),
+    };
+    write_json(&opt.out.join("summary.json"), &summary)?;
+    Ok(summary)
+}
+
+/// Broken fraction of each particle's initial bonds (0 for particles without bonds).
+pub fn particle_damage(net: &BondNetwork, n: usize) -> Vec<f64> {
+    let mut total = vec![0u32; n];
+    let mut broken = vec![0u32; n];
+    for (b, bond) in net.bonds.iter().enumerate() {
+        for p in [bond.i as usize, bond.j as usize] {
+            total[p] += 1;
+            if net.bspring[b] == 0.0 {
+                broken[p] += 1;
+            }
+        }
+    }
+    (0..n)
+        .map(|i| {
+            if total[i] == 0 {
+                0.0
+            } else {
+                broken[i] as f64 / total[i] as f64
+            }
+        })
+        .collect()
+}
