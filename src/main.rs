@@ -109,8 +109,18 @@ enum Command {
 
 #[derive(Args, Debug)]
 struct ImpactArgs {
-    /// The scene file (schema dem-fit/scene/1).
-    scene: PathBuf,
+    /// The scene file (schema dem-fit/scene/1); not needed with --sweep.
+    scene: Option<PathBuf>,
+    /// The paper's Fig. 6b: the broken-bond ratio at 3 μs for scenes/eoi-sic.json and
+    /// scenes/eoi-al2o3.json over --velocities and --ns: DIR/sweep.csv, sweep.svg.
+    #[arg(long)]
+    sweep: bool,
+    /// Impact speeds of the sweep (m/s).
+    #[arg(long, value_delimiter = ',', default_value = "50,100,150,200,300")]
+    velocities: Vec<f64>,
+    /// Particle counts of the sweep.
+    #[arg(long, value_delimiter = ',', default_value = "10000,40000,100000")]
+    ns: Vec<usize>,
     /// Override the target's particle count.
     #[arg(long)]
     n: Option<usize>,
@@ -616,7 +626,13 @@ fn fit_cmd(a: &FitArgs) -> Result<()> {
 fn impact_cmd(a: &ImpactArgs) -> Result<()> {
     use dem_fit::impact::{self, ImpactOptions, scene::Scene};
     use std::io::IsTerminal;
-    let (scene, card, card_path) = Scene::read(&a.scene)?;
+    if a.sweep {
+        return sweep_cmd(a);
+    }
+    let Some(scene_path) = &a.scene else {
+        bail!("missing SCENE: name a scene file (e.g. scenes/eoi-sic.json), or use --sweep");
+    };
+    let (scene, card, card_path) = Scene::read(scene_path)?;
     eprintln!(
         "impact {}: {}D, card {} (α = {:.3e} Pa, β = {:.3e} Pa, γ = {}), N = {}, {:.3e} s; active effects: {}; outputs: {}",
         scene.name,
@@ -644,13 +660,14 @@ fn impact_cmd(a: &ImpactArgs) -> Result<()> {
         }
     );
     let opt = ImpactOptions {
-        scene: a.scene.clone(),
+        scene: scene_path.clone(),
         out: a.out.clone(),
         n: a.n,
         progress: std::io::stderr().is_terminal(),
         cache: Some(a.cache.clone()),
     };
-    let s = impact::run(&opt).with_context(|| format!("dem-fit impact {}", a.scene.display()))?;
+    let s =
+        impact::run(&opt).with_context(|| format!("dem-fit impact {}", scene_path.display()))?;
     let t = &s.stage_seconds;
     eprintln!(
         "{} steps of {:.3e} s, {:.3e} s simulated; broken fraction {:.4}; energy balance {:.2e}, momentum {:.2e} (relative)",
@@ -671,6 +688,70 @@ fn impact_cmd(a: &ImpactArgs) -> Result<()> {
         t.outputs,
         s.seconds,
         s.particle_steps_per_s / 1e6,
+        a.out.display()
+    );
+    Ok(())
+}
+
+fn sweep_cmd(a: &ImpactArgs) -> Result<()> {
+    use std::fmt::Write as _;
+    if a.velocities.iter().any(|v| !(v.is_finite() && *v > 0.0)) {
+        bail!("invalid --velocities: expected positive speeds in m/s");
+    }
+    if a.ns.iter().any(|&n| n < 10) {
+        bail!("invalid --ns: expected particle counts of at least 10");
+    }
+    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR"));
+    let scenes: Vec<PathBuf> = ["eoi-sic", "eoi-al2o3"]
+        .iter()
+        .map(|s| {
+            let local = PathBuf::from(format!("scenes/{s}.json"));
+            if local.exists() {
+                local
+            } else {
+                root.join(format!("scenes/{s}.json"))
+            }
+        })
+        .collect();
+    let t = std::time::Instant::now();
+    let pts = dem_fit::impact::sweep(
+        &scenes,
+        &a.velocities,
+        &a.ns,
+        3e-6,
+        Some(a.cache.clone()),
+        true,
+    )
+    .context("dem-fit impact --sweep")?;
+    let mut csv = String::from("scene,n,velocity_m_s,broken_fraction_3us,seconds\n");
+    for p in &pts {
+        let _ = writeln!(
+            csv,
+            "{},{},{},{},{:.3}",
+            p.scene, p.n, p.velocity_m_s, p.broken_fraction, p.seconds
+        );
+    }
+    dem_fit::io::write_atomic(&a.out.join("sweep.csv"), csv.as_bytes())?;
+    let mut series: Vec<(String, Vec<(f64, f64)>)> = Vec::new();
+    for p in &pts {
+        let label = format!("{} N = {}", p.scene, p.n);
+        match series.iter_mut().find(|s| s.0 == label) {
+            Some(s) => s.1.push((p.velocity_m_s, p.broken_fraction * 100.0)),
+            None => series.push((label, vec![(p.velocity_m_s, p.broken_fraction * 100.0)])),
+        }
+    }
+    dem_fit::plot::xy_svg(
+        &a.out.join("sweep.svg"),
+        "broken bonds at 3 μs (edge-on impact, rigid steel projectile)",
+        "impact speed (m/s)",
+        "broken bonds (%)",
+        &series,
+    )?;
+    print!("{csv}");
+    eprintln!(
+        "sweep: {} runs in {:.1} s; wrote {}",
+        pts.len(),
+        t.elapsed().as_secs_f64(),
         a.out.display()
     );
     Ok(())

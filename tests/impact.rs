@@ -226,3 +226,24 @@ fn bundled_scenes_parse_and_refer_to_bundled_cards() {
         assert_eq!(s.has("failure"), name != "eoi-sic-elastic");
     }
 }
+
+#[test]
+fn the_sweep_breaks_more_bonds_at_higher_speed() {
+    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+    let scenes = [
+        root.join("scenes/eoi-sic.json"),
+        root.join("scenes/eoi-al2o3.json"),
+    ];
+    let pts = impact::sweep(&scenes, &[100.0, 400.0], &[3000], 3e-6, None, false).unwrap();
+    assert_eq!(pts.len(), 4);
+    for pair in pts.chunks(2) {
+        assert_eq!(pair[0].scene, pair[1].scene);
+        assert!(
+            pair[1].broken_fraction > pair[0].broken_fraction,
+            "{}: {} at 100 m/s, {} at 400 m/s",
+            pair[0].scene,
+            pair[0].broken_fraction,
+            pair[1].broken_fraction
+        );
+    }
+}

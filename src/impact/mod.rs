@@ -123,13 +123,111 @@ pub struct ImpactSummary {
 /// Runs a scene.
 pub fn run(opt: &ImpactOptions) -> Result<ImpactSummary> {
     let (scene, card, _) = Scene::read(&opt.scene)?;
+    run_scene(&scene, &card, opt)
+}
+
+/// Runs an already read and checked scene with its card (`opt.scene` is not read).
+pub fn run_scene(
+    scene: &Scene,
+    card: &crate::card::MaterialCard,
+    opt: &ImpactOptions,
+) -> Result<ImpactSummary> {
     if opt.n == Some(0) {
         return Err(DemError::invalid("--n", 0, "at least 10 particles"));
     }
     match scene.dim {
-        2 => run_dim::<2>(&scene, &card, opt),
-        _ => run_dim::<3>(&scene, &card, opt),
+        2 => run_dim::<2>(scene, card, opt),
+        _ => run_dim::<3>(scene, card, opt),
     }
+}
+
+/// One point of `dem-fit impact --sweep` (the paper's Fig. 6b).
+#[derive(Clone, Debug, Serialize)]
+pub struct SweepPoint {
+    /// Scene name.
+    pub scene: String,
+    /// Target particles.
+    pub n: usize,
+    /// Impact speed (m/s).
+    pub velocity_m_s: f64,
+    /// Broken-bond fraction at the end (3 μs).
+    pub broken_fraction: f64,
+    /// Wall time (s).
+    pub seconds: f64,
+}
+
+/// The broken-bond ratio at `time_s` for each scene, speed and N: the scene's projectile
+/// speed is replaced (same direction), its outputs switched off, its duration set.
+pub fn sweep(
+    scenes: &[PathBuf],
+    speeds: &[f64],
+    ns: &[usize],
+    time_s: f64,
+    cache: Option<PathBuf>,
+    progress: bool,
+) -> Result<Vec<SweepPoint>> {
+    let mut out = Vec::new();
+    for path in scenes {
+        let (mut scene, card, _) = Scene::read(path)?;
+        let Some(p) = scene.projectile.clone() else {
+            return Err(DemError::Parse {
+                path: path.display().to_string(),
+                message: "field `projectile`: a sweep needs a scene with a projectile".into(),
+            });
+        };
+        let v0: f64 = p.velocity_m_s.iter().map(|c| c * c).sum::<f64>().sqrt();
+        scene.duration_s = time_s;
+        scene.outputs = scene::Outputs {
+            record_every_s: time_s,
+            damage_history: false,
+            energy_ledger: false,
+            wave_front: false,
+            snapshots_every_s: None,
+        };
+        for &n in ns {
+            for &v in speeds {
+                let mut sc = scene.clone();
+                if let Some(q) = &mut sc.projectile {
+                    q.velocity_m_s = p
+                        .velocity_m_s
+                        .iter()
+                        .map(|c| c / v0.max(1e-300) * v)
+                        .collect();
+                }
+                let dir =
+                    std::env::temp_dir().join(format!("dem-fit-sweep-{}", std::process::id()));
+                let s = run_scene(
+                    &sc,
+                    &card,
+                    &ImpactOptions {
+                        scene: path.clone(),
+                        out: dir.clone(),
+                        n: Some(n),
+                        progress: false,
+                        cache: cache.clone(),
+                    },
+                )?;
+                let _ = std::fs::remove_dir_all(&dir);
+                if progress {
+                    eprintln!(
+                        "sweep {}: N = {n}, {v} m/s: broken fraction {:.4} at {:.1} μs ({:.1} s)",
+                        scene.name,
+                        s.broken_fraction,
+                        time_s * 1e6,
+                        s.seconds
+                    );
+                }
+                out.push(SweepPoint {
+                    scene: scene.name.clone(),
+                    n: s.n_target,
+                    velocity_m_s: v,
+                    broken_fraction: s.broken_fraction,
+                    seconds: s.seconds,
+                });
+            }
+        }
+    }
+    Ok(out)
 }
 
 fn run_dim<const D: usize>(
@@ -315,7 +413,11 @@ fn run_dim<const D: usize>(
         .iter()
         .map(|p| p.dot(&dir))
         .fold(f64::INFINITY, f64::min);
-    let depth = sys.x[..n_t].iter().map(|p| p.dot(&dir)).fold(f64::NEG_INFINITY, f64::max) - face;
+    let depth = sys.x[..n_t]
+        .iter()
+        .map(|p| p.dot(&dir))
+        .fold(f64::NEG_INFINITY, f64::max)
+        - face;
     let v_threshold = 0.01 * speed;
     let mut front = String::from("time_s,front_m\n");
     let mut front_pts: Vec<(f64, f64)> = Vec::new();
