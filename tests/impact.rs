@@ -247,3 +247,43 @@ fn the_sweep_breaks_more_bonds_at_higher_speed() {
         );
     }
 }
+
+#[test]
+fn skipping_what_is_at_rest_changes_nothing_but_the_work() {
+    // The same impact with and without sleeping chunks: the same damage, the same
+    // projectile speed and energies to 1e-8, and fewer chunks computed while the wave
+    // has not crossed the tile.
+    let d = tmp("skip");
+    let card = Path::new(env!("CARGO_MANIFEST_DIR")).join("fits/sic.json");
+    let mut sums = Vec::new();
+    for skip in [false, true] {
+        let p = d.join(format!("s{skip}.json"));
+        std::fs::write(
+            &p,
+            format!(
+                r#"{{ "schema": "dem-fit/scene/1", "name": "skip", "dim": 2,
+  "target": {{ "card": "{}", "size_m": [0.1, 0.05], "n": 12000 }},
+  "projectile": {{ "kind": "rigid", "size_m": [0.01, 0.01], "center_m": [-0.005, 0.025],
+                  "velocity_m_s": [300.0, 0.0], "density_kg_m3": 7850.0 }},
+  "duration_s": 2e-6, "skip_at_rest": {skip},
+  "effects": ["cohesion", "repulsion", "failure", "projectile"],
+  "outputs": {{ "record_every_s": 1e-6 }} }}"#,
+                card.display()
+            ),
+        )
+        .unwrap();
+        sums.push(run(&p, &d.join(format!("o{skip}"))).unwrap());
+    }
+    let (full, skip) = (&sums[0], &sums[1]);
+    assert_eq!(full.awake_fraction, 1.0);
+    assert!(skip.awake_fraction < 0.8, "awake {}", skip.awake_fraction);
+    assert_eq!(full.broken_fraction, skip.broken_fraction);
+    let rel = |a: f64, b: f64| (a - b).abs() / a.abs().max(1e-300);
+    assert!(rel(full.energy_end.kinetic, skip.energy_end.kinetic) < 1e-8);
+    let (va, vb) = (
+        full.projectile_velocity_m_s.as_ref().unwrap()[0],
+        skip.projectile_velocity_m_s.as_ref().unwrap()[0],
+    );
+    assert!(rel(va, vb) < 1e-8, "{va} vs {vb}");
+    assert!(skip.momentum_rel_error < 1e-9);
+}

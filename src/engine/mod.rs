@@ -16,7 +16,7 @@ pub use contacts::ContactList;
 pub use fire::{FireParams, FireReport, Relax};
 pub use ledger::EnergyLedger;
 pub use network::{Bond, BondEntry, BondNetwork, BreakEvent, FailureMode, pairs_within};
-pub use system::{DEFAULT_DT_FACTOR, DEFAULT_SKIN_R0, Interactions, StageTimes, System};
+pub use system::{DEFAULT_DT_FACTOR, DEFAULT_SKIN_R0, Interactions, Sleep, StageTimes, System};
 
 impl<const D: usize> Relax<D> for System<D> {
     /// Forces without breaking: a relaxation never breaks bonds; the caller breaks at the

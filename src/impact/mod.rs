@@ -110,6 +110,8 @@ pub struct ImpactSummary {
     pub energy_balance_rel_error: f64,
     /// |P_end − P_start| / Σ m|v| at the start.
     pub momentum_rel_error: f64,
+    /// Fraction of the particle chunks awake at the end (1 without `skip_at_rest`).
+    pub awake_fraction: f64,
     /// Fitted speed of the wave front (m/s), with `wave_front` output.
     pub wave_speed_m_s: Option<f64>,
     /// √(E_c/ρ) of the card (m/s), the longitudinal bar-wave speed to compare with.
@@ -382,6 +384,10 @@ fn run_dim<const D: usize>(
     let mut snap_idx = 0usize;
     sys.evaluate(true);
     sys.ledger.kinetic = sys.kinetic_energy();
+    if scene.skip_at_rest {
+        sys.enable_sleep();
+    }
+    let wake_threshold = scene.wake_speed_fraction * speed;
     let e0 = sys.ledger;
     let p0 = sys.momentum();
     let p_scale: f64 = (0..sys.len()).map(|i| sys.mass[i] * sys.v[i].norm()).sum();
@@ -528,6 +534,9 @@ fn run_dim<const D: usize>(
         rigid_kick(&mut sys, &mut body);
         rigid_s += t.elapsed().as_secs_f64();
         drift(&mut sys, dt, None);
+        let t = Instant::now();
+        sys.wake_reached(wake_threshold);
+        rigid_s += t.elapsed().as_secs_f64();
         sys.evaluate(energy_now);
         half_kick(&mut sys, dt);
         let t = Instant::now();
@@ -670,6 +679,10 @@ fn run_dim<const D: usize>(
         energy_end: e1,
         energy_balance_rel_error: (e1.total() - e0.total()).abs() / e0.total().abs().max(1e-300),
         momentum_rel_error: (p1 - p0).norm() / p_scale.max(1e-300),
+        awake_fraction: sys
+            .sleep
+            .as_ref()
+            .map_or(1.0, |s| s.woken.len() as f64 / s.awake.len().max(1) as f64),
         wave_speed_m_s: wave_speed,
         bar_wave_speed_m_s: c_l,
         stage_seconds: StageSeconds {

@@ -31,6 +31,14 @@ fn one() -> u64 {
     1
 }
 
+fn yes() -> bool {
+    true
+}
+
+fn wake_default() -> f64 {
+    1e-9
+}
+
 /// A rigid projectile: a box of particles of the target's radius, moving as one body of
 /// its own mass (ρ·volume, with 2D bodies as plates of thickness 2R0 like the target).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -92,6 +100,15 @@ pub struct Scene {
     /// step at the projectile's speed).
     #[serde(default)]
     pub dt_s: Option<f64>,
+    /// Skip what is at rest: chunks of particles at rest in the force-free initial state
+    /// are not computed until a particle faster than `wake_speed_fraction` × the
+    /// projectile's speed reaches them through a bond or a contact.
+    #[serde(default = "yes")]
+    pub skip_at_rest: bool,
+    /// The wake threshold of `skip_at_rest`, relative to the projectile's speed (0: exact,
+    /// which wakes everything about as many steps as the sample is particles across).
+    #[serde(default = "wake_default")]
+    pub wake_speed_fraction: f64,
     /// Declared effects, a subset of [`KNOWN_EFFECTS`].
     pub effects: Vec<String>,
     /// Requested outputs.
@@ -173,6 +190,9 @@ impl Scene {
                     card_path.display()
                 ),
             ));
+        }
+        if !(self.wake_speed_fraction.is_finite() && self.wake_speed_fraction >= 0.0) {
+            return Err(bad("wake_speed_fraction", "expected a fraction ≥ 0".into()));
         }
         if !pos(self.duration_s) {
             return Err(bad("duration_s", "expected a positive time in s".into()));
