@@ -50,14 +50,17 @@ pub fn coordination_colour(z: usize) -> RGBColor {
     }
 }
 
-/// Draws particles (x-y projection in 3D) as discs of radius `r0` (m), coloured by their
-/// bond count `z`, with a legend of coordination numbers. Axes in mm.
-pub fn particles_svg<const D: usize>(
+/// Draws particles (x-y projection in 3D) as discs of radius `r0` (m), particle i in
+/// `colour(i)`, with a legend of coloured dots in the right margin (an optional header
+/// line first). Axes in mm. The one disc plot that `particles_svg` and `field_svg` share.
+fn discs_svg<const D: usize>(
     path: &Path,
     title: &str,
     x: &[Vector<D>],
     r0: f64,
-    z: &[usize],
+    colour: impl Fn(usize) -> RGBColor,
+    header: Option<&str>,
+    legend_items: &[(RGBColor, String)],
 ) -> Result<()> {
     let (mut lo, mut hi) = (
         Vector::<D>::repeat(f64::INFINITY),
@@ -77,14 +80,14 @@ pub fn particles_svg<const D: usize>(
     let px_h = ((px_w as f64) * h / w).clamp(200.0, 1600.0) as u32 + 60;
     let mut svg = String::new();
     {
-        let root = SVGBackend::with_string(&mut svg, (px_w + 120, px_h)).into_drawing_area();
+        let root = SVGBackend::with_string(&mut svg, (px_w + 140, px_h)).into_drawing_area();
         root.fill(&WHITE).map_err(|e| plot_err(path, e))?;
         let (x0, x1) = ((lo[0] - r0) * 1e3, (hi[0] + r0) * 1e3);
         let (y0, y1) = ((lo[1] - r0) * 1e3, (hi[1] + r0) * 1e3);
         let mut chart = ChartBuilder::on(&root)
-            .caption(title, ("sans-serif", 18))
+            .caption(title, ("sans-serif", 16))
             .margin(10)
-            .margin_right(130)
+            .margin_right(150)
             .x_label_area_size(35)
             .y_label_area_size(50)
             .build_cartesian_2d(x0..x1, y0..y1)
@@ -99,29 +102,65 @@ pub fn particles_svg<const D: usize>(
         let plot_w = chart.plotting_area().dim_in_pixel().0 as f64;
         let radius_px = ((r0 * 1e3) / (x1 - x0) * plot_w).max(0.5);
         chart
-            .draw_series(x.iter().zip(z).map(|(p, &zz)| {
+            .draw_series(x.iter().enumerate().map(|(i, p)| {
                 Circle::new(
                     (p[0] * 1e3, p[1] * 1e3),
                     radius_px,
-                    coordination_colour(zz).mix(0.85).filled(),
+                    colour(i).mix(0.85).filled(),
                 )
             }))
             .map_err(|e| plot_err(path, e))?;
         // Legend in the right margin, outside the particles.
-        let zmax = z.iter().copied().max().unwrap_or(0).min(9);
         let lx = px_w as i32 + 10;
-        for zz in 0..=zmax {
-            let y = 40 + 22 * zz as i32;
-            let c = coordination_colour(zz);
-            root.draw(&Circle::new((lx, y), 6, c.filled()))
+        let mut y = 20;
+        if let Some(hd) = header {
+            root.draw(&Text::new(hd.to_string(), (lx, y - 7), ("sans-serif", 14)))
                 .map_err(|e| plot_err(path, e))?;
-            let label = format!("z = {zz}{}", if zz == 9 { "+" } else { "" });
-            root.draw(&Text::new(label, (lx + 12, y - 7), ("sans-serif", 14)))
+            y += 24;
+        }
+        for (c, label) in legend_items {
+            root.draw(&Circle::new((lx + 6, y), 6, c.filled()))
                 .map_err(|e| plot_err(path, e))?;
+            root.draw(&Text::new(
+                label.clone(),
+                (lx + 18, y - 7),
+                ("sans-serif", 13),
+            ))
+            .map_err(|e| plot_err(path, e))?;
+            y += 22;
         }
         root.present().map_err(|e| plot_err(path, e))?;
     }
     write_atomic(path, svg.as_bytes())
+}
+
+/// Draws particles (x-y projection in 3D) as discs of radius `r0` (m), coloured by their
+/// bond count `z`, with a legend of coordination numbers. Axes in mm.
+pub fn particles_svg<const D: usize>(
+    path: &Path,
+    title: &str,
+    x: &[Vector<D>],
+    r0: f64,
+    z: &[usize],
+) -> Result<()> {
+    let zmax = z.iter().copied().max().unwrap_or(0).min(9);
+    let items: Vec<(RGBColor, String)> = (0..=zmax)
+        .map(|zz| {
+            (
+                coordination_colour(zz),
+                format!("z = {zz}{}", if zz == 9 { "+" } else { "" }),
+            )
+        })
+        .collect();
+    discs_svg(
+        path,
+        title,
+        x,
+        r0,
+        |i| coordination_colour(z[i]),
+        None,
+        &items,
+    )
 }
 
 /// A bar histogram: `counts[k]` over bins of width `width` starting at `start`.
@@ -522,74 +561,27 @@ pub fn field_svg<const D: usize>(
     vmax: f64,
     label: &str,
 ) -> Result<()> {
-    let (mut lo, mut hi) = (
-        Vector::<D>::repeat(f64::INFINITY),
-        Vector::<D>::repeat(f64::NEG_INFINITY),
-    );
-    for p in x {
-        for k in 0..D {
-            lo[k] = lo[k].min(p[k]);
-            hi[k] = hi[k].max(p[k]);
-        }
-    }
-    let (w, h) = ((hi[0] - lo[0] + 2.0 * r0), (hi[1] - lo[1] + 2.0 * r0));
-    let px_w = 800u32;
-    let px_h = ((px_w as f64) * h / w).clamp(200.0, 1600.0) as u32 + 60;
     let vmax = if vmax > 0.0 && vmax.is_finite() {
         vmax
     } else {
         1.0
     };
-    let mut svg = String::new();
-    {
-        let root = SVGBackend::with_string(&mut svg, (px_w + 140, px_h)).into_drawing_area();
-        root.fill(&WHITE).map_err(|e| plot_err(path, e))?;
-        let (x0, x1) = ((lo[0] - r0) * 1e3, (hi[0] + r0) * 1e3);
-        let (y0, y1) = ((lo[1] - r0) * 1e3, (hi[1] + r0) * 1e3);
-        let mut chart = ChartBuilder::on(&root)
-            .caption(title, ("sans-serif", 16))
-            .margin(10)
-            .margin_right(150)
-            .x_label_area_size(35)
-            .y_label_area_size(50)
-            .build_cartesian_2d(x0..x1, y0..y1)
-            .map_err(|e| plot_err(path, e))?;
-        chart
-            .configure_mesh()
-            .disable_mesh()
-            .x_desc("x (mm)")
-            .y_desc("y (mm)")
-            .draw()
-            .map_err(|e| plot_err(path, e))?;
-        let plot_w = chart.plotting_area().dim_in_pixel().0 as f64;
-        let radius_px = ((r0 * 1e3) / (x1 - x0) * plot_w).max(0.5);
-        chart
-            .draw_series(x.iter().zip(values).map(|(p, &v)| {
-                Circle::new(
-                    (p[0] * 1e3, p[1] * 1e3),
-                    radius_px,
-                    ramp_colour(v / vmax).filled(),
-                )
-            }))
-            .map_err(|e| plot_err(path, e))?;
-        let lx = px_w as i32 + 10;
-        root.draw(&Text::new(label.to_string(), (lx, 20), ("sans-serif", 14)))
-            .map_err(|e| plot_err(path, e))?;
-        for k in 0..=5 {
+    let items: Vec<(RGBColor, String)> = (0..=5)
+        .rev()
+        .map(|k| {
             let t = k as f64 / 5.0;
-            let y = 45 + 24 * (5 - k);
-            root.draw(&Circle::new((lx + 6, y), 7, ramp_colour(t).filled()))
-                .map_err(|e| plot_err(path, e))?;
-            root.draw(&Text::new(
-                format!("{:.3e}", t * vmax),
-                (lx + 18, y - 7),
-                ("sans-serif", 13),
-            ))
-            .map_err(|e| plot_err(path, e))?;
-        }
-        root.present().map_err(|e| plot_err(path, e))?;
-    }
-    write_atomic(path, svg.as_bytes())
+            (ramp_colour(t), format!("{:.3e}", t * vmax))
+        })
+        .collect();
+    discs_svg(
+        path,
+        title,
+        x,
+        r0,
+        |i| ramp_colour(values[i] / vmax),
+        Some(label),
+        &items,
+    )
 }
 
 /// Plain x-y lines with the given axis labels (no unit scaling).
