@@ -327,19 +327,19 @@ impl<const D: usize> Shared<D> {
         if curves.iter().any(|c| c.is_none()) {
             return Ok(None);
         }
-        let curves: Vec<Curve> = curves.into_iter().flatten().collect();
+        // Tasks come in (tension, compression) pairs per realisation: move them, no copy.
+        let mut it = curves.into_iter().flatten();
         let mut samples = Vec::new();
         let mut pairs = Vec::new();
-        for pair in curves.chunks(2) {
-            let (t, c) = (&pair[0], &pair[1]);
-            let (st, sc) = (loading::analyse(t), loading::analyse(c));
+        while let (Some(t), Some(c)) = (it.next(), it.next()) {
+            let (st, sc) = (loading::analyse(&t), loading::analyse(&c));
             samples.push([
                 st.youngs_modulus_pa,
                 sc.youngs_modulus_pa,
                 st.strength_pa,
                 sc.strength_pa,
             ]);
-            pairs.push((t.clone(), c.clone()));
+            pairs.push((t, c));
         }
         Ok(Some(Evaluation {
             shape,
