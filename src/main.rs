@@ -653,8 +653,20 @@ fn impact_cmd(a: &ImpactArgs) -> Result<()> {
             if o.energy_ledger {
                 v.push("energy ledger");
             }
+            if o.wave_front {
+                v.push("wave front");
+            }
             if o.snapshots_every_s.is_some() {
                 v.push("snapshots");
+            }
+            if o.fragments {
+                v.push("fragments");
+            }
+            if o.leading_edge {
+                v.push("leading edge");
+            }
+            if o.vtk_every_s.is_some() {
+                v.push("VTK");
             }
             v.join(", ")
         }
@@ -678,6 +690,26 @@ fn impact_cmd(a: &ImpactArgs) -> Result<()> {
         s.energy_balance_rel_error,
         s.momentum_rel_error
     );
+    if let Some(v) = s.wave_speed_m_s {
+        eprintln!(
+            "wave front {:.0} m/s (card's √(E_c/ρ) {:.0} m/s)",
+            v,
+            s.bar_wave_speed_m_s.unwrap_or(f64::NAN)
+        );
+    }
+    if let (Some(k), Some(k2), Some(lf)) = (
+        s.fragments,
+        s.fragments_of_two_or_more,
+        s.largest_fragment_mass_fraction,
+    ) {
+        eprintln!(
+            "fragments: {k} ({k2} of two or more particles), the largest {:.1} % of the mass",
+            100.0 * lf
+        );
+    }
+    if let Some(v) = s.leading_edge_velocity_m_s {
+        eprintln!("debris cloud leading edge {v:.0} m/s");
+    }
     eprintln!(
         "time: setup {:.2} s, force {:.2} s, neighbour {:.2} s, breaking {:.2} s, integrate {:.2} s, outputs {:.2} s; total {:.2} s ({:.1} M particle-steps/s); wrote {}",
         t.setup,

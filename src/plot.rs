@@ -653,30 +653,121 @@ pub fn field_png<const D: usize>(
     vmax: f64,
     width: u32,
 ) -> Result<()> {
-    let (mut lo, mut hi) = (
-        Vector::<D>::repeat(f64::INFINITY),
-        Vector::<D>::repeat(f64::NEG_INFINITY),
-    );
-    for p in x {
-        for k in 0..D {
-            lo[k] = lo[k].min(p[k] - r0);
-            hi[k] = hi[k].max(p[k] + r0);
-        }
-    }
-    let w_m = (hi[0] - lo[0]).max(1e-30);
-    let h_m = (hi[1] - lo[1]).max(1e-30);
-    let bar = 24u32;
-    let plot_w = width.max(16);
-    let plot_h = ((plot_w as f64 * h_m / w_m).round() as u32).clamp(16, 4 * plot_w);
-    let (iw, ih) = (plot_w + bar + 8, plot_h);
-    let mut img = vec![255u8; (iw * ih * 3) as usize];
-    let scale = plot_w as f64 / w_m;
-    let rad = (r0 * scale).max(0.5);
     let vmax = if vmax > 0.0 && vmax.is_finite() {
         vmax
     } else {
         1.0
     };
+    let order: Vec<usize> = (0..x.len()).collect();
+    discs_png(
+        path,
+        x,
+        r0,
+        [0, 1],
+        &order,
+        |i| ramp_colour(values[i] / vmax),
+        width,
+        true,
+    )
+}
+
+/// The view of a 3D scene seen from the side of an impact along `dir`: the horizontal
+/// axis (the one least aligned with `dir`), the vertical axis (the one most aligned) and
+/// the depth axis (the third), so the impact runs up or down the image.
+pub fn side_view(dir: &[f64]) -> [usize; 3] {
+    let d = dir.len();
+    if d < 3 {
+        return [0, 1, 2];
+    }
+    let mut axes: Vec<usize> = (0..3).collect();
+    axes.sort_by(|&a, &b| dir[a].abs().total_cmp(&dir[b].abs()));
+    // Least aligned horizontal, most aligned vertical, the middle one is the depth.
+    [axes[0], axes[2], axes[1]]
+}
+
+/// Colour of body `b` in [`bodies_png`]: the target grey, the impactor red (the paper's
+/// Fig. 7), further bodies blue.
+pub fn body_colour(b: u8) -> RGBColor {
+    match b {
+        0 => RGBColor(150, 150, 150),
+        1 => RGBColor(210, 30, 30),
+        _ => RGBColor(40, 90, 200),
+    }
+}
+
+/// A side view of 3D particles (or the x-y plane of 2D ones) coloured by body (see
+/// [`body_colour`]): axes `view` = [horizontal, vertical, depth] (from [`side_view`]);
+/// the nearer particles (smaller depth coordinate) are drawn over the farther ones and
+/// shaded lighter, so the cloud's shape reads as in a photograph.
+pub fn bodies_png<const D: usize>(
+    path: &Path,
+    x: &[Vector<D>],
+    r0: f64,
+    body: &[u8],
+    view: [usize; 3],
+    width: u32,
+) -> Result<()> {
+    let depth = |i: usize| if D > 2 { x[i][view[2]] } else { 0.0 };
+    let mut order: Vec<usize> = (0..x.len()).collect();
+    order.sort_by(|&a, &b| depth(b).total_cmp(&depth(a)));
+    let (dlo, dhi) = order
+        .iter()
+        .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), &i| {
+            (a.min(depth(i)), b.max(depth(i)))
+        });
+    let span = (dhi - dlo).max(1e-30);
+    discs_png(
+        path,
+        x,
+        r0,
+        [view[0], view[1]],
+        &order,
+        |i| {
+            let c = body_colour(body[i]);
+            // Nearer is lighter: 0.55 at the back to 1.0 at the front.
+            let t = 0.55 + 0.45 * (dhi - depth(i)) / span;
+            RGBColor(
+                (c.0 as f64 * t) as u8,
+                (c.1 as f64 * t) as u8,
+                (c.2 as f64 * t) as u8,
+            )
+        },
+        width,
+        false,
+    )
+}
+
+/// Rasterises discs of radius `r0` (m) at the particles' coordinates on `axes`
+/// (horizontal, vertical), drawn in `order` (later over earlier), into a PNG of `width`
+/// pixels plus an optional colour bar of the ramp on the right.
+#[allow(clippy::too_many_arguments)]
+fn discs_png<const D: usize>(
+    path: &Path,
+    x: &[Vector<D>],
+    r0: f64,
+    axes: [usize; 2],
+    order: &[usize],
+    colour: impl Fn(usize) -> RGBColor,
+    width: u32,
+    colour_bar: bool,
+) -> Result<()> {
+    let [ha, va] = axes;
+    let (mut lo, mut hi) = ([f64::INFINITY; 2], [f64::NEG_INFINITY; 2]);
+    for p in x {
+        for (k, a) in [ha, va].into_iter().enumerate() {
+            lo[k] = lo[k].min(p[a] - r0);
+            hi[k] = hi[k].max(p[a] + r0);
+        }
+    }
+    let w_m = (hi[0] - lo[0]).max(1e-30);
+    let h_m = (hi[1] - lo[1]).max(1e-30);
+    let bar = if colour_bar { 24u32 } else { 0 };
+    let plot_w = width.max(16);
+    let plot_h = ((plot_w as f64 * h_m / w_m).round() as u32).clamp(16, 4 * plot_w);
+    let (iw, ih) = (plot_w + if colour_bar { bar + 8 } else { 0 }, plot_h);
+    let mut img = vec![255u8; (iw * ih * 3) as usize];
+    let scale = (plot_w as f64 / w_m).min(plot_h as f64 / h_m);
+    let rad = (r0 * scale).max(0.5);
     let mut put = |px: i64, py: i64, c: RGBColor| {
         if px >= 0 && py >= 0 && (px as u32) < iw && (py as u32) < ih {
             let o = ((py as u32 * iw + px as u32) * 3) as usize;
@@ -685,10 +776,11 @@ pub fn field_png<const D: usize>(
             img[o + 2] = c.2;
         }
     };
-    for (p, &v) in x.iter().zip(values) {
-        let c = ramp_colour(v / vmax);
-        let cx = (p[0] - lo[0]) * scale;
-        let cy = (hi[1] - p[1]) * scale;
+    for &i in order {
+        let p = &x[i];
+        let c = colour(i);
+        let cx = (p[ha] - lo[0]) * scale;
+        let cy = (hi[1] - p[va]) * scale;
         let r = rad.ceil() as i64;
         for dy in -r..=r {
             for dx in -r..=r {
@@ -699,10 +791,12 @@ pub fn field_png<const D: usize>(
             }
         }
     }
-    for py in 0..ih {
-        let c = ramp_colour(1.0 - py as f64 / (ih.max(2) - 1) as f64);
-        for px in plot_w + 8..iw {
-            put(px as i64, py as i64, c);
+    if colour_bar {
+        for py in 0..ih {
+            let c = ramp_colour(1.0 - py as f64 / (ih.max(2) - 1) as f64);
+            for px in plot_w + 8..iw {
+                put(px as i64, py as i64, c);
+            }
         }
     }
     let mut bytes = Vec::new();

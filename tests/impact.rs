@@ -287,3 +287,165 @@ fn skipping_what_is_at_rest_changes_nothing_but_the_work() {
     assert!(rel(va, vb) < 1e-8, "{va} vs {vb}");
     assert!(skip.momentum_rel_error < 1e-9);
 }
+
+/// The bundled debris-cloud scene at small N and a shorter time: sphere of bonded
+/// particles on a plate at 6.7 km/s (3D).
+fn debris_scene(dir: &Path, n: usize, duration: f64, edit: &dyn Fn(String) -> String) -> PathBuf {
+    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+    let text = std::fs::read_to_string(root.join("scenes/debris-al-6.7kms.json"))
+        .unwrap()
+        .replace(
+            "\"fits/al6061.json\"",
+            &format!("\"{}\"", root.join("fits/al6061.json").display()),
+        )
+        .replace("\"n\": 88000", &format!("\"n\": {n}"))
+        .replace(
+            "\"duration_s\": 4e-6",
+            &format!("\"duration_s\": {duration:e}"),
+        );
+    let p = dir.join("debris.json");
+    std::fs::write(&p, edit(text)).unwrap();
+    p
+}
+
+#[test]
+fn the_debris_cloud_stays_balanced_and_breaks_up() {
+    let d = tmp("debris");
+    let p = debris_scene(&d, 4000, 2e-6, &|t| t);
+    let out = d.join("out");
+    let s = run(&p, &out).unwrap();
+    assert!(
+        s.n_projectile > 100,
+        "projectile particles {}",
+        s.n_projectile
+    );
+    assert!(
+        s.momentum_rel_error < 1e-9,
+        "momentum {}",
+        s.momentum_rel_error
+    );
+    assert!(
+        s.energy_balance_rel_error < 0.01,
+        "energy ledger {}",
+        s.energy_balance_rel_error
+    );
+    assert!(
+        s.min_pair_distance_r0 > 0.5,
+        "particles passed through each other: {}",
+        s.min_pair_distance_r0
+    );
+    // The plate slows the sphere, and the sphere and plate break into many fragments.
+    let vz = s.projectile_velocity_m_s.as_ref().unwrap()[2];
+    assert!(vz > -6700.0 && vz < -3000.0, "impactor velocity {vz}");
+    let frags = s.fragments.unwrap();
+    assert!(frags > 50, "fragments {frags}");
+    assert!(s.largest_fragment_mass_fraction.unwrap() < 0.95);
+    // The fragments partition the particles: their masses add up to the total and their
+    // momenta to the system's.
+    let csv = std::fs::read_to_string(out.join("fragments.csv")).unwrap();
+    let rows: Vec<Vec<f64>> = csv
+        .lines()
+        .skip(1)
+        .map(|l| l.split(',').map(|v| v.parse().unwrap()).collect())
+        .collect();
+    assert_eq!(rows.len(), frags);
+    let parts: f64 = rows.iter().map(|r| r[1]).sum();
+    assert_eq!(parts as usize, s.n_target + s.n_projectile);
+    let impactor: f64 = rows.iter().map(|r| r[3]).sum();
+    assert_eq!(impactor as usize, s.n_projectile);
+    let mass: f64 = rows.iter().map(|r| r[2]).sum();
+    let pz: f64 = rows.iter().map(|r| r[2] * r[9]).sum();
+    // Initial momentum: the sphere's mass times -6.7 km/s.
+    let m_sphere = mass * s.n_projectile as f64 / (s.n_target + s.n_projectile) as f64;
+    assert!(
+        ((pz / (m_sphere * -6700.0)) - 1.0).abs() < 0.05,
+        "fragment momentum {pz} vs {}",
+        m_sphere * -6700.0
+    );
+    // The leading edge runs ahead of the plate at about the impact speed (the foremost
+    // debris is the fastest; experiments find 0.9-1 × v).
+    let le = s.leading_edge_velocity_m_s.unwrap();
+    assert!(le > 0.6 * 6700.0 && le < 1.6 * 6700.0, "leading edge {le}");
+    // VTK: one file per μs plus the start, each with every particle.
+    let vtk: Vec<_> = std::fs::read_dir(out.join("vtk")).unwrap().collect();
+    assert_eq!(vtk.len(), 3);
+    let bytes = std::fs::read(out.join("vtk/particles_002.vtk")).unwrap();
+    let head = String::from_utf8_lossy(&bytes[..200]).to_string();
+    assert!(
+        head.contains(&format!("POINTS {} float", s.n_target + s.n_projectile)),
+        "{head}"
+    );
+    for f in [
+        "snapshot-002-bodies.png",
+        "fragments.svg",
+        "leading_edge.csv",
+        "damage.csv",
+    ] {
+        assert!(out.join(f).exists(), "{f}");
+    }
+}
+
+#[test]
+fn bad_projectiles_are_rejected() {
+    let d = tmp("badproj");
+    let other = d.join("other.json");
+    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+    let c = std::fs::read_to_string(root.join("fits/al6061.json")).unwrap();
+    let v: serde_json::Value = serde_json::from_str(&c).unwrap();
+    let alpha = v["alpha_pa"].as_f64().unwrap();
+    let mut w = v.clone();
+    w["alpha_pa"] = serde_json::json!(alpha * 2.0);
+    std::fs::write(&other, serde_json::to_string_pretty(&w).unwrap()).unwrap();
+    for (label, edit, needle) in [
+        (
+            "ball without a diameter",
+            Box::new(|t: String| t.replace("\"diameter_m\": 0.00635,", ""))
+                as Box<dyn Fn(String) -> String>,
+            "projectile.diameter_m",
+        ),
+        (
+            "unknown shape",
+            Box::new(|t: String| t.replace("\"ball\"", "\"cone\"")),
+            "projectile.shape",
+        ),
+        (
+            "unknown kind",
+            Box::new(|t: String| t.replace("\"particles\"", "\"fluid\"")),
+            "projectile.kind",
+        ),
+        (
+            "density on a particles projectile",
+            Box::new(|t: String| t.replace("\"shape\"", "\"density_kg_m3\": 2700, \"shape\"")),
+            "projectile.density_kg_m3",
+        ),
+        (
+            "a card of another α",
+            Box::new(move |t: String| {
+                t.replace(
+                    "\"shape\"",
+                    &format!("\"card\": \"{}\", \"shape\"", other.display()),
+                )
+            }),
+            "projectile.card",
+        ),
+        (
+            "sphere inside the plate",
+            Box::new(|t: String| t.replace("0.004875", "0.001")),
+            "overlaps",
+        ),
+    ] {
+        let p = debris_scene(&d, 1500, 1e-7, &*edit);
+        let e = Scene::read(&p).map(|_| ()).unwrap_err().to_string();
+        assert!(
+            e.contains("debris.json") && e.contains(needle),
+            "{label}: {e}"
+        );
+    }
+    // The bundled scene itself is good and 3D.
+    let (s, card, _) = Scene::read(&root.join("scenes/debris-al-6.7kms.json")).unwrap();
+    assert_eq!((s.dim, card.dim), (3, 3));
+    assert_eq!(
+        s.projectile.unwrap().density_kg_m3,
+        Some(card.density_kg_m3)
+    );
+}

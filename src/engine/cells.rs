@@ -49,6 +49,7 @@ pub struct CellList<const D: usize> {
     bucket_start: Vec<u32>,
     items: Vec<u32>,
     bucket_of: Vec<u32>,
+    builds: u64,
 }
 
 const HASH: [u64; 3] = [
@@ -78,6 +79,7 @@ impl<const D: usize> CellList<D> {
             bucket_start: Vec::new(),
             items: Vec::new(),
             bucket_of: Vec::new(),
+            builds: 0,
         }
     }
 
@@ -134,6 +136,7 @@ impl<const D: usize> CellList<D> {
     /// Sorts the points `x` into cells (counting sort; allocation-free once sized).
     pub fn build(&mut self, x: &[Vector<D>]) {
         let n = x.len();
+        self.builds += 1;
         match self.boundary {
             Boundary::Open => {
                 self.n_buckets = (2 * n).next_power_of_two().max(16);
@@ -180,11 +183,52 @@ impl<const D: usize> CellList<D> {
     /// Calls `f(j)` for every point j in the cells around `xi` (the cell of `xi` and its
     /// 3^D − 1 neighbours), each at most once. The caller filters by distance.
     #[inline]
-    pub fn for_each_candidate(&self, xi: &Vector<D>, mut f: impl FnMut(usize)) {
+    pub fn for_each_candidate(&self, xi: &Vector<D>, f: impl FnMut(usize)) {
+        let mut cur = CellCursor::new();
+        self.for_each_candidate_with(xi, &mut cur, f)
+    }
+
+    /// Like [`CellList::for_each_candidate`], reusing the neighbour buckets of the last
+    /// cell that `cur` saw when `xi` lies in the same cell (spatially sorted particles
+    /// mostly do): the 3^D bucket hashes and their deduplication are then skipped.
+    #[inline]
+    pub fn for_each_candidate_with(
+        &self,
+        xi: &Vector<D>,
+        cur: &mut CellCursor<D>,
+        mut f: impl FnMut(usize),
+    ) {
         let c = self.cell_of(xi);
-        let mut buckets = [usize::MAX; 27];
-        let mut nb = 0;
+        if !cur.valid || cur.cell != c || cur.build != self.builds {
+            self.neighbour_buckets(&c, cur);
+        }
+        for &b in &cur.buckets[..cur.nb] {
+            let (s, e) = (
+                self.bucket_start[b] as usize,
+                self.bucket_start[b + 1] as usize,
+            );
+            for &j in &self.items[s..e] {
+                f(j as usize);
+            }
+        }
+    }
+
+    /// The distinct buckets of cell `c` and its neighbours, into `cur`.
+    fn neighbour_buckets(&self, c: &[i64; D], cur: &mut CellCursor<D>) {
         let total = 3usize.pow(D as u32);
+        let mut nb = 0;
+        // Deduplication: a 64-bit filter on the bucket's low bits, and a linear search
+        // only on a filter hit (hash collisions among 27 neighbours are rare).
+        let mut seen = 0u64;
+        let mut push = |b: usize, buckets: &mut [usize; 27]| {
+            let bit = 1u64 << (b & 63);
+            if seen & bit != 0 && buckets[..nb].contains(&b) {
+                return;
+            }
+            seen |= bit;
+            buckets[nb] = b;
+            nb += 1;
+        };
         match self.boundary {
             Boundary::Periodic(_) => {
                 // Wrapped neighbour coordinates per axis, without integer division.
@@ -200,7 +244,6 @@ impl<const D: usize> CellList<D> {
                         *slot = v;
                     }
                 }
-                let small = self.dims.iter().any(|&d| d < 3);
                 for m in 0..total {
                     let mut r = m;
                     let mut idx = 0i64;
@@ -208,38 +251,63 @@ impl<const D: usize> CellList<D> {
                         idx = idx * self.dims[k] + w[k][r % 3];
                         r /= 3;
                     }
-                    let b = idx as usize;
-                    if !small || !buckets[..nb].contains(&b) {
-                        buckets[nb] = b;
-                        nb += 1;
-                    }
+                    push(idx as usize, &mut cur.buckets);
                 }
             }
             Boundary::Open => {
+                // The hash is an XOR of one term per axis (see `bucket`): 3 terms per axis
+                // make all 3^D neighbours.
+                let mut t = [[0u64; 3]; D];
+                for k in 0..D {
+                    for (o, slot) in t[k].iter_mut().enumerate() {
+                        *slot = ((c[k] + o as i64 - 1) as u64).wrapping_mul(HASH[k]);
+                    }
+                }
                 for m in 0..total {
-                    let mut cc = c;
                     let mut r = m;
-                    for k in 0..D {
-                        cc[k] += (r % 3) as i64 - 1;
+                    let mut h = 0u64;
+                    for tk in &t {
+                        h ^= tk[r % 3];
                         r /= 3;
                     }
-                    let b = self.bucket(&cc);
-                    if !buckets[..nb].contains(&b) {
-                        buckets[nb] = b;
-                        nb += 1;
-                    }
+                    push(((h ^ (h >> 29)) as usize) & self.mask, &mut cur.buckets);
                 }
             }
         }
-        for &b in &buckets[..nb] {
-            let (s, e) = (
-                self.bucket_start[b] as usize,
-                self.bucket_start[b + 1] as usize,
-            );
-            for &j in &self.items[s..e] {
-                f(j as usize);
-            }
+        cur.nb = nb;
+        cur.cell = *c;
+        cur.build = self.builds;
+        cur.valid = true;
+    }
+}
+
+/// The neighbour buckets of the last cell visited (see
+/// [`CellList::for_each_candidate_with`]); one per thread or chunk.
+#[derive(Clone, Copy, Debug)]
+pub struct CellCursor<const D: usize> {
+    cell: [i64; D],
+    buckets: [usize; 27],
+    nb: usize,
+    build: u64,
+    valid: bool,
+}
+
+impl<const D: usize> CellCursor<D> {
+    /// An empty cursor.
+    pub fn new() -> Self {
+        CellCursor {
+            cell: [0; D],
+            buckets: [0; 27],
+            nb: 0,
+            build: 0,
+            valid: false,
         }
+    }
+}
+
+impl<const D: usize> Default for CellCursor<D> {
+    fn default() -> Self {
+        Self::new()
     }
 }
 

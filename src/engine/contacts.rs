@@ -5,7 +5,7 @@
 //! Rows are full (each pair appears for both particles), so forces are gathered per
 //! particle without write conflicts.
 
-use super::cells::{Boundary, CellList};
+use super::cells::{Boundary, CellCursor, CellList};
 use super::network::BondNetwork;
 use super::par::{CHUNK, MIN_TASK, SharedMut, chunk_range, n_chunks};
 use crate::dim::Vector;
@@ -24,6 +24,7 @@ pub struct ContactList<const D: usize> {
     pub neighbours: Vec<u32>,
     x_ref: Vec<Vector<D>>,
     counts: Vec<u32>,
+    chunk_rows: Vec<Vec<u32>>,
     builds: u64,
     built: bool,
 }
@@ -45,6 +46,7 @@ impl<const D: usize> ContactList<D> {
             neighbours: Vec::new(),
             x_ref: Vec::new(),
             counts: Vec::new(),
+            chunk_rows: Vec::new(),
             builds: 0,
             built: false,
         }
@@ -106,24 +108,30 @@ impl<const D: usize> ContactList<D> {
         let range = self.cutoff + self.skin;
         let r2max = range * range;
         let (cells, b) = (&self.cells, self.boundary);
-        let candidates = |i: usize, f: &mut dyn FnMut(u32)| {
-            let xi = x[i];
-            cells.for_each_candidate(&xi, |j| {
-                if j != i && b.delta(&xi, &x[j]).norm_squared() < r2max && !exclude(i, j) {
-                    f(j as u32);
-                }
-            });
-        };
+        // One pass: each chunk of particles collects its sorted rows into its own buffer
+        // (kept between builds), then the buffers are copied into place.
+        let nc = n_chunks(n);
+        self.chunk_rows.resize_with(nc, Vec::new);
         self.counts.resize(n, 0);
-        self.counts
-            .par_chunks_mut(CHUNK)
+        self.chunk_rows
+            .par_iter_mut()
+            .zip(self.counts.par_chunks_mut(CHUNK))
             .with_min_len(MIN_TASK)
             .enumerate()
-            .for_each(|(c, cnt)| {
+            .for_each(|(c, (buf, cnt))| {
+                buf.clear();
+                let mut cur = CellCursor::new();
                 for (k, i) in chunk_range(c, n).enumerate() {
-                    let mut m = 0u32;
-                    candidates(i, &mut |_| m += 1);
-                    cnt[k] = m;
+                    let start = buf.len();
+                    let xi = x[i];
+                    cells.for_each_candidate_with(&xi, &mut cur, |j| {
+                        if j != i && b.delta(&xi, &x[j]).norm_squared() < r2max && !exclude(i, j) {
+                            buf.push(j as u32);
+                        }
+                    });
+                    // Sorted rows: the gather order does not depend on the cell layout.
+                    buf[start..].sort_unstable();
+                    cnt[k] = (buf.len() - start) as u32;
                 }
             });
         self.row_start.resize(n + 1, 0);
@@ -135,34 +143,16 @@ impl<const D: usize> ContactList<D> {
         self.neighbours.resize(total, 0);
         let out = SharedMut(self.neighbours.as_mut_ptr());
         let rs = &self.row_start;
-        (0..n_chunks(n))
-            .into_par_iter()
+        self.chunk_rows[..nc]
+            .par_iter()
             .with_min_len(MIN_TASK)
-            .for_each(|c| {
-                for i in chunk_range(c, n) {
-                    let mut k = rs[i] as usize;
-                    candidates(i, &mut |j| {
-                        // SAFETY: row i spans rs[i]..rs[i + 1], counted by the same candidate
-                        // enumeration above; rows of different particles are disjoint, and
-                        // each particle belongs to exactly one chunk.
-                        unsafe { *out.get().add(k) = j };
-                        k += 1;
-                    });
-                    debug_assert_eq!(k, rs[i + 1] as usize);
-                }
-            });
-        // Sort each row so that the gather order does not depend on the cell layout.
-        let nb = SharedMut(self.neighbours.as_mut_ptr());
-        (0..n_chunks(n))
-            .into_par_iter()
-            .with_min_len(MIN_TASK)
-            .for_each(|c| {
-                for i in chunk_range(c, n) {
-                    let (s, e) = (rs[i] as usize, rs[i + 1] as usize);
-                    // SAFETY: disjoint rows, as above.
-                    let row = unsafe { std::slice::from_raw_parts_mut(nb.get().add(s), e - s) };
-                    row.sort_unstable();
-                }
+            .enumerate()
+            .for_each(|(c, buf)| {
+                let s = rs[c * CHUNK] as usize;
+                debug_assert_eq!(s + buf.len(), rs[((c + 1) * CHUNK).min(n)] as usize);
+                // SAFETY: chunk c's rows span rs[c·CHUNK]..rs[min((c+1)·CHUNK, n)], which is
+                // exactly buf.len() entries; the chunks' spans are disjoint.
+                unsafe { std::ptr::copy_nonoverlapping(buf.as_ptr(), out.get().add(s), buf.len()) };
             });
         self.x_ref.clear();
         self.x_ref.extend_from_slice(x);

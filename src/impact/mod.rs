@@ -11,7 +11,9 @@
 //! integrated with the same velocity-Verlet halves from the sum of the forces on its
 //! particles, so momentum and energy stay balanced.
 
+pub mod fragments;
 pub mod scene;
+pub mod vtk;
 
 use crate::dim::{self, Vector};
 use crate::engine::verlet::{drift, half_kick};
@@ -31,6 +33,9 @@ pub const SVG_SNAPSHOT_LIMIT: usize = 20_000;
 
 /// Largest displacement per step at the projectile's speed, in units of R0.
 pub const MAX_STEP_DISPLACEMENT_R0: f64 = 0.01;
+
+/// From this projectile speed (m/s) on, the default Verlet skin is 0.8 R0 instead of 0.3.
+pub const FAST_SPEED_M_S: f64 = 1000.0;
 
 /// Options of a run.
 #[derive(Clone, Debug)]
@@ -94,8 +99,19 @@ pub struct ImpactSummary {
     /// How far the projectile was moved back along its velocity so that it starts 2R0
     /// from the target (m).
     pub projectile_shift_m: f64,
-    /// Projectile velocity at the end (m/s), if any.
+    /// Projectile velocity at the end (m/s; its centre of mass for a `particles`
+    /// projectile), if any.
     pub projectile_velocity_m_s: Option<Vec<f64>>,
+    /// Fragments at the end (connected components of intact bonds, single particles
+    /// included), with `fragments` output.
+    pub fragments: Option<usize>,
+    /// Fragments of two or more particles.
+    pub fragments_of_two_or_more: Option<usize>,
+    /// Mass of the largest fragment over the total mass.
+    pub largest_fragment_mass_fraction: Option<f64>,
+    /// Fitted speed (m/s) of the debris cloud's leading edge (the foremost particle past
+    /// the target's rear face), with `leading_edge` output.
+    pub leading_edge_velocity_m_s: Option<f64>,
     /// Energy ledger at the start (J).
     pub energy_start: EnergyLedger,
     /// Energy ledger at the end (J).
@@ -185,6 +201,9 @@ pub fn sweep(
             energy_ledger: false,
             wave_front: false,
             snapshots_every_s: None,
+            fragments: false,
+            leading_edge: false,
+            vtk_every_s: None,
         };
         for &n in ns {
             for &v in speeds {
@@ -255,37 +274,88 @@ fn run_dim<const D: usize>(
     let n_t = packing.len();
     let mut x = packing.x.clone();
     let mut mass = vec![packing.particle_mass(card.density_kg_m3); n_t];
-    // The rigid projectile.
+    let mut body_of = vec![0u8; n_t];
+    let mut pairs: Vec<(u32, u32, f64)> = packing
+        .network
+        .bonds
+        .iter()
+        .map(|b| (b.i, b.j, b.d0))
+        .collect();
+    // The projectile: a rigid body, or bonded particles of the card.
     let mut body: Option<(Vec<usize>, f64, Vector<D>)> = None;
     let mut projectile_shift = 0.0;
+    let mut n_p = 0;
     if let Some(p) = &scene.projectile {
-        let spacing = 2.0 * r0 * (1.0 + 1e-9);
-        let lo: Vec<f64> = (0..D).map(|k| p.center_m[k] - 0.5 * p.size_m[k]).collect();
-        let counts: Vec<usize> = (0..D)
-            .map(|k| ((p.size_m[k] / spacing).floor() as usize).max(1))
-            .collect();
-        let total: usize = counts.iter().product();
+        let region = p.region();
         let first = x.len();
-        for idx in 0..total {
-            let mut rem = idx;
-            let mut q = Vector::<D>::zeros();
-            for k in 0..D {
-                let c = rem % counts[k];
-                rem /= counts[k];
-                q[k] = lo[k] + r0 + c as f64 * spacing;
+        let rho = p.density_kg_m3.unwrap_or(card.density_kg_m3);
+        let v = Vector::<D>::from_column_slice(&p.velocity_m_s);
+        if p.kind == "rigid" {
+            let spacing = 2.0 * r0 * (1.0 + 1e-9);
+            let (lo, hi) = region.bounds::<D>();
+            let counts: Vec<usize> = (0..D)
+                .map(|k| (((hi[k] - lo[k]) / spacing).floor() as usize).max(1))
+                .collect();
+            let total: usize = counts.iter().product();
+            for idx in 0..total {
+                let mut rem = idx;
+                let mut q = Vector::<D>::zeros();
+                for k in 0..D {
+                    let c = rem % counts[k];
+                    rem /= counts[k];
+                    q[k] = lo[k] + r0 + c as f64 * spacing;
+                }
+                if region.contains(&q) {
+                    x.push(q);
+                }
             }
-            x.push(q);
-        }
-        let volume: f64 = if D == 2 {
-            p.size_m[0] * p.size_m[1] * dim::thickness::<D>(r0)
+            if x.len() == first {
+                return Err(DemError::invalid(
+                    "projectile",
+                    format!("{region:?}"),
+                    format!("a projectile wider than 2R0 = {:.3e} m", 2.0 * r0),
+                ));
+            }
+            let m_body = rho * dim::volume::<D>(region.measure::<D>(), r0);
+            let k = x.len() - first;
+            mass.extend(std::iter::repeat_n(m_body / k as f64, k));
+            body = Some(((first..x.len()).collect(), m_body, v));
         } else {
-            p.size_m.iter().product()
-        };
-        let m_body = p.density_kg_m3 * volume;
+            // A packing of the card at the target's R0: N from the volume ratio, then
+            // scaled about its centre to R0 exactly (positions and rest lengths together,
+            // so it stays force-free and no new pair comes within 2R0).
+            let target_measure: f64 = scene.target.size_m.iter().product();
+            let want = ((n_t as f64) * region.measure::<D>() / target_measure)
+                .round()
+                .max(1.0) as usize;
+            let pspec = PackingSpec {
+                seed: p.seed,
+                ..spec
+            };
+            let pk = match &opt.cache {
+                Some(dir) => Packing::<D>::generate_cached(&region, want, &pspec, dir)?,
+                None => Packing::<D>::generate(&region, want, &pspec)?,
+            };
+            let scale = r0 / pk.r0;
+            let c = Vector::<D>::from_column_slice(&p.center_m);
+            for q in &pk.x {
+                x.push(c + (q - c) * scale);
+            }
+            let m = rho * dim::volume::<D>(region.measure::<D>() * scale.powi(D as i32), r0)
+                / pk.len() as f64;
+            mass.extend(std::iter::repeat_n(m, pk.len()));
+            pairs.extend(
+                pk.network
+                    .bonds
+                    .iter()
+                    .map(|b| (b.i + first as u32, b.j + first as u32, b.d0 * scale)),
+            );
+        }
+        n_p = x.len() - first;
+        body_of.extend(std::iter::repeat_n(1u8, n_p));
         // Force-free start: no projectile particle within 2R0 of a target particle. A
         // projectile placed touching the target is moved back along its velocity until
         // that holds (the shift is reported), so a scene works at any N.
-        let v = Vector::<D>::from_column_slice(&p.velocity_m_s);
         let back = if v.norm() > 0.0 {
             -v / v.norm()
         } else {
@@ -331,16 +401,11 @@ fn run_dim<const D: usize>(
             shift += ds;
         }
         projectile_shift = shift;
-        let ids: Vec<usize> = (first..x.len()).collect();
-        mass.extend(std::iter::repeat_n(m_body / ids.len() as f64, ids.len()));
-        body = Some((ids, m_body, Vector::<D>::from_column_slice(&p.velocity_m_s)));
     }
-    let pairs: Vec<(u32, u32, f64)> = packing
-        .network
-        .bonds
-        .iter()
-        .map(|b| (b.i, b.j, b.d0))
-        .collect();
+    let projectile_v = scene
+        .projectile
+        .as_ref()
+        .map(|p| Vector::<D>::from_column_slice(&p.velocity_m_s));
     let network = BondNetwork::from_pairs(x.len(), &pairs);
     let params = ModelParams {
         alpha: card.alpha_pa,
@@ -355,13 +420,21 @@ fn run_dim<const D: usize>(
         repulsion: scene.has("repulsion"),
         failure: scene.has("failure"),
     };
-    if let Some((ids, _, v)) = &body {
-        for &i in ids {
-            sys.inv_mass[i] = 0.0;
-            sys.v[i] = *v;
+    if let Some(v) = projectile_v {
+        for i in n_t..sys.len() {
+            sys.v[i] = v;
         }
     }
-    let speed = body.as_ref().map_or(0.0, |b| b.2.norm());
+    if let Some((ids, _, _)) = &body {
+        for &i in ids {
+            sys.inv_mass[i] = 0.0;
+        }
+    }
+    let speed = projectile_v.map_or(0.0, |v| v.norm());
+    let skin = scene
+        .skin_r0
+        .unwrap_or(if speed < FAST_SPEED_M_S { 0.3 } else { 0.8 });
+    sys.contacts = crate::engine::ContactList::new(2.0 * r0, skin * r0);
     let dt = match scene.dt_s {
         Some(dt) => dt,
         None => {
@@ -382,6 +455,15 @@ fn run_dim<const D: usize>(
     let mut next_rec = rec_dt;
     let mut next_snap = snap_dt.unwrap_or(f64::INFINITY);
     let mut snap_idx = 0usize;
+    let vtk_dt = scene.outputs.vtk_every_s;
+    let mut next_vtk = vtk_dt.unwrap_or(f64::INFINITY);
+    let mut vtk_idx = 0usize;
+    if vtk_dt.is_some() {
+        std::fs::create_dir_all(opt.out.join("vtk")).map_err(|e| DemError::Io {
+            path: opt.out.join("vtk").display().to_string(),
+            source: e,
+        })?;
+    }
     sys.evaluate(true);
     sys.ledger.kinetic = sys.kinetic_energy();
     if scene.skip_at_rest {
@@ -411,10 +493,19 @@ fn run_dim<const D: usize>(
         b
     });
     let want_energy = scene.outputs.energy_ledger;
-    let want_front = scene.outputs.wave_front && body.is_some();
-    let dir = body
-        .as_ref()
-        .map_or(Vector::<D>::zeros(), |b| b.2 / b.2.norm().max(1e-300));
+    let want_front = scene.outputs.wave_front && projectile_v.is_some();
+    let want_edge = scene.outputs.leading_edge && projectile_v.is_some();
+    let want_fragments = scene.outputs.fragments;
+    let dir = projectile_v.map_or(Vector::<D>::zeros(), |v| v / v.norm().max(1e-300));
+    let view = crate::plot::side_view(dir.as_slice());
+    // The rear face of the target along the impact direction: the debris cloud's leading
+    // edge is measured from it.
+    let rear = sys.x[..n_t]
+        .iter()
+        .map(|p| p.dot(&dir))
+        .fold(f64::NEG_INFINITY, f64::max);
+    let mut edge = String::from("time_s,edge_m\n");
+    let mut edge_pts: Vec<(f64, f64)> = Vec::new();
     let face = sys.x[..n_t]
         .iter()
         .map(|p| p.dot(&dir))
@@ -441,8 +532,37 @@ fn run_dim<const D: usize>(
         }
     };
     let t_loop = Instant::now();
-    let mut record = |sys: &mut System<D>, snap: Option<usize>, out_s: &mut f64| -> Result<()> {
+    let mut record = |sys: &mut System<D>,
+                      snap: Option<usize>,
+                      vtk: Option<usize>,
+                      out_s: &mut f64|
+     -> Result<()> {
         let t = Instant::now();
+        if want_edge {
+            let e = sys
+                .x
+                .iter()
+                .map(|p| p.dot(&dir) - rear)
+                .fold(f64::NEG_INFINITY, f64::max);
+            let _ = writeln!(edge, "{},{}", sys.time, e);
+            edge_pts.push((sys.time, e));
+        }
+        if let Some(idx) = vtk {
+            let dmg = particle_damage(&sys.network, sys.len());
+            let lab = want_fragments.then(|| fragments::labels(&sys.network, sys.len()));
+            let p = opt.out.join("vtk").join(format!("particles_{idx:03}.vtk"));
+            vtk::write(
+                &p,
+                &format!("{} t = {:.6e} s", scene.name, sys.time),
+                &sys.x,
+                &sys.v,
+                r0,
+                &body_of,
+                &dmg,
+                lab.as_deref(),
+            )?;
+            files.push(p.display().to_string());
+        }
         if want_damage {
             let bf = sys.network.broken_fraction();
             let _ = writeln!(damage, "{},{}", sys.time, bf);
@@ -469,7 +589,19 @@ fn run_dim<const D: usize>(
             let _ = writeln!(front, "{},{}", sys.time, f);
             front_pts.push((sys.time, f));
         }
-        if let Some(idx) = snap {
+        if let Some(idx) = snap
+            && D == 3
+        {
+            let p = opt.out.join(format!("snapshot-{idx:03}-bodies.png"));
+            crate::plot::bodies_png(&p, &sys.x, r0, &body_of, view, 1000)?;
+            files.push(p.display().to_string());
+            let _ = writeln!(
+                snapshots,
+                "{idx},{},,{}",
+                sys.time,
+                sys.network.broken_fraction()
+            );
+        } else if let Some(idx) = snap {
             let speed: Vec<f64> = sys.v.iter().map(|v| v.norm()).collect();
             // The target's speeds set the scale (the projectile would swamp it), at their
             // 99.5th percentile, so that a few ejected particles do not wash out the wave.
@@ -523,11 +655,17 @@ fn run_dim<const D: usize>(
         *out_s += t.elapsed().as_secs_f64();
         Ok(())
     };
-    record(&mut sys, snap_dt.map(|_| 0), &mut outputs_s)?;
+    record(
+        &mut sys,
+        snap_dt.map(|_| 0),
+        vtk_dt.map(|_| 0),
+        &mut outputs_s,
+    )?;
     for step in 1..=steps {
         let t_next = step as f64 * dt;
         let is_snap = t_next >= next_snap - 0.5 * dt || (snap_dt.is_some() && step == steps);
-        let is_rec = t_next >= next_rec - 0.5 * dt || is_snap || step == steps;
+        let is_vtk = t_next >= next_vtk - 0.5 * dt || (vtk_dt.is_some() && step == steps);
+        let is_rec = t_next >= next_rec - 0.5 * dt || is_snap || is_vtk || step == steps;
         let energy_now = (want_energy && is_rec) || step == steps;
         half_kick(&mut sys, dt);
         let t = Instant::now();
@@ -568,7 +706,14 @@ fn run_dim<const D: usize>(
                 }
                 snap_idx
             });
-            record(&mut sys, snap, &mut outputs_s)?;
+            let vtk = is_vtk.then(|| {
+                vtk_idx += 1;
+                while next_vtk <= t_next + 0.5 * dt {
+                    next_vtk += vtk_dt.unwrap_or(f64::INFINITY);
+                }
+                vtk_idx
+            });
+            record(&mut sys, snap, vtk, &mut outputs_s)?;
         }
         if let Some(b) = &bar
             && step % 256 == 0
@@ -608,21 +753,32 @@ fn run_dim<const D: usize>(
             .copied()
             .filter(|&(_, f)| f > 0.1 * depth && f < 0.8 * depth)
             .collect();
-        if pts.len() >= 3 {
-            let n = pts.len() as f64;
-            let (mt, mf) = (
-                pts.iter().map(|p| p.0).sum::<f64>() / n,
-                pts.iter().map(|p| p.1).sum::<f64>() / n,
-            );
-            let cov: f64 = pts.iter().map(|p| (p.0 - mt) * (p.1 - mf)).sum();
-            let var: f64 = pts.iter().map(|p| (p.0 - mt).powi(2)).sum();
-            Some(cov / var)
-        } else {
-            None
-        }
+        least_squares_slope(&pts)
     } else {
         None
     };
+    // The leading-edge velocity: least squares over the second half of the records in
+    // which the edge is past the rear face (the cloud has formed).
+    let leading_edge_velocity = if want_edge {
+        let p = opt.out.join("leading_edge.csv");
+        write_atomic(&p, edge.as_bytes())?;
+        files.push(p.display().to_string());
+        let past: Vec<(f64, f64)> = edge_pts.iter().copied().filter(|&(_, e)| e > 0.0).collect();
+        let pts = &past[past.len() / 2..];
+        least_squares_slope(pts)
+    } else {
+        None
+    };
+    let frags = want_fragments
+        .then(|| fragments::fragments(&sys.network, &sys.x, &sys.v, &sys.mass, &body_of));
+    if let Some(fr) = &frags {
+        let p = opt.out.join("fragments.csv");
+        write_atomic(&p, fragments::csv::<D>(fr).as_bytes())?;
+        files.push(p.display().to_string());
+        let p = opt.out.join("fragments.svg");
+        fragments_svg(&p, &scene.name, fr, dir.as_slice())?;
+        files.push(p.display().to_string());
+    }
     let e_c = card.predicted["youngs_modulus_compression_pa"].as_f64();
     let c_l = e_c.map(|e| (e / card.density_kg_m3).sqrt());
     if snap_dt.is_some() {
@@ -663,7 +819,7 @@ fn run_dim<const D: usize>(
         scene: scene.name.clone(),
         active_effects: scene.effects.clone(),
         n_target: n_t,
-        n_projectile: body.as_ref().map_or(0, |b| b.0.len()),
+        n_projectile: n_p,
         r0_m: r0,
         dt_s: dt,
         steps,
@@ -672,7 +828,22 @@ fn run_dim<const D: usize>(
         particle_steps_per_s: (sys.len() * steps) as f64 / loop_s.max(1e-12),
         broken_fraction: sys.network.broken_fraction(),
         projectile_shift_m: projectile_shift,
-        projectile_velocity_m_s: body.as_ref().map(|b| b.2.iter().copied().collect()),
+        projectile_velocity_m_s: (n_p > 0).then(|| {
+            let (mut m, mut mv) = (0.0, Vector::<D>::zeros());
+            for i in n_t..sys.len() {
+                m += sys.mass[i];
+                mv += sys.v[i] * sys.mass[i];
+            }
+            (mv / m).iter().copied().collect()
+        }),
+        fragments: frags.as_ref().map(|f| f.len()),
+        fragments_of_two_or_more: frags
+            .as_ref()
+            .map(|f| f.iter().filter(|f| f.particles >= 2).count()),
+        largest_fragment_mass_fraction: frags.as_ref().map(|f| {
+            f.first().map_or(0.0, |g| g.mass_kg) / f.iter().map(|g| g.mass_kg).sum::<f64>()
+        }),
+        leading_edge_velocity_m_s: leading_edge_velocity,
         min_pair_distance_r0: min_pair,
         target_inside_projectile: inside,
         energy_start: e0,
@@ -697,6 +868,87 @@ fn run_dim<const D: usize>(
     };
     write_json(&opt.out.join("summary.json"), &summary)?;
     Ok(summary)
+}
+
+/// Slope of the least-squares line through (t, y) points; None for fewer than 3.
+fn least_squares_slope(pts: &[(f64, f64)]) -> Option<f64> {
+    if pts.len() < 3 {
+        return None;
+    }
+    let n = pts.len() as f64;
+    let (mt, mf) = (
+        pts.iter().map(|p| p.0).sum::<f64>() / n,
+        pts.iter().map(|p| p.1).sum::<f64>() / n,
+    );
+    let cov: f64 = pts.iter().map(|p| (p.0 - mt) * (p.1 - mf)).sum();
+    let var: f64 = pts.iter().map(|p| (p.0 - mt).powi(2)).sum();
+    (var > 0.0).then(|| cov / var)
+}
+
+/// `fragments.svg`: the cumulative mass distribution (fragments heavier than m, against
+/// m, log-log) and the mass-weighted distribution of the velocity along the impact.
+fn fragments_svg(
+    path: &std::path::Path,
+    name: &str,
+    frags: &[fragments::Fragment],
+    dir: &[f64],
+) -> Result<()> {
+    let total: f64 = frags.iter().map(|f| f.mass_kg).sum::<f64>().max(1e-300);
+    // Cumulative count against the mass fraction, both log10.
+    let cum: Vec<(f64, f64)> = frags
+        .iter()
+        .enumerate()
+        .map(|(k, f)| ((f.mass_kg / total).log10(), ((k + 1) as f64).log10()))
+        .collect();
+    // Axial velocity (km/s) in 40 bins, mass fraction per bin (%).
+    let ax: Vec<f64> = frags
+        .iter()
+        .map(|f| {
+            f.velocity_m_s
+                .iter()
+                .zip(dir)
+                .map(|(a, b)| a * b)
+                .sum::<f64>()
+                * 1e-3
+        })
+        .collect();
+    let (lo, hi) = ax
+        .iter()
+        .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), &v| {
+            (a.min(v), b.max(v))
+        });
+    let bins = 40usize;
+    let w = ((hi - lo) / bins as f64).max(1e-9);
+    let mut hist = vec![0.0; bins];
+    for (f, &v) in frags.iter().zip(&ax) {
+        let k = (((v - lo) / w) as usize).min(bins - 1);
+        hist[k] += 100.0 * f.mass_kg / total;
+    }
+    let vel: Vec<(f64, f64)> = hist
+        .iter()
+        .enumerate()
+        .map(|(k, &m)| (lo + (k as f64 + 0.5) * w, m))
+        .collect();
+    let stem = path.with_extension("");
+    crate::plot::xy_svg(
+        path,
+        &format!("{name}: fragments, cumulative number heavier than m"),
+        "log10(fragment mass / total mass)",
+        "log10(number of fragments ≥ m)",
+        &[("fragments".to_string(), cum)],
+    )?;
+    crate::plot::xy_svg(
+        &stem.with_file_name(format!(
+            "{}-velocity.svg",
+            stem.file_name()
+                .and_then(|s| s.to_str())
+                .unwrap_or("fragments")
+        )),
+        &format!("{name}: mass-weighted velocity along the impact"),
+        "fragment velocity along the impact (km/s)",
+        "mass (% per bin)",
+        &[("mass".to_string(), vel)],
+    )
 }
 
 /// Broken fraction of each particle's initial bonds (0 for particles without bonds).

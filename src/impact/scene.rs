@@ -39,21 +39,84 @@ fn wake_default() -> f64 {
     1e-9
 }
 
-/// A rigid projectile: a box of particles of the target's radius, moving as one body of
-/// its own mass (ρ·volume, with 2D bodies as plates of thickness 2R0 like the target).
+fn box_shape() -> String {
+    "box".into()
+}
+
+fn two() -> u64 {
+    2
+}
+
+/// The projectile kinds.
+pub const PROJECTILE_KINDS: [&str; 2] = ["rigid", "particles"];
+
+/// The projectile shapes.
+pub const PROJECTILE_SHAPES: [&str; 2] = ["box", "ball"];
+
+/// The projectile.
+///
+/// - `rigid`: particles of the target's radius on a lattice of spacing 2R0 filling the
+///   shape, moving as one body of mass `density_kg_m3` × volume (2D bodies are plates of
+///   thickness 2R0 like the target). It cannot deform or break.
+/// - `particles`: a bonded packing of the target's card (same α, β, γ, Θ and R0), with
+///   its own bonds, failure and fragments; the debris-cloud case (the paper's Fig. 7).
+///   Its density is the card's; `card` may name another card of the same α, β, γ and Θ
+///   (another density).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct Projectile {
-    /// `rigid` (the only kind in this version).
+    /// One of [`PROJECTILE_KINDS`].
     pub kind: String,
-    /// Edge lengths of the box (m).
+    /// One of [`PROJECTILE_SHAPES`] (default `box`).
+    #[serde(default = "box_shape")]
+    pub shape: String,
+    /// Edge lengths of a box (m).
+    #[serde(default)]
     pub size_m: Vec<f64>,
-    /// Centre of the box (m).
+    /// Diameter of a ball (m).
+    #[serde(default)]
+    pub diameter_m: Option<f64>,
+    /// Centre (m).
     pub center_m: Vec<f64>,
     /// Velocity (m/s).
     pub velocity_m_s: Vec<f64>,
-    /// Density (kg/m³).
-    pub density_kg_m3: f64,
+    /// Density (kg/m³) of a rigid projectile.
+    #[serde(default)]
+    pub density_kg_m3: Option<f64>,
+    /// Card of a `particles` projectile (default: the target's card).
+    #[serde(default)]
+    pub card: Option<PathBuf>,
+    /// Packing seed of a `particles` projectile.
+    #[serde(default = "two")]
+    pub seed: u64,
+}
+
+impl Projectile {
+    /// The region it fills (m): a box or a ball around `center_m`.
+    pub fn region(&self) -> crate::packing::Shape {
+        match (self.shape.as_str(), self.diameter_m) {
+            ("ball", Some(d)) => crate::packing::Shape::Ball {
+                center: self.center_m.clone(),
+                radius: 0.5 * d,
+            },
+            _ => crate::packing::Shape::Box {
+                lo: (0..self.center_m.len())
+                    .map(|k| self.center_m[k] - 0.5 * self.size_m.get(k).copied().unwrap_or(0.0))
+                    .collect(),
+                hi: (0..self.center_m.len())
+                    .map(|k| self.center_m[k] + 0.5 * self.size_m.get(k).copied().unwrap_or(0.0))
+                    .collect(),
+            },
+        }
+    }
+
+    /// Half-extent along each axis (m).
+    pub fn half_extent(&self) -> Vec<f64> {
+        match (self.shape.as_str(), self.diameter_m) {
+            ("ball", Some(d)) => vec![0.5 * d; self.center_m.len()],
+            _ => self.size_m.iter().map(|s| 0.5 * s).collect(),
+        }
+    }
 }
 
 /// What a run writes besides `summary.json`.
@@ -73,10 +136,26 @@ pub struct Outputs {
     /// fitted front speed in the summary.
     #[serde(default)]
     pub wave_front: bool,
-    /// Snapshots (`snapshot-<k>-speed.svg`, `snapshot-<k>-damage.svg`) at this interval
-    /// (s); absent: none.
+    /// Snapshots at this interval (s); absent: none. In 2D `snapshot-<k>-speed` and
+    /// `snapshot-<k>-damage` (SVG up to 20 000 particles, PNG above); in 3D
+    /// `snapshot-<k>-bodies.png`, a side view with the impactor red and the target grey.
     #[serde(default)]
     pub snapshots_every_s: Option<f64>,
+    /// `fragments.csv` (connected components of intact bonds: particles, mass, centre,
+    /// velocity, impactor share) at the end, `fragments.svg` (cumulative mass and
+    /// velocity distributions), and `fragments` in the summary. Absent: no fragment
+    /// analysis runs.
+    #[serde(default)]
+    pub fragments: bool,
+    /// `leading_edge.csv` (`time_s,edge_m`): how far the foremost particle is past the
+    /// target's rear face along the impact direction, and the fitted
+    /// `leading_edge_velocity_m_s` in the summary.
+    #[serde(default)]
+    pub leading_edge: bool,
+    /// VTK files for ParaView (`vtk/particles_<k>.vtk`, legacy binary polydata: position,
+    /// velocity, radius, body, damage) at this interval (s); absent: none.
+    #[serde(default)]
+    pub vtk_every_s: Option<f64>,
 }
 
 /// A scene.
@@ -109,18 +188,40 @@ pub struct Scene {
     /// which wakes everything about as many steps as the sample is particles across).
     #[serde(default = "wake_default")]
     pub wake_speed_fraction: f64,
+    /// Verlet-list skin in units of R0; absent: 0.3 below 1 km/s and 0.8 from 1 km/s
+    /// (fast particles rebuild the list every skin/2 of travel: at 6.7 km/s a larger
+    /// skin halves the neighbour stage; results change only by round-off).
+    #[serde(default)]
+    pub skin_r0: Option<f64>,
     /// Declared effects, a subset of [`KNOWN_EFFECTS`].
     pub effects: Vec<String>,
     /// Requested outputs.
     pub outputs: Outputs,
 }
 
+/// A card path as given, or against the scene file's folder, or the folder above it.
+fn resolve(c: &Path, scene_path: &Path) -> PathBuf {
+    if c.is_absolute() || c.exists() {
+        return c.to_path_buf();
+    }
+    let dir = scene_path.parent().unwrap_or(Path::new("."));
+    for base in [Some(dir), dir.parent()].into_iter().flatten() {
+        let p = base.join(c);
+        if p.exists() {
+            return p;
+        }
+    }
+    c.to_path_buf()
+}
+
 impl Scene {
     /// Reads and checks a scene, and loads its card (checked too). Errors name the scene
-    /// file and the field; nothing is simulated before this passes.
+    /// file and the field; nothing is simulated before this passes. A `particles`
+    /// projectile's card is loaded and checked too, and its density put into the
+    /// projectile's `density_kg_m3`.
     pub fn read(path: &Path) -> Result<(Self, MaterialCard, PathBuf)> {
-        let s: Scene = crate::io::read_json(path)?;
-        let card_path = s.resolve_card(path);
+        let mut s: Scene = crate::io::read_json(path)?;
+        let card_path = resolve(&s.target.card, path);
         s.check(path, &card_path)?;
         let card = MaterialCard::read(&card_path)?;
         let bad = |field: &str, msg: String| DemError::Parse {
@@ -138,22 +239,44 @@ impl Scene {
                 ),
             ));
         }
-        Ok((s, card, card_path))
-    }
-
-    fn resolve_card(&self, scene_path: &Path) -> PathBuf {
-        let c = &self.target.card;
-        if c.is_absolute() || c.exists() {
-            return c.clone();
-        }
-        let dir = scene_path.parent().unwrap_or(Path::new("."));
-        for base in [Some(dir), dir.parent()].into_iter().flatten() {
-            let p = base.join(c);
-            if p.exists() {
-                return p;
+        let projectile_card = s
+            .projectile
+            .as_ref()
+            .filter(|p| p.kind == "particles")
+            .map(|p| p.card.clone());
+        if let Some(pc) = projectile_card {
+            let other = match pc {
+                None => card.clone(),
+                Some(c) => {
+                    let cp = resolve(&c, path);
+                    if !cp.exists() {
+                        return Err(bad(
+                            "projectile.card",
+                            format!("no card at {}", cp.display()),
+                        ));
+                    }
+                    MaterialCard::read(&cp)?
+                }
+            };
+            let same = other.dim == card.dim
+                && other.alpha_pa == card.alpha_pa
+                && other.beta_pa == card.beta_pa
+                && other.gamma == card.gamma
+                && other.packing.theta == card.packing.theta
+                && other.packing.protocol == card.packing.protocol;
+            if !same {
+                return Err(bad(
+                    "projectile.card",
+                    "a `particles` projectile must share the target's dim, α, β, γ and packing \
+                     (one parameter set per run in this version); only the density may differ"
+                        .into(),
+                ));
+            }
+            if let Some(p) = &mut s.projectile {
+                p.density_kg_m3 = Some(other.density_kg_m3);
             }
         }
-        c.clone()
+        Ok((s, card, card_path))
     }
 
     /// Whether an effect is declared.
@@ -193,6 +316,11 @@ impl Scene {
         }
         if !(self.wake_speed_fraction.is_finite() && self.wake_speed_fraction >= 0.0) {
             return Err(bad("wake_speed_fraction", "expected a fraction ≥ 0".into()));
+        }
+        if let Some(k) = self.skin_r0
+            && !(k.is_finite() && k > 0.0 && k <= 4.0)
+        {
+            return Err(bad("skin_r0", "expected a skin in (0, 4] R0".into()));
         }
         if !pos(self.duration_s) {
             return Err(bad("duration_s", "expected a positive time in s".into()));
@@ -239,9 +367,20 @@ impl Scene {
             }
             _ => {}
         }
+        if let Some(s) = self.outputs.vtk_every_s
+            && !pos(s)
+        {
+            return Err(bad(
+                "outputs.vtk_every_s",
+                "expected a positive interval in s".into(),
+            ));
+        }
         if let Some(p) = &self.projectile {
-            if p.kind != "rigid" {
-                return Err(bad("projectile.kind", "expected \"rigid\"".into()));
+            if !PROJECTILE_KINDS.contains(&p.kind.as_str()) {
+                return Err(bad(
+                    "projectile.kind",
+                    format!("expected one of {}", PROJECTILE_KINDS.join(", ")),
+                ));
             }
             if !self.has("repulsion") {
                 return Err(bad(
@@ -251,11 +390,41 @@ impl Scene {
                 ));
             }
             let d = self.dim;
-            if p.size_m.len() != d || !p.size_m.iter().all(|&v| pos(v)) {
-                return Err(bad(
-                    "projectile.size_m",
-                    format!("expected {d} positive lengths in m"),
-                ));
+            match p.shape.as_str() {
+                "box" => {
+                    if p.size_m.len() != d || !p.size_m.iter().all(|&v| pos(v)) {
+                        return Err(bad(
+                            "projectile.size_m",
+                            format!("expected {d} positive lengths in m for a box"),
+                        ));
+                    }
+                    if p.diameter_m.is_some() {
+                        return Err(bad(
+                            "projectile.diameter_m",
+                            "a box has `size_m`, not `diameter_m`".into(),
+                        ));
+                    }
+                }
+                "ball" => {
+                    if !p.diameter_m.is_some_and(pos) {
+                        return Err(bad(
+                            "projectile.diameter_m",
+                            "expected a positive diameter in m for a ball".into(),
+                        ));
+                    }
+                    if !p.size_m.is_empty() {
+                        return Err(bad(
+                            "projectile.size_m",
+                            "a ball has `diameter_m`, not `size_m`".into(),
+                        ));
+                    }
+                }
+                _ => {
+                    return Err(bad(
+                        "projectile.shape",
+                        format!("expected one of {}", PROJECTILE_SHAPES.join(", ")),
+                    ));
+                }
             }
             if p.center_m.len() != d || !p.center_m.iter().all(|v| v.is_finite()) {
                 return Err(bad(
@@ -269,18 +438,32 @@ impl Scene {
                     format!("expected {d} components in m/s"),
                 ));
             }
-            if !pos(p.density_kg_m3) {
+            match (p.kind.as_str(), p.density_kg_m3) {
+                ("rigid", Some(rho)) if pos(rho) => {}
+                ("rigid", _) => {
+                    return Err(bad(
+                        "projectile.density_kg_m3",
+                        "expected a positive density in kg/m³ for a rigid projectile".into(),
+                    ));
+                }
+                (_, Some(_)) => {
+                    return Err(bad(
+                        "projectile.density_kg_m3",
+                        "a `particles` projectile takes its density from its card".into(),
+                    ));
+                }
+                _ => {}
+            }
+            if p.kind == "rigid" && p.card.is_some() {
                 return Err(bad(
-                    "projectile.density_kg_m3",
-                    "expected a positive density".into(),
+                    "projectile.card",
+                    "a rigid projectile has no card (give `density_kg_m3`)".into(),
                 ));
             }
-            // Bodies must not overlap: the boxes are separated on some axis.
+            // Bodies must not overlap: the bounding boxes are separated on some axis.
+            let half = p.half_extent();
             let separated = (0..d).any(|k| {
-                let (lo, hi) = (
-                    p.center_m[k] - 0.5 * p.size_m[k],
-                    p.center_m[k] + 0.5 * p.size_m[k],
-                );
+                let (lo, hi) = (p.center_m[k] - half[k], p.center_m[k] + half[k]);
                 hi <= 0.0 || lo >= self.target.size_m[k]
             });
             if !separated {
