@@ -707,8 +707,13 @@ fn impact_cmd(a: &ImpactArgs) -> Result<()> {
             100.0 * lf
         );
     }
-    if let Some(v) = s.leading_edge_velocity_m_s {
-        eprintln!("debris cloud leading edge {v:.0} m/s");
+    if let (Some(v), Some(q)) = (
+        s.leading_edge_velocity_m_s,
+        s.leading_edge_p999_velocity_m_s,
+    ) {
+        eprintln!(
+            "debris cloud leading edge {v:.0} m/s (foremost particle), {q:.0} m/s (1/1000 foremost)"
+        );
     }
     eprintln!(
         "time: setup {:.2} s, force {:.2} s, neighbour {:.2} s, breaking {:.2} s, integrate {:.2} s, outputs {:.2} s; total {:.2} s ({:.1} M particle-steps/s); wrote {}",

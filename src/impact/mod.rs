@@ -112,6 +112,9 @@ pub struct ImpactSummary {
     /// Fitted speed (m/s) of the debris cloud's leading edge (the foremost particle past
     /// the target's rear face), with `leading_edge` output.
     pub leading_edge_velocity_m_s: Option<f64>,
+    /// The same for the edge set by the 1/1000 foremost particle (the 100th of 10⁵): a
+    /// front that a few stray fast particles do not set.
+    pub leading_edge_p999_velocity_m_s: Option<f64>,
     /// Energy ledger at the start (J).
     pub energy_start: EnergyLedger,
     /// Energy ledger at the end (J).
@@ -504,8 +507,9 @@ fn run_dim<const D: usize>(
         .iter()
         .map(|p| p.dot(&dir))
         .fold(f64::NEG_INFINITY, f64::max);
-    let mut edge = String::from("time_s,edge_m\n");
-    let mut edge_pts: Vec<(f64, f64)> = Vec::new();
+    let mut edge = String::from("time_s,edge_m,edge_p999_m\n");
+    let mut edge_pts: Vec<(f64, f64, f64)> = Vec::new();
+    let mut edge_scratch: Vec<f64> = Vec::new();
     let face = sys.x[..n_t]
         .iter()
         .map(|p| p.dot(&dir))
@@ -539,13 +543,15 @@ fn run_dim<const D: usize>(
      -> Result<()> {
         let t = Instant::now();
         if want_edge {
-            let e = sys
-                .x
-                .iter()
-                .map(|p| p.dot(&dir) - rear)
-                .fold(f64::NEG_INFINITY, f64::max);
-            let _ = writeln!(edge, "{},{}", sys.time, e);
-            edge_pts.push((sys.time, e));
+            edge_scratch.clear();
+            edge_scratch.extend(sys.x.iter().map(|p| p.dot(&dir) - rear));
+            let e = edge_scratch.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+            // The 1/1000 foremost: a front that a few stray particles do not set.
+            let k = (edge_scratch.len() / 1000).max(1) - 1;
+            let (_, q, _) = edge_scratch.select_nth_unstable_by(k, |a, b| b.total_cmp(a));
+            let q = *q;
+            let _ = writeln!(edge, "{},{},{}", sys.time, e, q);
+            edge_pts.push((sys.time, e, q));
         }
         if let Some(idx) = vtk {
             let dmg = particle_damage(&sys.network, sys.len());
@@ -763,11 +769,17 @@ fn run_dim<const D: usize>(
         let p = opt.out.join("leading_edge.csv");
         write_atomic(&p, edge.as_bytes())?;
         files.push(p.display().to_string());
-        let past: Vec<(f64, f64)> = edge_pts.iter().copied().filter(|&(_, e)| e > 0.0).collect();
-        let pts = &past[past.len() / 2..];
-        least_squares_slope(pts)
+        let fit = |col: usize| {
+            let past: Vec<(f64, f64)> = edge_pts
+                .iter()
+                .map(|p| (p.0, if col == 1 { p.1 } else { p.2 }))
+                .filter(|&(_, e)| e > 0.0)
+                .collect();
+            least_squares_slope(&past[past.len() / 2..])
+        };
+        (fit(1), fit(2))
     } else {
-        None
+        (None, None)
     };
     let frags = want_fragments
         .then(|| fragments::fragments(&sys.network, &sys.x, &sys.v, &sys.mass, &body_of));
@@ -843,7 +855,8 @@ fn run_dim<const D: usize>(
         largest_fragment_mass_fraction: frags.as_ref().map(|f| {
             f.first().map_or(0.0, |g| g.mass_kg) / f.iter().map(|g| g.mass_kg).sum::<f64>()
         }),
-        leading_edge_velocity_m_s: leading_edge_velocity,
+        leading_edge_velocity_m_s: leading_edge_velocity.0,
+        leading_edge_p999_velocity_m_s: leading_edge_velocity.1,
         min_pair_distance_r0: min_pair,
         target_inside_projectile: inside,
         energy_start: e0,
@@ -895,11 +908,15 @@ fn fragments_svg(
 ) -> Result<()> {
     let total: f64 = frags.iter().map(|f| f.mass_kg).sum::<f64>().max(1e-300);
     // Cumulative count against the mass fraction, both log10.
-    let cum: Vec<(f64, f64)> = frags
-        .iter()
-        .enumerate()
-        .map(|(k, f)| ((f.mass_kg / total).log10(), ((k + 1) as f64).log10()))
-        .collect();
+    // (at most ~400 points, log-spaced in rank, so 10⁵ fragments make a small SVG).
+    let mut cum: Vec<(f64, f64)> = Vec::new();
+    let mut next = 1.0f64;
+    for (k, f) in frags.iter().enumerate() {
+        if (k + 1) as f64 >= next || k + 1 == frags.len() {
+            cum.push(((f.mass_kg / total).log10(), ((k + 1) as f64).log10()));
+            next = (next * 1.02).max(next + 1.0);
+        }
+    }
     // Axial velocity (km/s) in 40 bins, mass fraction per bin (%).
     let ax: Vec<f64> = frags
         .iter()

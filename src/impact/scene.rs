@@ -147,9 +147,10 @@ pub struct Outputs {
     /// analysis runs.
     #[serde(default)]
     pub fragments: bool,
-    /// `leading_edge.csv` (`time_s,edge_m`): how far the foremost particle is past the
-    /// target's rear face along the impact direction, and the fitted
-    /// `leading_edge_velocity_m_s` in the summary.
+    /// `leading_edge.csv` (`time_s,edge_m,edge_p999_m`): how far the foremost particle
+    /// (and the 1/1000 foremost) is past the target's rear face along the impact
+    /// direction, and the fitted `leading_edge_velocity_m_s` (and
+    /// `leading_edge_p999_velocity_m_s`) in the summary.
     #[serde(default)]
     pub leading_edge: bool,
     /// VTK files for ParaView (`vtk/particles_<k>.vtk`, legacy binary polydata: position,
