@@ -298,6 +298,10 @@ struct BenchArgs {
     /// instead of dynamic steps (use with e.g. `--n 2500`).
     #[arg(long)]
     curve: Option<String>,
+    /// Time an impact scene (scenes/*.json) at its own resolution with every output but
+    /// the summary switched off; prints steps, seconds, particle-steps/s and the stages.
+    #[arg(long)]
+    scene: Option<PathBuf>,
 }
 
 /// The default Θ of a protocol: 1.5 for `random`, the relaxed default of the dimension.
@@ -810,6 +814,50 @@ fn bench_cmd(a: &BenchArgs) -> Result<()> {
         theta,
         seed: a.seed,
     };
+    if let Some(path) = &a.scene {
+        use dem_fit::impact::{self, ImpactOptions, scene::Scene};
+        let (mut scene, card, _) = Scene::read(path)?;
+        scene.outputs = dem_fit::impact::scene::Outputs {
+            record_every_s: scene.duration_s,
+            damage_history: false,
+            energy_ledger: false,
+            wave_front: false,
+            snapshots_every_s: None,
+            fragments: false,
+            leading_edge: false,
+            vtk_every_s: None,
+        };
+        let out = std::env::temp_dir().join(format!("dem-fit-bench-{}", std::process::id()));
+        let s = impact::run_scene(
+            &scene,
+            &card,
+            &ImpactOptions {
+                scene: path.clone(),
+                out: out.clone(),
+                n: None,
+                progress: false,
+                cache: (!a.no_cache).then(|| a.cache.clone()),
+            },
+        )
+        .with_context(|| format!("dem-fit bench --scene {}", path.display()))?;
+        let _ = std::fs::remove_dir_all(&out);
+        println!(
+            "{}",
+            serde_json::json!({
+                "scene": s.scene,
+                "dim": scene.dim,
+                "n": s.n_target + s.n_projectile,
+                "steps": s.steps,
+                "threads": rayon::current_num_threads(),
+                "seconds": s.seconds,
+                "particle_steps_per_s": s.particle_steps_per_s,
+                "stage_seconds": s.stage_seconds,
+                "broken_fraction": s.broken_fraction,
+                "energy_balance_rel_error": s.energy_balance_rel_error,
+            })
+        );
+        return Ok(());
+    }
     if let Some(kind) = &a.curve {
         let kind = dem_fit::app::curve::test_kind(kind).map_err(|_| {
             anyhow::anyhow!("invalid --curve {kind:?}: expected tension or compression")

@@ -96,11 +96,17 @@ fn step_waves_travel_at_the_bar_speed_of_the_quasi_static_moduli() {
             100.0 * (pull / c_t - 1.0)
         );
         // Tension: the closed form at either resolution.
-        assert!((pull / c_t - 1.0).abs() < 0.03, "N {n}: pull {pull} vs {c_t}");
+        assert!(
+            (pull / c_t - 1.0).abs() < 0.03,
+            "N {n}: pull {pull} vs {c_t}"
+        );
         // Compression: slower than the closed form where the strip is few particles
         // across (the ringing behind the front visits the soft tensile branch of the
         // bonds), converging to it as the resolution grows.
-        assert!(push < 1.03 * c_c && push > 0.7 * c_c, "N {n}: push {push} vs {c_c}");
+        assert!(
+            push < 1.03 * c_c && push > 0.7 * c_c,
+            "N {n}: push {push} vs {c_c}"
+        );
         push_err.push((push / c_c - 1.0).abs());
     }
     assert!(

@@ -545,7 +545,10 @@ fn run_dim<const D: usize>(
         if want_edge {
             edge_scratch.clear();
             edge_scratch.extend(sys.x.iter().map(|p| p.dot(&dir) - rear));
-            let e = edge_scratch.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+            let e = edge_scratch
+                .iter()
+                .copied()
+                .fold(f64::NEG_INFINITY, f64::max);
             // The 1/1000 foremost: a front that a few stray particles do not set.
             let k = (edge_scratch.len() / 1000).max(1) - 1;
             let (_, q, _) = edge_scratch.select_nth_unstable_by(k, |a, b| b.total_cmp(a));
