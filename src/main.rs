@@ -479,8 +479,24 @@ fn study_cmd(a: &StudyArgs) -> Result<()> {
         };
         let rows = study::fig4(ns, a.seeds).context("dem-fit study fig4")?;
         study::write_fig4(&a.out, &rows)?;
-        for (n, _, e, es) in &rows {
-            println!("N = {n}: E = {:.1} ± {:.1} GPa", e / 1e9, es / 1e9);
+        for (n, _, e, es, k, skipped) in &rows {
+            println!(
+                "N = {n}: E = {:.1} ± {:.1} GPa (standard deviation over {k} seeds; standard error {:.1} GPa){}",
+                e / 1e9,
+                es / 1e9,
+                es / 1e9 / (*k as f64).sqrt(),
+                if *skipped > 0 {
+                    format!("; {skipped} seed(s) skipped: packing not rigid")
+                } else {
+                    String::new()
+                }
+            );
+        }
+        if let Some((e_inf, a_s)) = study::fig4_surface_fit(&rows) {
+            println!(
+                "surface-layer fit E(N) = E∞ (1 − a/√N): E∞ = {:.1} GPa, a = {a_s:.2}",
+                e_inf / 1e9
+            );
         }
         eprintln!(
             "study fig4 in {:.1} s; wrote {}",

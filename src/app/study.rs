@@ -207,9 +207,10 @@ pub fn write_accuracy(dir: &Path, rows: &[AccuracyRow]) -> Result<()> {
     )
 }
 
-/// One N of Fig. 4b: N, the mean curve (strain, stress in Pa), and the mean and standard
-/// deviation of E (Pa).
-pub type Fig4Row = (usize, Vec<(f64, f64)>, f64, f64);
+/// One N of Fig. 4b: N, the mean curve (strain, stress in Pa), the mean and standard
+/// deviation of E (Pa), the realisations used and the seeds skipped because their
+/// packing was not rigid (a small sample at Θ = 0.9 sometimes is not).
+pub type Fig4Row = (usize, Vec<(f64, f64)>, f64, f64, usize, usize);
 
 /// The paper's Fig. 4b: tension curves averaged over `seeds` packings for each N (2D,
 /// relaxed Θ = 0.9, α = 20 GPa, β = 350 GPa, γ = 0.9). Returns, per N, the mean curve
@@ -220,15 +221,28 @@ pub fn fig4(ns: &[usize], seeds: usize) -> Result<Vec<Fig4Row>> {
         .iter()
         .flat_map(|&n| (1..=seeds as u64).map(move |s| (n, s)))
         .collect();
-    let runs: Vec<Result<(usize, super::curve::Realization)>> = tasks
+    let runs: Vec<Result<Option<(usize, super::curve::Realization)>>> = tasks
         .par_iter()
         .map(|&(n, s)| {
             let mut o = base(n);
             o.load.max_strain = 0.02;
-            Ok((n, run_one::<2>(&o, s)?))
+            match run_one::<2>(&o, s) {
+                Ok(r) => Ok(Some((n, r))),
+                Err(crate::error::DemError::NotRigid { .. }) => Ok(None),
+                Err(e) => Err(e),
+            }
         })
         .collect();
-    let runs: Vec<(usize, super::curve::Realization)> = runs.into_iter().collect::<Result<_>>()?;
+    let runs: Vec<Option<(usize, super::curve::Realization)>> =
+        runs.into_iter().collect::<Result<_>>()?;
+    let failed: Vec<usize> = tasks
+        .iter()
+        .zip(&runs)
+        .filter(|(_, r)| r.is_none())
+        .map(|(t, _)| t.0)
+        .collect();
+    let skipped = |n: usize| failed.iter().filter(|&&m| m == n).count();
+    let runs: Vec<(usize, super::curve::Realization)> = runs.into_iter().flatten().collect();
     let mut out = Vec::new();
     for &n in ns {
         let rs: Vec<&super::curve::Realization> =
@@ -251,15 +265,44 @@ pub fn fig4(ns: &[usize], seeds: usize) -> Result<Vec<Fig4Row>> {
                 .map(|r| r.summary.youngs_modulus_pa)
                 .collect::<Vec<_>>(),
         );
-        out.push((n, mean, e, e_std));
+        if rs.is_empty() {
+            return Err(crate::error::DemError::Packing(format!(
+                "no packing of N = {n} was rigid over {seeds} seeds"
+            )));
+        }
+        out.push((n, mean, e, e_std, rs.len(), skipped(n)));
     }
     Ok(out)
+}
+
+/// Least-squares fit of E(N) = E∞ (1 − a/√N) to the rows' mean moduli: a free surface
+/// layer of fixed thickness is a fraction ∝ 1/√N of a 2D sample. Returns (E∞ in Pa, a);
+/// None for fewer than two N.
+pub fn fig4_surface_fit(rows: &[Fig4Row]) -> Option<(f64, f64)> {
+    if rows.len() < 2 {
+        return None;
+    }
+    // E = b0 + b1·u with u = 1/√N; E∞ = b0, a = −b1/b0.
+    let pts: Vec<(f64, f64)> = rows
+        .iter()
+        .map(|r| (1.0 / (r.0 as f64).sqrt(), r.2))
+        .collect();
+    let k = pts.len() as f64;
+    let (mu, me) = (
+        pts.iter().map(|p| p.0).sum::<f64>() / k,
+        pts.iter().map(|p| p.1).sum::<f64>() / k,
+    );
+    let sxx: f64 = pts.iter().map(|p| (p.0 - mu).powi(2)).sum();
+    let sxy: f64 = pts.iter().map(|p| (p.0 - mu) * (p.1 - me)).sum();
+    let b1 = sxy / sxx;
+    let b0 = me - b1 * mu;
+    (b0 > 0.0).then(|| (b0, -b1 / b0))
 }
 
 /// Writes DIR/fig4.csv (`n,strain,mean_stress_pa`) and DIR/fig4.svg.
 pub fn write_fig4(dir: &Path, rows: &[Fig4Row]) -> Result<()> {
     let mut csv = String::from("n,strain,mean_stress_pa\n");
-    for (n, pts, _, _) in rows {
+    for (n, pts, ..) in rows {
         for (e, s) in pts {
             let _ = writeln!(csv, "{n},{e},{s}");
         }
@@ -267,7 +310,7 @@ pub fn write_fig4(dir: &Path, rows: &[Fig4Row]) -> Result<()> {
     write_atomic(&dir.join("fig4.csv"), csv.as_bytes())?;
     let series: Vec<(String, Vec<(f64, f64)>)> = rows
         .iter()
-        .map(|(n, pts, e, es)| {
+        .map(|(n, pts, e, es, ..)| {
             (
                 format!("N = {n}: E = {:.0} ± {:.0} GPa", e / 1e9, es / 1e9),
                 pts.clone(),
