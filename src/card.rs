@@ -70,6 +70,26 @@ pub struct MaterialCard {
 }
 
 impl MaterialCard {
+    /// The particle radius R0 (m) of the card's calibration samples: N = `fit.n`
+    /// particles at Θ filling a square (cube) of side `fit.sample_size_m`. None when the
+    /// card does not say. The model is scale-free (stresses do not depend on the length
+    /// unit), so its strengths depend on how many particles span a specimen: a card's
+    /// strengths are those of a specimen of `sample_size_m` resolved with this R0.
+    pub fn calibration_r0_m(&self) -> Option<f64> {
+        let n = self.fit.get("n")?.as_f64()?;
+        let size = self.fit.get("sample_size_m")?.as_f64()?;
+        if !(n >= 1.0 && size > 0.0 && self.packing.theta > 0.0) {
+            return None;
+        }
+        let measure = size.powi(self.dim as i32);
+        let unit = if self.dim == 2 {
+            std::f64::consts::PI
+        } else {
+            4.0 / 3.0 * std::f64::consts::PI
+        };
+        Some((self.packing.theta * measure / (n * unit)).powf(1.0 / self.dim as f64))
+    }
+
     /// Reads and checks a card; errors name the file and the field.
     pub fn read(path: &Path) -> Result<Self> {
         let p = path.display().to_string();

@@ -691,6 +691,31 @@ fn impact_cmd(a: &ImpactArgs) -> Result<()> {
             v.join(", ")
         }
     );
+    if let Some(card_r0) = card.calibration_r0_m() {
+        let n = a.n.unwrap_or(scene.target.n) as f64;
+        let measure: f64 = scene.target.size_m.iter().product();
+        let unit = if scene.dim == 2 {
+            std::f64::consts::PI
+        } else {
+            4.0 / 3.0 * std::f64::consts::PI
+        };
+        let r0 = (card.packing.theta * measure / (n * unit)).powf(1.0 / scene.dim as f64);
+        let ratio = r0 / card_r0;
+        if !(0.8..=1.25).contains(&ratio) {
+            eprintln!(
+                "warning: the card was calibrated with R0 = {:.3e} m (N = {} in a {} mm sample) and this run has R0 = {:.3e} m ({:.2}x); the model's strengths depend on how many particles span a specimen, so the card's strengths hold at its own R0 (README, Calibration: size effect)",
+                card_r0,
+                card.fit.get("n").and_then(|v| v.as_u64()).unwrap_or(0),
+                card.fit
+                    .get("sample_size_m")
+                    .and_then(|v| v.as_f64())
+                    .unwrap_or(0.0)
+                    * 1e3,
+                r0,
+                ratio
+            );
+        }
+    }
     let opt = ImpactOptions {
         scene: scene_path.clone(),
         out: a.out.clone(),

@@ -216,6 +216,55 @@ fn homogeneity_scaling_alpha_and_beta_scales_every_stress() {
 }
 
 #[test]
+fn the_model_is_scale_free_a_twice_larger_sample_of_the_same_n_behaves_the_same() {
+    // Why the size check's "4 N in the same sample" is a specimen-size effect: with α and
+    // β in Pa, only the particles per specimen matter, not R0 in metres.
+    let card = MaterialCard {
+        schema: "dem-fit/card/1".into(),
+        material: "t".into(),
+        dim: 2,
+        alpha_pa: 3.0 * 350e9,
+        beta_pa: 350e9,
+        gamma: 0.9,
+        packing: dem_fit::card::CardPacking {
+            protocol: "relaxed".into(),
+            theta: 0.98,
+            d_min: None,
+        },
+        density_kg_m3: 3210.0,
+        targets: serde_json::Value::Null,
+        predicted: serde_json::Value::Null,
+        relative_error: serde_json::Value::Null,
+        out_of_reach: vec![],
+        size_dependent: vec![],
+        check: serde_json::Value::Null,
+        fit: serde_json::Value::Null,
+        notes: vec![],
+        version: String::new(),
+    };
+    for kind in [TestKind::Tension, TestKind::Compression] {
+        let small = curve_options(&card, kind, 300, 1, 1);
+        let mut large = small.clone();
+        large.size = small.size.iter().map(|s| 2.0 * s).collect();
+        let a = run_all::<2>(&small).unwrap()[0].summary;
+        let b = run_all::<2>(&large).unwrap()[0].summary;
+        let rel = |x: f64, y: f64| (y / x - 1.0).abs();
+        assert!(
+            rel(a.youngs_modulus_pa, b.youngs_modulus_pa) < 1e-6,
+            "{kind:?} E"
+        );
+        assert!(
+            rel(a.strength_pa, b.strength_pa) < 1e-3,
+            "{kind:?} strength"
+        );
+        assert!(
+            (a.strain_at_peak - b.strain_at_peak).abs() < 1e-12,
+            "{kind:?} peak strain"
+        );
+    }
+}
+
+#[test]
 fn a_failed_fit_leaves_an_existing_card_untouched() {
     let out = tmp("keep");
     std::fs::create_dir_all(&out).unwrap();

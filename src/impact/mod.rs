@@ -135,6 +135,14 @@ pub struct ImpactSummary {
     pub wave_speed_m_s: Option<f64>,
     /// √(E_c/ρ) of the card (m/s), the longitudinal bar-wave speed to compare with.
     pub bar_wave_speed_m_s: Option<f64>,
+    /// R0 (m) of the card's calibration samples ([`MaterialCard::calibration_r0_m`]).
+    ///
+    /// [`MaterialCard::calibration_r0_m`]: crate::card::MaterialCard::calibration_r0_m
+    pub card_r0_m: Option<f64>,
+    /// This run's R0 over the card's: the card's strengths hold where this is near 1
+    /// (the model's strengths depend on the particles per specimen; see README,
+    /// Calibration).
+    pub r0_over_card_r0: Option<f64>,
     /// Wall time per stage.
     pub stage_seconds: StageSeconds,
     /// Files written.
@@ -872,6 +880,8 @@ fn run_dim<const D: usize>(
             .map_or(1.0, |s| s.woken.len() as f64 / s.awake.len().max(1) as f64),
         wave_speed_m_s: wave_speed,
         bar_wave_speed_m_s: c_l,
+        card_r0_m: card.calibration_r0_m(),
+        r0_over_card_r0: card.calibration_r0_m().map(|c| r0 / c),
         stage_seconds: StageSeconds {
             setup,
             force: sys.times.force.as_secs_f64(),
