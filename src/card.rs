@@ -81,13 +81,12 @@ impl MaterialCard {
         if !(n >= 1.0 && size > 0.0 && self.packing.theta > 0.0) {
             return None;
         }
-        let measure = size.powi(self.dim as i32);
-        let unit = if self.dim == 2 {
-            std::f64::consts::PI
-        } else {
-            4.0 / 3.0 * std::f64::consts::PI
-        };
-        Some((self.packing.theta * measure / (n * unit)).powf(1.0 / self.dim as f64))
+        Some(crate::dim::radius_for_theta_dyn(
+            self.dim,
+            n as usize,
+            self.packing.theta,
+            size.powi(self.dim as i32),
+        ))
     }
 
     /// Reads and checks a card; errors name the file and the field.

@@ -23,6 +23,15 @@ pub fn radius_for_theta<const D: usize>(n: usize, theta: f64, measure: f64) -> f
     (theta * measure / (n as f64 * unit)).powf(1.0 / D as f64)
 }
 
+/// [`radius_for_theta`] for a dimension known at run time (2 or 3).
+pub fn radius_for_theta_dyn(dim: usize, n: usize, theta: f64, measure: f64) -> f64 {
+    if dim == 2 {
+        radius_for_theta::<2>(n, theta, measure)
+    } else {
+        radius_for_theta::<3>(n, theta, measure)
+    }
+}
+
 /// Out-of-plane thickness (m) that turns a D-dimensional measure into a volume: 2D discs
 /// are cylinders of height 2R0, so a 2D area A has volume A·2R0; in 3D it is 1.
 pub fn thickness<const D: usize>(r0: f64) -> f64 {

@@ -692,14 +692,12 @@ fn impact_cmd(a: &ImpactArgs) -> Result<()> {
         }
     );
     if let Some(card_r0) = card.calibration_r0_m() {
-        let n = a.n.unwrap_or(scene.target.n) as f64;
-        let measure: f64 = scene.target.size_m.iter().product();
-        let unit = if scene.dim == 2 {
-            std::f64::consts::PI
-        } else {
-            4.0 / 3.0 * std::f64::consts::PI
-        };
-        let r0 = (card.packing.theta * measure / (n * unit)).powf(1.0 / scene.dim as f64);
+        let r0 = dem_fit::dim::radius_for_theta_dyn(
+            scene.dim,
+            a.n.unwrap_or(scene.target.n),
+            card.packing.theta,
+            scene.target.size_m.iter().product(),
+        );
         let ratio = r0 / card_r0;
         if !(0.8..=1.25).contains(&ratio) {
             eprintln!(
@@ -858,16 +856,7 @@ fn bench_cmd(a: &BenchArgs) -> Result<()> {
     if let Some(path) = &a.scene {
         use dem_fit::impact::{self, ImpactOptions, scene::Scene};
         let (mut scene, card, _) = Scene::read(path)?;
-        scene.outputs = dem_fit::impact::scene::Outputs {
-            record_every_s: scene.duration_s,
-            damage_history: false,
-            energy_ledger: false,
-            wave_front: false,
-            snapshots_every_s: None,
-            fragments: false,
-            leading_edge: false,
-            vtk_every_s: None,
-        };
+        scene.outputs = dem_fit::impact::scene::Outputs::none(scene.duration_s);
         let out = std::env::temp_dir().join(format!("dem-fit-bench-{}", std::process::id()));
         let s = impact::run_scene(
             &scene,

@@ -206,16 +206,7 @@ pub fn sweep(
         };
         let v0: f64 = p.velocity_m_s.iter().map(|c| c * c).sum::<f64>().sqrt();
         scene.duration_s = time_s;
-        scene.outputs = scene::Outputs {
-            record_every_s: time_s,
-            damage_history: false,
-            energy_ledger: false,
-            wave_front: false,
-            snapshots_every_s: None,
-            fragments: false,
-            leading_edge: false,
-            vtk_every_s: None,
-        };
+        scene.outputs = scene::Outputs::none(time_s);
         for &n in ns {
             for &v in speeds {
                 let mut sc = scene.clone();

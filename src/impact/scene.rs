@@ -159,6 +159,22 @@ pub struct Outputs {
     pub vtk_every_s: Option<f64>,
 }
 
+impl Outputs {
+    /// Nothing but `summary.json`, with one record per `record_every_s` (s).
+    pub fn none(record_every_s: f64) -> Self {
+        Outputs {
+            record_every_s,
+            damage_history: false,
+            energy_ledger: false,
+            wave_front: false,
+            snapshots_every_s: None,
+            fragments: false,
+            leading_edge: false,
+            vtk_every_s: None,
+        }
+    }
+}
+
 /// A scene.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
