@@ -449,3 +449,34 @@ fn bad_projectiles_are_rejected() {
         Some(card.density_kg_m3)
     );
 }
+
+#[test]
+fn the_debris_cloud_is_the_same_for_one_and_two_threads() {
+    let d = tmp("debris-threads");
+    let p = debris_scene(&d, 4000, 6e-7, &|t| t);
+    let mut outs = Vec::new();
+    for threads in [1, 2] {
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .build()
+            .unwrap();
+        let out = d.join(format!("t{threads}"));
+        let s = pool.install(|| run(&p, &out)).unwrap();
+        outs.push((s, out));
+    }
+    let (a, b) = (&outs[0].0, &outs[1].0);
+    assert!(a.broken_fraction > 0.0);
+    assert_eq!(a.broken_fraction, b.broken_fraction);
+    assert_eq!(a.energy_end.kinetic, b.energy_end.kinetic);
+    assert_eq!(a.projectile_velocity_m_s, b.projectile_velocity_m_s);
+    for f in [
+        "fragments.csv",
+        "leading_edge.csv",
+        "damage.csv",
+        "energy.csv",
+    ] {
+        let x = std::fs::read(outs[0].1.join(f)).unwrap();
+        let y = std::fs::read(outs[1].1.join(f)).unwrap();
+        assert!(x == y, "{f} differs between 1 and 2 threads");
+    }
+}
