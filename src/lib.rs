@@ -14,7 +14,7 @@
 //! - [`dim`]: everything that depends on the dimension;
 //! - [`packing`]: particle placement (random, relaxed), shapes, bonds, statistics;
 //! - [`engine`]: state, neighbour search, force kernel, Verlet, FIRE, energy ledger;
-//! - [`bench`]: the throughput benchmark;
+//! - [`bench`](mod@bench): the throughput benchmark;
 //! - [`plot`], [`io`]: SVG figures and atomic file output.
 
 // Loops over the D axes index several vectors at once; an iterator chain would hide that.

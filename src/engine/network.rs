@@ -62,7 +62,7 @@ pub struct BondNetwork {
     pub bonds: Vec<Bond>,
     /// `bond_start[i]..bond_start[i + 1]` are the bonds whose first particle is i.
     pub bond_start: Vec<u32>,
-    /// First particle of each bond, then [`BOND_PADDING`] zeros.
+    /// First particle of each bond, then `BOND_PADDING` (4) zeros.
     pub bi: Vec<u32>,
     /// Second particle of each bond, then padding.
     pub bj: Vec<u32>,
@@ -77,7 +77,7 @@ pub struct BondNetwork {
     pub nbr: Vec<u32>,
     /// Bond of each row entry, times two, plus one when the row's particle is the bond's
     /// second particle (its force then enters with the opposite sign); then
-    /// [`BOND_PADDING`] zeros.
+    /// `BOND_PADDING` (4) zeros.
     pub code: Vec<u32>,
     /// Number of broken bonds.
     pub n_broken: usize,

@@ -478,7 +478,7 @@ impl<const D: usize> argmin::core::observers::Observe<NmState> for Observer<D> {
 /// What a fit produced.
 #[derive(Clone, Debug)]
 pub struct FitResult {
-    /// The card (also written to DIR/<material>.json).
+    /// The card (also written to `DIR/<material>.json`).
     pub card: MaterialCard,
     /// The verification run at the card's α and β.
     pub evaluation: Evaluation,
@@ -486,8 +486,8 @@ pub struct FitResult {
     pub files: Vec<PathBuf>,
 }
 
-/// Runs the calibration and writes DIR/<m>.json, DIR/<m>-tension.svg,
-/// DIR/<m>-compression.svg and DIR/<m>-history.csv. The card is written last, atomically.
+/// Runs the calibration and writes `DIR/<m>.json`, `DIR/<m>-tension.svg`,
+/// `DIR/<m>-compression.svg` and `DIR/<m>-history.csv`. The card is written last, atomically.
 pub fn run(opt: &FitOptions) -> Result<FitResult> {
     match opt.dim {
         2 => run_dim::<2>(opt),
