@@ -5,6 +5,9 @@
 //! piston must see √(E_c/ρ) and a pulling one √(E_t/ρ), several times slower. Measured
 //! (Θ 0.95, α/β 3): the tension wave is within 1.3 % of √(E_t/ρ) at 15 and 30 particles
 //! across; the compression wave is 17 % slow at 15 across and 6 % slow at 30 across.
+//! A plane wave in a tile pushed over its whole edge (uniaxial strain) runs at
+//! 1.03 × √(E_t/ρ) in tension but 1.63 × √(E_c/ρ) in compression: confined, every bond
+//! stays on its stiff branch.
 
 use dem_fit::dim::Vector;
 use dem_fit::engine::{DEFAULT_DT_FACTOR, System, verlet};
@@ -113,4 +116,66 @@ fn step_waves_travel_at_the_bar_speed_of_the_quasi_static_moduli() {
         push_err[1] < 0.5 * push_err[0] && push_err[1] < 0.08,
         "the compression wave does not converge to √(E_c/ρ): errors {push_err:?}"
     );
+}
+
+/// Speed of a plane step wave in a square tile of side `w` pushed (or pulled) over its
+/// whole bottom edge: the interior is in uniaxial strain until the release waves from
+/// the free sides arrive, so this is the P-wave speed √(M/ρ) of the confined modulus M.
+fn plane_wave_speed(w: f64, n: usize, vp: f64, c_guess: f64) -> f64 {
+    let spec = PackingSpec {
+        theta: 0.95,
+        protocol: Protocol::Relaxed,
+        seed: 3,
+    };
+    let p = Packing::<2>::generate(&Shape::sized_box(Vector::<2>::new(w, w)), n, &spec).unwrap();
+    let mut s = p.to_system(50e9, 17e9, 0.9, RHO).unwrap();
+    s.interactions.failure = false;
+    let r0 = s.params.r0;
+    for i in 0..s.len() {
+        if s.x[i][1] < 2.0 * r0 {
+            s.inv_mass[i] = 0.0;
+            s.v[i] = Vector::<2>::new(0.0, vp);
+        }
+    }
+    let mass: f64 = (0..s.len())
+        .filter(|&i| s.inv_mass[i] > 0.0)
+        .map(|i| 1.0 / s.inv_mass[i])
+        .sum();
+    let per_length = mass / (w - 2.0 * r0);
+    let dt = s.default_dt(DEFAULT_DT_FACTOR);
+    s.evaluate(false);
+    let n1 = (0.1 * w / c_guess / dt).round() as usize;
+    let n2 = (0.4 * w / c_guess / dt).round() as usize;
+    verlet::run(&mut s, dt, n1);
+    let p1 = momentum(&s);
+    verlet::run(&mut s, dt, n2 - n1);
+    let p2 = momentum(&s);
+    (p2 - p1) / ((n2 - n1) as f64 * dt) / (per_length * vp)
+}
+
+#[test]
+fn plane_waves_show_the_confined_modulus_of_a_bimodular_network() {
+    // The same material (Θ 0.95, α/β 3) as the strip at 30 particles across.
+    let strip = strip(12000);
+    let c_c = (modulus(&strip, TestKind::Compression) / RHO).sqrt();
+    let c_t = (modulus(&strip, TestKind::Tension) / RHO).sqrt();
+    let push = plane_wave_speed(0.02, 12000, 0.05, c_c);
+    let pull = plane_wave_speed(0.02, 12000, -0.05, c_t);
+    eprintln!(
+        "plane waves: compression {push:.0} m/s ({:.3} × √(E_c/ρ) = {c_c:.0}), tension {pull:.0} m/s ({:.3} × √(E_t/ρ) = {c_t:.0})",
+        push / c_c,
+        pull / c_t
+    );
+    // Any stable isotropic solid has M ≥ E (M/E = 1/(1 − ν²) in 2D plane stress); in
+    // tension, where every bond is on its linear branch, M/E stays that of an ordinary
+    // solid (ν below 0.6).
+    assert!(
+        pull > 0.97 * c_t && pull < 1.12 * c_t,
+        "tension: {pull} vs {c_t}"
+    );
+    // In compression, uniaxial strain keeps every bond on its stiff compressed branch,
+    // whereas the quasi-static uniaxial-stress test lets lateral bonds stretch onto the
+    // soft one: the confined wave is far faster than the bar wave (measured 1.63 ×),
+    // which is why an edge-on impact's front outruns √(E_c/ρ) of the card.
+    assert!(push > 1.3 * c_c, "compression: {push} vs {c_c}");
 }
