@@ -165,11 +165,9 @@ fn a_fit_writes_a_complete_card_that_reproduces_and_holds_on_fresh_seeds_and_4x_
     }
 }
 
-#[test]
-fn homogeneity_scaling_alpha_and_beta_scales_every_stress() {
-    // The closed-form β of the fit rests on this: the same shape at 3× (α, β) gives 3×
-    // the moduli and strengths at the same strains.
-    let card = MaterialCard {
+/// A card of the shape Θ 0.98 (relaxed), α/β 3, β 350 GPa, for the scaling tests.
+fn shape_card() -> MaterialCard {
+    MaterialCard {
         schema: "dem-fit/card/1".into(),
         material: "t".into(),
         dim: 2,
@@ -191,7 +189,14 @@ fn homogeneity_scaling_alpha_and_beta_scales_every_stress() {
         fit: serde_json::Value::Null,
         notes: vec![],
         version: String::new(),
-    };
+    }
+}
+
+#[test]
+fn homogeneity_scaling_alpha_and_beta_scales_every_stress() {
+    // The closed-form β of the fit rests on this: the same shape at 3× (α, β) gives 3×
+    // the moduli and strengths at the same strains.
+    let card = shape_card();
     let mut big = card.clone();
     big.alpha_pa *= 3.0;
     big.beta_pa *= 3.0;
@@ -219,29 +224,7 @@ fn homogeneity_scaling_alpha_and_beta_scales_every_stress() {
 fn the_model_is_scale_free_a_twice_larger_sample_of_the_same_n_behaves_the_same() {
     // Why the size check's "4 N in the same sample" is a specimen-size effect: with α and
     // β in Pa, only the particles per specimen matter, not R0 in metres.
-    let card = MaterialCard {
-        schema: "dem-fit/card/1".into(),
-        material: "t".into(),
-        dim: 2,
-        alpha_pa: 3.0 * 350e9,
-        beta_pa: 350e9,
-        gamma: 0.9,
-        packing: dem_fit::card::CardPacking {
-            protocol: "relaxed".into(),
-            theta: 0.98,
-            d_min: None,
-        },
-        density_kg_m3: 3210.0,
-        targets: serde_json::Value::Null,
-        predicted: serde_json::Value::Null,
-        relative_error: serde_json::Value::Null,
-        out_of_reach: vec![],
-        size_dependent: vec![],
-        check: serde_json::Value::Null,
-        fit: serde_json::Value::Null,
-        notes: vec![],
-        version: String::new(),
-    };
+    let card = shape_card();
     for kind in [TestKind::Tension, TestKind::Compression] {
         let small = curve_options(&card, kind, 300, 1, 1);
         let mut large = small.clone();

@@ -55,6 +55,27 @@ fn run(path: &Path, out: &Path) -> dem_fit::error::Result<impact::ImpactSummary>
     })
 }
 
+/// The hard-case invariants: momentum conserved to 1e-9 relative, the ledger (kinetic +
+/// potential + dissipated) balanced within 1 %, and no particle passed through another
+/// (no pair closer than 0.5 R0).
+fn assert_balanced(s: &impact::ImpactSummary, what: &str) {
+    assert!(
+        s.momentum_rel_error < 1e-9,
+        "{what}: momentum {}",
+        s.momentum_rel_error
+    );
+    assert!(
+        s.energy_balance_rel_error < 0.01,
+        "{what}: energy balance {}",
+        s.energy_balance_rel_error
+    );
+    assert!(
+        s.min_pair_distance_r0 > 0.5,
+        "{what}: pair at {} R0",
+        s.min_pair_distance_r0
+    );
+}
+
 #[test]
 fn hypervelocity_impacts_stay_finite_and_balanced() {
     let d = tmp("hv");
@@ -72,24 +93,9 @@ fn hypervelocity_impacts_stay_finite_and_balanced() {
             "{speed} m/s broke only {}",
             s.broken_fraction
         );
-        assert!(
-            s.momentum_rel_error < 1e-9,
-            "{speed} m/s: momentum {}",
-            s.momentum_rel_error
-        );
-        assert!(
-            s.energy_balance_rel_error < 0.01,
-            "{speed} m/s: energy balance {}",
-            s.energy_balance_rel_error
-        );
+        assert_balanced(&s, &format!("{speed} m/s"));
         let v = s.projectile_velocity_m_s.unwrap();
         assert!(v.iter().all(|c| c.is_finite()) && v[0] < speed, "{v:?}");
-        // No particle passed through another, nor through the projectile.
-        assert!(
-            s.min_pair_distance_r0 > 0.5,
-            "{speed} m/s: pair at {} R0",
-            s.min_pair_distance_r0
-        );
         assert_eq!(s.target_inside_projectile, 0, "{speed} m/s");
         assert!(s.energy_end.dissipated > 0.0);
     }
@@ -319,21 +325,7 @@ fn the_debris_cloud_stays_balanced_and_breaks_up() {
         "projectile particles {}",
         s.n_projectile
     );
-    assert!(
-        s.momentum_rel_error < 1e-9,
-        "momentum {}",
-        s.momentum_rel_error
-    );
-    assert!(
-        s.energy_balance_rel_error < 0.01,
-        "energy ledger {}",
-        s.energy_balance_rel_error
-    );
-    assert!(
-        s.min_pair_distance_r0 > 0.5,
-        "particles passed through each other: {}",
-        s.min_pair_distance_r0
-    );
+    assert_balanced(&s, "debris");
     // The plate slows the sphere, and the sphere and plate break into many fragments.
     let vz = s.projectile_velocity_m_s.as_ref().unwrap()[2];
     assert!(vz > -6700.0 && vz < -3000.0, "impactor velocity {vz}");

@@ -45,11 +45,12 @@ fn momentum(sys: &System<2>) -> f64 {
         .sum()
 }
 
-/// Front speed of a step wave from a piston at `vp` (m/s, + pushes into the strip): a
-/// step wave sets the material behind its front moving at `vp`, so the strip's momentum
-/// grows as (mass per length)·c·vp. Measured between 20 % and 70 % of the transit time
-/// (before the reflection), which averages out the ringing behind the front.
-fn wave_speed(sys: &System<2>, vp: f64, c_guess: f64) -> f64 {
+/// Speed of a step wave driven by a piston (the particles within 2R0 of y = 0) at `vp`
+/// (m/s, + pushes into the sample) into `sys`, whose free part spans `length` (m) along
+/// y: a step wave sets the material behind its front moving at `vp`, so the momentum
+/// grows as (mass per length)·c·vp. Measured between the times t1 and t2 (s), which
+/// averages out the ringing behind the front.
+fn piston_speed(sys: &System<2>, vp: f64, length: f64, t1: f64, t2: f64) -> f64 {
     let mut s = sys.clone();
     s.interactions.failure = false;
     let r0 = s.params.r0;
@@ -63,10 +64,9 @@ fn wave_speed(sys: &System<2>, vp: f64, c_guess: f64) -> f64 {
         .filter(|&i| s.inv_mass[i] > 0.0)
         .map(|i| 1.0 / s.inv_mass[i])
         .sum();
-    let per_length = mass / (L - 2.0 * r0);
+    let per_length = mass / (length - 2.0 * r0);
     let dt = s.default_dt(DEFAULT_DT_FACTOR);
     s.evaluate(false);
-    let (t1, t2) = (0.2 * L / c_guess, 0.7 * L / c_guess);
     let n1 = (t1 / dt).round() as usize;
     let n2 = (t2 / dt).round() as usize;
     verlet::run(&mut s, dt, n1);
@@ -74,6 +74,12 @@ fn wave_speed(sys: &System<2>, vp: f64, c_guess: f64) -> f64 {
     verlet::run(&mut s, dt, n2 - n1);
     let p2 = momentum(&s);
     (p2 - p1) / ((n2 - n1) as f64 * dt) / (per_length * vp)
+}
+
+/// Speed of a step wave along the strip, between 20 % and 70 % of the transit time
+/// (before the reflection).
+fn wave_speed(sys: &System<2>, vp: f64, c_guess: f64) -> f64 {
+    piston_speed(sys, vp, L, 0.2 * L / c_guess, 0.7 * L / c_guess)
 }
 
 #[test]
@@ -128,29 +134,8 @@ fn plane_wave_speed(w: f64, n: usize, vp: f64, c_guess: f64) -> f64 {
         seed: 3,
     };
     let p = Packing::<2>::generate(&Shape::sized_box(Vector::<2>::new(w, w)), n, &spec).unwrap();
-    let mut s = p.to_system(50e9, 17e9, 0.9, RHO).unwrap();
-    s.interactions.failure = false;
-    let r0 = s.params.r0;
-    for i in 0..s.len() {
-        if s.x[i][1] < 2.0 * r0 {
-            s.inv_mass[i] = 0.0;
-            s.v[i] = Vector::<2>::new(0.0, vp);
-        }
-    }
-    let mass: f64 = (0..s.len())
-        .filter(|&i| s.inv_mass[i] > 0.0)
-        .map(|i| 1.0 / s.inv_mass[i])
-        .sum();
-    let per_length = mass / (w - 2.0 * r0);
-    let dt = s.default_dt(DEFAULT_DT_FACTOR);
-    s.evaluate(false);
-    let n1 = (0.1 * w / c_guess / dt).round() as usize;
-    let n2 = (0.4 * w / c_guess / dt).round() as usize;
-    verlet::run(&mut s, dt, n1);
-    let p1 = momentum(&s);
-    verlet::run(&mut s, dt, n2 - n1);
-    let p2 = momentum(&s);
-    (p2 - p1) / ((n2 - n1) as f64 * dt) / (per_length * vp)
+    let sys = p.to_system(50e9, 17e9, 0.9, RHO).unwrap();
+    piston_speed(&sys, vp, w, 0.1 * w / c_guess, 0.4 * w / c_guess)
 }
 
 #[test]
