@@ -165,6 +165,29 @@ fn a_fit_writes_a_complete_card_that_reproduces_and_holds_on_fresh_seeds_and_4x_
     }
 }
 
+/// `b`'s modulus and strength are `factor` × `a`'s (E to 1e-6, strength to 1e-3) at the
+/// same peak strain (to 1e-12).
+fn assert_scaled(
+    a: &dem_fit::loading::CurveSummary,
+    b: &dem_fit::loading::CurveSummary,
+    factor: f64,
+    kind: TestKind,
+) {
+    let rel = |x: f64, y: f64| (y / (factor * x) - 1.0).abs();
+    assert!(
+        rel(a.youngs_modulus_pa, b.youngs_modulus_pa) < 1e-6,
+        "{kind:?} E"
+    );
+    assert!(
+        rel(a.strength_pa, b.strength_pa) < 1e-3,
+        "{kind:?} strength"
+    );
+    assert!(
+        (a.strain_at_peak - b.strain_at_peak).abs() < 1e-12,
+        "{kind:?} peak strain"
+    );
+}
+
 /// A card of the shape Θ 0.98 (relaxed), α/β 3, β 350 GPa, for the scaling tests.
 fn shape_card() -> MaterialCard {
     MaterialCard {
@@ -203,20 +226,7 @@ fn homogeneity_scaling_alpha_and_beta_scales_every_stress() {
     for kind in [TestKind::Tension, TestKind::Compression] {
         let a = run_all::<2>(&curve_options(&card, kind, 300, 1, 1)).unwrap();
         let b = run_all::<2>(&curve_options(&big, kind, 300, 1, 1)).unwrap();
-        let (sa, sb) = (a[0].summary, b[0].summary);
-        let rel = |x: f64, y: f64| (y / (3.0 * x) - 1.0).abs();
-        assert!(
-            rel(sa.youngs_modulus_pa, sb.youngs_modulus_pa) < 1e-6,
-            "{kind:?} E"
-        );
-        assert!(
-            rel(sa.strength_pa, sb.strength_pa) < 1e-3,
-            "{kind:?} strength"
-        );
-        assert!(
-            (sa.strain_at_peak - sb.strain_at_peak).abs() < 1e-12,
-            "{kind:?} peak strain"
-        );
+        assert_scaled(&a[0].summary, &b[0].summary, 3.0, kind);
     }
 }
 
@@ -231,19 +241,7 @@ fn the_model_is_scale_free_a_twice_larger_sample_of_the_same_n_behaves_the_same(
         large.size = small.size.iter().map(|s| 2.0 * s).collect();
         let a = run_all::<2>(&small).unwrap()[0].summary;
         let b = run_all::<2>(&large).unwrap()[0].summary;
-        let rel = |x: f64, y: f64| (y / x - 1.0).abs();
-        assert!(
-            rel(a.youngs_modulus_pa, b.youngs_modulus_pa) < 1e-6,
-            "{kind:?} E"
-        );
-        assert!(
-            rel(a.strength_pa, b.strength_pa) < 1e-3,
-            "{kind:?} strength"
-        );
-        assert!(
-            (a.strain_at_peak - b.strain_at_peak).abs() < 1e-12,
-            "{kind:?} peak strain"
-        );
+        assert_scaled(&a, &b, 1.0, kind);
     }
 }
 
