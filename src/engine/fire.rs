@@ -3,7 +3,8 @@
 //! of any particle per iteration so that a relaxation can never jump a particle through
 //! the r⁻¹² wall.
 
-use super::par::{CHUNK, MIN_TASK, chunked_sum, par_max};
+use super::par::{CHUNK, MIN_TASK, chunk_range, n_chunks};
+use super::system::fire_chunk_stats;
 use crate::dim::Vector;
 use rayon::prelude::*;
 
@@ -11,6 +12,17 @@ use rayon::prelude::*;
 pub trait Relax<const D: usize> {
     /// Recomputes the forces at the current positions.
     fn relax_forces(&mut self);
+    /// Recomputes the forces and returns the power Σ F·v (W) and the largest force (N)
+    /// over the mobile particles. The default is a separate pass after
+    /// [`Relax::relax_forces`]; a system may compute them with its forces.
+    fn relax_forces_fire(&mut self, scratch: &mut Vec<[f64; 3]>) -> [f64; 2] {
+        self.relax_forces();
+        let (_, v, f, im) = self.relax_state();
+        let (v, f): (&[Vector<D>], &[Vector<D>]) = (v, f);
+        chunked_pairs(f.len(), scratch, |r| {
+            fire_chunk_stats(&f[r.clone()], &v[r.clone()], &im[r])
+        })
+    }
     /// Positions (m), velocities (m/s), forces (N) and inverse masses (1/kg; 0 = fixed).
     fn relax_state(&mut self) -> (&mut [Vector<D>], &mut [Vector<D>], &[Vector<D>], &[f64]);
 }
@@ -85,16 +97,17 @@ pub fn minimize<const D: usize, S: Relax<D>>(
             .with_min_len(MIN_TASK * CHUNK)
             .for_each(|v| *v = Vector::<D>::zeros());
     }
-    sys.relax_forces();
+    let mut stats = sys.relax_forces_fire(scratch);
     let mut dt = p.dt_start;
     let mut alpha = p.alpha_start;
     let mut n_pos = 0usize;
     let mut it = 0usize;
     let cap2 = p.max_disp * p.max_disp;
     loop {
+        // The power F·v and the largest force on a mobile particle, from the evaluation.
+        let [power, fmax] = stats;
         let (x, v, f, im) = sys.relax_state();
         let n = x.len();
-        let fmax = par_max(n, |i| if im[i] > 0.0 { f[i].norm() } else { 0.0 });
         if !fmax.is_finite() {
             return FireReport {
                 iterations: it,
@@ -112,16 +125,8 @@ pub fn minimize<const D: usize, S: Relax<D>>(
                 max_force: fmax,
             };
         }
-        let vv: &[Vector<D>] = v;
-        let [power, _, _] = chunked_sum::<3>(n, scratch, |r| {
-            [
-                r.map(|i| if im[i] > 0.0 { f[i].dot(&vv[i]) } else { 0.0 })
-                    .sum(),
-                0.0,
-                0.0,
-            ]
-        });
-        if power > 0.0 {
+        let uphill = power <= 0.0;
+        if !uphill {
             n_pos += 1;
             if n_pos > p.n_delay {
                 dt = (dt * p.f_inc).min(p.dt_max);
@@ -133,48 +138,43 @@ pub fn minimize<const D: usize, S: Relax<D>>(
                 dt = (dt * p.f_dec).max(p.dt_min);
             }
             alpha = p.alpha_start;
-            // FIRE 2.0: step half back and stop.
-            let half = 0.5 * dt;
-            x.par_chunks_mut(CHUNK)
-                .with_min_len(MIN_TASK)
-                .zip(v.par_chunks_mut(CHUNK).with_min_len(MIN_TASK))
-                .for_each(|(xs, vs)| {
-                    for (x, v) in xs.iter_mut().zip(vs.iter_mut()) {
+        }
+        // Pass 2: (uphill: FIRE 2.0 steps half back and stops), the kick, and the norms
+        // for the mixing.
+        let half = 0.5 * dt;
+        let nc = n_chunks(n);
+        scratch.resize(nc, [0.0; 3]);
+        x.par_chunks_mut(CHUNK)
+            .with_min_len(MIN_TASK)
+            .zip(v.par_chunks_mut(CHUNK).with_min_len(MIN_TASK))
+            .zip(scratch[..nc].par_iter_mut().with_min_len(MIN_TASK))
+            .enumerate()
+            .for_each(|(c, ((xs, vs), part))| {
+                let base = c * CHUNK;
+                let mut a = [0.0; 3];
+                for (k, (x, v)) in xs.iter_mut().zip(vs.iter_mut()).enumerate() {
+                    let i = base + k;
+                    if uphill {
                         *x -= *v * half;
                         *v = Vector::<D>::zeros();
                     }
-                });
-        }
-        // Kick, then the norms for the mixing.
-        v.par_chunks_mut(CHUNK)
-            .with_min_len(MIN_TASK)
-            .enumerate()
-            .for_each(|(c, vs)| {
-                let base = c * CHUNK;
-                for (k, v) in vs.iter_mut().enumerate() {
-                    let i = base + k;
                     *v += f[i] * (dt * im[i]);
-                }
-            });
-        let vv: &[Vector<D>] = v;
-        let [v2, f2] = {
-            let s = chunked_sum::<3>(n, scratch, |r| {
-                let mut a = [0.0; 3];
-                for i in r {
                     if im[i] > 0.0 {
-                        a[0] += vv[i].norm_squared();
+                        a[0] += v.norm_squared();
                         a[1] += f[i].norm_squared();
                     }
                 }
-                a
+                *part = a;
             });
-            [s[0], s[1]]
-        };
+        let (v2, f2) = scratch[..nc]
+            .iter()
+            .fold((0.0, 0.0), |(s, t), p| (s + p[0], t + p[1]));
         let mix = if f2 > 0.0 {
             alpha * (v2 / f2).sqrt()
         } else {
             0.0
         };
+        // Pass 3: mixing and the capped move.
         x.par_chunks_mut(CHUNK)
             .with_min_len(MIN_TASK)
             .zip(v.par_chunks_mut(CHUNK).with_min_len(MIN_TASK))
@@ -195,7 +195,29 @@ pub fn minimize<const D: usize, S: Relax<D>>(
                     *x += dx;
                 }
             });
-        sys.relax_forces();
+        stats = sys.relax_forces_fire(scratch);
         it += 1;
     }
+}
+
+/// Per chunk of `n` items, `f` gives a partial sum and a partial maximum; returns the sum
+/// (partials added in chunk order) and the maximum. Deterministic for any thread count.
+fn chunked_pairs(
+    n: usize,
+    partials: &mut Vec<[f64; 3]>,
+    f: impl Fn(std::ops::Range<usize>) -> [f64; 2] + Sync + Send,
+) -> [f64; 2] {
+    let nc = n_chunks(n);
+    partials.resize(nc, [0.0; 3]);
+    partials[..nc]
+        .par_iter_mut()
+        .with_min_len(MIN_TASK)
+        .enumerate()
+        .for_each(|(c, p)| {
+            let [s, m] = f(chunk_range(c, n));
+            *p = [s, m, 0.0];
+        });
+    partials[..nc]
+        .iter()
+        .fold([0.0, 0.0], |[s, m], p| [s + p[0], m.max(p[1])])
 }

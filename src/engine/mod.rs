@@ -25,6 +25,11 @@ impl<const D: usize> Relax<D> for System<D> {
         self.compute_forces(false);
     }
 
+    /// The forces with FIRE's power and largest force computed in the same pass.
+    fn relax_forces_fire(&mut self, _scratch: &mut Vec<[f64; 3]>) -> [f64; 2] {
+        self.compute_forces_fire()
+    }
+
     fn relax_state(
         &mut self,
     ) -> (

@@ -95,6 +95,10 @@ pub struct System<const D: usize> {
     n_fail: Vec<u32>,
     partials: Vec<[f64; 2]>,
     partials2: Vec<f64>,
+    /// Per chunk: the power F·v and the largest force on a mobile particle of the last
+    /// evaluation, when `fire_stats` asked for them.
+    fire_partials: Vec<[f64; 2]>,
+    fire_stats: bool,
     energies_current: bool,
     avx2: bool,
 }
@@ -164,6 +168,8 @@ impl<const D: usize> System<D> {
             bond_force: Vec::new(),
             n_fail: vec![0; n],
             partials2: Vec::new(),
+            fire_partials: Vec::new(),
+            fire_stats: false,
             partials: Vec::new(),
             energies_current: false,
             avx2: simd_avx2_available(),
@@ -422,24 +428,30 @@ impl<const D: usize> System<D> {
         // Every code names an existing bond, and the code array carries its padding; a
         // network without bonds has nothing to gather (its padding codes name bond 0).
         assert!(net.code.len() >= net.row_start[n] as usize + super::network::BOND_PADDING);
+        let fire_stats = self.fire_stats;
+        self.fire_partials.resize(nc, [0.0; 2]);
+        let (v, im) = (&self.v[..], &self.inv_mass[..]);
         self.f
             .par_chunks_mut(CHUNK)
             .with_min_len(MIN_TASK)
             .zip(self.partials2[..nc].par_iter_mut().with_min_len(MIN_TASK))
+            .zip(
+                self.fire_partials[..nc]
+                    .par_iter_mut()
+                    .with_min_len(MIN_TASK),
+            )
             .enumerate()
-            .for_each(|(c, (fs, part))| {
+            .for_each(|(c, ((fs, part), fire))| {
+                let range = chunk_range(c, n);
                 if sleep.is_some_and(|s| !s.awake[c]) {
                     *part = 0.0;
-                    return;
+                } else {
+                    *part = gather_any::<D, REP, EN>(avx2, range.clone(), x, net, con, fbr, &k, fs);
                 }
-                let range = chunk_range(c, n);
-                #[cfg(target_arch = "x86_64")]
-                if avx2 {
-                    // SAFETY: AVX2 was detected on this CPU when the system was made.
-                    *part = unsafe { gather_avx2::<D, REP, EN>(range, x, net, con, fbr, &k, fs) };
-                    return;
+                if fire_stats {
+                    // While the chunk's forces are in cache: FIRE's power and largest force.
+                    *fire = fire_chunk_stats(fs, &v[range.clone()], &im[range]);
                 }
-                *part = gather_chunk::<D, F2, REP, EN>(range, x, net, con, fbr, &k, fs);
             });
         let contact_energy: f64 = self.partials2[..nc].iter().sum();
         if EN {
@@ -453,6 +465,20 @@ impl<const D: usize> System<D> {
             self.ledger.repulsion = r + contact_energy;
         }
         flagged as usize
+    }
+
+    /// [`System::compute_forces`] without energies for a FIRE iteration: also returns the
+    /// power Σ F·v (W) and the largest force (N) over the mobile particles (1/m > 0),
+    /// computed per chunk while its forces are in cache. The same numbers, bit for bit,
+    /// as a separate pass over the forces.
+    pub fn compute_forces_fire(&mut self) -> [f64; 2] {
+        self.fire_stats = true;
+        self.compute_forces(false);
+        self.fire_stats = false;
+        let nc = n_chunks(self.x.len());
+        self.fire_partials[..nc]
+            .iter()
+            .fold([0.0, 0.0], |[p, m], c| [p + c[0], m.max(c[1])])
     }
 
     /// Breaks every bond flagged by the last [`System::compute_forces`], in particle
@@ -585,6 +611,50 @@ impl<const D: usize> System<D> {
         w2.sqrt()
     }
 
+    /// Like [`System::max_frequency`], but with each pair's tangent stiffness at the
+    /// current positions (rad/s): compressed pairs stiffen steeply (the repulsion's
+    /// curvature grows as (d0/d)¹⁴), which the bound at rest misses. Pairs closer than
+    /// (1 + `margin`)·d0 count their repulsion, evaluated at (1 − `margin`)·min(d, d0), so
+    /// the bound still holds after every pair has moved a relative `margin`. A relaxation
+    /// takes its largest step from it (see `loading`).
+    pub fn current_max_frequency(&self, margin: f64) -> f64 {
+        let p = self.params;
+        let ks = 2.0 * p.beta * p.r0;
+        let a3 = p.alpha * p.r0.powi(3);
+        let rep = |d: f64, d0: f64| {
+            if d >= d0 * (1.0 + margin) {
+                return 0.0;
+            }
+            let q = d0 / (d.min(d0) * (1.0 - margin));
+            let q2 = q * q;
+            let q8 = q2 * q2 * q2 * q2;
+            (a3 / (d0 * d0)) * (156.0 * q8 * q2 * q2 * q2 - 84.0 * q8).max(72.0)
+        };
+        let (net, con, x, im) = (&self.network, &self.contacts, &self.x, &self.inv_mass);
+        let repulsion = self.interactions.repulsion;
+        // Before the first force evaluation the contact list is empty (not yet built).
+        let contacts = repulsion && con.row_start.len() > x.len();
+        let cd0 = 2.0 * p.r0;
+        let w2 = super::par::par_max(self.len(), |i| {
+            if im[i] == 0.0 {
+                return 0.0;
+            }
+            let mut k = 0.0;
+            for (e, &j) in net.row(i).zip(&net.nbr[net.row(i)]) {
+                let b = (net.code[e] >> 1) as usize;
+                let d = (x[j as usize] - x[i]).norm();
+                k += ks * net.bspring[b] + if repulsion { rep(d, net.bd0[b]) } else { 0.0 };
+            }
+            if contacts {
+                for &j in &con.neighbours[con.row(i)] {
+                    k += rep((x[j as usize] - x[i]).norm(), cd0);
+                }
+            }
+            2.0 * k * im[i]
+        });
+        w2.sqrt()
+    }
+
     /// The default time step (s): `c`·2π/ω_max with ω_max from [`System::max_frequency`].
     /// `c` = [`DEFAULT_DT_FACTOR`] keeps the energy error of an elastic run near 10⁻³.
     pub fn default_dt(&self, c: f64) -> f64 {
@@ -608,6 +678,47 @@ pub fn simd_avx2_available() -> bool {
     {
         false
     }
+}
+
+/// FIRE's per-chunk figures: the power Σ F·v and the largest |F| over the chunk's mobile
+/// particles (see [`crate::engine::fire`]).
+#[inline]
+pub(crate) fn fire_chunk_stats<const D: usize>(
+    f: &[Vector<D>],
+    v: &[Vector<D>],
+    im: &[f64],
+) -> [f64; 2] {
+    let mut power = 0.0;
+    let mut fmax: f64 = 0.0;
+    for ((f, v), &im) in f.iter().zip(v).zip(im) {
+        if im > 0.0 {
+            power += f.dot(v);
+            fmax = fmax.max(f.norm());
+        }
+    }
+    [power, fmax]
+}
+
+/// Stage 2 for one chunk with the best kernel this CPU has (AVX2 gathers or portable).
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+fn gather_any<const D: usize, const REP: bool, const EN: bool>(
+    avx2: bool,
+    range: std::ops::Range<usize>,
+    x: &[Vector<D>],
+    net: &BondNetwork,
+    con: &ContactList<D>,
+    bond_force: (&[f64], usize),
+    k: &PairKernel,
+    fs: &mut [Vector<D>],
+) -> f64 {
+    #[cfg(target_arch = "x86_64")]
+    if avx2 {
+        // SAFETY: AVX2 was detected on this CPU when the system was made.
+        return unsafe { gather_avx2::<D, REP, EN>(range, x, net, con, bond_force, k, fs) };
+    }
+    let _ = avx2;
+    gather_chunk::<D, F2, REP, EN>(range, x, net, con, bond_force, k, fs)
 }
 
 /// Stage 1 of the force evaluation for the bonds `bonds` (owned by the chunk of

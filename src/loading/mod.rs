@@ -4,8 +4,11 @@
 //! Protocol (MODEL.md, standard in bonded-particle work):
 //! 1. a layer of thickness `platen_r0`·R0 at each loading face is clamped (a platen);
 //!    lateral faces are free;
-//! 2. each strain increment moves the top platen, maps the free particles affinely and
-//!    relaxes them with FIRE (displacement cap) to the force tolerance;
+//! 2. each strain increment moves the top platen, moves the free particles by the elastic
+//!    response of the previous increment (the first increment: the elastic probe's,
+//!    scaled; the affine map where that response departs from it by more than
+//!    [`PREDICTOR_MAX_DEVIATION_R0`]·R0) and relaxes them with FIRE (displacement cap,
+//!    largest step from the current stiffness) to the force tolerance;
 //! 3. bonds meeting a failure criterion are broken and the sample relaxed again, until no
 //!    bond breaks: an avalanche is resolved at fixed strain;
 //! 4. strain, platen stress, broken bonds and energies are recorded;
@@ -168,10 +171,40 @@ pub struct Curve {
     pub neighbour_builds: u64,
     /// FIRE relaxations (one per increment plus one per round of breaks).
     pub relaxations: usize,
+    /// Increments whose predicted state was refused for the affine map (see
+    /// [`PREDICTOR_MAX_DEVIATION_R0`]).
+    pub predictor_fallbacks: usize,
     /// Initial tangent modulus (Pa) from a probe at strain [`PROBE_STRAIN`] without
     /// failure: the slope of the curve at zero strain.
     pub probe_modulus_pa: f64,
 }
+
+/// Relative change of any pair distance for which a relaxation's largest time step stays
+/// stable (see [`relaxation_params`]).
+pub const STIFFNESS_MARGIN: f64 = 0.01;
+
+/// The FIRE settings of one relaxation: the largest step from the stiffness at the
+/// current positions (compressed pairs are stiffer than at rest, and a step that is stable
+/// at rest can blow a crushed region up: measured once in 16 tests before this bound),
+/// capped at `fp.dt_max`, and FIRE starts at that step. Every relaxation starts close to
+/// its minimum (the predictor, or the relaxed state before a round of breaks), so the
+/// ramp from the MD step to the largest one (about 30 iterations) is not needed; FIRE
+/// 2.0's uphill correction halves the step where it is too large.
+fn relaxation_params<const D: usize>(sys: &System<D>, fp: &FireParams) -> FireParams {
+    let w = sys.current_max_frequency(STIFFNESS_MARGIN);
+    let mut fq = *fp;
+    // The same ratio of largest step to 2π/ω as `fp.dt_max` has at rest.
+    fq.dt_max = fp
+        .dt_max
+        .min(10.0 * DEFAULT_DT_FACTOR * std::f64::consts::TAU / w);
+    fq.dt_start = fq.dt_max;
+    fq
+}
+
+/// The predicted displacement of an increment is refused (and the affine map used
+/// instead) where it departs from the affine one by more than this many R0 for some
+/// particle.
+pub const PREDICTOR_MAX_DEVIATION_R0: f64 = 0.05;
 
 /// Strain of the elastic probe that measures the initial tangent modulus.
 pub const PROBE_STRAIN: f64 = 1e-6;
@@ -238,6 +271,13 @@ pub fn run<const D: usize>(
     let builds0 = sys.contacts.builds();
     let mut unconverged_probe = false;
     let mut scratch = Vec::new();
+    // The predictor of each increment: the elastic response (displacement field) of the
+    // previous increment's first relaxation, before any bond of it broke. In the linear
+    // regime it is the exact answer, so FIRE only resolves what changed (breaks); against
+    // the affine map it saves 20-35 % of the iterations (README, `dem-fit study
+    // accuracy`). `x_start` holds the state at the previous strain.
+    let mut response: Vec<Vector<D>> = vec![Vector::<D>::zeros(); sys.len()];
+    let mut x_start: Vec<Vector<D>> = x_ref.clone();
     // The elastic probe: the initial tangent modulus, from one relaxation at a strain far
     // below the first break (linear response), with a tolerance scaled to its forces.
     let probe_modulus_pa = {
@@ -250,7 +290,7 @@ pub fn run<const D: usize>(
         for &i in &mobile {
             sys.x[i][axis] = y_bottom + (x_ref[i][axis] - y_bottom) * ratio;
         }
-        let mut pp = fp;
+        let mut pp = relaxation_params(sys, &fp);
         pp.f_tol = 1e-3 * e * beta_r0sq;
         pp.max_disp = 1e-3 * r0;
         let report = fire::minimize(sys, &pp, &mut scratch);
@@ -259,6 +299,12 @@ pub fn run<const D: usize>(
         }
         sys.compute_forces(false);
         let reaction: f64 = top.iter().map(|&i| sys.f[i][axis]).sum();
+        // The probe's displacement field, scaled to one increment: the predictor of the
+        // first increment.
+        let scale = spec.strain_increment / e;
+        for ((r, x), x0) in response.iter_mut().zip(&sys.x).zip(&x_ref) {
+            *r = (x - x0) * scale;
+        }
         sys.x.copy_from_slice(&x_ref);
         -spec.kind.sign() * reaction / area / e
     };
@@ -273,6 +319,7 @@ pub fn run<const D: usize>(
         fire_iterations: 0,
     }];
     let mut unconverged = usize::from(unconverged_probe);
+    let mut affine_fallbacks = 0usize;
     let mut total_iter = 0;
     let mut relaxations = 0usize;
     let mut peak: f64 = 0.0;
@@ -284,25 +331,54 @@ pub fn run<const D: usize>(
         if strain > spec.max_strain + 1e-12 {
             break;
         }
-        // Move the top platen to the new strain and map the free particles affinely from
-        // their positions at the previous strain.
+        // Move the top platen to the new strain and the free particles by the predicted
+        // elastic response (`response`).
         let prev = (step - 1) as f64 * spec.strain_increment;
         let dy = spec.kind.sign() * length * strain;
+        x_start.copy_from_slice(&sys.x);
         for &i in &top {
             sys.x[i][axis] = x_ref[i][axis] + dy;
         }
+        // The predictor is refused for the affine map where it departs from the affine
+        // displacement by more than PREDICTOR_MAX_DEVIATION_R0·R0: a response scaled far
+        // beyond the linear regime (a huge increment, or the probe's field scaled up to
+        // one) can carry particles through their neighbours.
         let ratio = (1.0 + spec.kind.sign() * strain * length / l_free)
             / (1.0 + spec.kind.sign() * prev * length / l_free);
-        for &i in &mobile {
-            let y = sys.x[i][axis];
-            sys.x[i][axis] = y_bottom + (y - y_bottom) * ratio;
+        let deviation = mobile
+            .iter()
+            .map(|&i| {
+                let mut d = response[i];
+                d[axis] -= (sys.x[i][axis] - y_bottom) * (ratio - 1.0);
+                d.norm()
+            })
+            .fold(0.0, f64::max);
+        if deviation <= PREDICTOR_MAX_DEVIATION_R0 * r0 {
+            for &i in &mobile {
+                sys.x[i] += response[i];
+            }
+        } else {
+            for &i in &mobile {
+                let y = sys.x[i][axis];
+                sys.x[i][axis] = y_bottom + (y - y_bottom) * ratio;
+            }
+            affine_fallbacks += 1;
         }
         // Relax, break, relax again until no bond breaks.
         let mut iters = 0;
+        let mut first = true;
         loop {
-            let report = fire::minimize(sys, &fp, &mut scratch);
+            let fq = relaxation_params(sys, &fp);
+            let report = fire::minimize(sys, &fq, &mut scratch);
             iters += report.iterations;
             relaxations += 1;
+            if first {
+                // The elastic response to this increment: the next increment's predictor.
+                for ((r, x), x0) in response.iter_mut().zip(&sys.x).zip(&x_start) {
+                    *r = x - x0;
+                }
+                first = false;
+            }
             if !report.max_force.is_finite() {
                 return Err(DemError::Numerical(format!(
                     "the relaxation diverged at strain {strain:.4} ({} test)",
@@ -313,8 +389,22 @@ pub fn run<const D: usize>(
                 unconverged += 1;
             }
             let flagged = sys.compute_forces(false);
-            if sys.apply_breaks(flagged) == 0 {
+            let before = sys.ledger.dissipated;
+            let broken = sys.apply_breaks(flagged);
+            if broken == 0 {
                 break;
+            }
+            // A bond breaks just past 2R0 (or γ·d0) at a relaxed state, holding less than
+            // βR0·(2R0)²; far more means the relaxation blew up and broke stretched-out
+            // bonds: refuse the curve rather than report it.
+            let per_bond = (sys.ledger.dissipated - before) / broken as f64;
+            if !(per_bond <= 4.0 * beta_r0sq * r0) {
+                return Err(DemError::Numerical(format!(
+                    "the relaxation blew up at strain {strain:.4} ({} test): {broken} bonds \
+                     broke holding {per_bond:.3e} J each, above the bound {:.3e} J",
+                    spec.kind.name(),
+                    4.0 * beta_r0sq * r0
+                )));
             }
         }
         total_iter += iters;
@@ -363,6 +453,7 @@ pub fn run<const D: usize>(
         fire_iterations: total_iter,
         neighbour_builds: sys.contacts.builds() - builds0,
         relaxations,
+        predictor_fallbacks: affine_fallbacks,
         probe_modulus_pa,
     })
 }
