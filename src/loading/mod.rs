@@ -398,7 +398,7 @@ pub fn run<const D: usize>(
             // βR0·(2R0)²; far more means the relaxation blew up and broke stretched-out
             // bonds: refuse the curve rather than report it.
             let per_bond = (sys.ledger.dissipated - before) / broken as f64;
-            if !(per_bond <= 4.0 * beta_r0sq * r0) {
+            if per_bond.is_nan() || per_bond > 4.0 * beta_r0sq * r0 {
                 return Err(DemError::Numerical(format!(
                     "the relaxation blew up at strain {strain:.4} ({} test): {broken} bonds \
                      broke holding {per_bond:.3e} J each, above the bound {:.3e} J",
