@@ -123,6 +123,9 @@ fn avalanche_in_one_step_stays_stable() {
     spec.max_strain = 0.06;
     let c = run(&mut sys, &spec);
     assert_sane(&c, &sys, "avalanche");
+    // The elastic response scaled to a 3 % step would carry particles through their
+    // neighbours (it blew the relaxation up before the fallback): most take the affine map.
+    assert!(c.predictor_fallbacks > 100, "{}", c.predictor_fallbacks);
     assert!(
         c.points[1].broken_fraction > 0.1,
         "first step broke only {}",
@@ -271,4 +274,61 @@ fn bad_settings_name_the_option() {
     )
     .unwrap_err();
     assert!(e.to_string().contains("strain_increment"), "{e}");
+}
+
+/// The predictor of an increment (the previous increment's elastic response) changes the
+/// cost of a test, not its answer: in the linear regime (failure off) the minimum is
+/// unique, and the curve with the predictor is the affine-map curve to the tolerance,
+/// in fewer iterations (measured at this tight tolerance: 1409 against 3381 in tension, 2682 against 3126
+/// in compression; at the default tolerance the whole tests save 28-44 %, README).
+#[test]
+fn the_predictor_changes_the_cost_not_the_curve() {
+    for kind in [TestKind::Tension, TestKind::Compression] {
+        let curve = |predictor: bool| {
+            let mut sys = sample::<2>(400, 0.9, Protocol::Relaxed, 1, 20e9, 0.9);
+            sys.interactions.failure = false;
+            let mut spec = LoadSpec::new(kind);
+            spec.strain_increment = 1e-4;
+            spec.max_strain = 6e-4;
+            // A tolerance far below the forces of one increment (the default is not).
+            spec.f_tol_rel = 1e-8;
+            spec.predictor = predictor;
+            run(&mut sys, &spec)
+        };
+        let (p, a) = (curve(true), curve(false));
+        // A loosely held particle may drift and take the affine move; hardly any do (at
+        // most 1 % of the 400 × 6 moves).
+        assert!(
+            p.predictor_fallbacks <= 24,
+            "{kind:?}: {}",
+            p.predictor_fallbacks
+        );
+        assert_eq!(p.points.last().unwrap().broken_bonds, 0);
+        for (x, y) in p.points[1..].iter().zip(&a.points[1..]) {
+            assert!(
+                (x.stress_pa / y.stress_pa - 1.0).abs() < 1e-4,
+                "{kind:?} at strain {}: {} against {} Pa",
+                x.strain,
+                x.stress_pa,
+                y.stress_pa
+            );
+        }
+        let later = |c: &Curve| {
+            c.points[2..]
+                .iter()
+                .map(|q| q.fire_iterations)
+                .sum::<usize>()
+        };
+        eprintln!(
+            "{kind:?}: predictor {} iterations, affine {}",
+            later(&p),
+            later(&a)
+        );
+        assert!(
+            later(&p) < later(&a),
+            "{kind:?}: the predictor took {} iterations, the affine map {}",
+            later(&p),
+            later(&a)
+        );
+    }
 }

@@ -148,6 +148,7 @@ struct SummaryFile {
     fire_iterations: usize,
     neighbour_builds: u64,
     relaxations: usize,
+    predictor_fallbacks: usize,
     seconds: f64,
 }
 
@@ -197,6 +198,7 @@ pub fn run<const D: usize>(opt: &CurveOptions) -> Result<CurveSummary> {
         fire_iterations: rs.iter().map(|r| r.curve.fire_iterations).sum(),
         neighbour_builds: rs.iter().map(|r| r.curve.neighbour_builds).sum(),
         relaxations: rs.iter().map(|r| r.curve.relaxations).sum(),
+        predictor_fallbacks: rs.iter().map(|r| r.curve.predictor_fallbacks).sum(),
         seconds,
     };
     write_atomic(

@@ -6,7 +6,7 @@
 //!    lateral faces are free;
 //! 2. each strain increment moves the top platen, moves the free particles by the elastic
 //!    response of the previous increment (the first increment: the elastic probe's,
-//!    scaled; the affine map where that response departs from it by more than
+//!    scaled; the affine map for a particle whose response departs from it by more than
 //!    [`PREDICTOR_MAX_DEVIATION_R0`]·R0) and relaxes them with FIRE (displacement cap,
 //!    largest step from the current stiffness) to the force tolerance;
 //! 3. bonds meeting a failure criterion are broken and the sample relaxed again, until no
@@ -80,6 +80,14 @@ pub struct LoadSpec {
     pub platen_r0: f64,
     /// FIRE iteration limit per relaxation.
     pub max_fire_iter: usize,
+    /// Start each increment from the previous increment's elastic response (true, the
+    /// default) instead of the affine map. It changes the cost, not the minimum.
+    #[serde(default = "yes")]
+    pub predictor: bool,
+}
+
+fn yes() -> bool {
+    true
 }
 
 impl LoadSpec {
@@ -97,6 +105,7 @@ impl LoadSpec {
             },
             platen_r0: 2.0,
             max_fire_iter: 20_000,
+            predictor: true,
         }
     }
 
@@ -171,8 +180,8 @@ pub struct Curve {
     pub neighbour_builds: u64,
     /// FIRE relaxations (one per increment plus one per round of breaks).
     pub relaxations: usize,
-    /// Increments whose predicted state was refused for the affine map (see
-    /// [`PREDICTOR_MAX_DEVIATION_R0`]).
+    /// Particle moves (particles × increments) that took the affine map instead of the
+    /// predictor (see [`PREDICTOR_MAX_DEVIATION_R0`]).
     pub predictor_fallbacks: usize,
     /// Initial tangent modulus (Pa) from a probe at strain [`PROBE_STRAIN`] without
     /// failure: the slope of the curve at zero strain.
@@ -201,9 +210,8 @@ fn relaxation_params<const D: usize>(sys: &System<D>, fp: &FireParams) -> FirePa
     fq
 }
 
-/// The predicted displacement of an increment is refused (and the affine map used
-/// instead) where it departs from the affine one by more than this many R0 for some
-/// particle.
+/// A particle's predicted displacement in an increment is refused (and the affine one
+/// used instead) where the two differ by more than this many R0.
 pub const PREDICTOR_MAX_DEVIATION_R0: f64 = 0.05;
 
 /// Strain of the elastic probe that measures the initial tangent modulus.
@@ -339,30 +347,22 @@ pub fn run<const D: usize>(
         for &i in &top {
             sys.x[i][axis] = x_ref[i][axis] + dy;
         }
-        // The predictor is refused for the affine map where it departs from the affine
-        // displacement by more than PREDICTOR_MAX_DEVIATION_R0·R0: a response scaled far
-        // beyond the linear regime (a huge increment, or the probe's field scaled up to
-        // one) can carry particles through their neighbours.
+        // A particle whose predicted displacement departs from the affine one by more than
+        // PREDICTOR_MAX_DEVIATION_R0·R0 takes the affine one: a response scaled far beyond
+        // the linear regime (a huge increment, or the probe's field scaled up to one) could
+        // carry particles through their neighbours, and a loosely held particle drifts.
         let ratio = (1.0 + spec.kind.sign() * strain * length / l_free)
             / (1.0 + spec.kind.sign() * prev * length / l_free);
-        let deviation = mobile
-            .iter()
-            .map(|&i| {
-                let mut d = response[i];
-                d[axis] -= (sys.x[i][axis] - y_bottom) * (ratio - 1.0);
-                d.norm()
-            })
-            .fold(0.0, f64::max);
-        if deviation <= PREDICTOR_MAX_DEVIATION_R0 * r0 {
-            for &i in &mobile {
+        let max_dev2 = (PREDICTOR_MAX_DEVIATION_R0 * r0).powi(2);
+        for &i in &mobile {
+            let mut affine = Vector::<D>::zeros();
+            affine[axis] = (sys.x[i][axis] - y_bottom) * (ratio - 1.0);
+            if spec.predictor && (response[i] - affine).norm_squared() <= max_dev2 {
                 sys.x[i] += response[i];
+            } else {
+                sys.x[i] += affine;
+                affine_fallbacks += usize::from(spec.predictor);
             }
-        } else {
-            for &i in &mobile {
-                let y = sys.x[i][axis];
-                sys.x[i][axis] = y_bottom + (y - y_bottom) * ratio;
-            }
-            affine_fallbacks += 1;
         }
         // Relax, break, relax again until no bond breaks.
         let mut iters = 0;
