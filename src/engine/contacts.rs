@@ -79,11 +79,16 @@ impl<const D: usize> ContactList<D> {
             let half = 0.5 * self.skin;
             let h2 = half * half;
             let (xr, b) = (&self.x_ref, self.boundary);
+            // Per chunk a plain loop (rayon's item-wise `any` polls a shared flag per item).
             let moved = x
-                .par_iter()
-                .zip(xr.par_iter())
-                .with_min_len(MIN_TASK * CHUNK)
-                .any(|(a, r)| b.delta(r, a).norm_squared() > h2);
+                .par_chunks(CHUNK)
+                .zip(xr.par_chunks(CHUNK))
+                .with_min_len(MIN_TASK)
+                .any(|(xs, rs)| {
+                    xs.iter()
+                        .zip(rs)
+                        .any(|(a, r)| b.delta(r, a).norm_squared() > h2)
+                });
             if !moved {
                 return false;
             }

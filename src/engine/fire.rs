@@ -150,18 +150,22 @@ pub fn minimize<const D: usize, S: Relax<D>>(
             .zip(scratch[..nc].par_iter_mut().with_min_len(MIN_TASK))
             .enumerate()
             .for_each(|(c, ((xs, vs), part))| {
-                let base = c * CHUNK;
+                let r = chunk_range(c, n);
                 let mut a = [0.0; 3];
-                for (k, (x, v)) in xs.iter_mut().zip(vs.iter_mut()).enumerate() {
-                    let i = base + k;
+                for (((x, v), f), &im) in xs
+                    .iter_mut()
+                    .zip(vs.iter_mut())
+                    .zip(&f[r.clone()])
+                    .zip(&im[r])
+                {
                     if uphill {
                         *x -= *v * half;
                         *v = Vector::<D>::zeros();
                     }
-                    *v += f[i] * (dt * im[i]);
-                    if im[i] > 0.0 {
+                    *v += f * (dt * im);
+                    if im > 0.0 {
                         a[0] += v.norm_squared();
-                        a[1] += f[i].norm_squared();
+                        a[1] += f.norm_squared();
                     }
                 }
                 *part = a;
@@ -180,13 +184,17 @@ pub fn minimize<const D: usize, S: Relax<D>>(
             .zip(v.par_chunks_mut(CHUNK).with_min_len(MIN_TASK))
             .enumerate()
             .for_each(|(c, (xs, vs))| {
-                let base = c * CHUNK;
-                for (k, (x, v)) in xs.iter_mut().zip(vs.iter_mut()).enumerate() {
-                    let i = base + k;
-                    if im[i] == 0.0 {
+                let r = chunk_range(c, n);
+                for (((x, v), f), &im) in xs
+                    .iter_mut()
+                    .zip(vs.iter_mut())
+                    .zip(&f[r.clone()])
+                    .zip(&im[r])
+                {
+                    if im == 0.0 {
                         continue;
                     }
-                    *v = *v * (1.0 - alpha) + f[i] * mix;
+                    *v = *v * (1.0 - alpha) + f * mix;
                     let mut dx = *v * dt;
                     let l2 = dx.norm_squared();
                     if l2 > cap2 {
