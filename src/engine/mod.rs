@@ -19,15 +19,22 @@ pub use network::{Bond, BondEntry, BondNetwork, BreakEvent, FailureMode, pairs_w
 pub use system::{DEFAULT_DT_FACTOR, DEFAULT_SKIN_R0, Interactions, Sleep, StageTimes, System};
 
 impl<const D: usize> Relax<D> for System<D> {
-    /// Forces without breaking: a relaxation never breaks bonds; the caller breaks at the
-    /// relaxed state.
+    /// Forces without breaking: a relaxation never breaks bonds (the caller breaks at the
+    /// relaxed state), so it does not count failures either: the kernel without failure
+    /// checks gives the same forces, bit for bit, for less work.
     fn relax_forces(&mut self) {
+        let failure = std::mem::replace(&mut self.interactions.failure, false);
         self.compute_forces(false);
+        self.interactions.failure = failure;
     }
 
-    /// The forces with FIRE's power and largest force computed in the same pass.
+    /// The forces with FIRE's power and largest force computed in the same pass (failure
+    /// checks off, as in [`Relax::relax_forces`]).
     fn relax_forces_fire(&mut self, _scratch: &mut Vec<[f64; 3]>) -> [f64; 2] {
-        self.compute_forces_fire()
+        let failure = std::mem::replace(&mut self.interactions.failure, false);
+        let stats = self.compute_forces_fire();
+        self.interactions.failure = failure;
+        stats
     }
 
     fn relax_state(
