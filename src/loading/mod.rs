@@ -282,8 +282,8 @@ pub fn run<const D: usize>(
     // The predictor of each increment: the elastic response (displacement field) of the
     // previous increment's first relaxation, before any bond of it broke. In the linear
     // regime it is the exact answer, so FIRE only resolves what changed (breaks); against
-    // the affine map it saves 20-35 % of the iterations (README, `dem-fit study
-    // accuracy`). `x_start` holds the state at the previous strain.
+    // the affine map it alone saves 15-34 % of a test's iterations (seeds 1-8, README,
+    // `dem-fit bench`). `x_start` holds the state at the previous strain.
     let mut response: Vec<Vector<D>> = vec![Vector::<D>::zeros(); sys.len()];
     let mut x_start: Vec<Vector<D>> = x_ref.clone();
     // The elastic probe: the initial tangent modulus, from one relaxation at a strain far
@@ -395,8 +395,9 @@ pub fn run<const D: usize>(
                 break;
             }
             // A bond breaks just past 2R0 (or γ·d0) at a relaxed state, holding less than
-            // βR0·(2R0)²; far more means the relaxation blew up and broke stretched-out
-            // bonds: refuse the curve rather than report it.
+            // βR0·(2R0)² = 4βR0³ (its spring energy at d − d0 = 2R0); more on average means
+            // the relaxation blew up and broke stretched-out bonds: refuse the curve rather
+            // than report it.
             let per_bond = (sys.ledger.dissipated - before) / broken as f64;
             if per_bond.is_nan() || per_bond > 4.0 * beta_r0sq * r0 {
                 return Err(DemError::Numerical(format!(
