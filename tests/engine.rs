@@ -448,3 +448,60 @@ fn ball_packing_2d() {
 fn ball_packing_3d() {
     ball_packing::<3>();
 }
+
+/// `System::relax` (FIRE on a crew of threads for a system of several chunks) does the
+/// same iterations, bit for bit, as `fire::minimize` on one thread, with repulsion on
+/// (perturbed: pairs pushed inside d0 and the contact list rebuilt) and off.
+fn crew_relaxation_equals_plain_fire<const D: usize>() {
+    use dem_fit::engine::{FireParams, fire};
+    let n = 3 * dem_fit::engine::par::CHUNK;
+    let relax = |threads: usize, crew: bool, repulsion: bool| {
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .build()
+            .unwrap();
+        pool.install(|| {
+            let mut sys = system::<D>(n, 3);
+            sys.interactions.repulsion = repulsion;
+            perturb(&mut sys, 0.2, 9);
+            // A few particles held fixed, as platens are.
+            for im in sys.inv_mass.iter_mut().step_by(97) {
+                *im = 0.0;
+            }
+            let dt = sys.default_dt(dem_fit::engine::DEFAULT_DT_FACTOR);
+            let r0 = sys.params.r0;
+            let p = FireParams::new(dt, 0.02 * r0, 1e-5 * BETA * r0 * r0, 20_000);
+            let builds = sys.contacts.builds();
+            let report = if crew {
+                sys.relax(&p, &mut Vec::new())
+            } else {
+                fire::minimize(&mut sys, &p, &mut Vec::new())
+            };
+            (report, sys.x, sys.contacts.builds() - builds)
+        })
+    };
+    for repulsion in [true, false] {
+        let (r1, x1, b1) = relax(1, false, repulsion);
+        let (r2, x2, b2) = relax(2, true, repulsion);
+        assert!(r1.converged && r1.iterations > 50, "{r1:?}");
+        assert_eq!(r1, r2, "repulsion {repulsion}");
+        assert_eq!(b1, b2);
+        if repulsion {
+            assert!(
+                b1 > 1,
+                "the contact list must be rebuilt during the relaxation"
+            );
+        }
+        assert!(x1.iter().zip(&x2).all(|(a, b)| a == b), "positions differ");
+    }
+}
+
+#[test]
+fn crew_relaxation_equals_plain_fire_2d() {
+    crew_relaxation_equals_plain_fire::<2>();
+}
+
+#[test]
+fn crew_relaxation_equals_plain_fire_3d() {
+    crew_relaxation_equals_plain_fire::<3>();
+}

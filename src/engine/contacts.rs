@@ -76,25 +76,47 @@ impl<const D: usize> ContactList<D> {
         exclude: impl Fn(usize, usize) -> bool + Sync,
     ) -> bool {
         if self.built && x.len() == self.x_ref.len() {
-            let half = 0.5 * self.skin;
-            let h2 = half * half;
-            let (xr, b) = (&self.x_ref, self.boundary);
-            // Per chunk a plain loop (rayon's item-wise `any` polls a shared flag per item).
-            let moved = x
-                .par_chunks(CHUNK)
-                .zip(xr.par_chunks(CHUNK))
-                .with_min_len(MIN_TASK)
-                .any(|(xs, rs)| {
-                    xs.iter()
-                        .zip(rs)
-                        .any(|(a, r)| b.delta(r, a).norm_squared() > h2)
-                });
+            // Per chunk a plain loop (rayon's item-wise `any` polls a shared flag per item);
+            // a system of one parallel task without rayon at all.
+            let moved = if x.len() < MIN_TASK * CHUNK {
+                self.chunk_moved(x, 0)
+            } else {
+                x.par_chunks(CHUNK)
+                    .with_min_len(MIN_TASK)
+                    .enumerate()
+                    .any(|(c, xs)| self.chunk_moved(xs, c * CHUNK))
+            };
             if !moved {
                 return false;
             }
         }
         self.build_excluding(x, exclude);
         true
+    }
+
+    /// Whether a particle of `xs` (the positions of particles `start..start + xs.len()`)
+    /// moved more than half the skin since the last build. The list must be built for
+    /// at least that many particles.
+    #[inline]
+    pub(crate) fn chunk_moved(&self, xs: &[Vector<D>], start: usize) -> bool {
+        let half = 0.5 * self.skin;
+        let h2 = half * half;
+        let xr = &self.x_ref[start..start + xs.len()];
+        // The largest squared displacement, without an early exit: a branch-free loop the
+        // compiler vectorises (the answer is the same).
+        let max2 = match self.boundary {
+            Boundary::Open => xs
+                .iter()
+                .zip(xr)
+                .map(|(a, r)| (a - r).norm_squared())
+                .fold(0.0, f64::max),
+            b => xs
+                .iter()
+                .zip(xr)
+                .map(|(a, r)| b.delta(r, a).norm_squared())
+                .fold(0.0, f64::max),
+        };
+        max2 > h2
     }
 
     /// Builds the list unconditionally.

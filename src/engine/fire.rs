@@ -98,9 +98,7 @@ pub fn minimize<const D: usize, S: Relax<D>>(
             .for_each(|v| *v = Vector::<D>::zeros());
     }
     let mut stats = sys.relax_forces_fire(scratch);
-    let mut dt = p.dt_start;
-    let mut alpha = p.alpha_start;
-    let mut n_pos = 0usize;
+    let mut ctl = FireControl::new(p);
     let mut it = 0usize;
     let cap2 = p.max_disp * p.max_disp;
     loop {
@@ -108,40 +106,22 @@ pub fn minimize<const D: usize, S: Relax<D>>(
         let [power, fmax] = stats;
         let (x, v, f, im) = sys.relax_state();
         let n = x.len();
-        if !fmax.is_finite() {
-            return FireReport {
-                iterations: it,
-                converged: false,
-                max_force: fmax,
-            };
-        }
-        if fmax < p.f_tol || it >= p.max_iter {
-            v.par_iter_mut()
-                .with_min_len(MIN_TASK * CHUNK)
-                .for_each(|v| *v = Vector::<D>::zeros());
+        if !fmax.is_finite() || fmax < p.f_tol || it >= p.max_iter {
+            if fmax.is_finite() {
+                v.par_iter_mut()
+                    .with_min_len(MIN_TASK * CHUNK)
+                    .for_each(|v| *v = Vector::<D>::zeros());
+            }
             return FireReport {
                 iterations: it,
                 converged: fmax < p.f_tol,
                 max_force: fmax,
             };
         }
-        let uphill = power <= 0.0;
-        if !uphill {
-            n_pos += 1;
-            if n_pos > p.n_delay {
-                dt = (dt * p.f_inc).min(p.dt_max);
-                alpha *= p.f_alpha;
-            }
-        } else {
-            n_pos = 0;
-            if it >= p.n_delay {
-                dt = (dt * p.f_dec).max(p.dt_min);
-            }
-            alpha = p.alpha_start;
-        }
+        let uphill = ctl.update(power, it, p);
+        let dt = ctl.dt;
         // Pass 2: (uphill: FIRE 2.0 steps half back and stops), the kick, and the norms
         // for the mixing.
-        let half = 0.5 * dt;
         let nc = n_chunks(n);
         scratch.resize(nc, [0.0; 3]);
         x.par_chunks_mut(CHUNK)
@@ -151,60 +131,129 @@ pub fn minimize<const D: usize, S: Relax<D>>(
             .enumerate()
             .for_each(|(c, ((xs, vs), part))| {
                 let r = chunk_range(c, n);
-                let mut a = [0.0; 3];
-                for (((x, v), f), &im) in xs
-                    .iter_mut()
-                    .zip(vs.iter_mut())
-                    .zip(&f[r.clone()])
-                    .zip(&im[r])
-                {
-                    if uphill {
-                        *x -= *v * half;
-                        *v = Vector::<D>::zeros();
-                    }
-                    *v += f * (dt * im);
-                    if im > 0.0 {
-                        a[0] += v.norm_squared();
-                        a[1] += f.norm_squared();
-                    }
-                }
-                *part = a;
+                *part = kick_chunk(xs, vs, &f[r.clone()], &im[r], dt, uphill);
             });
-        let (v2, f2) = scratch[..nc]
-            .iter()
-            .fold((0.0, 0.0), |(s, t), p| (s + p[0], t + p[1]));
-        let mix = if f2 > 0.0 {
-            alpha * (v2 / f2).sqrt()
-        } else {
-            0.0
-        };
+        let mix = ctl.mix(&scratch[..nc]);
         // Pass 3: mixing and the capped move.
+        let alpha = ctl.alpha;
         x.par_chunks_mut(CHUNK)
             .with_min_len(MIN_TASK)
             .zip(v.par_chunks_mut(CHUNK).with_min_len(MIN_TASK))
             .enumerate()
             .for_each(|(c, (xs, vs))| {
                 let r = chunk_range(c, n);
-                for (((x, v), f), &im) in xs
-                    .iter_mut()
-                    .zip(vs.iter_mut())
-                    .zip(&f[r.clone()])
-                    .zip(&im[r])
-                {
-                    if im == 0.0 {
-                        continue;
-                    }
-                    *v = *v * (1.0 - alpha) + f * mix;
-                    let mut dx = *v * dt;
-                    let l2 = dx.norm_squared();
-                    if l2 > cap2 {
-                        dx *= (cap2 / l2).sqrt();
-                    }
-                    *x += dx;
-                }
+                move_chunk(xs, vs, &f[r.clone()], &im[r], dt, alpha, mix, cap2);
             });
         stats = sys.relax_forces_fire(scratch);
         it += 1;
+    }
+}
+
+/// FIRE's adaptive state: the time step, the mixing parameter and the count of steps
+/// with positive power. Shared by [`minimize`] and the crew relaxation of a system.
+#[derive(Clone, Copy, Debug)]
+pub(crate) struct FireControl {
+    /// Current time step (s).
+    pub dt: f64,
+    /// Current mixing parameter.
+    pub alpha: f64,
+    n_pos: usize,
+}
+
+impl FireControl {
+    pub(crate) fn new(p: &FireParams) -> Self {
+        FireControl {
+            dt: p.dt_start,
+            alpha: p.alpha_start,
+            n_pos: 0,
+        }
+    }
+
+    /// Adapts the step and the mixing to the power of iteration `it`; returns whether the
+    /// step went uphill (power ≤ 0).
+    pub(crate) fn update(&mut self, power: f64, it: usize, p: &FireParams) -> bool {
+        let uphill = power <= 0.0;
+        if !uphill {
+            self.n_pos += 1;
+            if self.n_pos > p.n_delay {
+                self.dt = (self.dt * p.f_inc).min(p.dt_max);
+                self.alpha *= p.f_alpha;
+            }
+        } else {
+            self.n_pos = 0;
+            if it >= p.n_delay {
+                self.dt = (self.dt * p.f_dec).max(p.dt_min);
+            }
+            self.alpha = p.alpha_start;
+        }
+        uphill
+    }
+
+    /// The mixing factor α·|v|/|F| from the per-chunk norms of [`kick_chunk`] (added in
+    /// chunk order).
+    pub(crate) fn mix(&self, norms: &[[f64; 3]]) -> f64 {
+        let (v2, f2) = norms
+            .iter()
+            .fold((0.0, 0.0), |(s, t), p| (s + p[0], t + p[1]));
+        if f2 > 0.0 {
+            self.alpha * (v2 / f2).sqrt()
+        } else {
+            0.0
+        }
+    }
+}
+
+/// FIRE's kick for one chunk (uphill: FIRE 2.0 first steps half back and stops); returns
+/// the chunk's Σ|v|² and Σ|F|² over mobile particles.
+#[inline]
+pub(crate) fn kick_chunk<const D: usize>(
+    xs: &mut [Vector<D>],
+    vs: &mut [Vector<D>],
+    f: &[Vector<D>],
+    im: &[f64],
+    dt: f64,
+    uphill: bool,
+) -> [f64; 3] {
+    let half = 0.5 * dt;
+    let mut a = [0.0; 3];
+    for (((x, v), f), &im) in xs.iter_mut().zip(vs.iter_mut()).zip(f).zip(im) {
+        if uphill {
+            *x -= *v * half;
+            *v = Vector::<D>::zeros();
+        }
+        *v += f * (dt * im);
+        if im > 0.0 {
+            a[0] += v.norm_squared();
+            a[1] += f.norm_squared();
+        }
+    }
+    a
+}
+
+/// FIRE's mixing and the move, capped at √cap2 (m) per particle, for one chunk.
+#[inline]
+#[allow(clippy::too_many_arguments)]
+pub(crate) fn move_chunk<const D: usize>(
+    xs: &mut [Vector<D>],
+    vs: &mut [Vector<D>],
+    f: &[Vector<D>],
+    im: &[f64],
+    dt: f64,
+    alpha: f64,
+    mix: f64,
+    cap2: f64,
+) {
+    for (((x, v), f), &im) in xs.iter_mut().zip(vs.iter_mut()).zip(f).zip(im) {
+        if im == 0.0 {
+            continue;
+        }
+        *v = *v * (1.0 - alpha) + f * mix;
+        let mut dx = *v * dt;
+        let l2 = dx.norm_squared();
+        if l2 > cap2 {
+            dx *= (cap2 / l2).sqrt();
+        }
+        *x += dx;
     }
 }
 

@@ -3,10 +3,12 @@
 
 mod cells;
 mod contacts;
+mod crew;
 pub mod fire;
 mod ledger;
 mod network;
 pub mod par;
+mod relax;
 mod simd;
 mod system;
 pub mod verlet;

@@ -57,8 +57,14 @@ pub fn par_max(n: usize, f: impl Fn(usize) -> f64 + Sync + Send) -> f64 {
 
 /// A raw pointer that may be shared between threads, for writes to disjoint index ranges
 /// (CSR rows that each thread owns). Every use documents why the ranges are disjoint.
-#[derive(Clone, Copy)]
 pub(crate) struct SharedMut<T>(pub *mut T);
+// Copy for any T (a derive would ask T: Copy).
+impl<T> Clone for SharedMut<T> {
+    fn clone(&self) -> Self {
+        *self
+    }
+}
+impl<T> Copy for SharedMut<T> {}
 unsafe impl<T> Send for SharedMut<T> {}
 unsafe impl<T> Sync for SharedMut<T> {}
 

@@ -88,19 +88,19 @@ pub struct System<const D: usize> {
     /// Chunks at rest whose forces are not computed (None: every chunk is computed).
     /// See [`System::enable_sleep`].
     pub sleep: Option<Sleep>,
-    kernel: PairKernel,
+    pub(super) kernel: PairKernel,
     /// Force on the first particle of each bond from the last evaluation (N), one array
     /// per axis (axis c at `c·stride ..`, stride = bonds + padding).
-    bond_force: Vec<f64>,
-    n_fail: Vec<u32>,
+    pub(super) bond_force: Vec<f64>,
+    pub(super) n_fail: Vec<u32>,
     partials: Vec<[f64; 2]>,
     partials2: Vec<f64>,
     /// Per chunk: the power F·v and the largest force on a mobile particle of the last
     /// evaluation, when `fire_stats` asked for them.
     fire_partials: Vec<[f64; 2]>,
     fire_stats: bool,
-    energies_current: bool,
-    avx2: bool,
+    pub(super) energies_current: bool,
+    pub(super) avx2: bool,
 }
 
 /// Which chunks (of [`CHUNK`] particles) are awake. A chunk sleeps while all its
@@ -400,23 +400,17 @@ impl<const D: usize> System<D> {
                     *part = [0.0; 2];
                     return 0;
                 }
-                let r = chunk_range(c, n);
-                let bonds = net.bond_start[r.start] as usize..net.bond_start[r.end] as usize;
-                #[cfg(target_arch = "x86_64")]
-                if avx2 {
-                    // SAFETY: AVX2 was detected on this CPU when the system was made; the
-                    // chunk writes only the forces of the bonds it owns.
-                    let (e, flagged) = unsafe {
-                        bond_forces_avx2::<D, COH, REP, FAIL, EN>(
-                            bonds, r.start, x, net, &k, fb, nf,
-                        )
-                    };
-                    *part = e;
-                    return flagged;
-                }
-                // SAFETY: as above, disjoint bond ranges per chunk.
+                // SAFETY: each chunk writes only the forces of the bonds it owns.
                 let (e, flagged) = unsafe {
-                    bond_forces::<D, F2, COH, REP, FAIL, EN>(bonds, r.start, x, net, &k, fb, nf)
+                    bond_forces_any::<D, COH, REP, FAIL, EN>(
+                        avx2,
+                        chunk_range(c, n),
+                        x,
+                        net,
+                        &k,
+                        fb,
+                        nf,
+                    )
                 };
                 *part = e;
                 flagged
@@ -699,10 +693,47 @@ pub(crate) fn fire_chunk_stats<const D: usize>(
     [power, fmax]
 }
 
+/// Stage 1 for the bonds owned by the chunk of particles `r` (see [`bond_forces`]) with
+/// the best kernel this CPU has (four AVX2 lanes or two portable ones).
+///
+/// # Safety
+/// As [`bond_forces`]: no other thread may access the chunk's bonds in `bond_force`.
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+pub(super) unsafe fn bond_forces_any<
+    const D: usize,
+    const COH: bool,
+    const REP: bool,
+    const FAIL: bool,
+    const EN: bool,
+>(
+    avx2: bool,
+    r: std::ops::Range<usize>,
+    x: &[Vector<D>],
+    net: &BondNetwork,
+    k: &PairKernel,
+    bond_force: (SharedMut<f64>, usize),
+    n_fail: &mut [u32],
+) -> ([f64; 2], u64) {
+    let bonds = net.bond_start[r.start] as usize..net.bond_start[r.end] as usize;
+    #[cfg(target_arch = "x86_64")]
+    if avx2 {
+        // SAFETY: AVX2 was detected on this CPU when the system was made.
+        return unsafe {
+            bond_forces_avx2::<D, COH, REP, FAIL, EN>(bonds, r.start, x, net, k, bond_force, n_fail)
+        };
+    }
+    let _ = avx2;
+    // SAFETY: as the caller promised.
+    unsafe {
+        bond_forces::<D, F2, COH, REP, FAIL, EN>(bonds, r.start, x, net, k, bond_force, n_fail)
+    }
+}
+
 /// Stage 2 for one chunk with the best kernel this CPU has (AVX2 gathers or portable).
 #[inline(always)]
 #[allow(clippy::too_many_arguments)]
-fn gather_any<const D: usize, const REP: bool, const EN: bool>(
+pub(super) fn gather_any<const D: usize, const REP: bool, const EN: bool>(
     avx2: bool,
     range: std::ops::Range<usize>,
     x: &[Vector<D>],
@@ -764,7 +795,11 @@ unsafe fn bond_forces<
     let mut e_s = L::splat(0.0);
     let mut e_r = L::splat(0.0);
     let mut flagged = 0u64;
-    n_fail.iter_mut().for_each(|c| *c = 0);
+    // Without failure checks the counts are not read (no bond is flagged: the break pass
+    // returns at once), so they are not cleared either.
+    if FAIL {
+        n_fail.iter_mut().for_each(|c| *c = 0);
+    }
     let arrays = (&net.bi[..], &net.bj[..], &net.bd0[..], &net.bspring[..]);
     let mut s = bonds.start;
     while s < bonds.end {

@@ -23,7 +23,7 @@ mod curve;
 pub use curve::{CurveSummary, analyse};
 
 use crate::dim::{self, Vector};
-use crate::engine::fire::{self, FireParams};
+use crate::engine::fire::FireParams;
 use crate::engine::{DEFAULT_DT_FACTOR, System};
 use crate::error::{DemError, Result};
 use serde::{Deserialize, Serialize};
@@ -301,7 +301,7 @@ pub fn run<const D: usize>(
         let mut pp = relaxation_params(sys, &fp);
         pp.f_tol = 1e-3 * e * beta_r0sq;
         pp.max_disp = 1e-3 * r0;
-        let report = fire::minimize(sys, &pp, &mut scratch);
+        let report = sys.relax(&pp, &mut scratch);
         if !report.converged {
             unconverged_probe = true;
         }
@@ -369,7 +369,7 @@ pub fn run<const D: usize>(
         let mut first = true;
         loop {
             let fq = relaxation_params(sys, &fp);
-            let report = fire::minimize(sys, &fq, &mut scratch);
+            let report = sys.relax(&fq, &mut scratch);
             iters += report.iterations;
             relaxations += 1;
             if first {
