@@ -36,6 +36,9 @@ struct Shared<P> {
     ends: Vec<usize>,
     done: Padded<AtomicUsize>,
     finished: Padded<AtomicBool>,
+    /// A chunk's work panicked on a helper (the chunk still counts as done, so that the
+    /// leader does not wait for it forever; the leader then panics).
+    poisoned: AtomicBool,
     params: UnsafeCell<P>,
     n_chunks: usize,
 }
@@ -57,6 +60,7 @@ impl<P: Copy> Shared<P> {
             ends: (0..threads).map(|h| start(h + 1)).collect(),
             done: Padded(AtomicUsize::new(n_chunks)),
             finished: Padded(AtomicBool::new(false)),
+            poisoned: AtomicBool::new(false),
             params: UnsafeCell::new(init),
             n_chunks,
         }
@@ -82,14 +86,22 @@ impl<P: Copy> Shared<P> {
     }
 
     /// Runs chunks of the current phase, home range `h` first, until none is left
-    /// unclaimed; returns whether it ran any.
+    /// unclaimed; returns whether it ran any. A helper (`h > 0`) catches a panic of a
+    /// chunk's work, marks the crew poisoned and counts the chunk as done, so that the
+    /// leader panics instead of waiting forever; the leader's own panics unwind as usual.
     fn work(&self, h: usize, work: &(impl Fn(P, usize) + Sync)) -> bool {
         let t = self.homes.len();
         let mut any = false;
         for k in 0..t {
             let r = (h + k) % t;
             while let Some((p, c)) = self.claim_in(r) {
-                work(p, c);
+                if h == 0 {
+                    work(p, c);
+                } else if std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| work(p, c)))
+                    .is_err()
+                {
+                    self.poisoned.store(true, Ordering::Release);
+                }
                 self.done.0.fetch_add(1, Ordering::Release);
                 any = true;
             }
@@ -143,6 +155,10 @@ impl<P: Copy, W: Fn(P, usize) + Sync> Crew<'_, P, W> {
         while s.done.0.load(Ordering::Acquire) < s.n_chunks {
             std::hint::spin_loop();
         }
+        assert!(
+            !s.poisoned.load(Ordering::Acquire),
+            "a crew phase panicked on a helper thread"
+        );
     }
 }
 
@@ -215,5 +231,36 @@ mod tests {
         for c in &cells {
             assert_eq!(c.load(Ordering::Relaxed), 2000 * 2001 / 2);
         }
+    }
+
+    /// A panic in a chunk's work on a helper thread reaches the caller instead of leaving
+    /// the leader waiting for a chunk that never ends.
+    #[test]
+    fn a_panicking_chunk_panics_the_caller_and_does_not_hang() {
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(2)
+            .build()
+            .unwrap();
+        let leader = std::sync::OnceLock::new();
+        let work = |_: u64, _: usize| {
+            // Slow enough that the helper takes part; every chunk it runs panics.
+            std::thread::sleep(std::time::Duration::from_micros(100));
+            let here = std::thread::current().id();
+            assert!(
+                leader.get().is_none_or(|l| *l == here),
+                "a helper's chunk fails"
+            );
+        };
+        let r = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
+            pool.install(|| {
+                leader.set(std::thread::current().id()).unwrap();
+                with_crew(6, 1, 0u64, &work, |crew| {
+                    for p in 1..=5000u64 {
+                        crew.run(p);
+                    }
+                })
+            })
+        }));
+        assert!(r.is_err(), "the panic was lost");
     }
 }

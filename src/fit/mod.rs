@@ -261,6 +261,21 @@ struct Shared<const D: usize> {
     start: Instant,
     bar: Option<indicatif::ProgressBar>,
     best: Mutex<f64>,
+    /// Shapes the search refused because a test of theirs failed numerically (see
+    /// [`refusal`]), in plain words.
+    refused: Mutex<Vec<String>>,
+}
+
+/// Whether an evaluation's error only refuses its shape: a numerical failure of one
+/// quasi-static test (a relaxation that diverged, or the blow-up guard) marks that shape
+/// infeasible for the search, as a packing that is not rigid does, and the fit goes on;
+/// every other error (files, settings) stops the fit. The fitted shape itself is rerun
+/// in stage 3, where any error stops the fit, so a card never rests on a failed test.
+fn refusal(e: DemError) -> std::result::Result<String, DemError> {
+    match e {
+        DemError::Numerical(msg) => Ok(msg),
+        e => Err(e),
+    }
 }
 
 impl<const D: usize> Shared<D> {
@@ -359,10 +374,23 @@ impl<const D: usize> Shared<D> {
         {
             return Ok(*s);
         }
-        let s = self.evaluate(shape, BETA_REF)?.and_then(|ev| {
-            let (m, _) = ev.mean_std();
-            scale(&m.map(|v| v / BETA_REF), &self.targets, &self.weights)
-        });
+        let s = match self.evaluate(shape, BETA_REF) {
+            Ok(ev) => ev.and_then(|ev| {
+                let (m, _) = ev.mean_std();
+                scale(&m.map(|v| v / BETA_REF), &self.targets, &self.weights)
+            }),
+            Err(e) => {
+                let msg = refusal(e)?;
+                self.refused
+                    .lock()
+                    .unwrap_or_else(|e| e.into_inner())
+                    .push(format!(
+                        "Θ = {:.5}, α/β = {:.4}, γ = {:.3}: {msg}",
+                        shape.theta, shape.alpha_over_beta, shape.gamma
+                    ));
+                None
+            }
+        };
         self.memo
             .lock()
             .unwrap_or_else(|e| e.into_inner())
@@ -569,6 +597,7 @@ fn run_dim<const D: usize>(opt: &FitOptions) -> Result<FitResult> {
         start: Instant::now(),
         bar,
         best: Mutex::new(f64::INFINITY),
+        refused: Mutex::new(Vec::new()),
     });
     let start = match &chart_points {
         Some(pts) => {
@@ -703,6 +732,7 @@ fn run_dim<const D: usize>(opt: &FitOptions) -> Result<FitResult> {
             evaluations: AtomicUsize::new(0),
             start: Instant::now(),
             best: Mutex::new(f64::INFINITY),
+            refused: Mutex::new(Vec::new()),
             ..*shared
         };
         if opt.progress {
@@ -768,6 +798,17 @@ fn run_dim<const D: usize>(opt: &FitOptions) -> Result<FitResult> {
         &opt.weights,
         D,
     );
+    let refused = shared
+        .refused
+        .lock()
+        .unwrap_or_else(|e| e.into_inner())
+        .clone();
+    if let Some(first) = refused.first() {
+        notes.push(format!(
+            "{} shape(s) were refused during the search because a quasi-static test failed numerically (treated as infeasible, like a packing that is not rigid; the card's own shape was rerun without failure); the first: {first}. All are in fit.refused_shapes.",
+            refused.len()
+        ));
+    }
     if check.is_none() {
         notes.push("No size check was run (--check 0 or --accuracy quick): the predictions are those of the fitted N only.".into());
     }
@@ -849,6 +890,7 @@ fn run_dim<const D: usize>(opt: &FitOptions) -> Result<FitResult> {
             "seed": opt.seed,
             "accuracy": opt.accuracy.name(),
             "simulations": simulations,
+            "refused_shapes": refused,
             "evaluations": shared.evaluations.load(Ordering::Relaxed),
             "iterations": res.state.get_iter(),
             "fit_gamma": opt.fit_gamma,
@@ -1014,4 +1056,19 @@ fn explain(
         );
     }
     notes
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A numerical failure refuses its shape (the search goes on); any other error
+    /// stops the fit.
+    #[test]
+    fn only_numerical_failures_refuse_a_shape() {
+        let msg = refusal(DemError::Numerical("the relaxation diverged".into()));
+        assert_eq!(msg.unwrap(), "the relaxation diverged");
+        let e = refusal(DemError::invalid("density", -1.0, "a positive density"));
+        assert!(matches!(e, Err(DemError::InvalidParameter { .. })), "{e:?}");
+    }
 }
