@@ -226,6 +226,14 @@ struct CurveArgs {
     /// Strain at which the test stops at the latest.
     #[arg(long)]
     max_strain: Option<f64>,
+    /// Stop once the strain passes this many times the strain at the peak (after the
+    /// first break; 0 = off). Default 2: a later, higher peak of a multi-crack tail is
+    /// missed beyond it (README, `dem-fit curve`, for the cost of lower values).
+    #[arg(long)]
+    peak_strain_factor: Option<f64>,
+    /// Stop once the stress has fallen below this fraction of its peak. Default 0.3.
+    #[arg(long)]
+    stop_fraction: Option<f64>,
     /// Output folder.
     #[arg(long, default_value = "out/curve")]
     out: PathBuf,
@@ -401,6 +409,12 @@ fn curve_cmd(a: &CurveArgs) -> Result<()> {
     if let Some(v) = a.max_strain {
         load.max_strain = v;
     }
+    if let Some(v) = a.peak_strain_factor {
+        load.peak_strain_factor = v;
+    }
+    if let Some(v) = a.stop_fraction {
+        load.stop_fraction = v;
+    }
     load.validate().map_err(|e| {
         anyhow::anyhow!(
             "{}",
@@ -408,6 +422,8 @@ fn curve_cmd(a: &CurveArgs) -> Result<()> {
                 .replace("invalid strain_increment", "invalid --strain-increment")
                 .replace("invalid f_tol_rel", "invalid --f-tol")
                 .replace("invalid max_strain", "invalid --max-strain")
+                .replace("invalid peak_strain_factor", "invalid --peak-strain-factor")
+                .replace("invalid stop_fraction", "invalid --stop-fraction")
         )
     })?;
     dem_fit::model::ModelParams {

@@ -154,6 +154,14 @@ fn bad_options_are_clear_errors() {
         ),
         (vec!["--dim", "3", "curve", "--out", out], "subcommand"),
         (vec!["fit", "--out", out], "--material"),
+        (
+            vec!["curve", "--peak-strain-factor", "0.5", "--out", out],
+            "--peak-strain-factor",
+        ),
+        (
+            vec!["curve", "--stop-fraction", "1.5", "--out", out],
+            "--stop-fraction",
+        ),
     ] {
         let (ok, _, err) = run(&args);
         assert!(!ok, "{args:?} should fail");
