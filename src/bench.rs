@@ -178,19 +178,21 @@ pub struct CurveBenchResult {
     pub strength_pa: f64,
 }
 
-/// Runs one quasi-static test of `kind` with the defaults of `dem-fit curve` (10 mm
-/// sample, α = 20 GPa, β = 350 GPa, γ = 0.9, ρ = 3210 kg/m³).
+/// Runs one quasi-static test with the test settings `load` on the sample of
+/// `dem-fit curve`'s defaults (10 mm sample, α = 20 GPa, β = 350 GPa, γ = 0.9,
+/// ρ = 3210 kg/m³).
 pub fn run_curve<const D: usize>(
     spec: &BenchSpec,
-    kind: crate::loading::TestKind,
+    load: &crate::loading::LoadSpec,
 ) -> Result<CurveBenchResult> {
-    use crate::loading::{self, LoadSpec};
+    use crate::loading;
+    let kind = load.kind;
     let t0 = Instant::now();
     let size = Vector::<D>::repeat(BENCH_SIZE);
     let mut sys = bench_system::<D>(spec)?;
     let setup_seconds = t0.elapsed().as_secs_f64();
     let t = Instant::now();
-    let c = loading::run(&mut sys, Vector::<D>::zeros(), size, &LoadSpec::new(kind))?;
+    let c = loading::run(&mut sys, Vector::<D>::zeros(), size, load)?;
     let seconds = t.elapsed().as_secs_f64();
     Ok(CurveBenchResult {
         curve: kind.name(),

@@ -306,6 +306,10 @@ struct BenchArgs {
     /// instead of dynamic steps (use with e.g. `--n 2500`).
     #[arg(long)]
     curve: Option<String>,
+    /// With `--curve`: the stop rule's factor on the strain at the peak (default 2; see
+    /// `dem-fit curve --peak-strain-factor`).
+    #[arg(long, requires = "curve")]
+    peak_strain_factor: Option<f64>,
     /// Time an impact scene (scenes/*.json) at its own resolution with every output but
     /// the summary switched off; prints steps, seconds, particle-steps/s and the stages.
     #[arg(long)]
@@ -908,10 +912,21 @@ fn bench_cmd(a: &BenchArgs) -> Result<()> {
         let kind = dem_fit::app::curve::test_kind(kind).map_err(|_| {
             anyhow::anyhow!("invalid --curve {kind:?}: expected tension or compression")
         })?;
+        let mut load = dem_fit::loading::LoadSpec::new(kind);
+        if let Some(v) = a.peak_strain_factor {
+            load.peak_strain_factor = v;
+        }
+        load.validate().map_err(|e| {
+            anyhow::anyhow!(
+                "{}",
+                e.to_string()
+                    .replace("invalid peak_strain_factor", "invalid --peak-strain-factor")
+            )
+        })?;
         let r = if a.dim == 2 {
-            bench::run_curve::<2>(&spec, kind)
+            bench::run_curve::<2>(&spec, &load)
         } else {
-            bench::run_curve::<3>(&spec, kind)
+            bench::run_curve::<3>(&spec, &load)
         }
         .context("dem-fit bench --curve")?;
         println!("{}", serde_json::to_string(&r)?);
