@@ -499,14 +499,20 @@ fn study_cmd(a: &StudyArgs) -> Result<()> {
         };
         let rows = study::fig4(ns, a.seeds).context("dem-fit study fig4")?;
         study::write_fig4(&a.out, &rows)?;
-        for (n, _, e, es, k, skipped) in &rows {
+        for r in &rows {
+            let k = (r.seeds as f64).sqrt();
             println!(
-                "N = {n}: E = {:.1} ± {:.1} GPa (standard deviation over {k} seeds; standard error {:.1} GPa){}",
-                e / 1e9,
-                es / 1e9,
-                es / 1e9 / (*k as f64).sqrt(),
-                if *skipped > 0 {
-                    format!("; {skipped} seed(s) skipped: packing not rigid")
+                "N = {}: E = {:.1} ± {:.1} GPa (standard deviation over {} seeds; standard error {:.1} GPa), interior E = {:.1} ± {:.1} GPa (standard error {:.1}){}",
+                r.n,
+                r.e / 1e9,
+                r.e_std / 1e9,
+                r.seeds,
+                r.e_std / 1e9 / k,
+                r.e_bulk / 1e9,
+                r.e_bulk_std / 1e9,
+                r.e_bulk_std / 1e9 / k,
+                if r.skipped > 0 {
+                    format!("; {} seed(s) skipped: packing not rigid", r.skipped)
                 } else {
                     String::new()
                 }

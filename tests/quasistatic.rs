@@ -58,27 +58,89 @@ fn assert_sane<const D: usize>(c: &Curve, sys: &System<D>, what: &str) {
 /// units, here GPa; relaxed packing at Θ = 0.9), averaged over two seeds.
 #[test]
 fn tensile_modulus_does_not_depend_on_n() {
-    let modulus = |n: usize| -> f64 {
-        (1..=2u64)
+    // (specimen modulus, interior modulus), each the mean over two seeds.
+    let moduli = |n: usize| -> (f64, f64) {
+        let c: Vec<Curve> = (1..=2u64)
             .map(|seed| {
                 let mut sys = sample::<2>(n, 0.9, Protocol::Relaxed, seed, 20e9, 0.9);
                 let mut spec = LoadSpec::new(TestKind::Tension);
                 spec.max_strain = 1e-12; // the elastic probe only
-                run(&mut sys, &spec).probe_modulus_pa
+                run(&mut sys, &spec)
             })
-            .sum::<f64>()
-            / 2.0
+            .collect();
+        (
+            c.iter().map(|c| c.probe_modulus_pa).sum::<f64>() / 2.0,
+            c.iter().map(|c| c.probe_bulk_modulus_pa).sum::<f64>() / 2.0,
+        )
     };
-    let (e1, e2) = (modulus(2500), modulus(5000));
+    let ((e1, b1), (e2, b2)) = (moduli(2500), moduli(5000));
     eprintln!(
-        "E(N = 2500) = {:.1} GPa, E(N = 5000) = {:.1} GPa",
+        "E(N = 2500) = {:.1} GPa, E(N = 5000) = {:.1} GPa; interior {:.1} and {:.1} GPa",
         e1 / 1e9,
-        e2 / 1e9
+        e2 / 1e9,
+        b1 / 1e9,
+        b2 / 1e9
     );
     assert!(
         (e1 - e2).abs() < 0.05 * e1.max(e2),
         "E(2500) = {e1:e}, E(5000) = {e2:e}"
     );
+    // The interior modulus (virial stress over strain in the central quarter) is a
+    // local measurement: it scatters with the packing's domains far more than the
+    // specimen's (README, Fig. 4), so only its sanity is asserted here.
+    for (e, b) in [(e1, b1), (e2, b2)] {
+        assert!(b > 0.5 * e && b < 1.5 * e, "specimen {e:e}, interior {b:e}");
+    }
+}
+
+/// The bonds' virial is exact: for central pair forces Σ_pairs c·r_a² = −Σ_i x_i,a·f_i,a
+/// over all particles (an identity, at any state), here on a stretched, perturbed sample
+/// whose forces all come from bonds.
+#[test]
+fn bond_virial_matches_the_force_moment() {
+    use rand::{RngExt, SeedableRng};
+    let mut sys = sample::<2>(1500, 0.9, Protocol::Relaxed, 4, 20e9, 0.9);
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
+    let r0 = sys.params.r0;
+    for x in &mut sys.x {
+        // 0.2 % stretch along y and a small random shake (bonds in tension and in
+        // compression, no new contacts).
+        x[1] *= 1.002;
+        *x += Vector::<2>::from_fn(|_, _| rng.random_range(-0.002 * r0..0.002 * r0));
+    }
+    sys.compute_forces(false);
+    // The contacts (never-bonded pairs pushed inside 2R0 by the shake) add their own
+    // term, each pair once.
+    let k = *sys.kernel();
+    let cd0sq = k.contact_d0 * k.contact_d0;
+    let contact_virial = |axis: usize| -> f64 {
+        (0..sys.len())
+            .flat_map(|i| {
+                sys.contacts.neighbours[sys.contacts.row(i)]
+                    .iter()
+                    .map(move |&j| (i, j as usize))
+            })
+            .filter(|&(i, j)| j > i)
+            .map(|(i, j)| {
+                let r = sys.x[j] - sys.x[i];
+                k.repulsion_coef(cd0sq, r.norm_squared()) * r[axis] * r[axis]
+            })
+            .sum()
+    };
+    for axis in 0..2 {
+        let virial = sys.bond_virial(axis, |_| true) + contact_virial(axis);
+        let moment: f64 = -sys
+            .x
+            .iter()
+            .zip(&sys.f)
+            .map(|(x, f)| x[axis] * f[axis])
+            .sum::<f64>();
+        assert!(
+            (virial - moment).abs() <= 1e-9 * virial.abs(),
+            "axis {axis}: virial {virial:e}, force moment {moment:e}"
+        );
+        assert!(virial.abs() > 0.0);
+    }
 }
 
 /// The model is bimodular: stiffer in compression (the repulsion adds 72αR0³/d0² to

@@ -136,6 +136,8 @@ struct SummaryFile {
     youngs_modulus_pa_std: f64,
     youngs_modulus_fit_pa: f64,
     youngs_modulus_fit_pa_std: f64,
+    youngs_modulus_bulk_pa: f64,
+    youngs_modulus_bulk_pa_std: f64,
     strength_pa: f64,
     strength_pa_std: f64,
     strain_at_peak: f64,
@@ -163,6 +165,7 @@ pub fn run<const D: usize>(opt: &CurveOptions) -> Result<CurveSummary> {
     };
     let (e, e_s) = col(&|s| s.youngs_modulus_pa);
     let (ef, ef_s) = col(&|s| s.youngs_modulus_fit_pa);
+    let (eb, eb_s) = col(&|s| s.youngs_modulus_bulk_pa);
     let (st, st_s) = col(&|s| s.strength_pa);
     let (sp, sp_s) = col(&|s| s.strain_at_peak);
     let (bp, bp_s) = col(&|s| s.broken_fraction_at_peak);
@@ -186,6 +189,8 @@ pub fn run<const D: usize>(opt: &CurveOptions) -> Result<CurveSummary> {
         youngs_modulus_pa_std: e_s,
         youngs_modulus_fit_pa: ef,
         youngs_modulus_fit_pa_std: ef_s,
+        youngs_modulus_bulk_pa: eb,
+        youngs_modulus_bulk_pa_std: eb_s,
         strength_pa: st,
         strength_pa_std: st_s,
         strain_at_peak: sp,
@@ -225,6 +230,7 @@ pub fn run<const D: usize>(opt: &CurveOptions) -> Result<CurveSummary> {
     Ok(CurveSummary {
         youngs_modulus_pa: e,
         youngs_modulus_fit_pa: ef,
+        youngs_modulus_bulk_pa: eb,
         strength_pa: st,
         strain_at_peak: sp,
         broken_fraction_at_peak: bp,

@@ -207,10 +207,29 @@ pub fn write_accuracy(dir: &Path, rows: &[AccuracyRow]) -> Result<()> {
     )
 }
 
-/// One N of Fig. 4b: N, the mean curve (strain, stress in Pa), the mean and standard
-/// deviation of E (Pa), the realisations used and the seeds skipped because their
-/// packing was not rigid (a small sample at Θ = 0.9 sometimes is not).
-pub type Fig4Row = (usize, Vec<(f64, f64)>, f64, f64, usize, usize);
+/// One N of Fig. 4b.
+#[derive(Clone, Debug)]
+pub struct Fig4Row {
+    /// Number of particles.
+    pub n: usize,
+    /// The mean curve: (strain, mean stress in Pa).
+    pub curve: Vec<(f64, f64)>,
+    /// Mean and standard deviation over the seeds of the specimen's initial modulus
+    /// (platen stress over strain, Pa).
+    pub e: f64,
+    /// See `e`.
+    pub e_std: f64,
+    /// Mean and standard deviation of the interior (bulk) modulus: virial stress over
+    /// strain in the central window, away from the free faces and the platens (Pa).
+    pub e_bulk: f64,
+    /// See `e_bulk`.
+    pub e_bulk_std: f64,
+    /// Realisations used.
+    pub seeds: usize,
+    /// Seeds skipped because their packing was not rigid (a small sample at Θ = 0.9
+    /// sometimes is not).
+    pub skipped: usize,
+}
 
 /// The paper's Fig. 4b: tension curves averaged over `seeds` packings for each N (2D,
 /// relaxed Θ = 0.9, α = 20 GPa, β = 350 GPa, γ = 0.9). Returns, per N, the mean curve
@@ -265,12 +284,26 @@ pub fn fig4(ns: &[usize], seeds: usize) -> Result<Vec<Fig4Row>> {
                 .map(|r| r.summary.youngs_modulus_pa)
                 .collect::<Vec<_>>(),
         );
+        let (e_bulk, e_bulk_std) = mean_std(
+            &rs.iter()
+                .map(|r| r.summary.youngs_modulus_bulk_pa)
+                .collect::<Vec<_>>(),
+        );
         if rs.is_empty() {
             return Err(crate::error::DemError::Packing(format!(
                 "no packing of N = {n} was rigid over {seeds} seeds"
             )));
         }
-        out.push((n, mean, e, e_std, rs.len(), skipped(n)));
+        out.push(Fig4Row {
+            n,
+            curve: mean,
+            e,
+            e_std,
+            e_bulk,
+            e_bulk_std,
+            seeds: rs.len(),
+            skipped: skipped(n),
+        });
     }
     Ok(out)
 }
@@ -285,7 +318,7 @@ pub fn fig4_surface_fit(rows: &[Fig4Row]) -> Option<(f64, f64)> {
     // E = b0 + b1·u with u = 1/√N; E∞ = b0, a = −b1/b0.
     let pts: Vec<(f64, f64)> = rows
         .iter()
-        .map(|r| (1.0 / (r.0 as f64).sqrt(), r.2))
+        .map(|r| (1.0 / (r.n as f64).sqrt(), r.e))
         .collect();
     let k = pts.len() as f64;
     let (mu, me) = (
@@ -302,18 +335,36 @@ pub fn fig4_surface_fit(rows: &[Fig4Row]) -> Option<(f64, f64)> {
 /// Writes DIR/fig4.csv (`n,strain,mean_stress_pa`) and DIR/fig4.svg.
 pub fn write_fig4(dir: &Path, rows: &[Fig4Row]) -> Result<()> {
     let mut csv = String::from("n,strain,mean_stress_pa\n");
-    for (n, pts, ..) in rows {
-        for (e, s) in pts {
-            let _ = writeln!(csv, "{n},{e},{s}");
+    for r in rows {
+        for (e, s) in &r.curve {
+            let _ = writeln!(csv, "{},{e},{s}", r.n);
         }
     }
     write_atomic(&dir.join("fig4.csv"), csv.as_bytes())?;
+    let mut moduli = String::from(
+        "n,seeds,skipped,youngs_modulus_pa,youngs_modulus_pa_std,youngs_modulus_bulk_pa,youngs_modulus_bulk_pa_std\n",
+    );
+    for r in rows {
+        let _ = writeln!(
+            moduli,
+            "{},{},{},{},{},{},{}",
+            r.n, r.seeds, r.skipped, r.e, r.e_std, r.e_bulk, r.e_bulk_std
+        );
+    }
+    write_atomic(&dir.join("fig4-moduli.csv"), moduli.as_bytes())?;
     let series: Vec<(String, Vec<(f64, f64)>)> = rows
         .iter()
-        .map(|(n, pts, e, es, ..)| {
+        .map(|r| {
             (
-                format!("N = {n}: E = {:.0} ± {:.0} GPa", e / 1e9, es / 1e9),
-                pts.clone(),
+                format!(
+                    "N = {}: E = {:.0} ± {:.0} GPa (interior {:.0} ± {:.0})",
+                    r.n,
+                    r.e / 1e9,
+                    r.e_std / 1e9,
+                    r.e_bulk / 1e9,
+                    r.e_bulk_std / 1e9
+                ),
+                r.curve.clone(),
             )
         })
         .collect();

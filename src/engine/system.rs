@@ -475,6 +475,31 @@ impl<const D: usize> System<D> {
             .fold([0.0, 0.0], |[p, m], c| [p + c[0], m.max(c[1])])
     }
 
+    /// The bonds' part of the virial Σ (F·r̂)·r̂_a·r_a = Σ c·r_a² over the bonds whose
+    /// midpoint satisfies `inside` (N·m), with c = V'(d)/d of the bond (spring while
+    /// intact, plus repulsion inside d0) and r_a the separation along `axis`: divided by
+    /// a volume it is the mean axial stress σ_aa there (Pa, tension positive).
+    pub fn bond_virial(&self, axis: usize, inside: impl Fn(&Vector<D>) -> bool) -> f64 {
+        let k = &self.kernel;
+        let net = &self.network;
+        (0..net.bonds.len())
+            .map(|b| {
+                let (i, j) = (net.bi[b] as usize, net.bj[b] as usize);
+                if !inside(&((self.x[i] + self.x[j]) * 0.5)) {
+                    return 0.0;
+                }
+                let r = self.x[j] - self.x[i];
+                let r2 = r.norm_squared();
+                let d0 = net.bd0[b];
+                let mut c = k.repulsion_coef(d0 * d0, r2);
+                if net.bspring[b] != 0.0 {
+                    c += k.spring_coef(d0, 1.0 / r2.sqrt());
+                }
+                c * r[axis] * r[axis]
+            })
+            .sum()
+    }
+
     /// Breaks every bond flagged by the last [`System::compute_forces`], in particle
     /// order. The spring energy of each broken bond moves to the ledger's `dissipated`
     /// term, and its spring force is removed from `f`, so that `f` is the force of the

@@ -12,6 +12,9 @@ pub struct CurveSummary {
     /// over the pre-damage part (see [`analyse`]). Equal to E for a sample that stays
     /// intact at small strains; lower when bonds break from the first increments.
     pub youngs_modulus_fit_pa: f64,
+    /// Interior modulus (Pa) from the elastic probe: virial stress over strain in the
+    /// central window of the sample (see [`super::Curve::probe_bulk_modulus_pa`]).
+    pub youngs_modulus_bulk_pa: f64,
     /// Peak stress, the strength (Pa).
     pub strength_pa: f64,
     /// Strain at the peak.
@@ -69,6 +72,7 @@ pub fn analyse(c: &Curve) -> CurveSummary {
     CurveSummary {
         youngs_modulus_pa: c.probe_modulus_pa,
         youngs_modulus_fit_pa: e,
+        youngs_modulus_bulk_pa: c.probe_bulk_modulus_pa,
         strength_pa: peak.max(0.0),
         strain_at_peak: pts[ipk].strain,
         broken_fraction_at_peak: pts[ipk].broken_fraction,

@@ -186,6 +186,10 @@ pub struct Curve {
     /// Initial tangent modulus (Pa) from a probe at strain [`PROBE_STRAIN`] without
     /// failure: the slope of the curve at zero strain.
     pub probe_modulus_pa: f64,
+    /// The probe's interior modulus (Pa): virial stress over strain in the central
+    /// window (half the width, half the free length), away from the free faces and the
+    /// platens. NaN when the window holds fewer than two mobile particles.
+    pub probe_bulk_modulus_pa: f64,
 }
 
 /// Relative change of any pair distance for which a relaxation's largest time step stays
@@ -288,6 +292,7 @@ pub fn run<const D: usize>(
     let mut x_start: Vec<Vector<D>> = x_ref.clone();
     // The elastic probe: the initial tangent modulus, from one relaxation at a strain far
     // below the first break (linear response), with a tolerance scaled to its forces.
+    let probe_bulk_modulus_pa;
     let probe_modulus_pa = {
         let e = PROBE_STRAIN;
         let dy = spec.kind.sign() * length * e;
@@ -307,6 +312,47 @@ pub fn run<const D: usize>(
         }
         sys.compute_forces(false);
         let reaction: f64 = top.iter().map(|&i| sys.f[i][axis]).sum();
+        // The interior (bulk) modulus: the bonds' virial stress over the central window
+        // (half the width on every lateral axis, half the free length) over the strain
+        // of that window (least-squares slope of the axial displacement against the
+        // axial coordinate of its mobile particles). Free of the free faces' surface
+        // layer and of the platens' end zones.
+        let centre: Vector<D> = (lo + hi) * 0.5;
+        let half: Vector<D> = Vector::<D>::from_fn(|k, _| {
+            if k == axis {
+                0.25 * l_free
+            } else {
+                0.25 * (hi[k] - lo[k])
+            }
+        });
+        let y_mid = y_bottom + 0.5 * l_free;
+        let inside = |p: &Vector<D>| {
+            (0..D).all(|k| {
+                let c = if k == axis { y_mid } else { centre[k] };
+                (p[k] - c).abs() <= half[k]
+            })
+        };
+        let window_volume: f64 =
+            (0..D).map(|k| 2.0 * half[k]).product::<f64>() * dim::thickness::<D>(r0);
+        let sigma_window = sys.bond_virial(axis, inside) / window_volume;
+        let (mut sy, mut su, mut syy, mut syu, mut m) = (0.0, 0.0, 0.0, 0.0, 0.0);
+        for &i in &mobile {
+            if inside(&x_ref[i]) {
+                let (y, u) = (x_ref[i][axis], sys.x[i][axis] - x_ref[i][axis]);
+                sy += y;
+                su += u;
+                syy += y * y;
+                syu += y * u;
+                m += 1.0;
+            }
+        }
+        let var = syy - sy * sy / m;
+        let eps_window = if m >= 2.0 && var > 0.0 {
+            spec.kind.sign() * (syu - sy * su / m) / var
+        } else {
+            f64::NAN
+        };
+        probe_bulk_modulus_pa = spec.kind.sign() * sigma_window / eps_window;
         // The probe's displacement field, scaled to one increment: the predictor of the
         // first increment.
         let scale = spec.strain_increment / e;
@@ -456,5 +502,6 @@ pub fn run<const D: usize>(
         relaxations,
         predictor_fallbacks: affine_fallbacks,
         probe_modulus_pa,
+        probe_bulk_modulus_pa,
     })
 }
