@@ -316,6 +316,21 @@ struct BenchArgs {
     scene: Option<PathBuf>,
 }
 
+/// Checks test settings taken from the command line, naming the option in the error.
+fn validate_load(load: &dem_fit::loading::LoadSpec) -> Result<()> {
+    load.validate().map_err(|e| {
+        anyhow::anyhow!(
+            "{}",
+            e.to_string()
+                .replace("invalid strain_increment", "invalid --strain-increment")
+                .replace("invalid f_tol_rel", "invalid --f-tol")
+                .replace("invalid max_strain", "invalid --max-strain")
+                .replace("invalid peak_strain_factor", "invalid --peak-strain-factor")
+                .replace("invalid stop_fraction", "invalid --stop-fraction")
+        )
+    })
+}
+
 /// The default Θ of a protocol: 1.5 for `random`, the relaxed default of the dimension.
 fn default_theta_for(protocol: Protocol, dim: usize) -> f64 {
     match (protocol, dim) {
@@ -419,17 +434,7 @@ fn curve_cmd(a: &CurveArgs) -> Result<()> {
     if let Some(v) = a.stop_fraction {
         load.stop_fraction = v;
     }
-    load.validate().map_err(|e| {
-        anyhow::anyhow!(
-            "{}",
-            e.to_string()
-                .replace("invalid strain_increment", "invalid --strain-increment")
-                .replace("invalid f_tol_rel", "invalid --f-tol")
-                .replace("invalid max_strain", "invalid --max-strain")
-                .replace("invalid peak_strain_factor", "invalid --peak-strain-factor")
-                .replace("invalid stop_fraction", "invalid --stop-fraction")
-        )
-    })?;
+    validate_load(&load)?;
     dem_fit::model::ModelParams {
         alpha,
         beta,
@@ -922,13 +927,7 @@ fn bench_cmd(a: &BenchArgs) -> Result<()> {
         if let Some(v) = a.peak_strain_factor {
             load.peak_strain_factor = v;
         }
-        load.validate().map_err(|e| {
-            anyhow::anyhow!(
-                "{}",
-                e.to_string()
-                    .replace("invalid peak_strain_factor", "invalid --peak-strain-factor")
-            )
-        })?;
+        validate_load(&load)?;
         let r = if a.dim == 2 {
             bench::run_curve::<2>(&spec, &load)
         } else {
