@@ -55,6 +55,10 @@ pub struct MaterialCard {
     /// Targets whose prediction changed beyond the spread at a larger N (the size check).
     #[serde(default)]
     pub size_dependent: Vec<String>,
+    /// Targets whose prediction changed beyond the spread on fresh seeds at the fitted N
+    /// (the fit matched them on its own packings only).
+    #[serde(default)]
+    pub seed_dependent: Vec<String>,
     /// The size check: predictions at a larger N on fresh seeds, and whether they hold.
     #[serde(default)]
     pub check: serde_json::Value,

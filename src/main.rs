@@ -153,9 +153,24 @@ struct ReachArgs {
 
 #[derive(Args, Debug)]
 struct StudyArgs {
-    /// Which study: `accuracy` (error against wall time per knob) or `fig4` (the paper's
-    /// Fig. 4b: mean tension curves for N = 625, 2500, 10⁴).
+    /// Which study: `accuracy` (error against wall time per knob), `fig4` (the paper's
+    /// Fig. 4b: mean tension curves for N = 625, 2500, 10⁴) or `paired` (one knob's
+    /// values on the same packings, strength changes seed by seed).
     which: String,
+    /// `paired`: the test knob (f_tol_rel, strain_increment, peak_strain_factor or
+    /// stop_fraction).
+    #[arg(long, default_value = "f_tol_rel")]
+    knob: String,
+    /// `paired`: the knob's values, comma-separated; the first is the reference.
+    #[arg(long, value_delimiter = ',', default_values_t = [1e-4, 2e-4, 3e-4])]
+    values: Vec<f64>,
+    /// `paired`: the sample and model from a material card (its fitted N unless `--n`);
+    /// default: the `dem-fit curve` defaults.
+    #[arg(long)]
+    card: Option<PathBuf>,
+    /// `paired`: particles per sample (default 2500, or the card's fitted N).
+    #[arg(long)]
+    n: Option<usize>,
     /// A small, fast version (N = 400-800), for a quick look or a test.
     #[arg(long)]
     quick: bool,
@@ -490,6 +505,103 @@ fn curve_cmd(a: &CurveArgs) -> Result<()> {
     Ok(())
 }
 
+/// `dem-fit study paired`.
+fn paired_cmd(a: &StudyArgs) -> Result<()> {
+    use dem_fit::app::curve::CurveOptions;
+    use dem_fit::app::study;
+    use dem_fit::loading::{LoadSpec, TestKind};
+    use dem_fit::packing::PackingSpec;
+    if a.values.is_empty() {
+        bail!("invalid --values: expected at least one value");
+    }
+    let card = match &a.card {
+        Some(p) => Some(dem_fit::card::MaterialCard::read(p).context("--card")?),
+        None => None,
+    };
+    let dim = card.as_ref().map_or(2, |c| c.dim);
+    let protocol = match &card {
+        Some(c) => c.protocol()?,
+        None => Protocol::Relaxed,
+    };
+    let base = CurveOptions {
+        n: a.n
+            .or(card
+                .as_ref()
+                .and_then(|c| c.fit.get("n")?.as_u64())
+                .map(|n| n as usize))
+            .unwrap_or(2500),
+        packing: PackingSpec {
+            theta: card
+                .as_ref()
+                .map_or(default_theta_for(protocol, dim), |c| c.packing.theta),
+            protocol,
+            seed: 1,
+        },
+        size: vec![
+            card.as_ref()
+                .and_then(|c| c.fit.get("sample_size_m")?.as_f64())
+                .unwrap_or(0.01),
+        ],
+        alpha: card.as_ref().map_or(20e9, |c| c.alpha_pa),
+        beta: card.as_ref().map_or(350e9, |c| c.beta_pa),
+        gamma: card.as_ref().map_or(0.9, |c| c.gamma),
+        density: card.as_ref().map_or(3210.0, |c| c.density_kg_m3),
+        load: LoadSpec::new(TestKind::Tension),
+        realizations: 1,
+        out: a.out.clone(),
+        progress: false,
+    };
+    let t = std::time::Instant::now();
+    let rows = if dim == 2 {
+        study::paired::<2>(&base, &a.knob, &a.values, a.seeds)
+    } else {
+        study::paired::<3>(&base, &a.knob, &a.values, a.seeds)
+    }
+    .map_err(|e| {
+        anyhow::anyhow!(
+            "{}",
+            e.to_string().replace("invalid knob", "invalid --knob")
+        )
+    })
+    .context("dem-fit study paired")?;
+    study::write_paired(&a.out, &rows)?;
+    println!(
+        "{:<12} {:>10} {:>12} {:>9} {:>16} {:>8} {:>12} {:>9}",
+        "test",
+        a.knob,
+        "strength MPa",
+        "sd %",
+        "paired change %",
+        "changed",
+        "iterations",
+        "seconds"
+    );
+    for r in &rows {
+        let (m, s) = dem_fit::app::curve::mean_std(&r.strengths);
+        println!(
+            "{:<12} {:>10} {:>12.1} {:>9.1} {:>8.2} ± {:<5.2} {:>8} {:>12} {:>9.1}",
+            r.test.name(),
+            r.value,
+            m / 1e6,
+            100.0 * s / m,
+            100.0 * r.diff_mean,
+            100.0 * r.diff_se,
+            format!("{}/{}", r.changed, r.strengths.len()),
+            r.fire_iterations,
+            r.seconds
+        );
+    }
+    eprintln!(
+        "study paired ({}D, N = {}, {} seeds) in {:.1} s; wrote {}",
+        dim,
+        base.n,
+        a.seeds,
+        t.elapsed().as_secs_f64(),
+        a.out.display()
+    );
+    Ok(())
+}
+
 fn study_cmd(a: &StudyArgs) -> Result<()> {
     use dem_fit::app::study;
     if a.seeds == 0 {
@@ -536,8 +648,14 @@ fn study_cmd(a: &StudyArgs) -> Result<()> {
         );
         return Ok(());
     }
+    if a.which == "paired" {
+        return paired_cmd(a);
+    }
     if a.which != "accuracy" {
-        bail!("unknown study {:?}: expected accuracy or fig4", a.which);
+        bail!(
+            "unknown study {:?}: expected accuracy, fig4 or paired",
+            a.which
+        );
     }
     let t = std::time::Instant::now();
     let rows = study::accuracy(a.quick, a.seeds).context("dem-fit study accuracy")?;
@@ -650,6 +768,13 @@ fn fit_cmd(a: &FitArgs) -> Result<()> {
     }
     if !c.out_of_reach.is_empty() {
         eprintln!("out of reach: {}", c.out_of_reach.join(", "));
+    }
+    if !c.seed_dependent.is_empty() {
+        eprintln!(
+            "seed-dependent (changed beyond the spread on fresh seeds at N = {}): {}",
+            c.check["fresh_seeds"]["n"],
+            c.seed_dependent.join(", ")
+        );
     }
     if !c.size_dependent.is_empty() {
         eprintln!(

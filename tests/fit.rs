@@ -163,6 +163,30 @@ fn a_fit_writes_a_complete_card_that_reproduces_and_holds_on_fresh_seeds_and_4x_
     if !card.size_dependent.is_empty() {
         assert!(card.notes.iter().any(|n| n.contains("Size effect")));
     }
+    // Fresh seeds at the fitted N, by the same rule: what does not hold is the fitted
+    // packings' luck, listed in seed_dependent and explained.
+    let f = &c["fresh_seeds"];
+    assert_eq!(f["factor"], 1);
+    assert!(f["n"].as_u64().unwrap().abs_diff(n as u64) <= 10, "{f}");
+    assert_eq!(f["seeds"], c["seeds"]);
+    for name in fit::objective::TARGET_NAMES {
+        let (m, s) = pred(&card, &format!("{name}_pa"));
+        let m2 = f["predicted"][format!("{name}_pa")].as_f64().unwrap();
+        let s2 = f["predicted"][format!("{name}_pa_std")].as_f64().unwrap();
+        assert_ne!(m2, m, "{name}: fresh seeds must give other packings");
+        let ok = (m2 - m).abs() <= 2.0 * (s * s + s2 * s2).sqrt();
+        assert_eq!(f["holds"][name], ok, "{name}");
+        assert_eq!(
+            card.seed_dependent.contains(&name.to_string()),
+            !ok,
+            "{name}"
+        );
+    }
+    assert!(
+        card.notes
+            .iter()
+            .any(|n| n.contains("Fresh-seed check passed") || n.contains("Seed scatter"))
+    );
 }
 
 /// `b`'s modulus and strength are `factor` × `a`'s (E to 1e-6, strength to 1e-3) at the
@@ -208,6 +232,7 @@ fn shape_card() -> MaterialCard {
         relative_error: serde_json::Value::Null,
         out_of_reach: vec![],
         size_dependent: vec![],
+        seed_dependent: vec![],
         check: serde_json::Value::Null,
         fit: serde_json::Value::Null,
         notes: vec![],

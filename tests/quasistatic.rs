@@ -394,3 +394,47 @@ fn the_predictor_changes_the_cost_not_the_curve() {
         );
     }
 }
+
+/// `study paired` runs every knob value on the same packings: a value equal to the
+/// reference reproduces every strength exactly (change 0 on every seed), a different
+/// tolerance changes them (a different avalanche path), and the rows say so.
+#[test]
+fn paired_study_shares_the_packings_between_values() {
+    use dem_fit::app::study;
+    let base = CurveOptions {
+        n: 300,
+        packing: PackingSpec {
+            theta: 0.9,
+            protocol: Protocol::Relaxed,
+            seed: 1,
+        },
+        size: vec![0.01],
+        alpha: 20e9,
+        beta: 350e9,
+        gamma: 0.9,
+        density: 3210.0,
+        load: LoadSpec::new(TestKind::Tension),
+        realizations: 1,
+        out: ".".into(),
+        progress: false,
+    };
+    let rows = study::paired::<2>(&base, "f_tol_rel", &[1e-4, 1e-4, 1e-3], 3).unwrap();
+    assert_eq!(rows.len(), 6);
+    for kind in [TestKind::Tension, TestKind::Compression] {
+        let r: Vec<_> = rows.iter().filter(|r| r.test == kind).collect();
+        assert_eq!(r[0].strengths, r[1].strengths, "{kind:?}");
+        assert_eq!((r[1].changed, r[1].diff_mean, r[1].diff_se), (0, 0.0, 0.0));
+        assert!(
+            r[2].changed > 0,
+            "{kind:?}: a 10x looser tolerance changed nothing"
+        );
+        assert!(r[2].fire_iterations < r[0].fire_iterations, "{kind:?}");
+        assert!(r[0].strengths.iter().all(|s| s.is_finite() && *s > 0.0));
+    }
+    assert!(
+        study::paired::<2>(&base, "nonsense", &[1.0], 1)
+            .unwrap_err()
+            .to_string()
+            .contains("--knob")
+    );
+}

@@ -718,12 +718,15 @@ fn run_dim<const D: usize>(opt: &FitOptions) -> Result<FitResult> {
     }
     let fit_seconds = shared.start.elapsed().as_secs_f64();
 
-    // Stage 4: the size check, at check_factor × N on fresh seeds.
+    // Stage 4: the card on fresh seeds, at the fitted N (how much of the fit is the
+    // fitted seeds' luck) and at check_factor × N (the size check). Both use the same
+    // rule: a prediction holds when the means differ by at most 2·sqrt(std² + std²).
     let mut size_dependent = Vec::new();
-    let check = if check_factor > 0 {
+    let mut seed_dependent: Vec<String> = Vec::new();
+    let recheck = |factor: usize, failed: &mut Vec<String>| -> Result<serde_json::Value> {
         let t = Instant::now();
         let big = Shared::<D> {
-            n: n * check_factor,
+            n: n * factor,
             seed: opt.seed + CHECK_SEED_OFFSET,
             bar: None,
             packings: Mutex::new(HashMap::new()),
@@ -737,7 +740,12 @@ fn run_dim<const D: usize>(opt: &FitOptions) -> Result<FitResult> {
         };
         if opt.progress {
             eprintln!(
-                "size check: the card at N = {} on seeds {}..{} ...",
+                "{}: the card at N = {} on seeds {}..{} ...",
+                if factor == 1 {
+                    "fresh-seed check"
+                } else {
+                    "size check"
+                },
                 big.n,
                 big.seed,
                 big.seed + realizations as u64 - 1
@@ -759,7 +767,7 @@ fn run_dim<const D: usize>(opt: &FitOptions) -> Result<FitResult> {
             let band = 2.0 * (std[k] * std[k] + s2[k] * s2[k]).sqrt();
             let ok = (m2[k] - mean[k]).abs() <= band;
             if !ok {
-                size_dependent.push(TARGET_NAMES[k].to_string());
+                failed.push(TARGET_NAMES[k].to_string());
             }
             holds.insert(TARGET_NAMES[k].into(), json!(ok));
             pred.insert(format!("{}_pa", TARGET_NAMES[k]), json!(m2[k]));
@@ -769,15 +777,21 @@ fn run_dim<const D: usize>(opt: &FitOptions) -> Result<FitResult> {
                 json!(m2[k] / mean[k] - 1.0),
             );
         }
-        Some(json!({
+        Ok(json!({
             "n": ev_big.curves.first().map_or(big.n, |c| c.0.n),
-            "factor": check_factor,
+            "factor": factor,
             "seeds": (0..realizations as u64).map(|k| big.seed + k).collect::<Vec<_>>(),
             "predicted": pred,
             "holds": holds,
             "rule": "holds when |mean at N×factor − mean at N| ≤ 2·sqrt(std² + std²)",
             "seconds": t.elapsed().as_secs_f64(),
         }))
+    };
+    let check = if check_factor > 0 {
+        let fresh = recheck(1, &mut seed_dependent)?;
+        let mut c = recheck(check_factor, &mut size_dependent)?;
+        c["fresh_seeds"] = fresh;
+        Some(c)
     } else {
         None
     };
@@ -798,6 +812,30 @@ fn run_dim<const D: usize>(opt: &FitOptions) -> Result<FitResult> {
         &opt.weights,
         D,
     );
+    // A miss that the fit's own realisations cannot resolve is noise, not reach.
+    let k = realizations as f64;
+    let unresolved: Vec<String> = (0..4)
+        .filter(|&i| {
+            out_of_reach.contains(&TARGET_NAMES[i].to_string())
+                && opt.weights.0[i] > 0.0
+                && realizations > 1
+                && rel[i].abs() <= 2.0 * std[i] / mean[i] / k.sqrt()
+        })
+        .map(|i| {
+            format!(
+                "{} ({:+.1} %, standard error {:.1} %)",
+                TARGET_NAMES[i],
+                rel[i] * 100.0,
+                100.0 * std[i] / mean[i] / k.sqrt()
+            )
+        })
+        .collect();
+    if !unresolved.is_empty() {
+        notes.push(format!(
+            "Within the noise: the miss of {} is at most two standard errors of the {realizations}-realisation mean, so at this N and number of realisations the fit cannot tell it from a match (the packings' scatter, not the model's reach, limits it): fit with more realisations or a larger N to resolve it.",
+            unresolved.join(", ")
+        ));
+    }
     let refused = shared
         .refused
         .lock()
@@ -813,18 +851,37 @@ fn run_dim<const D: usize>(opt: &FitOptions) -> Result<FitResult> {
         notes.push("No size check was run (--check 0 or --accuracy quick): the predictions are those of the fitted N only.".into());
     }
     if let Some(c) = &check {
-        let changes: Vec<String> = TARGET_NAMES
-            .iter()
-            .map(|name| {
-                format!(
-                    "{name} {:+.0} %",
-                    c["predicted"][format!("{name}_change")]
-                        .as_f64()
-                        .unwrap_or(f64::NAN)
-                        * 100.0
-                )
-            })
-            .collect();
+        let changes_of = |c: &serde_json::Value| -> Vec<String> {
+            TARGET_NAMES
+                .iter()
+                .map(|name| {
+                    format!(
+                        "{name} {:+.0} %",
+                        c["predicted"][format!("{name}_change")]
+                            .as_f64()
+                            .unwrap_or(f64::NAN)
+                            * 100.0
+                    )
+                })
+                .collect()
+        };
+        let fresh = &c["fresh_seeds"];
+        if seed_dependent.is_empty() {
+            notes.push(format!(
+                "Fresh-seed check passed: at the fitted N = {} on fresh seeds ({}) every prediction stays within the spread.",
+                fresh["n"],
+                changes_of(fresh).join(", ")
+            ));
+        } else {
+            notes.push(format!(
+                "Seed scatter: at the fitted N = {} on fresh seeds the predictions change by {}; {} moved beyond the spread of the fit's {} realisation(s). The fit matched the targets on its own packings: their scatter at this N is larger than the fit's spread shows. Fit with more realisations (--realizations) or a larger N for predictions that hold on any packing.",
+                fresh["n"],
+                changes_of(fresh).join(", "),
+                seed_dependent.join(", "),
+                realizations
+            ));
+        }
+        let changes = changes_of(c);
         if size_dependent.is_empty() {
             notes.push(format!(
                 "Size check passed: at N = {} on fresh seeds ({}) every prediction stays within the spread.",
@@ -882,6 +939,7 @@ fn run_dim<const D: usize>(opt: &FitOptions) -> Result<FitResult> {
         }),
         out_of_reach,
         size_dependent,
+        seed_dependent,
         check: check.unwrap_or(serde_json::Value::Null),
         fit: json!({
             "n": ev.curves.first().map_or(n, |c| c.0.n),

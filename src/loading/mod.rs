@@ -91,12 +91,15 @@ fn yes() -> bool {
 }
 
 impl LoadSpec {
-    /// Default settings for a test (chosen from `dem-fit study accuracy`, see README).
+    /// Default settings for a test (chosen from `dem-fit study accuracy` and `dem-fit
+    /// study paired`, see README). The force tolerance 2·10⁻⁴ (10⁻⁴ until session 6)
+    /// changes no mean strength measurably against 10⁻⁵ (16 paired seeds) and saves
+    /// 16-28 % of the iterations.
     pub fn new(kind: TestKind) -> Self {
         LoadSpec {
             kind,
             strain_increment: 2e-4,
-            f_tol_rel: 1e-4,
+            f_tol_rel: 2e-4,
             stop_fraction: 0.3,
             peak_strain_factor: 2.0,
             max_strain: match kind {
