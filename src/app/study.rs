@@ -51,7 +51,7 @@ pub fn knobs(quick: bool) -> Vec<(&'static str, Vec<f64>)> {
     } else {
         vec![
             ("strain_increment", vec![1e-3, 5e-4, 2e-4, 1e-4]),
-            ("f_tol_rel", vec![1e-3, 3e-4, 1e-4, 3e-5, 1e-5]),
+            ("f_tol_rel", vec![1e-3, 3e-4, 2e-4, 1e-4, 3e-5, 1e-5]),
             ("n", vec![625.0, 1250.0, 2500.0, 5000.0]),
             ("realizations", vec![1.0, 2.0, 4.0]),
         ]

@@ -866,11 +866,29 @@ fn run_dim<const D: usize>(opt: &FitOptions) -> Result<FitResult> {
                 .collect()
         };
         let fresh = &c["fresh_seeds"];
+        // Targets whose fresh-seed mean moved by more than 10 %, within the spread or not.
+        let lucky: Vec<String> = TARGET_NAMES
+            .iter()
+            .filter(|name| {
+                fresh["predicted"][format!("{name}_change")]
+                    .as_f64()
+                    .is_some_and(|x| x.abs() > 0.1)
+            })
+            .map(|s| s.to_string())
+            .collect();
         if seed_dependent.is_empty() {
             notes.push(format!(
-                "Fresh-seed check passed: at the fitted N = {} on fresh seeds ({}) every prediction stays within the spread.",
+                "Fresh-seed check passed: at the fitted N = {} on fresh seeds ({}) every prediction stays within the spread 2·sqrt(s₁² + s₂²) of the two sets of realisations.{}",
                 fresh["n"],
-                changes_of(fresh).join(", ")
+                changes_of(fresh).join(", "),
+                if lucky.is_empty() {
+                    String::new()
+                } else {
+                    format!(
+                        " That spread is wide at this N: on other packings {} moved by more than 10 %, so the match there rests partly on the fitted packings' luck; more realisations or a larger N narrow the spread.",
+                        lucky.join(" and ")
+                    )
+                }
             ));
         } else {
             notes.push(format!(
