@@ -401,23 +401,7 @@ fn the_predictor_changes_the_cost_not_the_curve() {
 #[test]
 fn paired_study_shares_the_packings_between_values() {
     use dem_fit::app::study;
-    let base = CurveOptions {
-        n: 300,
-        packing: PackingSpec {
-            theta: 0.9,
-            protocol: Protocol::Relaxed,
-            seed: 1,
-        },
-        size: vec![0.01],
-        alpha: 20e9,
-        beta: 350e9,
-        gamma: 0.9,
-        density: 3210.0,
-        load: LoadSpec::new(TestKind::Tension),
-        realizations: 1,
-        out: ".".into(),
-        progress: false,
-    };
+    let base = study::reference_sample(300);
     let rows = study::paired::<2>(&base, "f_tol_rel", &[1e-4, 1e-4, 1e-3], 3).unwrap();
     assert_eq!(rows.len(), 6);
     for kind in [TestKind::Tension, TestKind::Compression] {

@@ -58,7 +58,10 @@ pub fn knobs(quick: bool) -> Vec<(&'static str, Vec<f64>)> {
     }
 }
 
-fn base(n: usize) -> CurveOptions {
+/// The studies' reference sample with `n` particles: the `dem-fit curve` defaults (2D
+/// relaxed Θ = 0.9, a 10 mm square, α = 20 GPa, β = 350 GPa, γ = 0.9, ρ = 3210 kg/m³,
+/// the default tension test, one realisation from seed 1).
+pub fn reference_sample(n: usize) -> CurveOptions {
     CurveOptions {
         n,
         packing: PackingSpec {
@@ -86,7 +89,7 @@ pub fn accuracy(quick: bool, seeds: usize) -> Result<Vec<AccuracyRow>> {
     let settings = knobs(quick);
     for (ki, (knob, values)) in settings.iter().enumerate() {
         for (vi, &v) in values.iter().enumerate() {
-            let mut o = base(default_n);
+            let mut o = reference_sample(default_n);
             let mut k = seeds;
             match *knob {
                 "strain_increment" => o.load.strain_increment = v,
@@ -243,7 +246,7 @@ pub fn fig4(ns: &[usize], seeds: usize) -> Result<Vec<Fig4Row>> {
     let runs: Vec<Result<Option<(usize, super::curve::Realization)>>> = tasks
         .par_iter()
         .map(|&(n, s)| {
-            let mut o = base(n);
+            let mut o = reference_sample(n);
             o.load.max_strain = 0.02;
             match run_one::<2>(&o, s) {
                 Ok(r) => Ok(Some((n, r))),
@@ -438,7 +441,7 @@ pub fn reach(quick: bool, n: usize, seeds: usize) -> Result<Vec<ReachPoint>> {
         .par_iter()
         .map(|&(g, s, kind)| {
             let (theta, ratio, gamma) = grid[g];
-            let mut o = base(n);
+            let mut o = reference_sample(n);
             o.packing.theta = theta;
             o.alpha = ratio * beta;
             o.beta = beta;
