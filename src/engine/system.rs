@@ -708,14 +708,17 @@ pub(crate) fn fire_chunk_stats<const D: usize>(
     im: &[f64],
 ) -> [f64; 2] {
     let mut power = 0.0;
-    let mut fmax: f64 = 0.0;
+    // The largest |F|² and one square root at the end: the same value, bit for bit, as
+    // the largest |F| (a correctly rounded square root is monotone), without a square
+    // root per particle.
+    let mut f2max: f64 = 0.0;
     for ((f, v), &im) in f.iter().zip(v).zip(im) {
         if im > 0.0 {
             power += f.dot(v);
-            fmax = fmax.max(f.norm());
+            f2max = f2max.max(f.norm_squared());
         }
     }
-    [power, fmax]
+    [power, f2max.sqrt()]
 }
 
 /// Stage 1 for the bonds owned by the chunk of particles `r` (see [`bond_forces`]) with
