@@ -54,7 +54,8 @@ struct FitArgs {
     #[arg(long)]
     max_iters: Option<u64>,
     /// Size check: rerun the fitted card at this many times N on fresh seeds and record
-    /// which predictions hold (0 skips it; default 4, and 0 for --accuracy quick).
+    /// which predictions hold, after the same check on fresh seeds at N (0 skips both;
+    /// default 4, and 0 for --accuracy quick).
     #[arg(long)]
     check: Option<usize>,
     /// Put γ into the optimiser's simplex (by default γ comes from the chart: uniaxial

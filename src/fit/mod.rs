@@ -848,7 +848,7 @@ fn run_dim<const D: usize>(opt: &FitOptions) -> Result<FitResult> {
         ));
     }
     if check.is_none() {
-        notes.push("No size check was run (--check 0 or --accuracy quick): the predictions are those of the fitted N only.".into());
+        notes.push("No fresh-seed or size check was run (--check 0 or --accuracy quick): the predictions are those of the fitted packings only.".into());
     }
     if let Some(c) = &check {
         let changes_of = |c: &serde_json::Value| -> Vec<String> {
