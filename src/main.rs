@@ -508,9 +508,7 @@ fn curve_cmd(a: &CurveArgs) -> Result<()> {
 
 /// `dem-fit study paired`.
 fn paired_cmd(a: &StudyArgs) -> Result<()> {
-    use dem_fit::app::curve::CurveOptions;
     use dem_fit::app::study;
-    use dem_fit::loading::{LoadSpec, TestKind};
     use dem_fit::packing::PackingSpec;
     if a.values.is_empty() {
         bail!("invalid --values: expected at least one value");
@@ -524,34 +522,27 @@ fn paired_cmd(a: &StudyArgs) -> Result<()> {
         Some(c) => c.protocol()?,
         None => Protocol::Relaxed,
     };
-    let base = CurveOptions {
-        n: a.n
-            .or(card
-                .as_ref()
-                .and_then(|c| c.fit.get("n")?.as_u64())
-                .map(|n| n as usize))
-            .unwrap_or(2500),
-        packing: PackingSpec {
-            theta: card
-                .as_ref()
-                .map_or(default_theta_for(protocol, dim), |c| c.packing.theta),
+    // The `dem-fit curve` defaults, with the card's sample and model where one is given.
+    let n =
+        a.n.or(card
+            .as_ref()
+            .and_then(|c| c.fit.get("n")?.as_u64())
+            .map(|n| n as usize))
+            .unwrap_or(2500);
+    let mut base = study::reference_sample(n);
+    if let Some(c) = &card {
+        base.packing = PackingSpec {
+            theta: c.packing.theta,
             protocol,
             seed: 1,
-        },
-        size: vec![
-            card.as_ref()
-                .and_then(|c| c.fit.get("sample_size_m")?.as_f64())
-                .unwrap_or(0.01),
-        ],
-        alpha: card.as_ref().map_or(20e9, |c| c.alpha_pa),
-        beta: card.as_ref().map_or(350e9, |c| c.beta_pa),
-        gamma: card.as_ref().map_or(0.9, |c| c.gamma),
-        density: card.as_ref().map_or(3210.0, |c| c.density_kg_m3),
-        load: LoadSpec::new(TestKind::Tension),
-        realizations: 1,
-        out: a.out.clone(),
-        progress: false,
-    };
+        };
+        if let Some(size) = c.fit.get("sample_size_m").and_then(|v| v.as_f64()) {
+            base.size = vec![size];
+        }
+        (base.alpha, base.beta, base.gamma, base.density) =
+            (c.alpha_pa, c.beta_pa, c.gamma, c.density_kg_m3);
+    }
+    base.out = a.out.clone();
     let t = std::time::Instant::now();
     let rows = if dim == 2 {
         study::paired::<2>(&base, &a.knob, &a.values, a.seeds)
