@@ -176,6 +176,13 @@ pub struct CurveBenchResult {
     pub particle_iterations_per_s: f64,
     /// The strength the test measured (Pa), to check that a faster run measures the same.
     pub strength_pa: f64,
+    /// Of `seconds`: the force evaluations (bond forces and gather, s).
+    pub force_seconds: f64,
+    /// Of `seconds`: contact-list checks and rebuilds outside the relaxations' move
+    /// phase (s).
+    pub neighbour_seconds: f64,
+    /// Of `seconds`: the bond-breaking passes (s).
+    pub breaking_seconds: f64,
 }
 
 /// Runs one quasi-static test with the test settings `load` on the sample of
@@ -191,9 +198,11 @@ pub fn run_curve<const D: usize>(
     let size = Vector::<D>::repeat(BENCH_SIZE);
     let mut sys = bench_system::<D>(spec)?;
     let setup_seconds = t0.elapsed().as_secs_f64();
+    sys.times = Default::default();
     let t = Instant::now();
     let c = loading::run(&mut sys, Vector::<D>::zeros(), size, load)?;
     let seconds = t.elapsed().as_secs_f64();
+    let st = sys.times;
     Ok(CurveBenchResult {
         curve: kind.name(),
         dim: D,
@@ -206,5 +215,8 @@ pub fn run_curve<const D: usize>(
         relaxations: c.relaxations,
         particle_iterations_per_s: (sys.len() * c.fire_iterations) as f64 / seconds,
         strength_pa: loading::analyse(&c).strength_pa,
+        force_seconds: st.force.as_secs_f64(),
+        neighbour_seconds: st.neighbour.as_secs_f64(),
+        breaking_seconds: st.breaking.as_secs_f64(),
     })
 }

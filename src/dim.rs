@@ -78,3 +78,20 @@ pub fn rotation<const D: usize>(angles: [f64; 3]) -> nalgebra::SMatrix<f64, D, D
     }
     m
 }
+
+/// The components of a slice of vectors as one flat slice of `D·n` values (x₀, y₀, x₁,
+/// y₁, …), for the SIMD passes that load a particle's components at once.
+pub fn flat<const D: usize>(v: &[Vector<D>]) -> &[f64] {
+    const { assert!(std::mem::size_of::<Vector<D>>() == D * std::mem::size_of::<f64>()) };
+    // SAFETY: `SVector<f64, D>` is a `repr(C)` matrix over a `repr(transparent)` array
+    // storage `[[f64; D]; 1]`: exactly D contiguous f64 without padding (size asserted
+    // above), so n of them are D·n contiguous f64, aligned as f64.
+    unsafe { std::slice::from_raw_parts(v.as_ptr().cast::<f64>(), D * v.len()) }
+}
+
+/// [`flat`] for a mutable slice.
+pub fn flat_mut<const D: usize>(v: &mut [Vector<D>]) -> &mut [f64] {
+    const { assert!(std::mem::size_of::<Vector<D>>() == D * std::mem::size_of::<f64>()) };
+    // SAFETY: as in `flat`; the borrow is unique for its lifetime.
+    unsafe { std::slice::from_raw_parts_mut(v.as_mut_ptr().cast::<f64>(), D * v.len()) }
+}

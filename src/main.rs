@@ -247,7 +247,9 @@ struct CurveArgs {
     /// missed beyond it (README, `dem-fit curve`, for the cost of lower values).
     #[arg(long)]
     peak_strain_factor: Option<f64>,
-    /// Stop once the stress has fallen below this fraction of its peak. Default 0.3.
+    /// Stop once the stress has fallen below this fraction of its peak (after the first
+    /// break). Default 0.6 (README: no strength changed in 87 of 88 paired samples against
+    /// 0.3).
     #[arg(long)]
     stop_fraction: Option<f64>,
     /// Output folder.

@@ -165,10 +165,13 @@ fn compression_is_stiffer_and_stronger_than_tension() {
         st.strength_pa
     );
     // The tension test went past its peak and stopped by a stop rule: the stress fell
-    // below 30 % of the peak, or the strain passed twice the strain at the peak.
+    // below the stop fraction of the peak, or the strain passed twice the strain at the
+    // peak.
     let last = ct.points.last().unwrap();
+    let spec = LoadSpec::new(TestKind::Tension);
     assert!(
-        last.stress_pa < 0.3 * st.strength_pa + 1.0 || last.strain > 2.0 * st.strain_at_peak,
+        last.stress_pa < spec.stop_fraction * st.strength_pa + 1.0
+            || last.strain > spec.peak_strain_factor * st.strain_at_peak,
         "{last:?}"
     );
     assert!(last.strain < 0.1, "ran to the strain limit: {last:?}");

@@ -248,6 +248,9 @@ pub fn fig4(ns: &[usize], seeds: usize) -> Result<Vec<Fig4Row>> {
         .map(|&(n, s)| {
             let mut o = reference_sample(n);
             o.load.max_strain = 0.02;
+            // The figure shows the softening tail: follow it to 30 % of the peak (the
+            // default stop fraction until session 7), not just to 60 %.
+            o.load.stop_fraction = 0.3;
             match run_one::<2>(&o, s) {
                 Ok(r) => Ok(Some((n, r))),
                 Err(crate::error::DemError::NotRigid { .. }) => Ok(None),

@@ -5,7 +5,7 @@
 
 use super::par::{CHUNK, MIN_TASK, chunk_range, n_chunks};
 use super::system::fire_chunk_stats;
-use crate::dim::Vector;
+use crate::dim::{Vector, flat, flat_mut};
 use rayon::prelude::*;
 
 /// What FIRE needs from a system: its state, and a way to recompute forces.
@@ -214,6 +214,24 @@ pub(crate) fn kick_chunk<const D: usize>(
     dt: f64,
     uphill: bool,
 ) -> [f64; 3] {
+    #[cfg(target_arch = "x86_64")]
+    if D == 2 {
+        let [v2, f2] = sse2::kick(flat_mut(xs), flat_mut(vs), flat(f), im, dt, uphill);
+        return [v2, f2, 0.0];
+    }
+    kick_vec(xs, vs, f, im, dt, uphill)
+}
+
+/// [`kick_chunk`] in the vector form, for any D.
+#[inline]
+fn kick_vec<const D: usize>(
+    xs: &mut [Vector<D>],
+    vs: &mut [Vector<D>],
+    f: &[Vector<D>],
+    im: &[f64],
+    dt: f64,
+    uphill: bool,
+) -> [f64; 3] {
     let half = 0.5 * dt;
     let mut a = [0.0; 3];
     for (((x, v), f), &im) in xs.iter_mut().zip(vs.iter_mut()).zip(f).zip(im) {
@@ -234,6 +252,35 @@ pub(crate) fn kick_chunk<const D: usize>(
 #[inline]
 #[allow(clippy::too_many_arguments)]
 pub(crate) fn move_chunk<const D: usize>(
+    xs: &mut [Vector<D>],
+    vs: &mut [Vector<D>],
+    f: &[Vector<D>],
+    im: &[f64],
+    dt: f64,
+    alpha: f64,
+    mix: f64,
+    cap2: f64,
+) {
+    #[cfg(target_arch = "x86_64")]
+    if D == 2 {
+        return sse2::move_capped(
+            flat_mut(xs),
+            flat_mut(vs),
+            flat(f),
+            im,
+            dt,
+            alpha,
+            mix,
+            cap2,
+        );
+    }
+    move_vec(xs, vs, f, im, dt, alpha, mix, cap2)
+}
+
+/// [`move_chunk`] in the vector form, for any D.
+#[inline]
+#[allow(clippy::too_many_arguments)]
+fn move_vec<const D: usize>(
     xs: &mut [Vector<D>],
     vs: &mut [Vector<D>],
     f: &[Vector<D>],
@@ -277,4 +324,196 @@ fn chunked_pairs(
     partials[..nc]
         .iter()
         .fold([0.0, 0.0], |[s, m], p| [s + p[0], m.max(p[1])])
+}
+
+/// [`crate::engine::system::fire_chunk_stats`] for D = 2 on flat component slices, one
+/// particle per SSE2 register: the same operations, in the same order, bit for bit.
+#[cfg(target_arch = "x86_64")]
+#[inline]
+pub(crate) fn sse2_chunk_stats(f: &[f64], v: &[f64], im: &[f64]) -> [f64; 2] {
+    use std::arch::x86_64::*;
+    let n = im.len();
+    assert!(f.len() == 2 * n && v.len() == 2 * n);
+    let mut power = 0.0;
+    let mut f2max: f64 = 0.0;
+    // SAFETY: SSE2 is always enabled on x86-64; every load is at 2i < 2n.
+    unsafe {
+        for (i, &m) in im.iter().enumerate() {
+            if m > 0.0 {
+                let fi = _mm_loadu_pd(f.as_ptr().add(2 * i));
+                let vi = _mm_loadu_pd(v.as_ptr().add(2 * i));
+                let fv = _mm_mul_pd(fi, vi);
+                let ff = _mm_mul_pd(fi, fi);
+                // [fx·vx + fy·vy, fx² + fy²]
+                let s = _mm_add_pd(_mm_unpacklo_pd(fv, ff), _mm_unpackhi_pd(fv, ff));
+                power += _mm_cvtsd_f64(s);
+                f2max = f2max.max(_mm_cvtsd_f64(_mm_unpackhi_pd(s, s)));
+            }
+        }
+    }
+    [power, f2max.sqrt()]
+}
+
+/// The 2D kick and move with one particle per SSE2 register (part of every x86-64 CPU):
+/// the same IEEE operations per component, in the same order, as the vector forms above,
+/// so the results are identical bit for bit; the sums over particles are added in
+/// particle order as there (Σ|v|² and Σ|F|² side by side in the two lanes).
+#[cfg(target_arch = "x86_64")]
+mod sse2 {
+    use std::arch::x86_64::*;
+
+    /// [`super::kick_chunk`] for D = 2 on flat component slices (x₀, y₀, x₁, …).
+    #[inline]
+    pub(super) fn kick(
+        x: &mut [f64],
+        v: &mut [f64],
+        f: &[f64],
+        im: &[f64],
+        dt: f64,
+        uphill: bool,
+    ) -> [f64; 2] {
+        let n = im.len();
+        assert!(x.len() == 2 * n && v.len() == 2 * n && f.len() == 2 * n);
+        // SAFETY: SSE2 is always enabled on x86-64; every load and store is at 2i < 2n
+        // (asserted lengths), unaligned accesses.
+        unsafe {
+            let half = _mm_set1_pd(0.5 * dt);
+            let zero = _mm_setzero_pd();
+            let mut acc = zero;
+            for (i, &m) in im.iter().enumerate() {
+                let p = 2 * i;
+                let mut vi = _mm_loadu_pd(v.as_ptr().add(p));
+                let fi = _mm_loadu_pd(f.as_ptr().add(p));
+                if uphill {
+                    let xi = _mm_loadu_pd(x.as_ptr().add(p));
+                    _mm_storeu_pd(x.as_mut_ptr().add(p), _mm_sub_pd(xi, _mm_mul_pd(vi, half)));
+                    vi = zero;
+                }
+                vi = _mm_add_pd(vi, _mm_mul_pd(fi, _mm_set1_pd(dt * m)));
+                _mm_storeu_pd(v.as_mut_ptr().add(p), vi);
+                let vv = _mm_mul_pd(vi, vi);
+                let ff = _mm_mul_pd(fi, fi);
+                // [vx² + vy², fx² + fy²], added only for a mobile particle (+0 otherwise,
+                // which leaves the non-negative sums unchanged).
+                let s = _mm_add_pd(_mm_unpacklo_pd(vv, ff), _mm_unpackhi_pd(vv, ff));
+                let mobile = _mm_cmpgt_pd(_mm_set1_pd(m), zero);
+                acc = _mm_add_pd(acc, _mm_and_pd(s, mobile));
+            }
+            let mut out = [0.0; 2];
+            _mm_storeu_pd(out.as_mut_ptr(), acc);
+            out
+        }
+    }
+
+    /// [`super::move_chunk`] for D = 2 on flat component slices.
+    #[inline]
+    #[allow(clippy::too_many_arguments)]
+    pub(super) fn move_capped(
+        x: &mut [f64],
+        v: &mut [f64],
+        f: &[f64],
+        im: &[f64],
+        dt: f64,
+        alpha: f64,
+        mix: f64,
+        cap2: f64,
+    ) {
+        let n = im.len();
+        assert!(x.len() == 2 * n && v.len() == 2 * n && f.len() == 2 * n);
+        // SAFETY: as in `kick`.
+        unsafe {
+            let keep = _mm_set1_pd(1.0 - alpha);
+            let mixv = _mm_set1_pd(mix);
+            let dtv = _mm_set1_pd(dt);
+            for (i, &m) in im.iter().enumerate() {
+                if m == 0.0 {
+                    continue;
+                }
+                let p = 2 * i;
+                let vi = _mm_loadu_pd(v.as_ptr().add(p));
+                let fi = _mm_loadu_pd(f.as_ptr().add(p));
+                let vi = _mm_add_pd(_mm_mul_pd(vi, keep), _mm_mul_pd(fi, mixv));
+                _mm_storeu_pd(v.as_mut_ptr().add(p), vi);
+                let mut dx = _mm_mul_pd(vi, dtv);
+                let d2 = _mm_mul_pd(dx, dx);
+                let l2 = _mm_cvtsd_f64(d2) + _mm_cvtsd_f64(_mm_unpackhi_pd(d2, d2));
+                if l2 > cap2 {
+                    dx = _mm_mul_pd(dx, _mm_set1_pd((cap2 / l2).sqrt()));
+                }
+                let xi = _mm_loadu_pd(x.as_ptr().add(p));
+                _mm_storeu_pd(x.as_mut_ptr().add(p), _mm_add_pd(xi, dx));
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::{RngExt, SeedableRng};
+
+    fn random(n: usize, seed: u64) -> (Vec<Vector<2>>, Vec<Vector<2>>, Vec<Vector<2>>, Vec<f64>) {
+        let mut rng = rand::rngs::StdRng::seed_from_u64(seed);
+        let mut vec = |s: f64| {
+            (0..n)
+                .map(|_| Vector::<2>::new(rng.random_range(-s..s), rng.random_range(-s..s)))
+                .collect::<Vec<_>>()
+        };
+        let (x, v, f) = (vec(1e-3), vec(2.0), vec(5.0));
+        // Every fourth particle fixed (1/m = 0), as in a platen.
+        let im = (0..n)
+            .map(|i| if i % 4 == 0 { 0.0 } else { 1e3 + i as f64 })
+            .collect();
+        (x, v, f, im)
+    }
+
+    /// The 2D SSE2 passes give the vector forms' numbers bit for bit: the kick with and
+    /// without the uphill correction, the move with and without capped steps, and FIRE's
+    /// power and largest force.
+    #[test]
+    fn sse2_passes_are_bit_identical_to_the_vector_forms() {
+        let (x0, v0, f, im) = random(257, 7);
+        for uphill in [false, true] {
+            let (mut xa, mut va, mut xb, mut vb) = (x0.clone(), v0.clone(), x0.clone(), v0.clone());
+            let a = kick_chunk(&mut xa, &mut va, &f, &im, 1e-4, uphill);
+            let b = kick_vec(&mut xb, &mut vb, &f, &im, 1e-4, uphill);
+            assert_eq!(a.map(f64::to_bits), b.map(f64::to_bits));
+            assert!(
+                xa.iter()
+                    .zip(&xb)
+                    .all(|(p, q)| p.map(f64::to_bits) == q.map(f64::to_bits))
+            );
+            assert!(
+                va.iter()
+                    .zip(&vb)
+                    .all(|(p, q)| p.map(f64::to_bits) == q.map(f64::to_bits))
+            );
+        }
+        // A cap that some steps exceed and others do not.
+        for cap in [1e-9, 1e-5, 1.0] {
+            let (mut xa, mut va, mut xb, mut vb) = (x0.clone(), v0.clone(), x0.clone(), v0.clone());
+            move_chunk(&mut xa, &mut va, &f, &im, 1e-4, 0.07, 0.3, cap * cap);
+            move_vec(&mut xb, &mut vb, &f, &im, 1e-4, 0.07, 0.3, cap * cap);
+            assert!(
+                xa.iter()
+                    .zip(&xb)
+                    .all(|(p, q)| p.map(f64::to_bits) == q.map(f64::to_bits))
+            );
+            assert!(
+                va.iter()
+                    .zip(&vb)
+                    .all(|(p, q)| p.map(f64::to_bits) == q.map(f64::to_bits))
+            );
+            assert!(xa.iter().zip(&x0).any(|(p, q)| p != q), "nothing moved");
+        }
+        let a = fire_chunk_stats(&f, &v0, &im);
+        let mut b = [0.0, 0.0f64];
+        for ((f, v), &m) in f.iter().zip(&v0).zip(&im) {
+            if m > 0.0 {
+                b[0] += f.dot(v);
+                b[1] = b[1].max(f.norm());
+            }
+        }
+        assert_eq!(a.map(f64::to_bits), b.map(f64::to_bits));
+    }
 }

@@ -94,13 +94,15 @@ impl LoadSpec {
     /// Default settings for a test (chosen from `dem-fit study accuracy` and `dem-fit
     /// study paired`, see README). The force tolerance 2·10⁻⁴ (10⁻⁴ until session 6)
     /// changes no mean strength measurably against 10⁻⁵ (16 paired seeds) and saves
-    /// 16-28 % of the iterations.
+    /// 16-28 % of the iterations. The stop fraction 0.6 (0.3 until session 7) changed one
+    /// strength in 88 paired samples of 2D and 3D cards and the default sample, and saves
+    /// 16-35 % of the 2D tension iterations.
     pub fn new(kind: TestKind) -> Self {
         LoadSpec {
             kind,
             strain_increment: 2e-4,
             f_tol_rel: 2e-4,
-            stop_fraction: 0.3,
+            stop_fraction: 0.6,
             peak_strain_factor: 2.0,
             max_strain: match kind {
                 TestKind::Tension => 0.1,
