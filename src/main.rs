@@ -178,6 +178,10 @@ struct StudyArgs {
     /// Packing seeds per setting.
     #[arg(long, default_value_t = 2)]
     seeds: usize,
+    /// `fig4`: seeds of the modulus table (the seeds beyond --seeds run the elastic
+    /// probe only; default: --seeds).
+    #[arg(long)]
+    moduli_seeds: Option<usize>,
     /// Output folder.
     #[arg(long, default_value = "out/study")]
     out: PathBuf,
@@ -328,6 +332,10 @@ struct BenchArgs {
     /// `dem-fit curve --peak-strain-factor`).
     #[arg(long, requires = "curve")]
     peak_strain_factor: Option<f64>,
+    /// With `--curve`: the stop fraction of the peak stress (default 0.6; see `dem-fit
+    /// curve --stop-fraction`).
+    #[arg(long, requires = "curve")]
+    stop_fraction: Option<f64>,
     /// Time an impact scene (scenes/*.json) at its own resolution with every output but
     /// the summary switched off; prints steps, seconds, particle-steps/s and the stages.
     #[arg(long)]
@@ -608,7 +616,8 @@ fn study_cmd(a: &StudyArgs) -> Result<()> {
         } else {
             &[625, 2500, 10_000]
         };
-        let rows = study::fig4(ns, a.seeds).context("dem-fit study fig4")?;
+        let rows = study::fig4(ns, a.seeds, a.moduli_seeds.unwrap_or(a.seeds))
+            .context("dem-fit study fig4")?;
         study::write_fig4(&a.out, &rows)?;
         for r in &rows {
             let k = (r.seeds as f64).sqrt();
@@ -1045,6 +1054,9 @@ fn bench_cmd(a: &BenchArgs) -> Result<()> {
         let mut load = dem_fit::loading::LoadSpec::new(kind);
         if let Some(v) = a.peak_strain_factor {
             load.peak_strain_factor = v;
+        }
+        if let Some(v) = a.stop_fraction {
+            load.stop_fraction = v;
         }
         validate_load(&load)?;
         let r = if a.dim == 2 {

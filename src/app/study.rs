@@ -227,8 +227,11 @@ pub struct Fig4Row {
     pub e_bulk: f64,
     /// See `e_bulk`.
     pub e_bulk_std: f64,
-    /// Realisations used.
+    /// Realisations in the moduli (rigid packings of seeds 1…max(curve seeds, moduli
+    /// seeds)).
     pub seeds: usize,
+    /// Realisations in the mean curve (rigid packings of the curve seeds).
+    pub curve_seeds: usize,
     /// Seeds skipped because their packing was not rigid (a small sample at Θ = 0.9
     /// sometimes is not).
     pub skipped: usize,
@@ -237,17 +240,25 @@ pub struct Fig4Row {
 /// The paper's Fig. 4b: tension curves averaged over `seeds` packings for each N (2D,
 /// relaxed Θ = 0.9, α = 20 GPa, β = 350 GPa, γ = 0.9). Returns, per N, the mean curve
 /// (strain, mean stress over the realisations that reached that strain) and the mean and
-/// standard deviation of the initial modulus.
-pub fn fig4(ns: &[usize], seeds: usize) -> Result<Vec<Fig4Row>> {
+/// standard deviation of the initial modulus over seeds 1…max(`seeds`, `moduli_seeds`):
+/// the seeds beyond the curves' run the elastic probe only, which costs little more than
+/// making the packing (at N = 625 one realisation's modulus scatters by ±24 %, so the
+/// mean of 16 seeds is known to ±6 % only).
+pub fn fig4(ns: &[usize], seeds: usize, moduli_seeds: usize) -> Result<Vec<Fig4Row>> {
+    let all = seeds.max(moduli_seeds) as u64;
     let tasks: Vec<(usize, u64)> = ns
         .iter()
-        .flat_map(|&n| (1..=seeds as u64).map(move |s| (n, s)))
+        .flat_map(|&n| (1..=all).map(move |s| (n, s)))
         .collect();
     let runs: Vec<Result<Option<(usize, super::curve::Realization)>>> = tasks
         .par_iter()
         .map(|&(n, s)| {
             let mut o = reference_sample(n);
-            o.load.max_strain = 0.02;
+            o.load.max_strain = if s <= seeds as u64 {
+                0.02
+            } else {
+                1e-12 // the elastic probe only
+            };
             // The figure shows the softening tail: follow it to 30 % of the peak (the
             // default stop fraction until session 7), not just to 60 %.
             o.load.stop_fraction = 0.3;
@@ -267,19 +278,29 @@ pub fn fig4(ns: &[usize], seeds: usize) -> Result<Vec<Fig4Row>> {
         .map(|(t, _)| t.0)
         .collect();
     let skipped = |n: usize| failed.iter().filter(|&&m| m == n).count();
-    let runs: Vec<(usize, super::curve::Realization)> = runs.into_iter().flatten().collect();
+    let runs: Vec<(usize, u64, super::curve::Realization)> = tasks
+        .iter()
+        .zip(runs)
+        .filter_map(|(t, r)| r.map(|(n, r)| (n, t.1, r)))
+        .collect();
     let mut out = Vec::new();
     for &n in ns {
+        // Every rigid seed for the moduli, the curve seeds for the mean curve.
         let rs: Vec<&super::curve::Realization> =
-            runs.iter().filter(|r| r.0 == n).map(|r| &r.1).collect();
-        let len = rs.iter().map(|r| r.curve.points.len()).max().unwrap_or(0);
+            runs.iter().filter(|r| r.0 == n).map(|r| &r.2).collect();
+        let cs: Vec<&super::curve::Realization> = runs
+            .iter()
+            .filter(|r| r.0 == n && r.1 <= seeds as u64)
+            .map(|r| &r.2)
+            .collect();
+        let len = cs.iter().map(|r| r.curve.points.len()).max().unwrap_or(0);
         let mut mean = Vec::with_capacity(len);
         for k in 0..len {
-            let vals: Vec<f64> = rs
+            let vals: Vec<f64> = cs
                 .iter()
                 .filter_map(|r| r.curve.points.get(k).map(|p| p.stress_pa))
                 .collect();
-            let strain = rs
+            let strain = cs
                 .iter()
                 .find_map(|r| r.curve.points.get(k).map(|p| p.strain))
                 .unwrap_or(0.0);
@@ -295,7 +316,7 @@ pub fn fig4(ns: &[usize], seeds: usize) -> Result<Vec<Fig4Row>> {
                 .map(|r| r.summary.youngs_modulus_bulk_pa)
                 .collect::<Vec<_>>(),
         );
-        if rs.is_empty() {
+        if cs.is_empty() {
             return Err(crate::error::DemError::Packing(format!(
                 "no packing of N = {n} was rigid over {seeds} seeds"
             )));
@@ -308,6 +329,7 @@ pub fn fig4(ns: &[usize], seeds: usize) -> Result<Vec<Fig4Row>> {
             e_bulk,
             e_bulk_std,
             seeds: rs.len(),
+            curve_seeds: cs.len(),
             skipped: skipped(n),
         });
     }
@@ -348,13 +370,21 @@ pub fn write_fig4(dir: &Path, rows: &[Fig4Row]) -> Result<()> {
     }
     write_atomic(&dir.join("fig4.csv"), csv.as_bytes())?;
     let mut moduli = String::from(
-        "n,seeds,skipped,youngs_modulus_pa,youngs_modulus_pa_std,youngs_modulus_bulk_pa,youngs_modulus_bulk_pa_std\n",
+        "n,seeds,curve_seeds,skipped,youngs_modulus_pa,youngs_modulus_pa_std,youngs_modulus_pa_sem,youngs_modulus_bulk_pa,youngs_modulus_bulk_pa_std\n",
     );
     for r in rows {
         let _ = writeln!(
             moduli,
-            "{},{},{},{},{},{},{}",
-            r.n, r.seeds, r.skipped, r.e, r.e_std, r.e_bulk, r.e_bulk_std
+            "{},{},{},{},{},{},{},{},{}",
+            r.n,
+            r.seeds,
+            r.curve_seeds,
+            r.skipped,
+            r.e,
+            r.e_std,
+            r.e_std / (r.seeds as f64).sqrt(),
+            r.e_bulk,
+            r.e_bulk_std
         );
     }
     write_atomic(&dir.join("fig4-moduli.csv"), moduli.as_bytes())?;
@@ -363,12 +393,12 @@ pub fn write_fig4(dir: &Path, rows: &[Fig4Row]) -> Result<()> {
         .map(|r| {
             (
                 format!(
-                    "N = {}: E = {:.0} ± {:.0} GPa (interior {:.0} ± {:.0})",
+                    "N = {} ({} curves): E = {:.1} ± {:.1} GPa (mean ± s.e. over {} seeds)",
                     r.n,
+                    r.curve_seeds,
                     r.e / 1e9,
-                    r.e_std / 1e9,
-                    r.e_bulk / 1e9,
-                    r.e_bulk_std / 1e9
+                    r.e_std / 1e9 / (r.seeds as f64).sqrt(),
+                    r.seeds
                 ),
                 r.curve.clone(),
             )
