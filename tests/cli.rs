@@ -332,11 +332,83 @@ fn bench_curve_times_one_quasi_static_test() {
         "relaxations",
         "particle_iterations_per_s",
         "strength_pa",
+        "force_seconds",
+        "neighbour_seconds",
+        "breaking_seconds",
     ] {
         assert!(r.get(key).is_some(), "bench --curve output lacks {key}");
     }
     assert_eq!(r["curve"], "tension");
     assert!(r["strength_pa"].as_f64().unwrap() > 0.0);
+    // The stages are parts of the test's time.
+    let part = |k: &str| r[k].as_f64().unwrap();
+    assert!(
+        part("force_seconds") + part("neighbour_seconds") + part("breaking_seconds")
+            <= part("seconds")
+    );
     let (ok, _, err) = run(&["bench", "--curve", "shear", "--n", "300"]);
     assert!(!ok && err.contains("--curve"), "{err}");
+}
+
+/// `study fig4 --moduli-seeds`: the modulus table averages the elastic probes of every
+/// seed (the ones beyond --seeds run the probe only), and its mean is the mean of the
+/// per-seed moduli that `dem-fit curve` reports for the same samples.
+#[test]
+fn fig4_moduli_average_the_probe_of_every_seed() {
+    let out = tmp("fig4");
+    let (ok, _, err) = run(&[
+        "study",
+        "fig4",
+        "--quick",
+        "--seeds",
+        "1",
+        "--moduli-seeds",
+        "3",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(ok, "{err}");
+    let table = std::fs::read_to_string(out.join("fig4-moduli.csv")).unwrap();
+    let mut lines = table.lines();
+    let head: Vec<&str> = lines.next().unwrap().split(',').collect();
+    let col = |name: &str| head.iter().position(|h| *h == name).unwrap();
+    let row: Vec<&str> = lines
+        .find(|l| l.starts_with("1600,"))
+        .unwrap()
+        .split(',')
+        .collect();
+    let seeds: usize = row[col("seeds")].parse().unwrap();
+    let skipped: usize = row[col("skipped")].parse().unwrap();
+    assert_eq!(seeds + skipped, 3, "{table}");
+    assert!(row[col("curve_seeds")].parse::<usize>().unwrap() <= 1);
+    let e: f64 = row[col("youngs_modulus_pa")].parse().unwrap();
+    // The same samples through `dem-fit curve` (the study's sample is its default one).
+    let mut per_seed = Vec::new();
+    for seed in 1..=3 {
+        let dir = tmp(&format!("fig4-seed{seed}"));
+        let (ok, _, _) = run(&[
+            "curve",
+            "--n",
+            "1600",
+            "--seed",
+            &seed.to_string(),
+            "--max-strain",
+            "1e-12",
+            "--out",
+            dir.to_str().unwrap(),
+        ]);
+        if ok {
+            per_seed.push(
+                json(&dir.join("summary.json"))["youngs_modulus_pa"]
+                    .as_f64()
+                    .unwrap(),
+            );
+        }
+    }
+    assert_eq!(per_seed.len(), seeds);
+    let mean = per_seed.iter().sum::<f64>() / per_seed.len() as f64;
+    assert!(
+        (e - mean).abs() <= 1e-12 * mean,
+        "table {e:e}, curves {mean:e}"
+    );
 }
