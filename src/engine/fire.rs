@@ -326,41 +326,39 @@ fn chunked_pairs(
         .fold([0.0, 0.0], |[s, m], p| [s + p[0], m.max(p[1])])
 }
 
-/// [`crate::engine::system::fire_chunk_stats`] for D = 2 on flat component slices, one
-/// particle per SSE2 register: the same operations, in the same order, bit for bit.
+/// The 2D FIRE passes with one particle per SSE2 register (part of every x86-64 CPU):
+/// the same IEEE operations per component, in the same order, as the vector forms, so
+/// the results are identical bit for bit; the sums over particles are added in particle
+/// order as there (two sums side by side in the two lanes).
 #[cfg(target_arch = "x86_64")]
-#[inline]
-pub(crate) fn sse2_chunk_stats(f: &[f64], v: &[f64], im: &[f64]) -> [f64; 2] {
+pub(crate) mod sse2 {
     use std::arch::x86_64::*;
-    let n = im.len();
-    assert!(f.len() == 2 * n && v.len() == 2 * n);
-    let mut power = 0.0;
-    let mut f2max: f64 = 0.0;
-    // SAFETY: SSE2 is always enabled on x86-64; every load is at 2i < 2n.
-    unsafe {
-        for (i, &m) in im.iter().enumerate() {
-            if m > 0.0 {
-                let fi = _mm_loadu_pd(f.as_ptr().add(2 * i));
-                let vi = _mm_loadu_pd(v.as_ptr().add(2 * i));
-                let fv = _mm_mul_pd(fi, vi);
-                let ff = _mm_mul_pd(fi, fi);
-                // [fx·vx + fy·vy, fx² + fy²]
-                let s = _mm_add_pd(_mm_unpacklo_pd(fv, ff), _mm_unpackhi_pd(fv, ff));
-                power += _mm_cvtsd_f64(s);
-                f2max = f2max.max(_mm_cvtsd_f64(_mm_unpackhi_pd(s, s)));
+
+    /// [`crate::engine::system::fire_chunk_stats`] for D = 2 on flat component slices, one
+    /// particle per SSE2 register: the same operations, in the same order, bit for bit.
+    #[inline]
+    pub(crate) fn chunk_stats(f: &[f64], v: &[f64], im: &[f64]) -> [f64; 2] {
+        let n = im.len();
+        assert!(f.len() == 2 * n && v.len() == 2 * n);
+        let mut power = 0.0;
+        let mut f2max: f64 = 0.0;
+        // SAFETY: SSE2 is always enabled on x86-64; every load is at 2i < 2n.
+        unsafe {
+            for (i, &m) in im.iter().enumerate() {
+                if m > 0.0 {
+                    let fi = _mm_loadu_pd(f.as_ptr().add(2 * i));
+                    let vi = _mm_loadu_pd(v.as_ptr().add(2 * i));
+                    let fv = _mm_mul_pd(fi, vi);
+                    let ff = _mm_mul_pd(fi, fi);
+                    // [fx·vx + fy·vy, fx² + fy²]
+                    let s = _mm_add_pd(_mm_unpacklo_pd(fv, ff), _mm_unpackhi_pd(fv, ff));
+                    power += _mm_cvtsd_f64(s);
+                    f2max = f2max.max(_mm_cvtsd_f64(_mm_unpackhi_pd(s, s)));
+                }
             }
         }
+        [power, f2max.sqrt()]
     }
-    [power, f2max.sqrt()]
-}
-
-/// The 2D kick and move with one particle per SSE2 register (part of every x86-64 CPU):
-/// the same IEEE operations per component, in the same order, as the vector forms above,
-/// so the results are identical bit for bit; the sums over particles are added in
-/// particle order as there (Σ|v|² and Σ|F|² side by side in the two lanes).
-#[cfg(target_arch = "x86_64")]
-mod sse2 {
-    use std::arch::x86_64::*;
 
     /// [`super::kick_chunk`] for D = 2 on flat component slices (x₀, y₀, x₁, …).
     #[inline]
@@ -467,6 +465,13 @@ mod tests {
         (x, v, f, im)
     }
 
+    fn same_bits(a: &[Vector<2>], b: &[Vector<2>]) -> bool {
+        a.len() == b.len()
+            && a.iter()
+                .zip(b)
+                .all(|(p, q)| p.map(f64::to_bits) == q.map(f64::to_bits))
+    }
+
     /// The 2D SSE2 passes give the vector forms' numbers bit for bit: the kick with and
     /// without the uphill correction, the move with and without capped steps, and FIRE's
     /// power and largest force.
@@ -478,33 +483,27 @@ mod tests {
             let a = kick_chunk(&mut xa, &mut va, &f, &im, 1e-4, uphill);
             let b = kick_vec(&mut xb, &mut vb, &f, &im, 1e-4, uphill);
             assert_eq!(a.map(f64::to_bits), b.map(f64::to_bits));
-            assert!(
-                xa.iter()
-                    .zip(&xb)
-                    .all(|(p, q)| p.map(f64::to_bits) == q.map(f64::to_bits))
-            );
-            assert!(
-                va.iter()
-                    .zip(&vb)
-                    .all(|(p, q)| p.map(f64::to_bits) == q.map(f64::to_bits))
-            );
+            assert!(same_bits(&xa, &xb) && same_bits(&va, &vb));
         }
-        // A cap that some steps exceed and others do not.
-        for cap in [1e-9, 1e-5, 1.0] {
+        // Caps that every step, some steps (steps up to about 3·10⁻⁴ m here) and no step
+        // exceeds.
+        for cap in [1e-9, 1e-4, 1.0] {
             let (mut xa, mut va, mut xb, mut vb) = (x0.clone(), v0.clone(), x0.clone(), v0.clone());
             move_chunk(&mut xa, &mut va, &f, &im, 1e-4, 0.07, 0.3, cap * cap);
             move_vec(&mut xb, &mut vb, &f, &im, 1e-4, 0.07, 0.3, cap * cap);
-            assert!(
-                xa.iter()
-                    .zip(&xb)
-                    .all(|(p, q)| p.map(f64::to_bits) == q.map(f64::to_bits))
-            );
-            assert!(
-                va.iter()
-                    .zip(&vb)
-                    .all(|(p, q)| p.map(f64::to_bits) == q.map(f64::to_bits))
-            );
+            assert!(same_bits(&xa, &xb) && same_bits(&va, &vb));
             assert!(xa.iter().zip(&x0).any(|(p, q)| p != q), "nothing moved");
+            if cap == 1e-4 {
+                let steps: Vec<f64> = xa.iter().zip(&x0).map(|(p, q)| (p - q).norm()).collect();
+                assert!(
+                    steps.iter().any(|&d| (d - cap).abs() < 1e-9 * cap),
+                    "none capped"
+                );
+                assert!(
+                    steps.iter().any(|&d| d > 0.0 && d < 0.9 * cap),
+                    "all capped"
+                );
+            }
         }
         let a = fire_chunk_stats(&f, &v0, &im);
         let mut b = [0.0, 0.0f64];

@@ -709,7 +709,7 @@ pub(crate) fn fire_chunk_stats<const D: usize>(
 ) -> [f64; 2] {
     #[cfg(target_arch = "x86_64")]
     if D == 2 {
-        return super::fire::sse2_chunk_stats(crate::dim::flat(f), crate::dim::flat(v), im);
+        return super::fire::sse2::chunk_stats(crate::dim::flat(f), crate::dim::flat(v), im);
     }
     let mut power = 0.0;
     // The largest |F|² and one square root at the end: the same value, bit for bit, as
