@@ -609,6 +609,9 @@ fn study_cmd(a: &StudyArgs) -> Result<()> {
     if a.seeds == 0 {
         bail!("invalid --seeds 0: expected at least 1");
     }
+    if a.moduli_seeds.is_some() && a.which != "fig4" {
+        bail!("--moduli-seeds is an option of `study fig4` only");
+    }
     if a.which == "fig4" {
         let t = std::time::Instant::now();
         let ns: &[usize] = if a.quick {

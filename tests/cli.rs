@@ -162,6 +162,14 @@ fn bad_options_are_clear_errors() {
             vec!["curve", "--stop-fraction", "1.5", "--out", out],
             "--stop-fraction",
         ),
+        (
+            vec!["study", "accuracy", "--moduli-seeds", "8", "--out", out],
+            "--moduli-seeds",
+        ),
+        (
+            vec!["bench", "--curve", "tension", "--stop-fraction", "1.5"],
+            "--stop-fraction",
+        ),
     ] {
         let (ok, _, err) = run(&args);
         assert!(!ok, "{args:?} should fail");

@@ -242,7 +242,7 @@ pub struct Fig4Row {
 /// (strain, mean stress over the realisations that reached that strain) and the mean and
 /// standard deviation of the initial modulus over seeds 1…max(`seeds`, `moduli_seeds`):
 /// the seeds beyond the curves' run the elastic probe only, which costs little more than
-/// making the packing (at N = 625 one realisation's modulus scatters by ±24 %, so the
+/// making the packing (at N = 625 one realisation's modulus scatters by about ±25 %, so the
 /// mean of 16 seeds is known to ±6 % only).
 pub fn fig4(ns: &[usize], seeds: usize, moduli_seeds: usize) -> Result<Vec<Fig4Row>> {
     let all = seeds.max(moduli_seeds) as u64;
