@@ -31,7 +31,7 @@ struct FitArgs {
     #[arg(long)]
     material: Option<String>,
     /// Accuracy: quick (N = 800, the charted start and its simplex, no size check),
-    /// standard (N = 800, 8 iterations) or precise (N = 2500, 3 realisations, 15 iterations).
+    /// standard (N = 800, 8 iterations) or precise (N = 800, 8 realisations, 15 iterations).
     #[arg(long, default_value = "standard")]
     accuracy: String,
     /// Dimension: 2 or 3.
@@ -62,6 +62,10 @@ struct FitArgs {
     /// tests hardly depend on it).
     #[arg(long)]
     fit_gamma: bool,
+    /// Keep the packing fraction Θ of the charted start (the simplex then moves α/β, and
+    /// γ with --fit-gamma): the packings are chosen by the chart alone.
+    #[arg(long)]
+    fix_theta: bool,
     /// Folder of the target files (default: the bundled materials/).
     #[arg(long)]
     materials: Option<PathBuf>,
@@ -84,6 +88,7 @@ impl FitArgs {
             || self.materials.is_some()
             || self.check.is_some()
             || self.fit_gamma
+            || self.fix_theta
             || self.out != std::path::Path::new("fits")
     }
 }
@@ -141,10 +146,11 @@ struct ReachArgs {
     /// Particles per sample.
     #[arg(long, default_value_t = 800)]
     n: usize,
-    /// Packing seeds per point.
-    #[arg(long, default_value_t = 2)]
+    /// Packing seeds per point (8 for the bundled chart: the standard error of σc's mean
+    /// is then about 12 % at N = 800, against 25 % with 2).
+    #[arg(long, default_value_t = 8)]
     seeds: usize,
-    /// A 4-point grid instead of 18.
+    /// A 4-point grid instead of 73.
     #[arg(long)]
     quick: bool,
     /// Output folder.
@@ -737,6 +743,7 @@ fn fit_cmd(a: &FitArgs) -> Result<()> {
         progress: std::io::stderr().is_terminal(),
         check_factor: a.check,
         fit_gamma: a.fit_gamma,
+        fix_theta: a.fix_theta,
     };
     let set = accuracy.settings();
     eprintln!(

@@ -420,3 +420,75 @@ fn fig4_moduli_average_the_probe_of_every_seed() {
         "table {e:e}, curves {mean:e}"
     );
 }
+
+#[test]
+fn reach_chart_points_are_the_mean_of_their_curves_with_standard_errors() {
+    let out = tmp("reach");
+    let (ok, _, err) = run(&[
+        "reach",
+        "--quick",
+        "--n",
+        "400",
+        "--seeds",
+        "3",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(ok, "{err}");
+    assert!(out.join("reach.svg").is_file());
+    let table = std::fs::read_to_string(out.join("reach.csv")).unwrap();
+    let mut lines = table.lines();
+    let head: Vec<&str> = lines.next().unwrap().split(',').collect();
+    let col = |name: &str| head.iter().position(|h| *h == name).unwrap();
+    // The quick grid's point Θ = 0.93, α/β = 1 (γ = 0.9).
+    let row: Vec<&str> = lines
+        .find(|l| l.starts_with("0.93,1,"))
+        .unwrap_or_else(|| panic!("{table}"))
+        .split(',')
+        .collect();
+    let num = |name: &str| row[col(name)].parse::<f64>().unwrap();
+    assert_eq!(row[col("rigid")], "true");
+    assert_eq!(num("seeds"), 3.0);
+    // The same samples through `dem-fit curve` (3 realisations, seeds 1-3).
+    let mut mean_sd = Vec::new();
+    for test in ["tension", "compression"] {
+        let dir = tmp(&format!("reach-{test}"));
+        let (ok, _, err) = run(&[
+            "curve",
+            "--test",
+            test,
+            "--n",
+            "400",
+            "--theta",
+            "0.93",
+            "--alpha",
+            "350e9",
+            "--beta",
+            "350e9",
+            "--realizations",
+            "3",
+            "--out",
+            dir.to_str().unwrap(),
+        ]);
+        assert!(ok, "{err}");
+        let s = json(&dir.join("summary.json"));
+        let f = |k: &str| s[k].as_f64().unwrap();
+        mean_sd.push([
+            f("youngs_modulus_pa"),
+            f("youngs_modulus_pa_std"),
+            f("strength_pa"),
+            f("strength_pa_std"),
+        ]);
+    }
+    let [_, _, st, st_sd] = mean_sd[0];
+    let [ec, ec_sd, sc, sc_sd] = mean_sd[1];
+    let close = |a: f64, b: f64| (a - b).abs() <= 1e-9 * b.abs();
+    assert!(close(num("st_over_ec"), st / ec), "{table}");
+    assert!(close(num("sc_over_ec"), sc / ec), "{table}");
+    assert!(close(num("e_c_over_beta"), ec / 350e9), "{table}");
+    let r3 = 3f64.sqrt();
+    assert!(close(num("e_c_rsem"), ec_sd / ec / r3), "{table}");
+    assert!(close(num("st_rsem"), st_sd / st / r3), "{table}");
+    assert!(close(num("sc_rsem"), sc_sd / sc / r3), "{table}");
+    assert!(num("sc_rsem") > 0.0);
+}

@@ -31,6 +31,7 @@ fn options(out: PathBuf, n: usize) -> FitOptions {
         progress: false,
         check_factor: Some(0),
         fit_gamma: false,
+        fix_theta: false,
     }
 }
 
@@ -139,9 +140,8 @@ fn a_fit_writes_a_complete_card_that_reproduces_and_holds_on_fresh_seeds_and_4x_
     assert_eq!(comp_e.0, pred(&card, "youngs_modulus_compression_pa").0);
     assert_eq!(comp_s.0, pred(&card, "compressive_strength_pa").0);
 
-    // Fresh seeds at 4× N: the fit's size check. The moduli and the tensile strength
-    // hold within the reported spread (stress is independent of R0, hence of N, as in the
-    // paper's Fig. 4); whatever does not hold is listed in size_dependent and explained.
+    // Fresh seeds at 4× N: the fit's size check. Whatever does not hold within the
+    // reported spread is listed in size_dependent and explained.
     let c = &card.check;
     assert_eq!(c["factor"], 4);
     assert!(c["n"].as_u64().unwrap() >= 4 * n as u64 - 40, "{c}");
@@ -157,9 +157,15 @@ fn a_fit_writes_a_complete_card_that_reproduces_and_holds_on_fresh_seeds_and_4x_
             "{name}"
         );
     }
-    for name in ["youngs_modulus_compression", "tensile_strength"] {
-        assert_eq!(c["holds"][name], true, "{name} at 4N: {c}");
-    }
+    // The tensile strength holds, and the tensile modulus changes by less than 5 % (the
+    // paper's Fig. 4; our study: -1.6 % from N = 2500 to 10^4). E_c and σc are not
+    // asserted: at the dense packings (Θ = 1.0) of the chart's start both fall with N
+    // (README, "Size effect").
+    assert_eq!(c["holds"]["tensile_strength"], true, "σt at 4N: {c}");
+    let et_change = c["predicted"]["youngs_modulus_tension_change"]
+        .as_f64()
+        .unwrap();
+    assert!(et_change.abs() < 0.05, "E_t at 4N: {c}");
     if !card.size_dependent.is_empty() {
         assert!(card.notes.iter().any(|n| n.contains("Size effect")));
     }

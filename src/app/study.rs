@@ -434,6 +434,12 @@ pub struct ReachPoint {
     pub sc_over_st: f64,
     /// Whether the packing was rigid (otherwise the ratios are NaN).
     pub rigid: bool,
+    /// Realisations (packing seeds) that gave both tests.
+    pub seeds: usize,
+    /// Relative standard errors of the means of E_c, σt and σc over the realisations
+    /// (standard deviation / mean / √seeds; NaN for fewer than two): how far the chart's
+    /// ratios can be from the model's mean at this N.
+    pub rsem: [f64; 3],
 }
 
 /// The grid of `dem-fit reach`: (Θ, α/β, γ).
@@ -441,7 +447,7 @@ pub fn reach_grid(quick: bool) -> Vec<(f64, f64, f64)> {
     let thetas: &[f64] = if quick {
         &[0.9, 0.93]
     } else {
-        &[0.88, 0.9, 0.92, 0.94, 0.96, 0.98, 1.0]
+        &[0.88, 0.9, 0.92, 0.94, 0.96, 0.97, 0.98, 0.99, 1.0, 1.02]
     };
     let ratios: &[f64] = if quick {
         &[0.06, 1.0]
@@ -503,6 +509,7 @@ pub fn reach(quick: bool, n: usize, seeds: usize) -> Result<Vec<ReachPoint>> {
             pick(TestKind::Compression, 1),
         );
         let rigid = !et.is_empty() && !ec.is_empty();
+        let seeds_ok = et.len().min(ec.len());
         let m = |v: &[f64]| {
             if v.is_empty() {
                 f64::NAN
@@ -510,6 +517,15 @@ pub fn reach(quick: bool, n: usize, seeds: usize) -> Result<Vec<ReachPoint>> {
                 mean_std(v).0
             }
         };
+        let rsem = |v: &[f64]| {
+            if v.len() < 2 {
+                f64::NAN
+            } else {
+                let (mu, sd) = mean_std(v);
+                sd / mu / (v.len() as f64).sqrt()
+            }
+        };
+        let rsem = [rsem(&ec), rsem(&st), rsem(&sc)];
         let (et, ec, st, sc) = (m(&et), m(&ec), m(&st), m(&sc));
         out.push(ReachPoint {
             theta,
@@ -521,6 +537,8 @@ pub fn reach(quick: bool, n: usize, seeds: usize) -> Result<Vec<ReachPoint>> {
             sc_over_ec: sc / ec,
             sc_over_st: sc / st,
             rigid,
+            seeds: seeds_ok,
+            rsem,
         });
     }
     Ok(out)
@@ -529,12 +547,12 @@ pub fn reach(quick: bool, n: usize, seeds: usize) -> Result<Vec<ReachPoint>> {
 /// The reach table as CSV (what `reach.csv` holds and `dem-fit reach` prints).
 pub fn reach_csv(pts: &[ReachPoint]) -> String {
     let mut csv = String::from(
-        "theta,alpha_over_beta,gamma,rigid,e_t_over_beta,e_c_over_beta,st_over_ec,sc_over_ec,sc_over_st\n",
+        "theta,alpha_over_beta,gamma,rigid,e_t_over_beta,e_c_over_beta,st_over_ec,sc_over_ec,sc_over_st,seeds,e_c_rsem,st_rsem,sc_rsem\n",
     );
     for p in pts {
         let _ = writeln!(
             csv,
-            "{},{},{},{},{},{},{},{},{}",
+            "{},{},{},{},{},{},{},{},{},{},{},{},{}",
             p.theta,
             p.alpha_over_beta,
             p.gamma,
@@ -543,7 +561,11 @@ pub fn reach_csv(pts: &[ReachPoint]) -> String {
             p.e_c_over_beta,
             p.st_over_ec,
             p.sc_over_ec,
-            p.sc_over_st
+            p.sc_over_st,
+            p.seeds,
+            p.rsem[0],
+            p.rsem[1],
+            p.rsem[2]
         );
     }
     csv

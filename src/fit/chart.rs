@@ -9,7 +9,7 @@
 use super::objective::{Scaled, Weights, scale};
 use crate::error::{DemError, Result};
 
-/// The bundled 2D chart (relaxed packings, N = 800, 2 seeds per point).
+/// The bundled 2D chart (relaxed packings, N = 800, 8 seeds per point).
 pub const CHART_2D: &str = include_str!("../../fits/reach-2d.csv");
 
 /// One charted point.

@@ -60,7 +60,9 @@ pub enum Accuracy {
     Quick,
     /// N = 800, 2 realisations, ≤ 8 iterations, size check at 4 N.
     Standard,
-    /// N = 2500, 3 realisations, ≤ 15 iterations, size check at 4 N.
+    /// N = 800, 8 realisations, ≤ 15 iterations, size check at 4 N: the level whose
+    /// predictions hold on fresh packings (the standard error of the mean strengths is
+    /// half that of `standard`).
     Precise,
 }
 
@@ -117,8 +119,8 @@ impl Accuracy {
                 check_factor: 4,
             },
             Accuracy::Precise => AccuracySettings {
-                n: 2500,
-                realizations: 3,
+                n: 800,
+                realizations: 8,
                 max_iters: 15,
                 check_factor: 4,
             },
@@ -157,6 +159,17 @@ pub struct FitOptions {
     /// Put γ into the simplex. By default γ comes from stage 1 (the chart), since
     /// uniaxial tests hardly depend on it (README, "Calibration").
     pub fit_gamma: bool,
+    /// Keep Θ at stage 1's value (the packing is then chosen from the chart alone, and
+    /// the simplex moves α/β, and γ with `fit_gamma`). A change of Θ makes new packings,
+    /// so a simplex that moves Θ can pick the packings that happen to fit.
+    pub fix_theta: bool,
+}
+
+/// Which shape parameters the simplex moves; the others keep the start's values.
+#[derive(Clone, Copy, Debug)]
+struct Free {
+    theta: bool,
+    gamma: bool,
 }
 
 /// Seeds of the size check start here (fresh: the fit uses seed, seed + 1, …).
@@ -174,20 +187,29 @@ pub struct ShapeParams {
 }
 
 impl ShapeParams {
-    /// The optimiser's vector: [Θ, ln α/β] or, with γ fitted, [Θ, ln α/β, γ].
-    fn to_vec(self, fit_gamma: bool) -> Vec<f64> {
-        let mut v = vec![self.theta, self.alpha_over_beta.ln()];
-        if fit_gamma {
+    /// The optimiser's vector: [Θ, ln α/β, γ] without the parameters that are not free.
+    fn to_vec(self, free: Free) -> Vec<f64> {
+        let mut v = Vec::with_capacity(3);
+        if free.theta {
+            v.push(self.theta);
+        }
+        v.push(self.alpha_over_beta.ln());
+        if free.gamma {
             v.push(self.gamma);
         }
         v
     }
-    /// The shape of an optimiser vector; `gamma` where the vector has no γ.
-    fn from_slice(p: &[f64], gamma: f64) -> Self {
+    /// The shape of an optimiser vector; `base`'s values where a parameter is not free.
+    fn from_slice(p: &[f64], free: Free, base: ShapeParams) -> Self {
+        let mut it = p.iter().copied();
+        let mut next = |on: bool, v: f64| if on { it.next().unwrap_or(v) } else { v };
+        let theta = next(free.theta, base.theta);
+        let ln_ratio = next(true, base.alpha_over_beta.ln());
+        let gamma = next(free.gamma, base.gamma);
         ShapeParams {
-            theta: p[0],
-            alpha_over_beta: p[1].exp(),
-            gamma: p.get(2).copied().unwrap_or(gamma),
+            theta,
+            alpha_over_beta: ln_ratio.exp(),
+            gamma,
         }
     }
     fn key(self) -> [u64; 3] {
@@ -424,16 +446,16 @@ impl<const D: usize> Shared<D> {
     }
 }
 
-/// The argmin problem: cost of a shape vector [Θ, ln α/β(, γ)], with the γ of stage 1
-/// where γ is not fitted.
-struct Problem<const D: usize>(Arc<Shared<D>>, f64);
+/// The argmin problem: cost of a shape vector [Θ, ln α/β, γ] (the free ones), with the
+/// start's values of the others.
+struct Problem<const D: usize>(Arc<Shared<D>>, Free, ShapeParams);
 
 impl<const D: usize> CostFunction for Problem<D> {
     type Param = Vec<f64>;
     type Output = f64;
 
     fn cost(&self, p: &Vec<f64>) -> std::result::Result<f64, argmin::core::Error> {
-        let shape = ShapeParams::from_slice(p, self.1);
+        let shape = ShapeParams::from_slice(p, self.1, self.2);
         let excess = self.0.bounds.excess(&shape);
         if excess > 0.0 || !p.iter().all(|v| v.is_finite()) {
             return Ok(PENALTY_OUT_OF_BOUNDS + excess);
@@ -451,7 +473,8 @@ impl<const D: usize> CostFunction for Problem<D> {
 struct Observer<const D: usize> {
     shared: Arc<Shared<D>>,
     history: Arc<Mutex<History>>,
-    gamma: f64,
+    free: Free,
+    base: ShapeParams,
 }
 
 type NmState = argmin::core::IterState<Vec<f64>, (), (), (), (), f64>;
@@ -466,7 +489,7 @@ impl<const D: usize> Observer<D> {
         let Some(p) = state.get_best_param() else {
             return Ok(());
         };
-        let shape = ShapeParams::from_slice(p, self.gamma);
+        let shape = ShapeParams::from_slice(p, self.free, self.base);
         let s = self
             .shared
             .memo
@@ -643,20 +666,31 @@ fn run_dim<const D: usize>(opt: &FitOptions) -> Result<FitResult> {
 
     // Stage 2: Nelder-Mead over the shape.
     // The simplex spans half a chart cell in Θ and a factor 1.5 in α/β (and 0.04 in γ).
-    let x0 = start.to_vec(opt.fit_gamma);
+    let free = Free {
+        theta: !opt.fix_theta,
+        gamma: opt.fit_gamma,
+    };
+    let x0 = start.to_vec(free);
     // The start as the optimiser sees it (exp(ln r) may differ from r in the last bit),
     // so that its evaluation is shared through the memo.
-    let start = ShapeParams::from_slice(&x0, start.gamma);
-    let dtheta = if x0[0] + 0.01 <= bounds.theta[1] {
+    let start = ShapeParams::from_slice(&x0, free, start);
+    let dtheta = if start.theta + 0.01 <= bounds.theta[1] {
         0.01
     } else {
         -0.01
     };
+    // One vertex per free parameter, each moved along its own axis.
+    let mut steps = Vec::with_capacity(3);
+    if free.theta {
+        steps.push(dtheta);
+    }
+    steps.push(1.5f64.ln());
+    if free.gamma {
+        steps.push(-0.04);
+    }
     let mut simplex = vec![x0.clone(); x0.len() + 1];
-    simplex[1][0] += dtheta;
-    simplex[2][1] += 1.5f64.ln();
-    if opt.fit_gamma {
-        simplex[3][2] -= 0.04;
+    for (k, d) in steps.into_iter().enumerate() {
+        simplex[k + 1][k] += d;
     }
     let solver = NelderMead::new(simplex)
         .with_sd_tolerance(1e-4)
@@ -664,9 +698,10 @@ fn run_dim<const D: usize>(opt: &FitOptions) -> Result<FitResult> {
     let observer = Observer {
         shared: shared.clone(),
         history: history.clone(),
-        gamma: start.gamma,
+        free,
+        base: start,
     };
-    let res = Executor::new(Problem(shared.clone(), start.gamma), solver)
+    let res = Executor::new(Problem(shared.clone(), free, start), solver)
         .configure(|s| s.max_iters(max_iters))
         .add_observer(observer, ObserverMode::Always)
         .run()
@@ -676,7 +711,7 @@ fn run_dim<const D: usize>(opt: &FitOptions) -> Result<FitResult> {
         .get_best_param()
         .cloned()
         .unwrap_or_else(|| x0.clone());
-    let mut best = ShapeParams::from_slice(&best_vec, start.gamma);
+    let mut best = ShapeParams::from_slice(&best_vec, free, start);
     let mut best_scaled = shared.score(best)?;
     let start_scaled = shared.score(start)?;
     // The simplex can only improve on the start; keep the start if it was better.
@@ -908,7 +943,7 @@ fn run_dim<const D: usize>(opt: &FitOptions) -> Result<FitResult> {
             ));
         } else {
             notes.push(format!(
-                "Size effect: at N = {} on fresh seeds the predictions change by {}; {} moved beyond the spread of the fit. These predictions hold only at the fitted N: fit at a larger N (--n, or --accuracy precise) before using them at another resolution.",
+                "Size effect: at N = {} on fresh seeds the predictions change by {}; {} moved beyond the spread of the fit. These predictions hold only at the fitted N (the model's strengths depend on how many particles span a specimen): use the card at its calibration R0, or fit at the resolution of the scene (--n).",
                 c["n"],
                 changes.join(", "),
                 size_dependent.join(", ")
@@ -970,6 +1005,7 @@ fn run_dim<const D: usize>(opt: &FitOptions) -> Result<FitResult> {
             "evaluations": shared.evaluations.load(Ordering::Relaxed),
             "iterations": res.state.get_iter(),
             "fit_gamma": opt.fit_gamma,
+            "fix_theta": opt.fix_theta,
             "seconds": seconds,
             "fit_seconds": fit_seconds,
             "sample_size_m": opt.size,
@@ -1099,6 +1135,27 @@ fn explain(
             r[3][0],
             r[3][1]
         ));
+        // The chart's answer for this material: the largest σc/σt among the points whose
+        // σt/E_c is within 30 % of the target's σt/E.
+        let band = pts
+            .iter()
+            .filter(|p| (p.ratios()[0] / (st / e)).ln().abs() <= 1.3f64.ln())
+            .max_by(|a, b| a.ratios()[2].total_cmp(&b.ratios()[2]));
+        if let Some(p) = band {
+            let verdict = if p.ratios()[2] >= sc / st {
+                "so the pair is reachable on the chart's means"
+            } else {
+                "so the chart's means cannot give both strengths at once"
+            };
+            notes.push(format!(
+                "Where σt/E_c is within 30 % of the target's {:.2e}, the chart's largest σc/σt is {:.1} (Θ = {}, α/β = {}, mean of its seeds), against the target's {:.1}: {verdict}.",
+                st / e,
+                p.ratios()[2],
+                p.theta,
+                p.alpha_over_beta,
+                sc / st
+            ));
+        }
         // γ sensitivity from the chart's γ variations.
         let mut spread: Option<(f64, f64, f64)> = None;
         for a in pts {
