@@ -62,10 +62,11 @@ struct FitArgs {
     /// tests hardly depend on it).
     #[arg(long)]
     fit_gamma: bool,
-    /// Keep the packing fraction Θ of the charted start (the simplex then moves α/β, and
-    /// γ with --fit-gamma): the packings are chosen by the chart alone.
+    /// 2D: put the packing fraction Θ into the optimiser's simplex as well (by default the
+    /// chart chooses the packing and the simplex moves α/β, and γ with --fit-gamma; in 3D
+    /// Θ is always in the simplex).
     #[arg(long)]
-    fix_theta: bool,
+    free_theta: bool,
     /// Folder of the target files (default: the bundled materials/).
     #[arg(long)]
     materials: Option<PathBuf>,
@@ -88,7 +89,7 @@ impl FitArgs {
             || self.materials.is_some()
             || self.check.is_some()
             || self.fit_gamma
-            || self.fix_theta
+            || self.free_theta
             || self.out != std::path::Path::new("fits")
     }
 }
@@ -743,7 +744,7 @@ fn fit_cmd(a: &FitArgs) -> Result<()> {
         progress: std::io::stderr().is_terminal(),
         check_factor: a.check,
         fit_gamma: a.fit_gamma,
-        fix_theta: a.fix_theta,
+        fix_theta: !a.free_theta,
     };
     let set = accuracy.settings();
     eprintln!(

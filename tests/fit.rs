@@ -31,7 +31,7 @@ fn options(out: PathBuf, n: usize) -> FitOptions {
         progress: false,
         check_factor: Some(0),
         fit_gamma: false,
-        fix_theta: false,
+        fix_theta: true,
     }
 }
 
@@ -298,7 +298,9 @@ fn a_failed_fit_leaves_an_existing_card_untouched() {
 fn the_default_action_and_fit_subcommand_write_the_same_card() {
     let a = tmp("cli-a");
     let b = tmp("cli-b");
+    // With Θ in the simplex (the default keeps the chart's Θ, as the other 2D tests do).
     let common = [
+        "--free-theta",
         "--n",
         "150",
         "--realizations",

@@ -5,7 +5,8 @@
 //! 1. **Packing and start point** from the charted reachable region ([`chart`]), scored
 //!    with the closed-form stress scale at no simulation cost (2D; in 3D a small grid is
 //!    simulated).
-//! 2. **Nelder-Mead** (argmin) over the shape (Θ, ln α/β), and γ with `fit_gamma`. Each evaluation runs the
+//! 2. **Nelder-Mead** (argmin) over ln α/β (2D: the chart's Θ is kept unless
+//!    `fix_theta` is off; 3D: over Θ and ln α/β), and γ with `fit_gamma`. Each evaluation runs the
 //!    tension and the compression test on K packings with fixed seeds (common random
 //!    numbers, so the objective is a deterministic function of the shape), at a reference
 //!    β; β itself is the closed-form optimum ([`objective::scale`]).
@@ -56,7 +57,8 @@ const PENALTY_OUT_OF_BOUNDS: f64 = 100.0;
 #[serde(rename_all = "lowercase")]
 pub enum Accuracy {
     /// N = 800, 2 realisations, no Nelder-Mead iteration beyond the initial simplex
-    /// (the charted start, checked against its two neighbours), no size check.
+    /// (the charted start, checked against its neighbour in α/β, and in Θ where Θ is
+    /// in the simplex), no size check.
     Quick,
     /// N = 800, 2 realisations, ≤ 8 iterations, size check at 4 N.
     Standard,
@@ -159,9 +161,12 @@ pub struct FitOptions {
     /// Put γ into the simplex. By default γ comes from stage 1 (the chart), since
     /// uniaxial tests hardly depend on it (README, "Calibration").
     pub fit_gamma: bool,
-    /// Keep Θ at stage 1's value (the packing is then chosen from the chart alone, and
-    /// the simplex moves α/β, and γ with `fit_gamma`). A change of Θ makes new packings,
-    /// so a simplex that moves Θ can pick the packings that happen to fit.
+    /// 2D: keep Θ at stage 1's value (the packing is then chosen from the chart alone,
+    /// and the simplex moves α/β, and γ with `fit_gamma`). A change of Θ makes new
+    /// packings, so a simplex that moves Θ can pick the packings that happen to fit;
+    /// measured on 16 fresh packings, it fits no better and costs twice the evaluations
+    /// (README, "Calibration"). The default since session 8. In 3D Θ is always in the
+    /// simplex: its simulated start grid is three values of Θ wide.
     pub fix_theta: bool,
 }
 
@@ -667,7 +672,7 @@ fn run_dim<const D: usize>(opt: &FitOptions) -> Result<FitResult> {
     // Stage 2: Nelder-Mead over the shape.
     // The simplex spans half a chart cell in Θ and a factor 1.5 in α/β (and 0.04 in γ).
     let free = Free {
-        theta: !opt.fix_theta,
+        theta: !(opt.fix_theta && opt.dim == 2),
         gamma: opt.fit_gamma,
     };
     let x0 = start.to_vec(free);
@@ -1005,7 +1010,7 @@ fn run_dim<const D: usize>(opt: &FitOptions) -> Result<FitResult> {
             "evaluations": shared.evaluations.load(Ordering::Relaxed),
             "iterations": res.state.get_iter(),
             "fit_gamma": opt.fit_gamma,
-            "fix_theta": opt.fix_theta,
+            "fix_theta": opt.fix_theta && opt.dim == 2,
             "seconds": seconds,
             "fit_seconds": fit_seconds,
             "sample_size_m": opt.size,
