@@ -129,6 +129,16 @@ fn a_fit_writes_a_complete_card_that_reproduces_and_holds_on_fresh_seeds_and_4x_
     // The history has the chart start, the optimiser's iterations and the verification.
     let h = std::fs::read_to_string(out.join("sic-history.csv")).unwrap();
     assert!(h.lines().nth(1).unwrap().starts_with("chart,"));
+    // Θ is kept at the chart's (the default in 2D): the initial simplex is the start and
+    // its α/β neighbour (with Θ in it, three shapes), and every row has the start's Θ.
+    assert_eq!(card.fit["fix_theta"], true);
+    assert_eq!(card.fit["evaluations"], 2, "{}", card.fit);
+    let head: Vec<&str> = h.lines().next().unwrap().split(',').collect();
+    let col = head.iter().position(|c| *c == "theta").unwrap();
+    for row in h.lines().skip(1) {
+        let theta: f64 = row.split(',').nth(col).unwrap().parse().unwrap();
+        assert_eq!(theta, card.packing.theta, "{row}");
+    }
     assert!(h.lines().any(|l| l.starts_with("simplex,")));
     assert!(h.lines().last().unwrap().starts_with("verify,"));
 

@@ -62,9 +62,10 @@ pub enum Accuracy {
     Quick,
     /// N = 800, 2 realisations, ≤ 8 iterations, size check at 4 N.
     Standard,
-    /// N = 800, 8 realisations, ≤ 15 iterations, size check at 4 N: the level whose
-    /// predictions hold on fresh packings (the standard error of the mean strengths is
-    /// half that of `standard`).
+    /// N = 800, 8 realisations, ≤ 15 iterations, size check at 4 N: spreads from 8
+    /// packings and means with half the standard error of `standard`'s; on fresh
+    /// packings it halves the E_c error of `standard`, not σc's (README, "What accuracy
+    /// buys").
     Precise,
 }
 
@@ -164,8 +165,8 @@ pub struct FitOptions {
     /// 2D: keep Θ at stage 1's value (the packing is then chosen from the chart alone,
     /// and the simplex moves α/β, and γ with `fit_gamma`). A change of Θ makes new
     /// packings, so a simplex that moves Θ can pick the packings that happen to fit;
-    /// measured on 16 fresh packings, it fits no better and costs twice the evaluations
-    /// (README, "Calibration"). The default since session 8. In 3D Θ is always in the
+    /// measured on 16 fresh packings, moving Θ fits no better and costs twice the
+    /// evaluations (README, "Calibration"). The default since session 8. In 3D Θ is always in the
     /// simplex: its simulated start grid is three values of Θ wide.
     pub fix_theta: bool,
 }
