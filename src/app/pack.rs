@@ -3,7 +3,7 @@
 use crate::dim::Vector;
 use crate::error::{DemError, Result};
 use crate::io::{write_atomic, write_json};
-use crate::packing::{Packing, PackingSpec, PackingStats, Protocol, Shape};
+use crate::packing::{HexaticOrder, Packing, PackingSpec, PackingStats, Protocol, Shape};
 use crate::plot;
 use serde::Serialize;
 use std::fmt::Write as _;
@@ -38,6 +38,9 @@ struct PackingFile<'a> {
     rigid: bool,
     #[serde(flatten)]
     stats: &'a PackingStats,
+    /// 2D: the hexatic order (how crystalline, and the grain radius in R0).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    hexatic: Option<HexaticOrder>,
     seconds: f64,
 }
 
@@ -66,6 +69,7 @@ pub fn run<const D: usize>(opt: &PackOptions) -> Result<PackingStats> {
         r0_m: packing.r0,
         rigid: rigid.is_ok(),
         stats: &stats,
+        hexatic: packing.hexatic(),
         seconds,
     };
     write_outputs(&opt.out, &packing, &file)?;

@@ -12,7 +12,7 @@ mod shape;
 mod stats;
 
 pub use shape::Shape;
-pub use stats::PackingStats;
+pub use stats::{HexaticOrder, PackingStats, hexatic_order};
 
 use crate::dim::{self, Vector};
 use crate::engine::{BondNetwork, System};
@@ -154,6 +154,12 @@ impl<const D: usize> Packing<D> {
     /// Coordination and d0 statistics.
     pub fn stats(&self) -> PackingStats {
         PackingStats::of(&self.network, self.r0)
+    }
+
+    /// The bond-orientational (hexatic) order: |ψ6| and the orientational correlation
+    /// length, about a grain's radius (2D only; None in 3D).
+    pub fn hexatic(&self) -> Option<HexaticOrder> {
+        hexatic_order(&self.x, &self.network, self.r0)
     }
 
     /// An error unless the network is rigid: mean coordination z ≥ 2D (central forces).
