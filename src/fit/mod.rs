@@ -1011,7 +1011,7 @@ fn run_dim<const D: usize>(opt: &FitOptions) -> Result<FitResult> {
             "evaluations": shared.evaluations.load(Ordering::Relaxed),
             "iterations": res.state.get_iter(),
             "fit_gamma": opt.fit_gamma,
-            "fix_theta": opt.fix_theta && opt.dim == 2,
+            "fix_theta": !free.theta,
             "seconds": seconds,
             "fit_seconds": fit_seconds,
             "sample_size_m": opt.size,
