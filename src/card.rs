@@ -11,13 +11,33 @@ use std::path::Path;
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct CardPacking {
-    /// `random` or `relaxed`.
+    /// `relaxed`, `bidisperse` or `random`.
     pub protocol: String,
     /// Packing fraction Θ.
     pub theta: f64,
     /// Minimum centre distance of `random`, in units of R0.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub d_min: Option<f64>,
+    /// Radius ratio of the `bidisperse` protocol's quench (default 1.4).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub radius_ratio: Option<f64>,
+}
+
+impl CardPacking {
+    /// The card's packing section for a protocol at Θ.
+    pub fn of(protocol: Protocol, theta: f64) -> Self {
+        let (d_min, radius_ratio) = match protocol {
+            Protocol::Random { d_min_r0 } => (Some(d_min_r0), None),
+            Protocol::Bidisperse { radius_ratio } => (None, Some(radius_ratio)),
+            Protocol::Relaxed => (None, None),
+        };
+        CardPacking {
+            protocol: protocol.name().into(),
+            theta,
+            d_min,
+            radius_ratio,
+        }
+    }
 }
 
 /// A material card (see README, "Material cards").
@@ -93,6 +113,21 @@ impl MaterialCard {
         ))
     }
 
+    /// The strengths (σt, σc) in Pa to expect from this card at particle radius `r0_m`:
+    /// the card's predictions scaled by the size exponents its size check measured,
+    /// σ ∝ N^x at a fixed specimen size, N ∝ R0^−D, so σ(R0) = σ_card·(R0_card/R0)^(D·x).
+    /// None when the card has no calibration R0, predictions or measured exponents.
+    pub fn strengths_at_r0(&self, r0_m: f64) -> Option<(f64, f64)> {
+        let r0c = self.calibration_r0_m()?;
+        let ex = self.check.get("size_exponent")?;
+        let scale = |name: &str| -> Option<f64> {
+            let sigma = self.predicted.get(format!("{name}_pa"))?.as_f64()?;
+            let x = ex.get(name)?.as_f64()?;
+            Some(sigma * (r0c / r0_m).powf(self.dim as f64 * x))
+        };
+        Some((scale("tensile_strength")?, scale("compressive_strength")?))
+    }
+
     /// Reads and checks a card; errors name the file and the field.
     pub fn read(path: &Path) -> Result<Self> {
         let p = path.display().to_string();
@@ -119,11 +154,9 @@ impl MaterialCard {
         if !(card.gamma > 0.0 && card.gamma < 1.0) {
             return Err(bad("gamma", "a ratio with 0 < gamma < 1"));
         }
-        card.protocol().map_err(|_| {
-            bad(
-                "packing.protocol",
-                "\"random\" (with packing.d_min) or \"relaxed\"",
-            )
+        card.protocol().map_err(|e| DemError::Parse {
+            path: p.clone(),
+            message: e.to_string(),
         })?;
         if !(card.packing.theta.is_finite() && card.packing.theta > 0.0) {
             return Err(bad("packing.theta", "a positive packing fraction"));
@@ -131,16 +164,122 @@ impl MaterialCard {
         Ok(card)
     }
 
-    /// The packing protocol.
+    /// The packing protocol; an unknown name lists the known ones, and a parameter the
+    /// protocol does not take is an error naming the field.
     pub fn protocol(&self) -> Result<Protocol> {
-        match (self.packing.protocol.as_str(), self.packing.d_min) {
-            ("relaxed", _) => Ok(Protocol::Relaxed),
-            ("random", Some(d)) => Ok(Protocol::Random { d_min_r0: d }),
-            _ => Err(DemError::invalid(
-                "packing.protocol",
-                &self.packing.protocol,
-                "random (with d_min) or relaxed",
-            )),
+        let pk = &self.packing;
+        let stray = |field: &str, proto: &str| {
+            Err(DemError::invalid(
+                format!("packing.{field}"),
+                "given",
+                format!("no packing.{field} with protocol {proto}"),
+            ))
+        };
+        let p = match pk.protocol.as_str() {
+            "relaxed" => {
+                if pk.d_min.is_some() {
+                    return stray("d_min", "relaxed");
+                }
+                if pk.radius_ratio.is_some() {
+                    return stray("radius_ratio", "relaxed");
+                }
+                Protocol::Relaxed
+            }
+            "random" => {
+                if pk.radius_ratio.is_some() {
+                    return stray("radius_ratio", "random");
+                }
+                match pk.d_min {
+                    Some(d) => Protocol::Random { d_min_r0: d },
+                    None => {
+                        return Err(DemError::invalid(
+                            "packing.d_min",
+                            "missing",
+                            "the minimum centre distance of protocol random (units of R0)",
+                        ));
+                    }
+                }
+            }
+            "bidisperse" => {
+                if pk.d_min.is_some() {
+                    return stray("d_min", "bidisperse");
+                }
+                Protocol::Bidisperse {
+                    radius_ratio: pk
+                        .radius_ratio
+                        .unwrap_or(crate::packing::DEFAULT_RADIUS_RATIO),
+                }
+            }
+            other => {
+                return Err(DemError::invalid(
+                    "packing.protocol",
+                    other,
+                    format!("one of {}", crate::packing::PROTOCOL_NAMES),
+                ));
+            }
+        };
+        p.validate().map_err(|e| match e {
+            DemError::InvalidParameter {
+                name,
+                value,
+                expected,
+            } => DemError::InvalidParameter {
+                name: format!("packing.{name}"),
+                value,
+                expected,
+            },
+            e => e,
+        })?;
+        Ok(p)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn card(protocol: &str, d_min: Option<f64>, radius_ratio: Option<f64>) -> MaterialCard {
+        let mut c = MaterialCard::read(Path::new(concat!(
+            env!("CARGO_MANIFEST_DIR"),
+            "/fits/sic.json"
+        )))
+        .unwrap();
+        c.packing = CardPacking {
+            protocol: protocol.into(),
+            theta: 1.2,
+            d_min,
+            radius_ratio,
+        };
+        c
+    }
+
+    #[test]
+    fn packing_protocols_round_trip_and_bad_ones_name_the_field() {
+        for p in [
+            Protocol::Relaxed,
+            Protocol::Random { d_min_r0: 1.0 },
+            Protocol::Bidisperse { radius_ratio: 1.4 },
+            Protocol::Bidisperse { radius_ratio: 1.2 },
+        ] {
+            let pk = CardPacking::of(p, 1.2);
+            let c = card(&pk.protocol, pk.d_min, pk.radius_ratio);
+            assert_eq!(c.protocol().unwrap(), p);
+        }
+        // A bidisperse card without a ratio takes the default 1.4.
+        assert_eq!(
+            card("bidisperse", None, None).protocol().unwrap(),
+            Protocol::Bidisperse { radius_ratio: 1.4 }
+        );
+        for (c, needle) in [
+            (card("glassy", None, None), "relaxed, bidisperse or random"),
+            (card("relaxed", None, Some(1.4)), "packing.radius_ratio"),
+            (card("relaxed", Some(1.0), None), "packing.d_min"),
+            (card("bidisperse", Some(1.0), None), "packing.d_min"),
+            (card("random", None, None), "packing.d_min"),
+            (card("bidisperse", None, Some(0.9)), "packing.radius_ratio"),
+        ] {
+            let e = c.protocol().unwrap_err().to_string();
+            assert!(e.contains(needle), "{e}");
         }
     }
 }

@@ -67,6 +67,13 @@ struct FitArgs {
     /// Θ is always in the simplex).
     #[arg(long)]
     free_theta: bool,
+    /// Packing protocol of the calibration samples (default: the fit's default, see
+    /// README "Calibration"; 2D needs a protocol with a bundled chart).
+    #[arg(long, value_enum)]
+    packing: Option<ProtocolArg>,
+    /// Radius ratio of the `bidisperse` protocol (default 1.4).
+    #[arg(long)]
+    radius_ratio: Option<f64>,
     /// Folder of the target files (default: the bundled materials/).
     #[arg(long)]
     materials: Option<PathBuf>,
@@ -90,6 +97,8 @@ impl FitArgs {
             || self.check.is_some()
             || self.fit_gamma
             || self.free_theta
+            || self.packing.is_some()
+            || self.radius_ratio.is_some()
             || self.out != std::path::Path::new("fits")
     }
 }
@@ -151,9 +160,21 @@ struct ReachArgs {
     /// is then about 12 % at N = 800, against 25 % with 2).
     #[arg(long, default_value_t = 8)]
     seeds: usize,
-    /// A 4-point grid instead of 73.
+    /// A 4-point grid instead of 73 (relaxed) or 100 (bidisperse).
     #[arg(long)]
     quick: bool,
+    /// Chart these Θ values (with --ratios, at γ = 0.9) instead of the bundled grid.
+    #[arg(long, value_delimiter = ',', requires = "ratios")]
+    thetas: Vec<f64>,
+    /// Chart these α/β values (with --thetas).
+    #[arg(long, value_delimiter = ',', requires = "thetas")]
+    ratios: Vec<f64>,
+    /// Placement protocol of the charted packings.
+    #[arg(long, value_enum, default_value_t = ProtocolArg::Bidisperse)]
+    packing: ProtocolArg,
+    /// Radius ratio of the `bidisperse` protocol (default 1.4).
+    #[arg(long)]
+    radius_ratio: Option<f64>,
     /// Output folder.
     #[arg(long, default_value = "out/reach")]
     out: PathBuf,
@@ -189,6 +210,25 @@ struct StudyArgs {
     /// probe only; default: --seeds).
     #[arg(long)]
     moduli_seeds: Option<usize>,
+    /// `size`: particle counts (default: N, 4 N and 16 N of the card's or --n's N).
+    #[arg(long, value_delimiter = ',')]
+    ns: Vec<usize>,
+    /// `fig4`, `paired`, `size`: placement protocol (default relaxed, or the card's).
+    #[arg(long, value_enum)]
+    packing: Option<ProtocolArg>,
+    /// `fig4`, `paired`, `size`: radius ratio of the `bidisperse` protocol.
+    #[arg(long)]
+    radius_ratio: Option<f64>,
+    /// `fig4`, `paired`, `size`: packing fraction Θ (default: the card's, or the
+    /// protocol's default; Fig. 4: 0.9).
+    #[arg(long)]
+    theta: Option<f64>,
+    /// `fig4`, `paired`, `size`: repulsion prefactor α (Pa; default the card's or 20e9).
+    #[arg(long)]
+    alpha: Option<f64>,
+    /// `fig4`, `paired`, `size`: cohesion prefactor β (Pa; default the card's or 350e9).
+    #[arg(long)]
+    beta: Option<f64>,
     /// Output folder.
     #[arg(long, default_value = "out/study")]
     out: PathBuf,
@@ -212,12 +252,15 @@ struct CurveArgs {
     /// Packing fraction Θ (default 0.9 in 2D, 0.75 in 3D for `relaxed`; 1.5 for `random`).
     #[arg(long)]
     theta: Option<f64>,
-    /// Placement protocol (default relaxed).
+    /// Placement protocol (default relaxed, or the card's).
     #[arg(long, value_enum)]
     packing: Option<ProtocolArg>,
     /// Minimum centre distance of the `random` protocol, in units of R0 (default 1).
     #[arg(long)]
     d_min: Option<f64>,
+    /// Radius ratio of the `bidisperse` protocol's quench (default 1.4, or the card's).
+    #[arg(long)]
+    radius_ratio: Option<f64>,
     /// Repulsion prefactor α (Pa; default 20e9).
     #[arg(long, allow_negative_numbers = true)]
     alpha: Option<f64>,
@@ -268,10 +311,63 @@ struct CurveArgs {
     out: PathBuf,
 }
 
-#[derive(Clone, Copy, Debug, ValueEnum)]
+#[derive(Clone, Copy, Debug, PartialEq, ValueEnum)]
 enum ProtocolArg {
+    /// Random sequential addition with a minimum distance (--d-min).
     Random,
+    /// FIRE quench of monodisperse soft discs: a polycrystal.
     Relaxed,
+    /// FIRE quench of a 50:50 mixture of soft discs of radii R0 and R0/--radius-ratio;
+    /// bonds and potentials with the one R0: an unordered network.
+    Bidisperse,
+}
+
+/// The protocol of `--packing` with its options; an option the protocol does not take is
+/// an error naming it. `base` (a card's protocol) supplies defaults when `--packing` is
+/// not given.
+fn protocol_from(
+    packing: Option<ProtocolArg>,
+    d_min: Option<f64>,
+    radius_ratio: Option<f64>,
+    base: Option<Protocol>,
+) -> Result<Protocol> {
+    let arg = packing.unwrap_or(match base {
+        Some(Protocol::Random { .. }) => ProtocolArg::Random,
+        Some(Protocol::Bidisperse { .. }) => ProtocolArg::Bidisperse,
+        _ => ProtocolArg::Relaxed,
+    });
+    if d_min.is_some() && arg != ProtocolArg::Random {
+        bail!("--d-min is an option of --packing random only (the protocol here is {arg:?})");
+    }
+    if radius_ratio.is_some() && arg != ProtocolArg::Bidisperse {
+        bail!(
+            "--radius-ratio is an option of --packing bidisperse only (the protocol here is {arg:?})"
+        );
+    }
+    let p = match arg {
+        ProtocolArg::Random => Protocol::Random {
+            d_min_r0: d_min.unwrap_or(match base {
+                Some(Protocol::Random { d_min_r0 }) => d_min_r0,
+                _ => 1.0,
+            }),
+        },
+        ProtocolArg::Relaxed => Protocol::Relaxed,
+        ProtocolArg::Bidisperse => Protocol::Bidisperse {
+            radius_ratio: radius_ratio.unwrap_or(match base {
+                Some(Protocol::Bidisperse { radius_ratio }) => radius_ratio,
+                _ => dem_fit::packing::DEFAULT_RADIUS_RATIO,
+            }),
+        },
+    };
+    p.validate().map_err(|e| {
+        anyhow::anyhow!(
+            "{}",
+            e.to_string()
+                .replace("invalid d_min", "invalid --d-min")
+                .replace("invalid radius_ratio", "invalid --radius-ratio")
+        )
+    })?;
+    Ok(p)
 }
 
 #[derive(Args, Debug)]
@@ -289,9 +385,12 @@ struct PackArgs {
     /// Placement protocol.
     #[arg(long, value_enum, default_value_t = ProtocolArg::Relaxed)]
     packing: ProtocolArg,
-    /// Minimum centre distance of the `random` protocol, in units of R0.
-    #[arg(long, default_value_t = 1.0)]
-    d_min: f64,
+    /// Minimum centre distance of the `random` protocol, in units of R0 (default 1).
+    #[arg(long)]
+    d_min: Option<f64>,
+    /// Radius ratio of the `bidisperse` protocol's quench (default 1.4).
+    #[arg(long)]
+    radius_ratio: Option<f64>,
     /// Random seed.
     #[arg(long, default_value_t = 1)]
     seed: u64,
@@ -364,10 +463,13 @@ fn validate_load(load: &dem_fit::loading::LoadSpec) -> Result<()> {
     })
 }
 
-/// The default Θ of a protocol: 1.5 for `random`, the relaxed default of the dimension.
+/// The default Θ of a protocol: 1.5 for `random`, the bidisperse default of the
+/// dimension, or the relaxed one.
 fn default_theta_for(protocol: Protocol, dim: usize) -> f64 {
     match (protocol, dim) {
         (Protocol::Random { .. }, _) => 1.5,
+        (Protocol::Bidisperse { .. }, 2) => dem_fit::packing::default_bidisperse_theta::<2>(),
+        (Protocol::Bidisperse { .. }, _) => dem_fit::packing::default_bidisperse_theta::<3>(),
         (Protocol::Relaxed, 2) => default_theta::<2>(),
         _ => default_theta::<3>(),
     }
@@ -382,10 +484,7 @@ fn check_dim(dim: usize) -> Result<()> {
 
 fn pack_cmd(a: &PackArgs) -> Result<()> {
     check_dim(a.dim)?;
-    let protocol = match a.packing {
-        ProtocolArg::Random => Protocol::Random { d_min_r0: a.d_min },
-        ProtocolArg::Relaxed => Protocol::Relaxed,
-    };
+    let protocol = protocol_from(Some(a.packing), a.d_min, a.radius_ratio, None)?;
     let theta = a.theta.unwrap_or(default_theta_for(protocol, a.dim));
     let opt = PackOptions {
         n: a.n,
@@ -426,17 +525,7 @@ fn curve_cmd(a: &CurveArgs) -> Result<()> {
     check_dim(dim)?;
     let kind = curve::test_kind(&a.test)?;
     let card_protocol = card.as_ref().map(|c| c.protocol()).transpose()?;
-    let protocol = match (a.packing, card_protocol) {
-        (Some(ProtocolArg::Random), _) => Protocol::Random {
-            d_min_r0: a.d_min.unwrap_or(1.0),
-        },
-        (Some(ProtocolArg::Relaxed), _) => Protocol::Relaxed,
-        (None, Some(Protocol::Random { d_min_r0 })) => Protocol::Random {
-            d_min_r0: a.d_min.unwrap_or(d_min_r0),
-        },
-        (None, Some(p)) => p,
-        (None, None) => Protocol::Relaxed,
-    };
+    let protocol = protocol_from(a.packing, a.d_min, a.radius_ratio, card_protocol)?;
     let theta = a
         .theta
         .or(card.as_ref().map(|c| c.packing.theta))
@@ -523,30 +612,25 @@ fn curve_cmd(a: &CurveArgs) -> Result<()> {
     Ok(())
 }
 
-/// `dem-fit study paired`.
-fn paired_cmd(a: &StudyArgs) -> Result<()> {
-    use dem_fit::app::study;
+/// The sample of `study paired`, `size` and `fig4`: the `dem-fit curve` defaults with
+/// `n` particles, the card's sample and model where one is given, then the options.
+fn study_base(a: &StudyArgs, n: usize) -> Result<(usize, dem_fit::app::curve::CurveOptions)> {
     use dem_fit::packing::PackingSpec;
-    if a.values.is_empty() {
-        bail!("invalid --values: expected at least one value");
-    }
     let card = match &a.card {
         Some(p) => Some(dem_fit::card::MaterialCard::read(p).context("--card")?),
         None => None,
     };
     let dim = card.as_ref().map_or(2, |c| c.dim);
-    let protocol = match &card {
-        Some(c) => c.protocol()?,
-        None => Protocol::Relaxed,
-    };
-    // The `dem-fit curve` defaults, with the card's sample and model where one is given.
+    let card_protocol = card.as_ref().map(|c| c.protocol()).transpose()?;
+    let protocol = protocol_from(a.packing, None, a.radius_ratio, card_protocol)?;
     let n =
         a.n.or(card
             .as_ref()
             .and_then(|c| c.fit.get("n")?.as_u64())
             .map(|n| n as usize))
-            .unwrap_or(2500);
-    let mut base = study::reference_sample(n);
+            .unwrap_or(n);
+    let mut base = dem_fit::app::study::reference_sample(n);
+    base.packing.protocol = protocol;
     if let Some(c) = &card {
         base.packing = PackingSpec {
             theta: c.packing.theta,
@@ -558,8 +642,87 @@ fn paired_cmd(a: &StudyArgs) -> Result<()> {
         }
         (base.alpha, base.beta, base.gamma, base.density) =
             (c.alpha_pa, c.beta_pa, c.gamma, c.density_kg_m3);
+    } else if a.packing.is_some() && a.theta.is_none() {
+        base.packing.theta = default_theta_for(protocol, dim);
+    }
+    if let Some(t) = a.theta {
+        base.packing.theta = t;
+    }
+    if let Some(v) = a.alpha {
+        base.alpha = v;
+    }
+    if let Some(v) = a.beta {
+        base.beta = v;
     }
     base.out = a.out.clone();
+    Ok((dim, base))
+}
+
+/// `dem-fit study size`: E and the strengths on fresh packings at N, 4 N and 16 N.
+fn size_cmd(a: &StudyArgs) -> Result<()> {
+    use dem_fit::app::study;
+    let (dim, base) = study_base(a, 800)?;
+    let ns: Vec<usize> = if a.ns.is_empty() {
+        vec![base.n, 4 * base.n, 16 * base.n]
+    } else {
+        a.ns.clone()
+    };
+    let t = std::time::Instant::now();
+    let rows = if dim == 2 {
+        study::size::<2>(&base, &ns, a.seeds)
+    } else {
+        study::size::<3>(&base, &ns, a.seeds)
+    }
+    .context("dem-fit study size")?;
+    dem_fit::io::write_atomic(&a.out.join("size.csv"), study::size_csv(&rows).as_bytes())?;
+    println!(
+        "{:>7} {:>5} {:>18} {:>18} {:>18} {:>18}   (mean ± standard error; CV per realisation)",
+        "N", "seeds", "E_t GPa", "E_c GPa", "σt MPa", "σc MPa"
+    );
+    for r in &rows {
+        let (cv, se) = (r.cv(), r.rsem());
+        let cell = |k: usize, unit: f64| {
+            format!(
+                "{:.4} ± {:.1}% ({:.0}%)",
+                r.mean[k] / unit,
+                100.0 * se[k],
+                100.0 * cv[k]
+            )
+        };
+        println!(
+            "{:>7} {:>5} {:>18} {:>18} {:>18} {:>18}",
+            r.n,
+            r.seeds,
+            cell(0, 1e9),
+            cell(1, 1e9),
+            cell(2, 1e6),
+            cell(3, 1e6)
+        );
+    }
+    for (k, name) in [(1, "E_c"), (2, "σt"), (3, "σc")] {
+        if let Some((x, se)) = study::size_exponent(&rows, k) {
+            println!("size exponent of {name}: N^({x:.3} ± {se:.3})");
+        }
+    }
+    eprintln!(
+        "study size ({} {}, Θ = {}, α/β = {:.3}) in {:.1} s; wrote {}",
+        base.packing.protocol.name(),
+        dim,
+        base.packing.theta,
+        base.alpha / base.beta,
+        t.elapsed().as_secs_f64(),
+        a.out.join("size.csv").display()
+    );
+    Ok(())
+}
+
+/// `dem-fit study paired`.
+fn paired_cmd(a: &StudyArgs) -> Result<()> {
+    use dem_fit::app::study;
+    if a.values.is_empty() {
+        bail!("invalid --values: expected at least one value");
+    }
+    let (dim, base) = study_base(a, 2500)?;
     let t = std::time::Instant::now();
     let rows = if dim == 2 {
         study::paired::<2>(&base, &a.knob, &a.values, a.seeds)
@@ -626,9 +789,13 @@ fn study_cmd(a: &StudyArgs) -> Result<()> {
         } else {
             &[625, 2500, 10_000]
         };
-        let rows = study::fig4(ns, a.seeds, a.moduli_seeds.unwrap_or(a.seeds))
+        let (dim, base) = study_base(a, ns[0])?;
+        if dim != 2 {
+            bail!("dem-fit study fig4 is the paper's 2D figure: the card is 3D");
+        }
+        let rows = study::fig4(&base, ns, a.seeds, a.moduli_seeds.unwrap_or(a.seeds))
             .context("dem-fit study fig4")?;
-        study::write_fig4(&a.out, &rows)?;
+        study::write_fig4(&a.out, &rows, &base)?;
         for r in &rows {
             let k = (r.seeds as f64).sqrt();
             println!(
@@ -664,9 +831,12 @@ fn study_cmd(a: &StudyArgs) -> Result<()> {
     if a.which == "paired" {
         return paired_cmd(a);
     }
+    if a.which == "size" {
+        return size_cmd(a);
+    }
     if a.which != "accuracy" {
         bail!(
-            "unknown study {:?}: expected accuracy, fig4 or paired",
+            "unknown study {:?}: expected accuracy, fig4, paired or size",
             a.which
         );
     }
@@ -701,7 +871,16 @@ fn reach_cmd(a: &ReachArgs) -> Result<()> {
         bail!("invalid --seeds 0: expected at least 1");
     }
     let t = std::time::Instant::now();
-    let pts = study::reach(a.quick, a.n, a.seeds).context("dem-fit reach")?;
+    let protocol = protocol_from(Some(a.packing), None, a.radius_ratio, None)?;
+    if a.packing == ProtocolArg::Random {
+        bail!("invalid --packing random: the reach chart is made for relaxed or bidisperse");
+    }
+    let grid = if a.thetas.is_empty() {
+        study::reach_grid(a.quick, protocol)
+    } else {
+        study::custom_grid(&a.thetas, &a.ratios)
+    };
+    let pts = study::reach(&grid, a.n, a.seeds, protocol).context("dem-fit reach")?;
     study::write_reach(&a.out, &pts)?;
     print!("{}", study::reach_csv(&pts));
     eprintln!(
@@ -738,6 +917,16 @@ fn fit_cmd(a: &FitArgs) -> Result<()> {
         realizations: a.realizations,
         max_iters: a.max_iters,
         seed: a.seed,
+        protocol: protocol_from(
+            Some(a.packing.unwrap_or(match dem_fit::fit::DEFAULT_PROTOCOL {
+                Protocol::Bidisperse { .. } => ProtocolArg::Bidisperse,
+                Protocol::Random { .. } => ProtocolArg::Random,
+                Protocol::Relaxed => ProtocolArg::Relaxed,
+            })),
+            None,
+            a.radius_ratio,
+            None,
+        )?,
         weights,
         out: a.out.clone(),
         size: 0.01,
@@ -869,9 +1058,17 @@ fn impact_cmd(a: &ImpactArgs) -> Result<()> {
             scene.target.size_m.iter().product(),
         );
         let ratio = r0 / card_r0;
+        let expected = match card.strengths_at_r0(r0) {
+            Some((st, sc)) if ratio != 1.0 => format!(
+                "; by the size exponents the card measured, expect σt ≈ {:.0} MPa and σc ≈ {:.0} MPa at this R0",
+                st / 1e6,
+                sc / 1e6
+            ),
+            _ => String::new(),
+        };
         if !(0.8..=1.25).contains(&ratio) {
             eprintln!(
-                "warning: the card was calibrated with R0 = {:.3e} m (N = {} in a {} mm sample) and this run has R0 = {:.3e} m ({:.2}x); the model's strengths depend on how many particles span a specimen, so the card's strengths hold at its own R0 (README, Calibration: size effect)",
+                "warning: the card was calibrated with R0 = {:.3e} m (N = {} in a {} mm sample) and this run has R0 = {:.3e} m ({:.2}x); the model's strengths depend on how many particles span a specimen, so the card's strengths hold at its own R0 (README, Calibration: size effect){expected}",
                 card_r0,
                 card.fit.get("n").and_then(|v| v.as_u64()).unwrap_or(0),
                 card.fit
@@ -881,6 +1078,10 @@ fn impact_cmd(a: &ImpactArgs) -> Result<()> {
                     * 1e3,
                 r0,
                 ratio
+            );
+        } else if !expected.is_empty() {
+            eprintln!(
+                "note: this run has R0 = {r0:.3e} m, the card's calibration R0 = {card_r0:.3e} m ({ratio:.2}x){expected}"
             );
         }
     }

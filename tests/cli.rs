@@ -139,6 +139,34 @@ fn bad_options_are_clear_errors() {
             "theta",
         ),
         (vec!["--threads", "0", "pack", "--out", out], "--threads"),
+        (
+            vec!["pack", "--radius-ratio", "1.4", "--out", out],
+            "--radius-ratio is an option of --packing bidisperse only",
+        ),
+        (
+            vec![
+                "pack",
+                "--packing",
+                "bidisperse",
+                "--d-min",
+                "1",
+                "--out",
+                out,
+            ],
+            "--d-min is an option of --packing random only",
+        ),
+        (
+            vec![
+                "pack",
+                "--packing",
+                "bidisperse",
+                "--radius-ratio",
+                "0.5",
+                "--out",
+                out,
+            ],
+            "--radius-ratio",
+        ),
         (vec!["--material", "nosuch", "--out", out], "sic"),
         (
             vec!["--material", "sic", "--accuracy", "sloppy", "--out", out],

@@ -10,6 +10,7 @@ const ALPHA: f64 = 20e9;
 const BETA: f64 = 350e9;
 const GAMMA: f64 = 0.9;
 const RHO: f64 = 3210.0;
+const BIDISPERSE: Protocol = Protocol::Bidisperse { radius_ratio: 1.4 };
 
 fn packing<const D: usize>(n: usize, seed: u64) -> Packing<D> {
     let spec = PackingSpec {
@@ -140,12 +141,79 @@ fn packing_is_force_free<const D: usize>(protocol: Protocol, theta: f64) {
 fn packings_are_force_free_2d() {
     packing_is_force_free::<2>(Protocol::Relaxed, 0.9);
     packing_is_force_free::<2>(Protocol::Random { d_min_r0: 1.0 }, 1.5);
+    packing_is_force_free::<2>(BIDISPERSE, 1.2);
+    packing_is_force_free::<2>(BIDISPERSE, 2.2);
 }
 
 #[test]
 fn packings_are_force_free_3d() {
     packing_is_force_free::<3>(Protocol::Relaxed, 0.75);
     packing_is_force_free::<3>(Protocol::Random { d_min_r0: 1.0 }, 1.2);
+    packing_is_force_free::<3>(BIDISPERSE, 1.0);
+}
+
+/// The unordered network: the quench of the bidisperse mixture gives no crystal grains
+/// (2D: |ψ6| well below the relaxed polycrystal's 0.95 and an orientational correlation
+/// of a particle or two; 3D: no crystal-like particle to speak of).
+#[test]
+fn bidisperse_packings_are_unordered() {
+    let shape = Shape::sized_box(Vector::<2>::repeat(0.01));
+    for (theta, protocol) in [
+        (1.0, Protocol::Relaxed),
+        (1.2, BIDISPERSE),
+        (2.2, BIDISPERSE),
+    ] {
+        let spec = PackingSpec {
+            theta,
+            protocol,
+            seed: 3,
+        };
+        let h = Packing::<2>::generate(&shape, 2500, &spec)
+            .unwrap()
+            .hexatic()
+            .unwrap();
+        if protocol == Protocol::Relaxed {
+            assert!(h.psi6_mean > 0.9, "relaxed Θ = {theta}: {h:?}");
+            assert!(h.correlation_r0.is_none_or(|r| r > 8.0), "{h:?}");
+        } else {
+            assert!(h.psi6_mean < 0.7, "bidisperse Θ = {theta}: {h:?}");
+            assert!(h.correlation_r0.is_some_and(|r| r <= 4.0), "{h:?}");
+        }
+    }
+    let spec = PackingSpec {
+        theta: 1.0,
+        protocol: BIDISPERSE,
+        seed: 3,
+    };
+    let s = Packing::<3>::generate(&Shape::sized_box(Vector::<3>::repeat(0.01)), 2000, &spec)
+        .unwrap()
+        .steinhardt()
+        .unwrap();
+    assert!(s.crystal_fraction < 0.02, "{s:?}");
+}
+
+/// The bidisperse packing is the same for any thread count (the quench's forces are
+/// summed per particle in a fixed order).
+#[test]
+fn bidisperse_packing_is_the_same_for_any_thread_count() {
+    let make = |threads: usize| {
+        rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .build()
+            .unwrap()
+            .install(|| {
+                let spec = PackingSpec {
+                    theta: 2.0,
+                    protocol: BIDISPERSE,
+                    seed: 9,
+                };
+                let n = 3 * dem_fit::engine::par::MIN_TASK * dem_fit::engine::par::CHUNK;
+                Packing::<2>::generate(&Shape::sized_box(Vector::<2>::repeat(0.01)), n, &spec)
+                    .unwrap()
+                    .x
+            })
+    };
+    assert_eq!(make(1), make(2));
 }
 
 /// Elastic run (no failure): 10⁴ velocity-Verlet steps at the default time step conserve

@@ -3,7 +3,9 @@
 use crate::dim::Vector;
 use crate::error::{DemError, Result};
 use crate::io::{write_atomic, write_json};
-use crate::packing::{HexaticOrder, Packing, PackingSpec, PackingStats, Protocol, Shape};
+use crate::packing::{
+    HexaticOrder, Packing, PackingSpec, PackingStats, Protocol, Shape, SteinhardtOrder,
+};
 use crate::plot;
 use serde::Serialize;
 use std::fmt::Write as _;
@@ -41,6 +43,9 @@ struct PackingFile<'a> {
     /// 2D: the hexatic order (how crystalline, and the grain radius in R0).
     #[serde(skip_serializing_if = "Option::is_none")]
     hexatic: Option<HexaticOrder>,
+    /// 3D: the Steinhardt order (mean local q6, fraction of crystal-like particles).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    steinhardt: Option<SteinhardtOrder>,
     seconds: f64,
 }
 
@@ -70,6 +75,7 @@ pub fn run<const D: usize>(opt: &PackOptions) -> Result<PackingStats> {
         rigid: rigid.is_ok(),
         stats: &stats,
         hexatic: packing.hexatic(),
+        steinhardt: packing.steinhardt(),
         seconds,
     };
     write_outputs(&opt.out, &packing, &file)?;

@@ -244,7 +244,12 @@ pub struct Fig4Row {
 /// the seeds beyond the curves' run the elastic probe only, which costs little more than
 /// making the packing (at N = 625 one realisation's modulus scatters by about ±25 %, so the
 /// mean of 16 seeds is known to ±6 % only).
-pub fn fig4(ns: &[usize], seeds: usize, moduli_seeds: usize) -> Result<Vec<Fig4Row>> {
+pub fn fig4(
+    base: &CurveOptions,
+    ns: &[usize],
+    seeds: usize,
+    moduli_seeds: usize,
+) -> Result<Vec<Fig4Row>> {
     let all = seeds.max(moduli_seeds) as u64;
     let tasks: Vec<(usize, u64)> = ns
         .iter()
@@ -253,7 +258,8 @@ pub fn fig4(ns: &[usize], seeds: usize, moduli_seeds: usize) -> Result<Vec<Fig4R
     let runs: Vec<Result<Option<(usize, super::curve::Realization)>>> = tasks
         .par_iter()
         .map(|&(n, s)| {
-            let mut o = reference_sample(n);
+            let mut o = base.clone();
+            o.n = n;
             o.load.max_strain = if s <= seeds as u64 {
                 0.02
             } else {
@@ -361,7 +367,7 @@ pub fn fig4_surface_fit(rows: &[Fig4Row]) -> Option<(f64, f64)> {
 }
 
 /// Writes DIR/fig4.csv (`n,strain,mean_stress_pa`) and DIR/fig4.svg.
-pub fn write_fig4(dir: &Path, rows: &[Fig4Row]) -> Result<()> {
+pub fn write_fig4(dir: &Path, rows: &[Fig4Row], base: &CurveOptions) -> Result<()> {
     let mut csv = String::from("n,strain,mean_stress_pa\n");
     for r in rows {
         for (e, s) in &r.curve {
@@ -406,7 +412,13 @@ pub fn write_fig4(dir: &Path, rows: &[Fig4Row]) -> Result<()> {
         .collect();
     crate::plot::lines_svg(
         &dir.join("fig4.svg"),
-        "Fig. 4b: tension, relaxed Θ = 0.9, α = 20 GPa, β = 350 GPa, mean over seeds",
+        &format!(
+            "Fig. 4b: tension, {} Θ = {}, α = {} GPa, β = {} GPa, mean over seeds",
+            base.packing.protocol.name(),
+            base.packing.theta,
+            base.alpha / 1e9,
+            base.beta / 1e9
+        ),
         &series,
     )
 }
@@ -442,33 +454,58 @@ pub struct ReachPoint {
     pub rsem: [f64; 3],
 }
 
-/// The grid of `dem-fit reach`: (Θ, α/β, γ).
-pub fn reach_grid(quick: bool) -> Vec<(f64, f64, f64)> {
-    let thetas: &[f64] = if quick {
-        &[0.9, 0.93]
-    } else {
-        &[0.88, 0.9, 0.92, 0.94, 0.96, 0.97, 0.98, 0.99, 1.0, 1.02]
+/// The grid of `dem-fit reach` for a protocol: (Θ, α/β, γ).
+pub fn reach_grid(quick: bool, protocol: Protocol) -> Vec<(f64, f64, f64)> {
+    let bidisperse = matches!(protocol, Protocol::Bidisperse { .. });
+    let thetas: &[f64] = match (quick, bidisperse) {
+        (true, false) => &[0.9, 0.93],
+        (true, true) => &[1.2, 2.0],
+        (false, false) => &[0.88, 0.9, 0.92, 0.94, 0.96, 0.97, 0.98, 0.99, 1.0, 1.02],
+        (false, true) => &[1.1, 1.2, 1.35, 1.5, 1.75, 2.0, 2.25, 2.5],
     };
-    let ratios: &[f64] = if quick {
-        &[0.06, 1.0]
-    } else {
-        &[0.03, 0.1, 0.3, 1.0, 3.0, 10.0, 30.0]
+    let ratios: &[f64] = match (quick, bidisperse) {
+        (true, _) => &[0.06, 1.0],
+        (false, false) => &[0.03, 0.1, 0.3, 1.0, 3.0, 10.0, 30.0],
+        (false, true) => &[0.1, 0.3, 1.0, 3.0, 10.0, 30.0],
     };
     let mut g: Vec<(f64, f64, f64)> = thetas
         .iter()
         .flat_map(|&t| ratios.iter().map(move |&r| (t, r, 0.9)))
         .collect();
     if !quick {
+        let (t, r) = if bidisperse { (2.0, 3.0) } else { (0.92, 0.3) };
         for gamma in [0.7, 0.97, 0.99] {
-            g.push((0.92, 0.3, gamma));
+            g.push((t, r, gamma));
         }
+    }
+    if bidisperse && !quick {
+        // The ceramics' region (σt/E_c 0.7-1.2·10⁻³, σc/σt 7-12), finer in Θ: σc/σt
+        // changes by about 1.6 per 0.05 of Θ there.
+        g.extend(custom_grid(
+            &[1.8, 1.85, 1.9, 1.95, 2.05, 2.1, 2.15, 2.2, 2.3],
+            &[3.0, 5.0, 10.0, 20.0, 30.0],
+        ));
+        g.extend(custom_grid(&[2.0, 2.25], &[5.0, 20.0]));
     }
     g
 }
 
-/// Charts the reachable region in 2D with `n` particles and `seeds` packings per point.
-pub fn reach(quick: bool, n: usize, seeds: usize) -> Result<Vec<ReachPoint>> {
-    let grid = reach_grid(quick);
+/// A grid of every Θ with every α/β, at γ = 0.9 (`dem-fit reach --thetas --ratios`).
+pub fn custom_grid(thetas: &[f64], ratios: &[f64]) -> Vec<(f64, f64, f64)> {
+    thetas
+        .iter()
+        .flat_map(|&t| ratios.iter().map(move |&r| (t, r, 0.9)))
+        .collect()
+}
+
+/// Charts the reachable region in 2D with `n` particles and `seeds` packings of
+/// `protocol` per point.
+pub fn reach(
+    grid: &[(f64, f64, f64)],
+    n: usize,
+    seeds: usize,
+    protocol: Protocol,
+) -> Result<Vec<ReachPoint>> {
     let tasks: Vec<(usize, u64, TestKind)> = (0..grid.len())
         .flat_map(|g| {
             (1..=seeds as u64)
@@ -482,6 +519,7 @@ pub fn reach(quick: bool, n: usize, seeds: usize) -> Result<Vec<ReachPoint>> {
             let (theta, ratio, gamma) = grid[g];
             let mut o = reference_sample(n);
             o.packing.theta = theta;
+            o.packing.protocol = protocol;
             o.alpha = ratio * beta;
             o.beta = beta;
             o.gamma = gamma;
@@ -756,4 +794,143 @@ pub fn write_paired(dir: &Path, rows: &[PairedRow]) -> Result<()> {
     }
     write_atomic(&dir.join("paired.csv"), csv.as_bytes())?;
     write_atomic(&dir.join("paired-seeds.csv"), seeds.as_bytes())
+}
+
+/// One N of `dem-fit study size`: the four properties over fresh packings.
+#[derive(Clone, Debug)]
+pub struct SizeRow {
+    /// Particles per sample.
+    pub n: usize,
+    /// Realisations that gave both tests (rigid packings).
+    pub seeds: usize,
+    /// Means of E_t, E_c, σt, σc (Pa).
+    pub mean: [f64; 4],
+    /// Per-realisation standard deviations of E_t, E_c, σt, σc (Pa).
+    pub std: [f64; 4],
+    /// Wall time of the tests of this N, summed over realisations (s).
+    pub seconds: f64,
+}
+
+impl SizeRow {
+    /// Per-realisation coefficients of variation (std/mean).
+    pub fn cv(&self) -> [f64; 4] {
+        std::array::from_fn(|k| self.std[k] / self.mean[k])
+    }
+    /// Relative standard errors of the means (CV/√seeds).
+    pub fn rsem(&self) -> [f64; 4] {
+        let c = self.cv();
+        std::array::from_fn(|k| c[k] / (self.seeds as f64).sqrt())
+    }
+}
+
+/// The portability of one model and packing: tension and compression on `seeds` fresh
+/// packings (seeds 1…) at each of `ns`, in a sample of fixed size (so R0 shrinks as N
+/// grows). Packings that are not rigid are skipped.
+pub fn size<const D: usize>(
+    base: &CurveOptions,
+    ns: &[usize],
+    seeds: usize,
+) -> Result<Vec<SizeRow>> {
+    let tasks: Vec<(usize, u64, TestKind)> = ns
+        .iter()
+        .flat_map(|&n| {
+            (1..=seeds as u64)
+                .flat_map(move |s| [TestKind::Tension, TestKind::Compression].map(|k| (n, s, k)))
+        })
+        .collect();
+    let runs: Vec<Option<(f64, f64, f64)>> = tasks
+        .par_iter()
+        .map(|&(n, s, kind)| {
+            let mut o = base.clone();
+            o.n = n;
+            o.load = LoadSpec::new(kind);
+            match run_one::<D>(&o, s) {
+                Ok(r) => Ok(Some((
+                    r.summary.youngs_modulus_pa,
+                    r.summary.strength_pa,
+                    r.seconds,
+                ))),
+                Err(crate::error::DemError::NotRigid { .. }) => Ok(None),
+                Err(e) => Err(e),
+            }
+        })
+        .collect::<Result<_>>()?;
+    let mut out = Vec::new();
+    for &n in ns {
+        let mut vals: [Vec<f64>; 4] = Default::default();
+        let mut seconds = 0.0;
+        for s in 1..=seeds as u64 {
+            let get = |kind: TestKind| {
+                tasks
+                    .iter()
+                    .zip(&runs)
+                    .find(|(t, _)| t.0 == n && t.1 == s && t.2 == kind)
+                    .and_then(|(_, r)| *r)
+            };
+            if let (Some(t), Some(c)) = (get(TestKind::Tension), get(TestKind::Compression)) {
+                vals[0].push(t.0);
+                vals[1].push(c.0);
+                vals[2].push(t.1);
+                vals[3].push(c.1);
+                seconds += t.2 + c.2;
+            }
+        }
+        let ms: [(f64, f64); 4] = std::array::from_fn(|k| mean_std(&vals[k]));
+        out.push(SizeRow {
+            n,
+            seeds: vals[0].len(),
+            mean: ms.map(|m| m.0),
+            std: ms.map(|m| m.1),
+            seconds,
+        });
+    }
+    Ok(out)
+}
+
+/// The size exponent x of a property, σ ∝ N^x, by least squares of ln σ on ln N over
+/// the rows, with its standard error from the rows' standard errors (None for fewer
+/// than two rows).
+pub fn size_exponent(rows: &[SizeRow], k: usize) -> Option<(f64, f64)> {
+    if rows.len() < 2 {
+        return None;
+    }
+    let xs: Vec<f64> = rows.iter().map(|r| (r.n as f64).ln()).collect();
+    let ys: Vec<f64> = rows.iter().map(|r| r.mean[k].ln()).collect();
+    let m = xs.len() as f64;
+    let (xm, ym) = (xs.iter().sum::<f64>() / m, ys.iter().sum::<f64>() / m);
+    let sxx: f64 = xs.iter().map(|x| (x - xm).powi(2)).sum();
+    let slope = xs
+        .iter()
+        .zip(&ys)
+        .map(|(x, y)| (x - xm) * (y - ym))
+        .sum::<f64>()
+        / sxx;
+    // Var(slope) = Σ (x − x̄)² var(y) / Sxx², var(ln σ) ≈ rsem².
+    let var: f64 = xs
+        .iter()
+        .zip(rows)
+        .map(|(x, r)| (x - xm).powi(2) * r.rsem()[k].powi(2))
+        .sum::<f64>()
+        / (sxx * sxx);
+    Some((slope, var.sqrt()))
+}
+
+/// The size study as CSV: one row per N with means, standard deviations, coefficients of
+/// variation and standard errors of E_t, E_c, σt, σc.
+pub fn size_csv(rows: &[SizeRow]) -> String {
+    let names = ["e_t", "e_c", "st", "sc"];
+    let mut csv = String::from("n,seeds");
+    for n in names {
+        let _ = write!(csv, ",{n}_pa,{n}_std_pa,{n}_cv,{n}_rsem");
+    }
+    csv.push_str(",seconds\n");
+    for r in rows {
+        let _ = write!(csv, "{},{}", r.n, r.seeds);
+        let (cv, se) = (r.cv(), r.rsem());
+        for k in 0..4 {
+            let _ = write!(csv, ",{},{},{},{}", r.mean[k], r.std[k], cv[k], se[k]);
+        }
+        let _ = writeln!(csv, ",{}", r.seconds);
+    }
+    csv
 }

@@ -8,14 +8,36 @@
 
 use super::objective::{Scaled, Weights, scale};
 use crate::error::{DemError, Result};
+use crate::packing::{DEFAULT_RADIUS_RATIO, Protocol};
 
-/// The bundled 2D chart (relaxed packings, N = 800, 8 seeds per point).
+/// The bundled 2D chart of relaxed packings (N = 800, 8 seeds per point).
 pub const CHART_2D: &str = include_str!("../../fits/reach-2d.csv");
+/// The bundled 2D chart of bidisperse packings (radius ratio 1.4, N = 800, 8 seeds per
+/// point).
+pub const CHART_2D_BIDISPERSE: &str = include_str!("../../fits/reach-2d-bidisperse.csv");
+
+/// The bundled 2D chart of a protocol and its name; an error for a protocol without one.
+pub fn bundled_2d(protocol: Protocol) -> Result<(&'static str, &'static str)> {
+    match protocol {
+        Protocol::Relaxed => Ok((CHART_2D, "fits/reach-2d.csv (bundled)")),
+        Protocol::Bidisperse { radius_ratio } if radius_ratio == DEFAULT_RADIUS_RATIO => Ok((
+            CHART_2D_BIDISPERSE,
+            "fits/reach-2d-bidisperse.csv (bundled)",
+        )),
+        p => Err(DemError::invalid(
+            "packing",
+            format!("{p:?}"),
+            format!(
+                "a protocol with a bundled 2D chart: relaxed, or bidisperse with radius ratio {DEFAULT_RADIUS_RATIO}"
+            ),
+        )),
+    }
+}
 
 /// One charted point.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct ChartPoint {
-    /// Packing fraction Θ (relaxed protocol).
+    /// Packing fraction Θ.
     pub theta: f64,
     /// α/β.
     pub alpha_over_beta: f64,

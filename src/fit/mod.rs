@@ -43,6 +43,9 @@ use std::time::Instant;
 /// The reference β (Pa) of the shape evaluations (any value gives the same shape).
 pub const BETA_REF: f64 = 350e9;
 
+/// The default packing protocol of a fit (README, "Calibration": chosen by measurement).
+pub const DEFAULT_PROTOCOL: Protocol = Protocol::Relaxed;
+
 /// A target is reached when its relative error is within this.
 pub const REACH_TOLERANCE: f64 = 0.05;
 
@@ -148,6 +151,8 @@ pub struct FitOptions {
     pub max_iters: Option<u64>,
     /// Seed of the first realisation (the others use seed + 1, …).
     pub seed: u64,
+    /// Packing protocol of the calibration samples (2D: it picks the bundled chart).
+    pub protocol: Protocol,
     /// Target weights.
     pub weights: Weights,
     /// Output folder (fits/).
@@ -178,13 +183,24 @@ struct Free {
     gamma: bool,
 }
 
+/// The card's checks run at least this many realisations (fresh seeds).
+pub const CHECK_MIN_REALIZATIONS: usize = 8;
+/// The bar of a check: a mean on fresh seeds within this fraction of the card's
+/// prediction.
+pub const CHECK_TOLERANCE: f64 = 0.10;
+/// The bar of the fresh-seed check: per-realisation coefficient of variation of σc.
+pub const CHECK_MAX_CV: f64 = 0.10;
+/// The bar of the size check: σc may fall with N no faster than weakest-link scaling with
+/// this Weibull modulus, σc ∝ N^(−1/m) at a fixed specimen size (13 % per 4× N).
+pub const WEIBULL_MIN: f64 = 10.0;
+
 /// Seeds of the size check start here (fresh: the fit uses seed, seed + 1, …).
 pub const CHECK_SEED_OFFSET: u64 = 1000;
 
 /// A shape of the model: everything but the stress scale.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize)]
 pub struct ShapeParams {
-    /// Packing fraction Θ (relaxed protocol).
+    /// Packing fraction Θ.
     pub theta: f64,
     /// α/β.
     pub alpha_over_beta: f64,
@@ -277,6 +293,7 @@ struct Shared<const D: usize> {
     n: usize,
     realizations: usize,
     seed: u64,
+    protocol: Protocol,
     size: f64,
     density: f64,
     targets: [f64; 4],
@@ -321,7 +338,7 @@ impl<const D: usize> Shared<D> {
         let size = Vector::<D>::repeat(self.size);
         let spec = PackingSpec {
             theta,
-            protocol: Protocol::Relaxed,
+            protocol: self.protocol,
             seed,
         };
         let p = Arc::new(Packing::<D>::generate(
@@ -545,6 +562,22 @@ pub struct FitResult {
 
 /// Runs the calibration and writes `DIR/<m>.json`, `DIR/<m>-tension.svg`,
 /// `DIR/<m>-compression.svg` and `DIR/<m>-history.csv`. The card is written last, atomically.
+/// The Θ values of the simulated 3D start grid of a protocol.
+fn grid_3d_thetas(protocol: Protocol) -> [f64; 3] {
+    match protocol {
+        Protocol::Bidisperse { .. } => [1.0, 1.2, 1.5],
+        _ => [0.75, 0.8, 0.85],
+    }
+}
+
+/// The Θ bounds of the 3D search of a protocol.
+fn grid_3d_bounds(protocol: Protocol) -> [f64; 2] {
+    match protocol {
+        Protocol::Bidisperse { .. } => [0.9, 2.0],
+        _ => [0.72, 0.9],
+    }
+}
+
 pub fn run(opt: &FitOptions) -> Result<FitResult> {
     match opt.dim {
         2 => run_dim::<2>(opt),
@@ -576,11 +609,10 @@ fn run_dim<const D: usize>(opt: &FitOptions) -> Result<FitResult> {
     let history = Arc::new(Mutex::new(History::new(history_path.clone(), targets)));
 
     // Stage 1: the packing and a start point.
+    opt.protocol.validate()?;
     let chart_points = if D == 2 {
-        Some(chart::parse(
-            chart::CHART_2D,
-            "fits/reach-2d.csv (bundled)",
-        )?)
+        let (text, name) = chart::bundled_2d(opt.protocol)?;
+        Some(chart::parse(text, name)?)
     } else {
         None
     };
@@ -594,7 +626,7 @@ fn run_dim<const D: usize>(opt: &FitOptions) -> Result<FitResult> {
             gamma: [0.5, 0.995],
         },
         None => Bounds {
-            theta: [0.72, 0.9],
+            theta: grid_3d_bounds(opt.protocol),
             ln_ratio: [(1e-3f64).ln(), (1e3f64).ln()],
             gamma: [0.5, 0.995],
         },
@@ -614,6 +646,7 @@ fn run_dim<const D: usize>(opt: &FitOptions) -> Result<FitResult> {
         n,
         realizations,
         seed: opt.seed,
+        protocol: opt.protocol,
         size: opt.size,
         density: m.properties.density.value,
         targets,
@@ -645,7 +678,7 @@ fn run_dim<const D: usize>(opt: &FitOptions) -> Result<FitResult> {
         None => {
             // No bundled chart in 3D: a small simulated grid.
             let mut best: Option<(ShapeParams, Scaled)> = None;
-            for theta in [0.75, 0.8, 0.85] {
+            for theta in grid_3d_thetas(opt.protocol) {
                 for ratio in [0.1, 1.0, 10.0] {
                     let shape = ShapeParams {
                         theta,
@@ -760,14 +793,23 @@ fn run_dim<const D: usize>(opt: &FitOptions) -> Result<FitResult> {
     let fit_seconds = shared.start.elapsed().as_secs_f64();
 
     // Stage 4: the card on fresh seeds, at the fitted N (how much of the fit is the
-    // fitted seeds' luck) and at check_factor × N (the size check). Both use the same
-    // rule: a prediction holds when the means differ by at most 2·sqrt(std² + std²).
+    // fitted seeds' luck) and at check_factor × N (the size check), each with at least
+    // CHECK_MIN_REALIZATIONS realisations. A prediction holds when it passes both the
+    // spread rule (the means differ by at most 2·sqrt(std² + std²)) and the bar
+    // ([`CHECK_TOLERANCE`] at N; at check_factor × N E_c and σt within the tolerance and
+    // σc no weaker than a Weibull modulus of [`WEIBULL_MIN`] allows): a wide spread
+    // never passes a check by itself.
     let mut size_dependent = Vec::new();
     let mut seed_dependent: Vec<String> = Vec::new();
-    let recheck = |factor: usize, failed: &mut Vec<String>| -> Result<serde_json::Value> {
+    let check_realizations = realizations.max(CHECK_MIN_REALIZATIONS);
+    let recheck = |factor: usize,
+                   reference: Option<&[f64; 4]>,
+                   failed: &mut Vec<String>|
+     -> Result<(serde_json::Value, [f64; 4])> {
         let t = Instant::now();
         let big = Shared::<D> {
             n: n * factor,
+            realizations: check_realizations,
             seed: opt.seed + CHECK_SEED_OFFSET,
             bar: None,
             packings: Mutex::new(HashMap::new()),
@@ -789,7 +831,7 @@ fn run_dim<const D: usize>(opt: &FitOptions) -> Result<FitResult> {
                 },
                 big.n,
                 big.seed,
-                big.seed + realizations as u64 - 1
+                big.seed + check_realizations as u64 - 1
             );
         }
         let ev_big = big.evaluate(best, beta)?.ok_or_else(|| {
@@ -804,33 +846,72 @@ fn run_dim<const D: usize>(opt: &FitOptions) -> Result<FitResult> {
         let (m2, s2) = ev_big.mean_std();
         let mut holds = serde_json::Map::new();
         let mut pred = serde_json::Map::new();
+        let mut bar = serde_json::Map::new();
+        let mut spread = serde_json::Map::new();
+        let mut exponent = serde_json::Map::new();
+        let sc_floor = (factor as f64).powf(-1.0 / WEIBULL_MIN) - 1.0;
         for k in 0..4 {
             let band = 2.0 * (std[k] * std[k] + s2[k] * s2[k]).sqrt();
-            let ok = (m2[k] - mean[k]).abs() <= band;
+            let in_spread = (m2[k] - mean[k]).abs() <= band;
+            let change = m2[k] / mean[k] - 1.0;
+            // The bar: E_t has none (bimodular model); at N every other prediction within
+            // the tolerance; at factor × N, E_c and σt within it and σc no faster than
+            // the Weibull floor.
+            let in_bar = match (k, factor) {
+                (0, _) => true,
+                (3, f) if f > 1 => change >= sc_floor,
+                _ => change.abs() <= CHECK_TOLERANCE,
+            };
+            let ok = in_spread && in_bar;
             if !ok {
                 failed.push(TARGET_NAMES[k].to_string());
             }
             holds.insert(TARGET_NAMES[k].into(), json!(ok));
+            bar.insert(TARGET_NAMES[k].into(), json!(in_bar));
+            spread.insert(TARGET_NAMES[k].into(), json!(in_spread));
             pred.insert(format!("{}_pa", TARGET_NAMES[k]), json!(m2[k]));
             pred.insert(format!("{}_pa_std", TARGET_NAMES[k]), json!(s2[k]));
-            pred.insert(
-                format!("{}_change", TARGET_NAMES[k]),
-                json!(m2[k] / mean[k] - 1.0),
-            );
+            pred.insert(format!("{}_change", TARGET_NAMES[k]), json!(change));
+            if let (Some(r), true) = (reference, k >= 2) {
+                // σ ∝ N^x at a fixed specimen size, from the fresh-seed means at N.
+                exponent.insert(
+                    TARGET_NAMES[k].into(),
+                    json!((m2[k] / r[k]).ln() / (factor as f64).ln()),
+                );
+            }
         }
-        Ok(json!({
+        let cv_sc = s2[3] / m2[3];
+        if factor == 1 && cv_sc > CHECK_MAX_CV {
+            failed.push("compressive_strength_cv".to_string());
+        }
+        let mut v = json!({
             "n": ev_big.curves.first().map_or(big.n, |c| c.0.n),
             "factor": factor,
-            "seeds": (0..realizations as u64).map(|k| big.seed + k).collect::<Vec<_>>(),
+            "seeds": (0..check_realizations as u64).map(|k| big.seed + k).collect::<Vec<_>>(),
             "predicted": pred,
+            "cv": {
+                "youngs_modulus_compression": s2[1] / m2[1],
+                "tensile_strength": s2[2] / m2[2],
+                "compressive_strength": cv_sc,
+            },
             "holds": holds,
-            "rule": "holds when |mean at N×factor − mean at N| ≤ 2·sqrt(std² + std²)",
+            "within_bar": bar,
+            "within_spread": spread,
+            "rule": if factor == 1 {
+                format!("holds when |mean − card| ≤ 2·sqrt(std² + std²) and ≤ {:.0} % of the card (E_c, σt, σc); and the per-realisation CV of σc ≤ {:.0} %", CHECK_TOLERANCE * 100.0, CHECK_MAX_CV * 100.0)
+            } else {
+                format!("holds when |mean − card| ≤ 2·sqrt(std² + std²), E_c and σt within {:.0} % of the card, and σc no more than {:.1} % below it (Weibull modulus ≥ {WEIBULL_MIN} over {factor}× N)", CHECK_TOLERANCE * 100.0, -sc_floor * 100.0)
+            },
             "seconds": t.elapsed().as_secs_f64(),
-        }))
+        });
+        if reference.is_some() {
+            v["size_exponent"] = serde_json::Value::Object(exponent);
+        }
+        Ok((v, m2))
     };
     let check = if check_factor > 0 {
-        let fresh = recheck(1, &mut seed_dependent)?;
-        let mut c = recheck(check_factor, &mut size_dependent)?;
+        let (fresh, fresh_mean) = recheck(1, None, &mut seed_dependent)?;
+        let (mut c, _) = recheck(check_factor, Some(&fresh_mean), &mut size_dependent)?;
         c["fresh_seeds"] = fresh;
         Some(c)
     } else {
@@ -852,6 +933,7 @@ fn run_dim<const D: usize>(opt: &FitOptions) -> Result<FitResult> {
         &out_of_reach,
         &opt.weights,
         D,
+        opt.protocol,
     );
     // A miss that the fit's own realisations cannot resolve is noise, not reach.
     let k = realizations as f64;
@@ -907,49 +989,47 @@ fn run_dim<const D: usize>(opt: &FitOptions) -> Result<FitResult> {
                 .collect()
         };
         let fresh = &c["fresh_seeds"];
-        // Targets whose fresh-seed mean moved by more than 10 %, within the spread or not.
-        let lucky: Vec<String> = TARGET_NAMES
-            .iter()
-            .filter(|name| {
-                fresh["predicted"][format!("{name}_change")]
-                    .as_f64()
-                    .is_some_and(|x| x.abs() > 0.1)
-            })
-            .map(|s| s.to_string())
-            .collect();
+        let cv = fresh["cv"]["compressive_strength"]
+            .as_f64()
+            .unwrap_or(f64::NAN);
         if seed_dependent.is_empty() {
             notes.push(format!(
-                "Fresh-seed check passed: at the fitted N = {} on fresh seeds ({}) every prediction stays within the spread 2·sqrt(s₁² + s₂²) of the two sets of realisations.{}",
+                "Fresh-seed check passed: at the fitted N = {} on {check_realizations} fresh seeds ({}) E_c, σt and σc are within {:.0} % of the card and within the spread 2·sqrt(s₁² + s₂²), and one realisation's σc scatters by {:.1} % (≤ {:.0} %).",
                 fresh["n"],
                 changes_of(fresh).join(", "),
-                if lucky.is_empty() {
-                    String::new()
-                } else {
-                    format!(
-                        " That spread is wide at this N: on other packings {} moved by more than 10 %, so the match there rests partly on the fitted packings' luck; more realisations or a larger N narrow the spread.",
-                        lucky.join(" and ")
-                    )
-                }
+                CHECK_TOLERANCE * 100.0,
+                cv * 100.0,
+                CHECK_MAX_CV * 100.0,
             ));
         } else {
             notes.push(format!(
-                "Seed scatter: at the fitted N = {} on fresh seeds the predictions change by {}; {} moved beyond the spread of the fit's {} realisation(s). The fit matched the targets on its own packings: their scatter at this N is larger than the fit's spread shows. Fit with more realisations (--realizations) or a larger N for predictions that hold on any packing.",
+                "Seed scatter: at the fitted N = {} on {check_realizations} fresh seeds the predictions change by {} (σc's per-realisation CV {:.1} %); {} failed the bar (within {:.0} % and within the spread; CV of σc ≤ {:.0} %). The fit's {} realisation(s) do not describe every packing of the card: fit with more realisations (--realizations or --accuracy precise) or a larger N.",
                 fresh["n"],
                 changes_of(fresh).join(", "),
+                cv * 100.0,
                 seed_dependent.join(", "),
+                CHECK_TOLERANCE * 100.0,
+                CHECK_MAX_CV * 100.0,
                 realizations
             ));
         }
         let changes = changes_of(c);
+        let ex = &c["size_exponent"];
+        let exponents = format!(
+            "σt ∝ N^{:.3}, σc ∝ N^{:.3} at a fixed specimen size",
+            ex["tensile_strength"].as_f64().unwrap_or(f64::NAN),
+            ex["compressive_strength"].as_f64().unwrap_or(f64::NAN)
+        );
         if size_dependent.is_empty() {
             notes.push(format!(
-                "Size check passed: at N = {} on fresh seeds ({}) every prediction stays within the spread.",
+                "Size check passed: at N = {} on {check_realizations} fresh seeds ({}) E_c and σt stay within {:.0} % and σc falls by no more than a Weibull modulus of {WEIBULL_MIN} allows; {exponents}.",
                 c["n"],
-                changes.join(", ")
+                changes.join(", "),
+                CHECK_TOLERANCE * 100.0
             ));
         } else {
             notes.push(format!(
-                "Size effect: at N = {} on fresh seeds the predictions change by {}; {} moved beyond the spread of the fit. These predictions hold only at the fitted N (the model's strengths depend on how many particles span a specimen): use the card at its calibration R0, or fit at the resolution of the scene (--n).",
+                "Size effect: at N = {} on {check_realizations} fresh seeds the predictions change by {}; {} failed the bar ({exponents}). These predictions hold only at the fitted N (the model's strengths depend on how many particles span a specimen): use the card at its calibration R0, or fit at the resolution of the scene (--n).",
                 c["n"],
                 changes.join(", "),
                 size_dependent.join(", ")
@@ -964,11 +1044,7 @@ fn run_dim<const D: usize>(opt: &FitOptions) -> Result<FitResult> {
         alpha_pa: alpha,
         beta_pa: beta,
         gamma: best.gamma,
-        packing: CardPacking {
-            protocol: "relaxed".into(),
-            theta: best.theta,
-            d_min: None,
-        },
+        packing: CardPacking::of(opt.protocol, best.theta),
         density_kg_m3: p.density.value,
         targets: json!({
             "name": m.name,
@@ -1087,7 +1163,9 @@ fn explain(
     out: &[String],
     w: &Weights,
     dim: usize,
+    protocol: Protocol,
 ) -> Vec<String> {
+    let chart_name = chart::bundled_2d(protocol).map_or("", |c| c.1);
     let p = &m.properties;
     let e = p.youngs_modulus.value;
     let (st, sc) = (p.tensile_strength.value, p.compressive_strength.value);
@@ -1127,11 +1205,13 @@ fn explain(
     if let Some(pts) = chart_points {
         let r = chart::ratio_ranges(pts);
         notes.push(format!(
-            "{} needs σt/E = {:.2e}, σc/E = {:.2e}, σc/σt = {:.1} and E_c/E_t = 1. The charted {dim}D region (relaxed packings, fits/reach-2d.csv) reaches σt/E_c {:.1e}-{:.1e}, σc/E_c {:.1e}-{:.1e}, σc/σt {:.1}-{:.1} and E_c/E_t {:.2}-{:.0}, but not every combination: a high σc/σt needs a large α/β, which makes the model strongly bimodular (E_c ≫ E_t) and lowers σt/E_c.",
+            "{} needs σt/E = {:.2e}, σc/E = {:.2e}, σc/σt = {:.1} and E_c/E_t = 1. The charted {dim}D region ({} packings, {}) reaches σt/E_c {:.1e}-{:.1e}, σc/E_c {:.1e}-{:.1e}, σc/σt {:.1}-{:.1} and E_c/E_t {:.2}-{:.0}, but not every combination: a high σc/σt needs a large α/β, which makes the model strongly bimodular (E_c ≫ E_t) and lowers σt/E_c.",
             m.name,
             st / e,
             sc / e,
             sc / st,
+            protocol.name(),
+            chart_name,
             r[0][0],
             r[0][1],
             r[1][0],

@@ -143,6 +143,9 @@ pub struct ImpactSummary {
     /// (the model's strengths depend on the particles per specimen; see README,
     /// Calibration).
     pub r0_over_card_r0: Option<f64>,
+    /// The σt and σc (Pa) to expect from the card at this run's R0, from the size
+    /// exponents its size check measured (None when the card has none).
+    pub expected_strengths_pa: Option<(f64, f64)>,
     /// Wall time per stage.
     pub stage_seconds: StageSeconds,
     /// Files written.
@@ -873,6 +876,7 @@ fn run_dim<const D: usize>(
         bar_wave_speed_m_s: c_l,
         card_r0_m: card.calibration_r0_m(),
         r0_over_card_r0: card.calibration_r0_m().map(|c| r0 / c),
+        expected_strengths_pa: card.strengths_at_r0(r0),
         stage_seconds: StageSeconds {
             setup,
             force: sys.times.force.as_secs_f64(),

@@ -4,15 +4,22 @@
 //!
 //! - `random`: random sequential addition with a minimum centre distance d_min;
 //! - `relaxed`: random placement, then FIRE relaxation of soft discs of diameter 2R0 in a
-//!   periodic box until mechanically stable, then cut to shape.
+//!   periodic box until mechanically stable, then cut to shape (a polycrystal: hexagonal
+//!   grains in 2D);
+//! - `bidisperse`: the same quench of a 50:50 mixture of soft discs of radii R0 and
+//!   R0/ratio (ratio 1.4: the standard glass former), which does not crystallise; the
+//!   bonded model is the paper's, with the one radius R0 (an unordered network of
+//!   monodisperse particles).
 
+mod order;
 mod random;
 mod relaxed;
 mod shape;
 mod stats;
 
+pub use order::{HexaticOrder, SteinhardtOrder, hexatic_order, steinhardt_order};
 pub use shape::Shape;
-pub use stats::{HexaticOrder, PackingStats, hexatic_order};
+pub use stats::PackingStats;
 
 use crate::dim::{self, Vector};
 use crate::engine::{BondNetwork, System};
@@ -31,7 +38,19 @@ pub enum Protocol {
     },
     /// Random placement relaxed by FIRE as soft discs of diameter 2R0 in a periodic box.
     Relaxed,
+    /// Random placement relaxed by FIRE as a 50:50 mixture of soft discs of radii R0 and
+    /// R0/`radius_ratio`; bonds and potentials then use the one radius R0.
+    Bidisperse {
+        /// Ratio of the two radii of the quench (> 1; 1.4 is the standard glass former).
+        radius_ratio: f64,
+    },
 }
+
+/// Default radius ratio of the `bidisperse` protocol (the standard 2D glass former).
+pub const DEFAULT_RADIUS_RATIO: f64 = 1.4;
+
+/// The protocols' names, for error messages.
+pub const PROTOCOL_NAMES: &str = "relaxed, bidisperse or random";
 
 impl Protocol {
     /// The protocol's name, as on the command line.
@@ -39,6 +58,26 @@ impl Protocol {
         match self {
             Protocol::Random { .. } => "random",
             Protocol::Relaxed => "relaxed",
+            Protocol::Bidisperse { .. } => "bidisperse",
+        }
+    }
+
+    /// An error unless the protocol's parameter is in range (field names as in a card).
+    pub fn validate(&self) -> Result<()> {
+        match *self {
+            Protocol::Random { d_min_r0 } if !(d_min_r0.is_finite() && d_min_r0 > 0.0) => Err(
+                DemError::invalid("d_min", d_min_r0, "a positive distance in units of R0"),
+            ),
+            Protocol::Bidisperse { radius_ratio }
+                if !(radius_ratio.is_finite() && radius_ratio > 1.0 && radius_ratio <= 3.0) =>
+            {
+                Err(DemError::invalid(
+                    "radius_ratio",
+                    radius_ratio,
+                    "a ratio of the two radii with 1 < ratio ≤ 3",
+                ))
+            }
+            _ => Ok(()),
         }
     }
 }
@@ -78,6 +117,11 @@ pub fn default_theta<const D: usize>() -> f64 {
     if D == 2 { 0.9 } else { 0.75 }
 }
 
+/// Default packing fraction of the bidisperse protocol (rigid with margin: z ≈ 5 in 2D).
+pub fn default_bidisperse_theta<const D: usize>() -> f64 {
+    if D == 2 { 1.2 } else { 1.0 }
+}
+
 impl<const D: usize> Packing<D> {
     /// Makes a packing of `n` particles filling `shape` (for a box exactly `n`; for other
     /// shapes about `n`, from a box packing cut to the shape).
@@ -110,6 +154,7 @@ impl<const D: usize> Packing<D> {
                 "a positive packing fraction",
             ));
         }
+        spec.protocol.validate()?;
         let measure = shape.measure::<D>();
         let r0 = dim::radius_for_theta::<D>(n, spec.theta, measure);
         let box_measure: f64 = size.iter().product();
@@ -120,6 +165,9 @@ impl<const D: usize> Packing<D> {
                 random::place::<D>(n_box, size, r0, d_min_r0, spec.theta, &mut rng)?
             }
             Protocol::Relaxed => relaxed::place::<D>(n_box, size, r0, spec.theta, &mut rng)?,
+            Protocol::Bidisperse { radius_ratio } => {
+                relaxed::place_bidisperse::<D>(n_box, size, r0, spec.theta, radius_ratio, &mut rng)?
+            }
         };
         for p in &mut x {
             *p += lo;
@@ -162,6 +210,12 @@ impl<const D: usize> Packing<D> {
         hexatic_order(&self.x, &self.network, self.r0)
     }
 
+    /// The Steinhardt bond order: mean local q6 and the fraction of crystal-like
+    /// particles (3D only; None in 2D).
+    pub fn steinhardt(&self) -> Option<SteinhardtOrder> {
+        steinhardt_order(&self.x, &self.network, self.r0)
+    }
+
     /// An error unless the network is rigid: mean coordination z ≥ 2D (central forces).
     pub fn check_rigid(&self) -> Result<()> {
         let z = self.network.mean_coordination();
@@ -171,6 +225,11 @@ impl<const D: usize> Packing<D> {
                 Protocol::Relaxed => format!(
                     "Raise --theta above {:.2} (now {}) so that more particles overlap.",
                     if D == 2 { 0.88 } else { 0.7 },
+                    self.spec.theta
+                ),
+                Protocol::Bidisperse { .. } => format!(
+                    "Raise --theta above {:.2} (now {}) so that more particles overlap.",
+                    if D == 2 { 1.1 } else { 1.0 },
                     self.spec.theta
                 ),
                 Protocol::Random { d_min_r0 } => format!(

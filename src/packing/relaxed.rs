@@ -32,6 +32,9 @@ struct SoftDiscs<const D: usize> {
     v: Vec<Vector<D>>,
     f: Vec<Vector<D>>,
     im: Vec<f64>,
+    /// Soft radius of each disc (units of R0): 1 for the monodisperse `relaxed` protocol,
+    /// 1 or 1/ratio for `bidisperse`.
+    rad: Vec<f64>,
     boundary: Boundary<D>,
     /// Verlet list (full rows, minimum image) of pairs within 2 R0 + skin.
     list: ContactList<D>,
@@ -41,7 +44,7 @@ impl<const D: usize> Relax<D> for SoftDiscs<D> {
     fn relax_forces(&mut self) {
         self.list.update_excluding(&self.x, |_, _| false);
         let n = self.x.len();
-        let (x, list) = (&self.x, &self.list);
+        let (x, list, rad) = (&self.x, &self.list, &self.rad);
         let Boundary::Periodic(l) = self.boundary else {
             unreachable!()
         };
@@ -52,7 +55,7 @@ impl<const D: usize> Relax<D> for SoftDiscs<D> {
             .enumerate()
             .for_each(|(c, fs)| {
                 for (slot, i) in chunk_range(c, n).enumerate() {
-                    let xi = x[i];
+                    let (xi, ri) = (x[i], rad[i]);
                     let mut fi = Vector::<D>::zeros();
                     for &j in &list.neighbours[list.row(i)] {
                         let mut d = x[j as usize] - xi;
@@ -65,10 +68,13 @@ impl<const D: usize> Relax<D> for SoftDiscs<D> {
                                 d[k] += l[k];
                             }
                         }
+                        // Contact distance: 2 for two discs of radius 1 (exactly, so that
+                        // the monodisperse relaxation is bit for bit what it always was).
+                        let sigma = ri + rad[j as usize];
                         let r2 = d.norm_squared();
-                        if r2 < 4.0 && r2 > 0.0 {
+                        if r2 < sigma * sigma && r2 > 0.0 {
                             let r = r2.sqrt();
-                            fi -= d * ((2.0 - r) / r);
+                            fi -= d * ((sigma - r) / r);
                         }
                     }
                     fs[slot] = fi;
@@ -90,11 +96,49 @@ pub fn place<const D: usize>(
     theta: f64,
     rng: &mut impl rand::Rng,
 ) -> Result<Vec<Vector<D>>> {
-    if theta > 2.5 {
+    quench::<D>(n, size, r0, theta, None, rng)
+}
+
+/// Largest Θ of the relaxed and bidisperse protocols.
+pub const THETA_MAX: f64 = 3.0;
+
+/// The `bidisperse` protocol's structure: like [`place`], but the soft discs of the
+/// quench are a 50:50 mixture of radii R0 and R0/`ratio` (every second particle small;
+/// the start positions are independent, so which ones does not matter). Ratio 1.4 is the
+/// standard two-dimensional glass former: the mixture does not crystallise. Only the
+/// positions are kept: the bonded model gives every particle the one radius R0.
+pub fn place_bidisperse<const D: usize>(
+    n: usize,
+    size: Vector<D>,
+    r0: f64,
+    theta: f64,
+    ratio: f64,
+    rng: &mut impl rand::Rng,
+) -> Result<Vec<Vector<D>>> {
+    quench::<D>(n, size, r0, theta, Some(ratio), rng)
+}
+
+fn quench<const D: usize>(
+    n: usize,
+    size: Vector<D>,
+    r0: f64,
+    theta: f64,
+    ratio: Option<f64>,
+    rng: &mut impl rand::Rng,
+) -> Result<Vec<Vector<D>>> {
+    let max = if ratio.is_some() { THETA_MAX } else { 2.5 };
+    if theta > max {
         return Err(DemError::invalid(
             "theta",
             theta,
-            "at most 2.5 for the relaxed protocol",
+            format!(
+                "at most {max} for the {} protocol",
+                if ratio.is_some() {
+                    "bidisperse"
+                } else {
+                    "relaxed"
+                }
+            ),
         ));
     }
     let l = size / r0;
@@ -116,6 +160,12 @@ pub fn place<const D: usize>(
         v: vec![Vector::<D>::zeros(); n],
         f: vec![Vector::<D>::zeros(); n],
         im: vec![1.0; n],
+        rad: (0..n)
+            .map(|i| match ratio {
+                Some(q) if i % 2 == 1 => 1.0 / q,
+                _ => 1.0,
+            })
+            .collect(),
         list: ContactList::with_boundary(2.0, skin::<D>(), boundary),
         boundary,
         x,
