@@ -21,21 +21,26 @@ pub struct CardPacking {
     /// Radius ratio of the `bidisperse` protocol's quench (default 1.4).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub radius_ratio: Option<f64>,
+    /// Relative half-width of the `polydisperse` protocol's radii (default 0.25).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub width: Option<f64>,
 }
 
 impl CardPacking {
     /// The card's packing section for a protocol at Θ.
     pub fn of(protocol: Protocol, theta: f64) -> Self {
-        let (d_min, radius_ratio) = match protocol {
-            Protocol::Random { d_min_r0 } => (Some(d_min_r0), None),
-            Protocol::Bidisperse { radius_ratio } => (None, Some(radius_ratio)),
-            Protocol::Relaxed => (None, None),
+        let (d_min, radius_ratio, width) = match protocol {
+            Protocol::Random { d_min_r0 } => (Some(d_min_r0), None, None),
+            Protocol::Bidisperse { radius_ratio } => (None, Some(radius_ratio), None),
+            Protocol::Polydisperse { width } => (None, None, Some(width)),
+            Protocol::Relaxed => (None, None, None),
         };
         CardPacking {
             protocol: protocol.name().into(),
             theta,
             d_min,
             radius_ratio,
+            width,
         }
     }
 }
@@ -175,41 +180,12 @@ impl MaterialCard {
                 format!("no packing.{field} with protocol {proto}"),
             ))
         };
-        let p = match pk.protocol.as_str() {
-            "relaxed" => {
-                if pk.d_min.is_some() {
-                    return stray("d_min", "relaxed");
-                }
-                if pk.radius_ratio.is_some() {
-                    return stray("radius_ratio", "relaxed");
-                }
-                Protocol::Relaxed
-            }
-            "random" => {
-                if pk.radius_ratio.is_some() {
-                    return stray("radius_ratio", "random");
-                }
-                match pk.d_min {
-                    Some(d) => Protocol::Random { d_min_r0: d },
-                    None => {
-                        return Err(DemError::invalid(
-                            "packing.d_min",
-                            "missing",
-                            "the minimum centre distance of protocol random (units of R0)",
-                        ));
-                    }
-                }
-            }
-            "bidisperse" => {
-                if pk.d_min.is_some() {
-                    return stray("d_min", "bidisperse");
-                }
-                Protocol::Bidisperse {
-                    radius_ratio: pk
-                        .radius_ratio
-                        .unwrap_or(crate::packing::DEFAULT_RADIUS_RATIO),
-                }
-            }
+        // The parameters each protocol takes; any other is an error naming it.
+        let takes: &[&str] = match pk.protocol.as_str() {
+            "relaxed" => &[],
+            "random" => &["d_min"],
+            "bidisperse" => &["radius_ratio"],
+            "polydisperse" => &["width"],
             other => {
                 return Err(DemError::invalid(
                     "packing.protocol",
@@ -217,6 +193,36 @@ impl MaterialCard {
                     format!("one of {}", crate::packing::PROTOCOL_NAMES),
                 ));
             }
+        };
+        for (field, given) in [
+            ("d_min", pk.d_min.is_some()),
+            ("radius_ratio", pk.radius_ratio.is_some()),
+            ("width", pk.width.is_some()),
+        ] {
+            if given && !takes.contains(&field) {
+                return stray(field, &pk.protocol);
+            }
+        }
+        let p = match pk.protocol.as_str() {
+            "random" => match pk.d_min {
+                Some(d) => Protocol::Random { d_min_r0: d },
+                None => {
+                    return Err(DemError::invalid(
+                        "packing.d_min",
+                        "missing",
+                        "the minimum centre distance of protocol random (units of R0)",
+                    ));
+                }
+            },
+            "bidisperse" => Protocol::Bidisperse {
+                radius_ratio: pk
+                    .radius_ratio
+                    .unwrap_or(crate::packing::DEFAULT_RADIUS_RATIO),
+            },
+            "polydisperse" => Protocol::Polydisperse {
+                width: pk.width.unwrap_or(crate::packing::DEFAULT_WIDTH),
+            },
+            _ => Protocol::Relaxed,
         };
         p.validate().map_err(|e| match e {
             DemError::InvalidParameter {
@@ -249,6 +255,7 @@ mod tests {
             theta: 1.2,
             d_min,
             radius_ratio,
+            width: None,
         };
         c
     }
@@ -260,9 +267,11 @@ mod tests {
             Protocol::Random { d_min_r0: 1.0 },
             Protocol::Bidisperse { radius_ratio: 1.4 },
             Protocol::Bidisperse { radius_ratio: 1.2 },
+            Protocol::Polydisperse { width: 0.2 },
         ] {
             let pk = CardPacking::of(p, 1.2);
-            let c = card(&pk.protocol, pk.d_min, pk.radius_ratio);
+            let mut c = card(&pk.protocol, pk.d_min, pk.radius_ratio);
+            c.packing.width = pk.width;
             assert_eq!(c.protocol().unwrap(), p);
         }
         // A bidisperse card without a ratio takes the default 1.4.
@@ -271,7 +280,10 @@ mod tests {
             Protocol::Bidisperse { radius_ratio: 1.4 }
         );
         for (c, needle) in [
-            (card("glassy", None, None), "relaxed, bidisperse or random"),
+            (
+                card("glassy", None, None),
+                "relaxed, bidisperse, polydisperse or random",
+            ),
             (card("relaxed", None, Some(1.4)), "packing.radius_ratio"),
             (card("relaxed", Some(1.0), None), "packing.d_min"),
             (card("bidisperse", Some(1.0), None), "packing.d_min"),

@@ -67,13 +67,10 @@ struct FitArgs {
     /// Θ is always in the simplex).
     #[arg(long)]
     free_theta: bool,
-    /// Packing protocol of the calibration samples (default: the fit's default, see
-    /// README "Calibration"; 2D needs a protocol with a bundled chart).
-    #[arg(long, value_enum)]
-    packing: Option<ProtocolArg>,
-    /// Radius ratio of the `bidisperse` protocol (default 1.4).
-    #[arg(long)]
-    radius_ratio: Option<f64>,
+    /// Packing protocol of the calibration samples (default: bidisperse in 2D, relaxed in
+    /// 3D; 2D needs a protocol with a bundled chart: relaxed or bidisperse).
+    #[command(flatten)]
+    pk: PackingArgs,
     /// Folder of the target files (default: the bundled materials/).
     #[arg(long)]
     materials: Option<PathBuf>,
@@ -97,8 +94,7 @@ impl FitArgs {
             || self.check.is_some()
             || self.fit_gamma
             || self.free_theta
-            || self.packing.is_some()
-            || self.radius_ratio.is_some()
+            || self.pk.given()
             || self.out != std::path::Path::new("fits")
     }
 }
@@ -169,12 +165,9 @@ struct ReachArgs {
     /// Chart these α/β values (with --thetas).
     #[arg(long, value_delimiter = ',', requires = "thetas")]
     ratios: Vec<f64>,
-    /// Placement protocol of the charted packings.
-    #[arg(long, value_enum, default_value_t = ProtocolArg::Bidisperse)]
-    packing: ProtocolArg,
-    /// Radius ratio of the `bidisperse` protocol (default 1.4).
-    #[arg(long)]
-    radius_ratio: Option<f64>,
+    /// Placement protocol of the charted packings (default bidisperse).
+    #[command(flatten)]
+    pk: PackingArgs,
     /// Output folder.
     #[arg(long, default_value = "out/reach")]
     out: PathBuf,
@@ -214,11 +207,8 @@ struct StudyArgs {
     #[arg(long, value_delimiter = ',')]
     ns: Vec<usize>,
     /// `fig4`, `paired`, `size`: placement protocol (default relaxed, or the card's).
-    #[arg(long, value_enum)]
-    packing: Option<ProtocolArg>,
-    /// `fig4`, `paired`, `size`: radius ratio of the `bidisperse` protocol.
-    #[arg(long)]
-    radius_ratio: Option<f64>,
+    #[command(flatten)]
+    pk: PackingArgs,
     /// `fig4`, `paired`, `size`: packing fraction Θ (default: the card's, or the
     /// protocol's default; Fig. 4: 0.9).
     #[arg(long)]
@@ -253,14 +243,8 @@ struct CurveArgs {
     #[arg(long)]
     theta: Option<f64>,
     /// Placement protocol (default relaxed, or the card's).
-    #[arg(long, value_enum)]
-    packing: Option<ProtocolArg>,
-    /// Minimum centre distance of the `random` protocol, in units of R0 (default 1).
-    #[arg(long)]
-    d_min: Option<f64>,
-    /// Radius ratio of the `bidisperse` protocol's quench (default 1.4, or the card's).
-    #[arg(long)]
-    radius_ratio: Option<f64>,
+    #[command(flatten)]
+    pk: PackingArgs,
     /// Repulsion prefactor α (Pa; default 20e9).
     #[arg(long, allow_negative_numbers = true)]
     alpha: Option<f64>,
@@ -320,54 +304,114 @@ enum ProtocolArg {
     /// FIRE quench of a 50:50 mixture of soft discs of radii R0 and R0/--radius-ratio;
     /// bonds and potentials with the one R0: an unordered network.
     Bidisperse,
+    /// FIRE quench of particles of radii uniform in R0·[1 − w, 1 + w] (--width), which
+    /// keep their radii: bonds and Eq. 3 at R_i + R_j.
+    Polydisperse,
 }
 
-/// The protocol of `--packing` with its options; an option the protocol does not take is
-/// an error naming it. `base` (a card's protocol) supplies defaults when `--packing` is
-/// not given.
-fn protocol_from(
+impl ProtocolArg {
+    fn of(p: Protocol) -> Self {
+        match p {
+            Protocol::Random { .. } => ProtocolArg::Random,
+            Protocol::Relaxed => ProtocolArg::Relaxed,
+            Protocol::Bidisperse { .. } => ProtocolArg::Bidisperse,
+            Protocol::Polydisperse { .. } => ProtocolArg::Polydisperse,
+        }
+    }
+    fn name(self) -> &'static str {
+        match self {
+            ProtocolArg::Random => "random",
+            ProtocolArg::Relaxed => "relaxed",
+            ProtocolArg::Bidisperse => "bidisperse",
+            ProtocolArg::Polydisperse => "polydisperse",
+        }
+    }
+}
+
+/// The packing options every command shares.
+#[derive(Args, Debug, Clone)]
+struct PackingArgs {
+    /// Placement protocol: relaxed (a polycrystal), bidisperse (an unordered network of
+    /// one radius), polydisperse (radii R0·[1 − w, 1 + w]) or random.
+    #[arg(long, value_enum)]
     packing: Option<ProtocolArg>,
+    /// Minimum centre distance of the `random` protocol, in units of R0 (default 1).
+    #[arg(long)]
     d_min: Option<f64>,
+    /// Radius ratio of the `bidisperse` protocol's quench (default 1.4).
+    #[arg(long)]
     radius_ratio: Option<f64>,
-    base: Option<Protocol>,
-) -> Result<Protocol> {
-    let arg = packing.unwrap_or(match base {
-        Some(Protocol::Random { .. }) => ProtocolArg::Random,
-        Some(Protocol::Bidisperse { .. }) => ProtocolArg::Bidisperse,
-        _ => ProtocolArg::Relaxed,
-    });
-    if d_min.is_some() && arg != ProtocolArg::Random {
-        bail!("--d-min is an option of --packing random only (the protocol here is {arg:?})");
+    /// Relative half-width w of the `polydisperse` protocol's radii (default 0.25).
+    #[arg(long)]
+    width: Option<f64>,
+}
+
+impl PackingArgs {
+    /// Whether any packing option was given.
+    fn given(&self) -> bool {
+        self.packing.is_some()
+            || self.d_min.is_some()
+            || self.radius_ratio.is_some()
+            || self.width.is_some()
     }
-    if radius_ratio.is_some() && arg != ProtocolArg::Bidisperse {
-        bail!(
-            "--radius-ratio is an option of --packing bidisperse only (the protocol here is {arg:?})"
-        );
+
+    /// The protocol of `--packing` (or `default` without it, or the card's `base`) with
+    /// its options; an option the protocol does not take is an error naming it.
+    fn protocol(&self, default: ProtocolArg, base: Option<Protocol>) -> Result<Protocol> {
+        let arg = self.packing.unwrap_or(match base {
+            Some(p) => ProtocolArg::of(p),
+            None => default,
+        });
+        let base = base.filter(|p| ProtocolArg::of(*p) == arg);
+        for (given, option, takes) in [
+            (self.d_min.is_some(), "--d-min", ProtocolArg::Random),
+            (
+                self.radius_ratio.is_some(),
+                "--radius-ratio",
+                ProtocolArg::Bidisperse,
+            ),
+            (self.width.is_some(), "--width", ProtocolArg::Polydisperse),
+        ] {
+            if given && arg != takes {
+                bail!(
+                    "{option} is an option of --packing {} only (the protocol here is {})",
+                    takes.name(),
+                    arg.name()
+                );
+            }
+        }
+        let p = match arg {
+            ProtocolArg::Random => Protocol::Random {
+                d_min_r0: self.d_min.unwrap_or(match base {
+                    Some(Protocol::Random { d_min_r0 }) => d_min_r0,
+                    _ => 1.0,
+                }),
+            },
+            ProtocolArg::Relaxed => Protocol::Relaxed,
+            ProtocolArg::Bidisperse => Protocol::Bidisperse {
+                radius_ratio: self.radius_ratio.unwrap_or(match base {
+                    Some(Protocol::Bidisperse { radius_ratio }) => radius_ratio,
+                    _ => dem_fit::packing::DEFAULT_RADIUS_RATIO,
+                }),
+            },
+            ProtocolArg::Polydisperse => Protocol::Polydisperse {
+                width: self.width.unwrap_or(match base {
+                    Some(Protocol::Polydisperse { width }) => width,
+                    _ => dem_fit::packing::DEFAULT_WIDTH,
+                }),
+            },
+        };
+        p.validate().map_err(|e| {
+            anyhow::anyhow!(
+                "{}",
+                e.to_string()
+                    .replace("invalid d_min", "invalid --d-min")
+                    .replace("invalid radius_ratio", "invalid --radius-ratio")
+                    .replace("invalid width", "invalid --width")
+            )
+        })?;
+        Ok(p)
     }
-    let p = match arg {
-        ProtocolArg::Random => Protocol::Random {
-            d_min_r0: d_min.unwrap_or(match base {
-                Some(Protocol::Random { d_min_r0 }) => d_min_r0,
-                _ => 1.0,
-            }),
-        },
-        ProtocolArg::Relaxed => Protocol::Relaxed,
-        ProtocolArg::Bidisperse => Protocol::Bidisperse {
-            radius_ratio: radius_ratio.unwrap_or(match base {
-                Some(Protocol::Bidisperse { radius_ratio }) => radius_ratio,
-                _ => dem_fit::packing::DEFAULT_RADIUS_RATIO,
-            }),
-        },
-    };
-    p.validate().map_err(|e| {
-        anyhow::anyhow!(
-            "{}",
-            e.to_string()
-                .replace("invalid d_min", "invalid --d-min")
-                .replace("invalid radius_ratio", "invalid --radius-ratio")
-        )
-    })?;
-    Ok(p)
 }
 
 #[derive(Args, Debug)]
@@ -382,15 +426,9 @@ struct PackArgs {
     /// 1.5 for `random`).
     #[arg(long)]
     theta: Option<f64>,
-    /// Placement protocol.
-    #[arg(long, value_enum, default_value_t = ProtocolArg::Relaxed)]
-    packing: ProtocolArg,
-    /// Minimum centre distance of the `random` protocol, in units of R0 (default 1).
-    #[arg(long)]
-    d_min: Option<f64>,
-    /// Radius ratio of the `bidisperse` protocol's quench (default 1.4).
-    #[arg(long)]
-    radius_ratio: Option<f64>,
+    /// Placement protocol (default relaxed).
+    #[command(flatten)]
+    pk: PackingArgs,
     /// Random seed.
     #[arg(long, default_value_t = 1)]
     seed: u64,
@@ -470,6 +508,8 @@ fn default_theta_for(protocol: Protocol, dim: usize) -> f64 {
         (Protocol::Random { .. }, _) => 1.5,
         (Protocol::Bidisperse { .. }, 2) => dem_fit::packing::default_bidisperse_theta::<2>(),
         (Protocol::Bidisperse { .. }, _) => dem_fit::packing::default_bidisperse_theta::<3>(),
+        (Protocol::Polydisperse { .. }, 2) => dem_fit::packing::default_polydisperse_theta::<2>(),
+        (Protocol::Polydisperse { .. }, _) => dem_fit::packing::default_polydisperse_theta::<3>(),
         (Protocol::Relaxed, 2) => default_theta::<2>(),
         _ => default_theta::<3>(),
     }
@@ -484,7 +524,7 @@ fn check_dim(dim: usize) -> Result<()> {
 
 fn pack_cmd(a: &PackArgs) -> Result<()> {
     check_dim(a.dim)?;
-    let protocol = protocol_from(Some(a.packing), a.d_min, a.radius_ratio, None)?;
+    let protocol = a.pk.protocol(ProtocolArg::Relaxed, None)?;
     let theta = a.theta.unwrap_or(default_theta_for(protocol, a.dim));
     let opt = PackOptions {
         n: a.n,
@@ -525,7 +565,7 @@ fn curve_cmd(a: &CurveArgs) -> Result<()> {
     check_dim(dim)?;
     let kind = curve::test_kind(&a.test)?;
     let card_protocol = card.as_ref().map(|c| c.protocol()).transpose()?;
-    let protocol = protocol_from(a.packing, a.d_min, a.radius_ratio, card_protocol)?;
+    let protocol = a.pk.protocol(ProtocolArg::Relaxed, card_protocol)?;
     let theta = a
         .theta
         .or(card.as_ref().map(|c| c.packing.theta))
@@ -622,7 +662,7 @@ fn study_base(a: &StudyArgs, n: usize) -> Result<(usize, dem_fit::app::curve::Cu
     };
     let dim = card.as_ref().map_or(2, |c| c.dim);
     let card_protocol = card.as_ref().map(|c| c.protocol()).transpose()?;
-    let protocol = protocol_from(a.packing, None, a.radius_ratio, card_protocol)?;
+    let protocol = a.pk.protocol(ProtocolArg::Relaxed, card_protocol)?;
     let n =
         a.n.or(card
             .as_ref()
@@ -642,7 +682,7 @@ fn study_base(a: &StudyArgs, n: usize) -> Result<(usize, dem_fit::app::curve::Cu
         }
         (base.alpha, base.beta, base.gamma, base.density) =
             (c.alpha_pa, c.beta_pa, c.gamma, c.density_kg_m3);
-    } else if a.packing.is_some() && a.theta.is_none() {
+    } else if a.pk.packing.is_some() && a.theta.is_none() {
         base.packing.theta = default_theta_for(protocol, dim);
     }
     if let Some(t) = a.theta {
@@ -871,9 +911,9 @@ fn reach_cmd(a: &ReachArgs) -> Result<()> {
         bail!("invalid --seeds 0: expected at least 1");
     }
     let t = std::time::Instant::now();
-    let protocol = protocol_from(Some(a.packing), None, a.radius_ratio, None)?;
-    if a.packing == ProtocolArg::Random {
-        bail!("invalid --packing random: the reach chart is made for relaxed or bidisperse");
+    let protocol = a.pk.protocol(ProtocolArg::Bidisperse, None)?;
+    if matches!(protocol, Protocol::Random { .. }) {
+        bail!("invalid --packing random: the reach chart is made for the quenched protocols");
     }
     let grid = if a.thetas.is_empty() {
         study::reach_grid(a.quick, protocol)
@@ -917,16 +957,9 @@ fn fit_cmd(a: &FitArgs) -> Result<()> {
         realizations: a.realizations,
         max_iters: a.max_iters,
         seed: a.seed,
-        protocol: protocol_from(
-            Some(a.packing.unwrap_or(match dem_fit::fit::DEFAULT_PROTOCOL {
-                Protocol::Bidisperse { .. } => ProtocolArg::Bidisperse,
-                Protocol::Random { .. } => ProtocolArg::Random,
-                Protocol::Relaxed => ProtocolArg::Relaxed,
-            })),
-            None,
-            a.radius_ratio,
-            None,
-        )?,
+        protocol: a
+            .pk
+            .protocol(ProtocolArg::of(dem_fit::fit::default_protocol(a.dim)), None)?,
         weights,
         out: a.out.clone(),
         size: 0.01,
@@ -953,8 +986,8 @@ fn fit_cmd(a: &FitArgs) -> Result<()> {
     let pred = |k: &str| c.predicted[k].as_f64().unwrap_or(f64::NAN);
     let err = |k: &str| c.relative_error[k].as_f64().unwrap_or(f64::NAN) * 100.0;
     println!(
-        "{m}: alpha = {:.4e} Pa, beta = {:.4e} Pa, gamma = {:.4}, relaxed theta = {:.4}",
-        c.alpha_pa, c.beta_pa, c.gamma, c.packing.theta
+        "{m}: alpha = {:.4e} Pa, beta = {:.4e} Pa, gamma = {:.4}, {} theta = {:.4}",
+        c.alpha_pa, c.beta_pa, c.gamma, c.packing.protocol, c.packing.theta
     );
     for (label, key, unit, scale) in [
         ("E (tension)", "youngs_modulus_tension", "GPa", 1e9),

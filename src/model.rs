@@ -6,6 +6,10 @@
 //! - cohesion (Eq. 2), while the bond is intact: $V_C = \beta R_0 (d - d_0)^2$;
 //! - failure: tension when $d > 2R_0$ (Eq. 3), compression when $d < \gamma d_0$ (Eq. 4).
 //!
+//! With particles of several radii (the `polydisperse` packing), Eq. 3's 2R0 becomes
+//! R_i + R_j per pair (the bond network holds it), and the prefactors keep the one R0:
+//! the mean radius.
+//!
 //! Forces are returned as a coefficient `c` such that the force on particle i from j is
 //! `c · (x_j − x_i)` (N), i.e. `c = V'(d)/d` (N/m).
 
@@ -62,9 +66,7 @@ impl ModelParams {
             e_spring: self.beta * self.r0,
             k_rep: 12.0 * self.alpha * self.r0.powi(3),
             e_rep: self.alpha * self.r0.powi(3),
-            break_tension_sq: 4.0 * self.r0 * self.r0,
             gamma_sq: self.gamma * self.gamma,
-            contact_d0: 2.0 * self.r0,
         }
     }
 
@@ -86,12 +88,8 @@ pub struct PairKernel {
     pub k_rep: f64,
     /// αR0³ (J): repulsion energy prefactor.
     pub e_rep: f64,
-    /// (2R0)² (m²): tensile failure threshold on d².
-    pub break_tension_sq: f64,
     /// γ² (dimensionless): compressive failure threshold is d² < γ²·d0².
     pub gamma_sq: f64,
-    /// 2R0 (m): reference distance of pairs that were never bonded.
-    pub contact_d0: f64,
 }
 
 impl PairKernel {
@@ -133,16 +131,12 @@ impl PairKernel {
         }
     }
 
-    /// Whether an intact bond with rest length² `d0sq` fails at squared distance `r2`:
-    /// tension d > 2R0 (Eq. 3) or compression d < γ·d0 (Eq. 4).
+    /// Whether an intact bond with rest length² `d0sq` and tensile threshold² `cut2`
+    /// ((R_i + R_j)², 4R0² for one radius) fails at squared distance `r2`: tension
+    /// d > R_i + R_j (Eq. 3) or compression d < γ·d0 (Eq. 4).
     #[inline(always)]
-    pub fn fails(&self, d0sq: f64, r2: f64) -> bool {
-        r2 > self.break_tension_sq || r2 < self.gamma_sq * d0sq
-    }
-
-    /// Whether a failing bond fails in tension (rather than compression).
-    pub fn fails_in_tension(&self, r2: f64) -> bool {
-        r2 > self.break_tension_sq
+    pub fn fails(&self, d0sq: f64, r2: f64, cut2: f64) -> bool {
+        r2 > cut2 || r2 < self.gamma_sq * d0sq
     }
 }
 
@@ -210,11 +204,12 @@ mod tests {
     fn failure_thresholds() {
         let k = params().kernel();
         let d0 = 1.5e-4;
-        assert!(!k.fails(d0 * d0, d0 * d0));
-        assert!(k.fails(d0 * d0, (2.0001e-4f64).powi(2)));
-        assert!(!k.fails(d0 * d0, (1.9999e-4f64).powi(2)));
-        assert!(k.fails(d0 * d0, (0.899 * d0).powi(2)));
-        assert!(!k.fails(d0 * d0, (0.901 * d0).powi(2)));
+        let cut2 = (2.0e-4f64).powi(2);
+        assert!(!k.fails(d0 * d0, d0 * d0, cut2));
+        assert!(k.fails(d0 * d0, (2.0001e-4f64).powi(2), cut2));
+        assert!(!k.fails(d0 * d0, (1.9999e-4f64).powi(2), cut2));
+        assert!(k.fails(d0 * d0, (0.899 * d0).powi(2), cut2));
+        assert!(!k.fails(d0 * d0, (0.901 * d0).powi(2), cut2));
     }
 
     #[test]

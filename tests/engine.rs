@@ -11,6 +11,7 @@ const BETA: f64 = 350e9;
 const GAMMA: f64 = 0.9;
 const RHO: f64 = 3210.0;
 const BIDISPERSE: Protocol = Protocol::Bidisperse { radius_ratio: 1.4 };
+const POLYDISPERSE: Protocol = Protocol::Polydisperse { width: 0.25 };
 
 fn packing<const D: usize>(n: usize, seed: u64) -> Packing<D> {
     let spec = PackingSpec {
@@ -48,9 +49,15 @@ fn force_scale<const D: usize>(sys: &System<D>) -> f64 {
 }
 
 fn force_is_minus_energy_gradient<const D: usize>() {
-    let mut sys = system::<D>(300, 3);
+    let sys = system::<D>(300, 3);
+    check_gradient(sys, 0.02);
+}
+
+/// Finite differences of the total potential against the forces, after a random
+/// displacement of up to `amp`·R0.
+fn check_gradient<const D: usize>(mut sys: System<D>, amp: f64) {
     sys.interactions.failure = false;
-    perturb(&mut sys, 0.02, 9);
+    perturb(&mut sys, amp, 9);
     sys.compute_forces(false);
     let f = sys.f.clone();
     let h = 1e-7 * sys.params.r0;
@@ -77,6 +84,81 @@ fn force_is_minus_energy_gradient<const D: usize>() {
     // The perturbation must actually load both potentials, or the test proves nothing.
     sys.compute_forces(true);
     assert!(sys.ledger.spring > 0.0 && sys.ledger.repulsion > 0.0);
+}
+
+/// Polydisperse particles: bonds and Eq. 3 at R_i + R_j, and never-bonded pairs repel
+/// from R_i + R_j. The sample is squeezed by 4 % so that never-bonded pairs come into
+/// contact, which the test asserts.
+fn polydisperse_force_is_minus_energy_gradient<const D: usize>() {
+    let spec = PackingSpec {
+        theta: if D == 2 { 0.95 } else { 0.75 },
+        protocol: POLYDISPERSE,
+        seed: 4,
+    };
+    let p =
+        Packing::<D>::generate(&Shape::sized_box(Vector::<D>::repeat(0.01)), 400, &spec).unwrap();
+    let mut sys = p.to_system(ALPHA, BETA, GAMMA, RHO).unwrap();
+    for x in &mut sys.x {
+        *x *= 0.96;
+    }
+    let net = &sys.network;
+    let rad = &net.radius;
+    assert!(rad.iter().any(|&r| r < 0.8 * p.r0) && rad.iter().any(|&r| r > 1.2 * p.r0));
+    let contacts = dem_fit::engine::pairs_within(&sys.x, 2.0 * net.max_radius())
+        .iter()
+        .filter(|&&(i, j, d)| {
+            !net.ever_bonded(i as usize, j as usize) && d < rad[i as usize] + rad[j as usize]
+        })
+        .count();
+    assert!(contacts > 0, "no never-bonded pair in contact");
+    check_gradient(sys, 0.01);
+}
+
+#[test]
+fn polydisperse_force_is_minus_energy_gradient_2d() {
+    polydisperse_force_is_minus_energy_gradient::<2>();
+}
+
+#[test]
+fn polydisperse_force_is_minus_energy_gradient_3d() {
+    polydisperse_force_is_minus_energy_gradient::<3>();
+}
+
+/// A polydisperse network bonds exactly the pairs closer than R_i + R_j and breaks a
+/// bond in tension once it is stretched beyond R_i + R_j (not 2R0).
+#[test]
+fn polydisperse_bonds_and_breaks_at_the_sum_of_the_radii() {
+    let spec = PackingSpec {
+        theta: 0.95,
+        protocol: POLYDISPERSE,
+        seed: 2,
+    };
+    let p =
+        Packing::<2>::generate(&Shape::sized_box(Vector::<2>::repeat(0.01)), 500, &spec).unwrap();
+    let net = &p.network;
+    let pairs = dem_fit::engine::pairs_within(&p.x, 2.0 * net.max_radius());
+    for &(i, j, d) in &pairs {
+        let (i, j) = (i as usize, j as usize);
+        assert_eq!(net.ever_bonded(i, j), d < net.radius[i] + net.radius[j]);
+    }
+    // Stretch one bond of a small-small or mixed pair to just below and just beyond its
+    // R_i + R_j: it breaks only beyond.
+    let b = (0..net.bonds.len())
+        .find(|&b| {
+            let bd = net.bonds[b];
+            net.radius[bd.i as usize] + net.radius[bd.j as usize] < 1.9 * p.r0
+        })
+        .expect("a bond between smaller particles");
+    let bd = net.bonds[b];
+    let cut = net.radius[bd.i as usize] + net.radius[bd.j as usize];
+    for (factor, breaks) in [(0.999, false), (1.001, true)] {
+        let mut sys = p.to_system(ALPHA, BETA, GAMMA, RHO).unwrap();
+        let (i, j) = (bd.i as usize, bd.j as usize);
+        let u = (sys.x[j] - sys.x[i]).normalize();
+        sys.x[j] = sys.x[i] + u * (factor * cut);
+        sys.evaluate(false);
+        assert_eq!(!sys.network.bond_intact(b), breaks, "factor {factor}");
+    }
 }
 
 #[test]
@@ -143,6 +225,7 @@ fn packings_are_force_free_2d() {
     packing_is_force_free::<2>(Protocol::Random { d_min_r0: 1.0 }, 1.5);
     packing_is_force_free::<2>(BIDISPERSE, 1.2);
     packing_is_force_free::<2>(BIDISPERSE, 2.2);
+    packing_is_force_free::<2>(POLYDISPERSE, 0.95);
 }
 
 #[test]
@@ -150,6 +233,7 @@ fn packings_are_force_free_3d() {
     packing_is_force_free::<3>(Protocol::Relaxed, 0.75);
     packing_is_force_free::<3>(Protocol::Random { d_min_r0: 1.0 }, 1.2);
     packing_is_force_free::<3>(BIDISPERSE, 1.0);
+    packing_is_force_free::<3>(POLYDISPERSE, 0.75);
 }
 
 /// The unordered network: the quench of the bidisperse mixture gives no crystal grains
@@ -214,6 +298,41 @@ fn bidisperse_packing_is_the_same_for_any_thread_count() {
             })
     };
     assert_eq!(make(1), make(2));
+}
+
+/// A polydisperse packing and a breaking run on it are the same for any thread count.
+#[test]
+fn polydisperse_run_is_the_same_for_any_thread_count() {
+    let run = |threads: usize| {
+        rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .build()
+            .unwrap()
+            .install(|| {
+                let spec = PackingSpec {
+                    theta: 0.95,
+                    protocol: POLYDISPERSE,
+                    seed: 9,
+                };
+                let n = 3 * dem_fit::engine::par::MIN_TASK * dem_fit::engine::par::CHUNK;
+                let p =
+                    Packing::<2>::generate(&Shape::sized_box(Vector::<2>::repeat(0.01)), n, &spec)
+                        .unwrap();
+                let mut sys = p.to_system(ALPHA, BETA, GAMMA, RHO).unwrap();
+                let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(5);
+                for v in &mut sys.v {
+                    *v = Vector::<2>::from_fn(|_, _| rng.random_range(-5.0..5.0));
+                }
+                let dt = sys.default_dt(dem_fit::engine::DEFAULT_DT_FACTOR);
+                let broken = verlet::run(&mut sys, dt, 200);
+                (sys.x, broken)
+            })
+    };
+    let (x1, b1) = run(1);
+    let (x2, b2) = run(2);
+    assert!(b1 > 0, "the run must break bonds");
+    assert_eq!(b1, b2);
+    assert_eq!(x1, x2);
 }
 
 /// Elastic run (no failure): 10⁴ velocity-Verlet steps at the default time step conserve

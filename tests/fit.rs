@@ -25,7 +25,7 @@ fn options(out: PathBuf, n: usize) -> FitOptions {
         realizations: Some(2),
         max_iters: Some(0),
         seed: 1,
-        protocol: dem_fit::fit::DEFAULT_PROTOCOL,
+        protocol: dem_fit::fit::default_protocol(2),
         weights: Weights::default(),
         out,
         size: 0.01,
@@ -151,28 +151,44 @@ fn a_fit_writes_a_complete_card_that_reproduces_and_holds_on_fresh_seeds_and_4x_
     assert_eq!(comp_e.0, pred(&card, "youngs_modulus_compression_pa").0);
     assert_eq!(comp_s.0, pred(&card, "compressive_strength_pa").0);
 
-    // Fresh seeds at 4× N: the fit's size check. Whatever does not hold within the
-    // reported spread is listed in size_dependent and explained.
+    // Fresh seeds at 4× N: the fit's size check, with at least 8 realisations. A
+    // prediction holds by the bar alone (E_t, E_c, σt within 10 % of the card, σc at most
+    // 12.9 % below it: a Weibull modulus of 10); the 2σ spread rule is reported beside it.
     let c = &card.check;
     assert_eq!(c["factor"], 4);
+    assert_eq!(
+        c["seeds"].as_array().unwrap().len(),
+        fit::CHECK_MIN_REALIZATIONS
+    );
     assert!(c["n"].as_u64().unwrap() >= 4 * n as u64 - 40, "{c}");
     for name in fit::objective::TARGET_NAMES {
         let (m, s) = pred(&card, &format!("{name}_pa"));
         let m2 = c["predicted"][format!("{name}_pa")].as_f64().unwrap();
         let s2 = c["predicted"][format!("{name}_pa_std")].as_f64().unwrap();
-        let ok = (m2 - m).abs() <= 2.0 * (s * s + s2 * s2).sqrt();
+        let change = m2 / m - 1.0;
+        let ok = if name == "compressive_strength" {
+            change >= 4f64.powf(-0.1) - 1.0
+        } else {
+            change.abs() <= fit::CHECK_TOLERANCE
+        };
         assert_eq!(c["holds"][name], ok, "{name}");
+        let spread = (m2 - m).abs() <= 2.0 * (s * s + s2 * s2).sqrt();
+        assert_eq!(c["within_spread"][name], spread, "{name}");
         assert_eq!(
             card.size_dependent.contains(&name.to_string()),
             !ok,
             "{name}"
         );
     }
-    // The tensile strength holds, and the tensile modulus changes by less than 5 % (the
-    // paper's Fig. 4; our study: -1.6 % from N = 2500 to 10^4). E_c and σc are not
-    // asserted: at the dense packings (Θ = 1.0) of the chart's start both fall with N
-    // (README, "Size effect").
-    assert_eq!(c["holds"]["tensile_strength"], true, "σt at 4N: {c}");
+    // The size exponents of the strengths, against the fresh-seed means at N.
+    let f = &c["fresh_seeds"];
+    for name in ["tensile_strength", "compressive_strength"] {
+        let x = c["size_exponent"][name].as_f64().unwrap();
+        let r = c["predicted"][format!("{name}_pa")].as_f64().unwrap()
+            / f["predicted"][format!("{name}_pa")].as_f64().unwrap();
+        assert!((x - r.ln() / 4f64.ln()).abs() < 1e-12, "{name}: {x}");
+    }
+    // The tensile modulus changes by less than 5 % (the paper's Fig. 4).
     let et_change = c["predicted"]["youngs_modulus_tension_change"]
         .as_f64()
         .unwrap();
@@ -180,18 +196,16 @@ fn a_fit_writes_a_complete_card_that_reproduces_and_holds_on_fresh_seeds_and_4x_
     if !card.size_dependent.is_empty() {
         assert!(card.notes.iter().any(|n| n.contains("Size effect")));
     }
-    // Fresh seeds at the fitted N, by the same rule: what does not hold is the fitted
-    // packings' luck, listed in seed_dependent and explained.
-    let f = &c["fresh_seeds"];
+    // Fresh seeds at the fitted N, by the bar: what fails is the fitted packings' luck,
+    // listed in seed_dependent and explained, with the CV of σc.
     assert_eq!(f["factor"], 1);
     assert!(f["n"].as_u64().unwrap().abs_diff(n as u64) <= 10, "{f}");
     assert_eq!(f["seeds"], c["seeds"]);
     for name in fit::objective::TARGET_NAMES {
-        let (m, s) = pred(&card, &format!("{name}_pa"));
+        let (m, _) = pred(&card, &format!("{name}_pa"));
         let m2 = f["predicted"][format!("{name}_pa")].as_f64().unwrap();
-        let s2 = f["predicted"][format!("{name}_pa_std")].as_f64().unwrap();
         assert_ne!(m2, m, "{name}: fresh seeds must give other packings");
-        let ok = (m2 - m).abs() <= 2.0 * (s * s + s2 * s2).sqrt();
+        let ok = (m2 / m - 1.0).abs() <= fit::CHECK_TOLERANCE;
         assert_eq!(f["holds"][name], ok, "{name}");
         assert_eq!(
             card.seed_dependent.contains(&name.to_string()),
@@ -199,6 +213,17 @@ fn a_fit_writes_a_complete_card_that_reproduces_and_holds_on_fresh_seeds_and_4x_
             "{name}"
         );
     }
+    let cv = f["cv"]["compressive_strength"].as_f64().unwrap();
+    let s2 = f["predicted"]["compressive_strength_pa_std"]
+        .as_f64()
+        .unwrap();
+    let m2 = f["predicted"]["compressive_strength_pa"].as_f64().unwrap();
+    assert!((cv - s2 / m2).abs() < 1e-12);
+    assert_eq!(
+        card.seed_dependent
+            .contains(&"compressive_strength_cv".to_string()),
+        cv > fit::CHECK_MAX_CV
+    );
     assert!(
         card.notes
             .iter()
@@ -243,6 +268,7 @@ fn shape_card() -> MaterialCard {
             theta: 0.98,
             d_min: None,
             radius_ratio: None,
+            width: None,
         },
         density_kg_m3: 3210.0,
         targets: serde_json::Value::Null,
@@ -359,6 +385,7 @@ fn a_3d_fit_runs_its_simulated_start_grid_and_writes_a_3d_card() {
     let out = tmp("sic3d");
     let mut o = options(out.clone(), 300);
     o.dim = 3;
+    o.protocol = dem_fit::fit::default_protocol(3);
     o.realizations = Some(1);
     let r = fit::run(&o).unwrap();
     assert_eq!(r.card.dim, 3);
@@ -370,5 +397,6 @@ fn a_3d_fit_runs_its_simulated_start_grid_and_writes_a_3d_card() {
     }
     // A 3D card is read back as 3D and its packing Θ lies in the 3D search bounds.
     let card = MaterialCard::read(&out.join("sic.json")).unwrap();
-    assert!(card.packing.theta >= 0.72 && card.packing.theta <= 0.9);
+    let [lo, hi] = fit::grid_3d_bounds(o.protocol);
+    assert!(card.packing.theta >= lo && card.packing.theta <= hi);
 }

@@ -112,7 +112,7 @@ fn bond_virial_matches_the_force_moment() {
     // The contacts (never-bonded pairs pushed inside 2R0 by the shake) add their own
     // term, each pair once.
     let k = *sys.kernel();
-    let cd0sq = k.contact_d0 * k.contact_d0;
+    let cd0sq = 4.0 * r0 * r0;
     let contact_virial = |axis: usize| -> f64 {
         (0..sys.len())
             .flat_map(|i| {

@@ -142,6 +142,9 @@ struct SummaryFile {
     strength_pa_std: f64,
     strain_at_peak: f64,
     strain_at_peak_std: f64,
+    /// Realisations whose stress fell after the peak (the others ended at the strain
+    /// limit while still rising: their strength is the stress there, a lower bound).
+    peak_reached: usize,
     broken_fraction_at_peak: f64,
     broken_fraction_at_peak_std: f64,
     broken_fraction_end: f64,
@@ -195,6 +198,7 @@ pub fn run<const D: usize>(opt: &CurveOptions) -> Result<CurveSummary> {
         strength_pa_std: st_s,
         strain_at_peak: sp,
         strain_at_peak_std: sp_s,
+        peak_reached: rs.iter().filter(|r| r.summary.peak_reached).count(),
         broken_fraction_at_peak: bp,
         broken_fraction_at_peak_std: bp_s,
         broken_fraction_end: be,
@@ -233,6 +237,7 @@ pub fn run<const D: usize>(opt: &CurveOptions) -> Result<CurveSummary> {
         youngs_modulus_bulk_pa: eb,
         strength_pa: st,
         strain_at_peak: sp,
+        peak_reached: rs.iter().all(|r| r.summary.peak_reached),
         broken_fraction_at_peak: bp,
         broken_fraction_end: be,
         modulus_points: first.summary.modulus_points,

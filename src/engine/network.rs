@@ -38,7 +38,7 @@ pub struct Bond {
 /// How a bond failed.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
 pub enum FailureMode {
-    /// d > 2R0 (Eq. 3).
+    /// d > R_i + R_j (Eq. 3; 2R0 for one radius).
     Tension,
     /// d < γ·d0 (Eq. 4).
     Compression,
@@ -71,6 +71,13 @@ pub struct BondNetwork {
     /// 1.0 while the spring is intact, 0.0 once broken (a factor of the spring force in
     /// the kernel), then padding.
     pub bspring: Vec<f64>,
+    /// Tensile failure threshold of each bond on d² (m²): (R_i + R_j)², Eq. 3 (4R0² for
+    /// one radius), then padding.
+    pub bcut2: Vec<f64>,
+    /// Radius of each particle (m): R0 for the monodisperse protocols. Two particles
+    /// bond when closer than R_i + R_j, a bond fails in tension beyond it, and a pair that
+    /// was never bonded repels from it on (Eq. 1 with d0 = R_i + R_j).
+    pub radius: Vec<f64>,
     /// Row start of particle i in `nbr` and `code` (length N + 1).
     pub row_start: Vec<u32>,
     /// The other particle of each row entry, sorted within the row.
@@ -84,9 +91,10 @@ pub struct BondNetwork {
 }
 
 impl BondNetwork {
-    /// Builds the network of `n` particles from pairs (i, j, d0); the pairs may come in
-    /// any order, each pair once.
-    pub fn from_pairs(n: usize, pairs: &[(u32, u32, f64)]) -> Self {
+    /// Builds the network of particles of radii `radius` (m) from pairs (i, j, d0); the
+    /// pairs may come in any order, each pair once.
+    pub fn from_pairs(radius: Vec<f64>, pairs: &[(u32, u32, f64)]) -> Self {
+        let n = radius.len();
         let mut bonds: Vec<Bond> = pairs
             .iter()
             .map(|&(a, b, d0)| Bond {
@@ -129,7 +137,17 @@ impl BondNetwork {
         bj.extend(std::iter::repeat_n(0, pad));
         bd0.extend(std::iter::repeat_n(0.0, pad));
         bspring.extend(std::iter::repeat_n(0.0, pad));
+        let mut bcut2: Vec<f64> = bonds
+            .iter()
+            .map(|b| {
+                let c = radius[b.i as usize] + radius[b.j as usize];
+                c * c
+            })
+            .collect();
+        bcut2.extend(std::iter::repeat_n(0.0, pad));
         BondNetwork {
+            bcut2,
+            radius,
             bonds,
             bond_start,
             bi,
@@ -151,7 +169,21 @@ impl BondNetwork {
     /// with rest length equal to their distance. Uses a cell list, O(N).
     pub fn from_positions<const D: usize>(x: &[Vector<D>], cutoff: f64) -> Self {
         let pairs = pairs_within(x, cutoff);
-        Self::from_pairs(x.len(), &pairs)
+        Self::from_pairs(vec![0.5 * cutoff; x.len()], &pairs)
+    }
+
+    /// Builds the network of all pairs of `x` closer than R_i + R_j, with the particle
+    /// radii `radius` (m) and rest length equal to their distance. O(N).
+    pub fn from_positions_radii<const D: usize>(x: &[Vector<D>], radius: Vec<f64>) -> Self {
+        let rmax = radius.iter().copied().fold(0.0, f64::max);
+        let mut pairs = pairs_within(x, 2.0 * rmax);
+        pairs.retain(|&(i, j, d)| d < radius[i as usize] + radius[j as usize]);
+        Self::from_pairs(radius, &pairs)
+    }
+
+    /// The largest particle radius (m; 0 without particles).
+    pub fn max_radius(&self) -> f64 {
+        self.radius.iter().copied().fold(0.0, f64::max)
     }
 
     /// Number of particles.

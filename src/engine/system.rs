@@ -148,6 +148,7 @@ impl<const D: usize> System<D> {
             .map(|&m| if m > 0.0 { 1.0 / m } else { 0.0 })
             .collect();
         let r0 = params.r0;
+        let contact_cutoff = 2.0 * network.max_radius().max(r0);
         System {
             v: vec![Vector::<D>::zeros(); n],
             f: vec![Vector::<D>::zeros(); n],
@@ -155,7 +156,7 @@ impl<const D: usize> System<D> {
             mass,
             inv_mass,
             network,
-            contacts: ContactList::new(2.0 * r0, DEFAULT_SKIN_R0 * r0),
+            contacts: ContactList::new(contact_cutoff, DEFAULT_SKIN_R0 * r0),
             kernel: params.kernel(),
             params,
             interactions: Interactions::default(),
@@ -378,7 +379,8 @@ impl<const D: usize> System<D> {
             net.bi.len() >= padded
                 && net.bj.len() >= padded
                 && net.bd0.len() >= padded
-                && net.bspring.len() >= padded,
+                && net.bspring.len() >= padded
+                && net.bcut2.len() >= padded,
             "bond arrays lost their padding"
         );
         let nc = n_chunks(n);
@@ -524,7 +526,8 @@ impl<const D: usize> System<D> {
                 let d0 = self.network.bd0[b];
                 let d = self.x[j] - self.x[i];
                 let r2 = d.norm_squared();
-                if !k.fails(d0 * d0, r2) {
+                let cut2 = self.network.bcut2[b];
+                if !k.fails(d0 * d0, r2, cut2) {
                     continue;
                 }
                 let r = r2.sqrt();
@@ -538,7 +541,7 @@ impl<const D: usize> System<D> {
                 self.ledger.dissipated += energy;
                 self.network.break_bond(b);
                 if self.log_breaks {
-                    let mode = if k.fails_in_tension(r2) {
+                    let mode = if r2 > cut2 {
                         FailureMode::Tension
                     } else {
                         FailureMode::Compression
@@ -822,7 +825,6 @@ unsafe fn bond_forces<
     let one = L::splat(1.0);
     let k_spring = L::splat(k.k_spring);
     let k_rep = L::splat(k.k_rep);
-    let tension_sq = L::splat(k.break_tension_sq);
     let gamma_sq = L::splat(k.gamma_sq);
     let mut e_s = L::splat(0.0);
     let mut e_r = L::splat(0.0);
@@ -852,6 +854,8 @@ unsafe fn bond_forces<
                 e_s = e_s.add(dr.mul(dr).mul(spring));
             }
             if FAIL {
+                // The padding extends BOND_PADDING (≥ L::N) past the last bond.
+                let tension_sq = L::from_fn(|m| net.bcut2[s + m]);
                 let m = r2.gt_mask(tension_sq) | r2.lt_mask(d0sq.mul(gamma_sq));
                 if m != 0 {
                     for bit in 0..len {
@@ -933,7 +937,7 @@ fn gather_chunk<const D: usize, L: Lanes, const REP: bool, const EN: bool>(
     k: &PairKernel,
     fs: &mut [Vector<D>],
 ) -> f64 {
-    let cd0sq = k.contact_d0 * k.contact_d0;
+    let rad = &net.radius[..];
     let mut e_r = 0.0;
     for (slot, i) in range.enumerate() {
         let row = net.row(i);
@@ -968,10 +972,13 @@ fn gather_chunk<const D: usize, L: Lanes, const REP: bool, const EN: bool>(
             fi
         };
         if REP {
-            let xi = x[i];
+            let (xi, ri) = (x[i], rad[i]);
             for &j in &con.neighbours[con.row(i)] {
                 let d = x[j as usize] - xi;
                 let r2 = d.norm_squared();
+                // Never-bonded pairs repel from R_i + R_j (2R0 for one radius, exactly).
+                let c = ri + rad[j as usize];
+                let cd0sq = c * c;
                 if r2 < cd0sq {
                     fi += d * k.repulsion_coef(cd0sq, r2);
                     if EN {

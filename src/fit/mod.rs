@@ -43,8 +43,22 @@ use std::time::Instant;
 /// The reference β (Pa) of the shape evaluations (any value gives the same shape).
 pub const BETA_REF: f64 = 350e9;
 
-/// The default packing protocol of a fit (README, "Calibration": chosen by measurement).
-pub const DEFAULT_PROTOCOL: Protocol = Protocol::Relaxed;
+/// The default packing protocol of a 2D fit (README, "Calibration": chosen by
+/// measurement): the unordered network of the bidisperse quench.
+pub const DEFAULT_PROTOCOL: Protocol = Protocol::Bidisperse {
+    radius_ratio: crate::packing::DEFAULT_RADIUS_RATIO,
+};
+
+/// The default packing protocol of a fit in `dim` dimensions: [`DEFAULT_PROTOCOL`] in 2D;
+/// in 3D `relaxed`, whose quench of monodisperse spheres is already unordered (measured
+/// at N = 3000, Θ = 0.75: Steinhardt q6 0.47 and 2 % crystal-like particles).
+pub fn default_protocol(dim: usize) -> Protocol {
+    if dim == 2 {
+        DEFAULT_PROTOCOL
+    } else {
+        Protocol::Relaxed
+    }
+}
 
 /// A target is reached when its relative error is within this.
 pub const REACH_TOLERANCE: f64 = 0.05;
@@ -571,7 +585,7 @@ fn grid_3d_thetas(protocol: Protocol) -> [f64; 3] {
 }
 
 /// The Θ bounds of the 3D search of a protocol.
-fn grid_3d_bounds(protocol: Protocol) -> [f64; 2] {
+pub fn grid_3d_bounds(protocol: Protocol) -> [f64; 2] {
     match protocol {
         Protocol::Bidisperse { .. } => [0.9, 2.0],
         _ => [0.72, 0.9],
@@ -774,6 +788,19 @@ fn run_dim<const D: usize>(opt: &FitOptions) -> Result<FitResult> {
     })?;
     let (mean, std) = ev.mean_std();
     let rel: [f64; 4] = std::array::from_fn(|k| mean[k] / targets[k] - 1.0);
+    // Whether the tension tests failed (the stress fell after its peak) or ended at the
+    // strain limit still rising: then σt is the stress there, not a strength.
+    let tension_peaks = ev
+        .curves
+        .iter()
+        .filter(|c| loading::analyse(&c.0).peak_reached)
+        .count();
+    let tension_strain = ev
+        .curves
+        .iter()
+        .map(|c| loading::analyse(&c.0).strain_at_peak)
+        .sum::<f64>()
+        / ev.curves.len().max(1) as f64;
     {
         let mut h = history.lock().unwrap_or_else(|e| e.into_inner());
         let final_scaled = Scaled {
@@ -854,15 +881,16 @@ fn run_dim<const D: usize>(opt: &FitOptions) -> Result<FitResult> {
             let band = 2.0 * (std[k] * std[k] + s2[k] * s2[k]).sqrt();
             let in_spread = (m2[k] - mean[k]).abs() <= band;
             let change = m2[k] / mean[k] - 1.0;
-            // The bar: E_t has none (bimodular model); at N every other prediction within
-            // the tolerance; at factor × N, E_c and σt within it and σc no faster than
-            // the Weibull floor.
+            // The bar: at N every prediction within the tolerance; at factor × N, E_t,
+            // E_c and σt within it and σc no faster than the Weibull floor.
             let in_bar = match (k, factor) {
-                (0, _) => true,
                 (3, f) if f > 1 => change >= sc_floor,
                 _ => change.abs() <= CHECK_TOLERANCE,
             };
-            let ok = in_spread && in_bar;
+            // The bar decides; the spread rule is reported beside it (with the tight
+            // spreads of an unordered packing it flags changes of a few per cent, and with
+            // the wide ones of a polycrystal it passes anything).
+            let ok = in_bar;
             if !ok {
                 failed.push(TARGET_NAMES[k].to_string());
             }
@@ -898,9 +926,9 @@ fn run_dim<const D: usize>(opt: &FitOptions) -> Result<FitResult> {
             "within_bar": bar,
             "within_spread": spread,
             "rule": if factor == 1 {
-                format!("holds when |mean − card| ≤ 2·sqrt(std² + std²) and ≤ {:.0} % of the card (E_c, σt, σc); and the per-realisation CV of σc ≤ {:.0} %", CHECK_TOLERANCE * 100.0, CHECK_MAX_CV * 100.0)
+                format!("holds when the mean is within {:.0} % of the card (E_t, E_c, σt, σc); the per-realisation CV of σc must be ≤ {:.0} %; within_spread reports |mean − card| ≤ 2·sqrt(std² + std²) beside it", CHECK_TOLERANCE * 100.0, CHECK_MAX_CV * 100.0)
             } else {
-                format!("holds when |mean − card| ≤ 2·sqrt(std² + std²), E_c and σt within {:.0} % of the card, and σc no more than {:.1} % below it (Weibull modulus ≥ {WEIBULL_MIN} over {factor}× N)", CHECK_TOLERANCE * 100.0, -sc_floor * 100.0)
+                format!("holds when E_t, E_c and σt are within {:.0} % of the card and σc no more than {:.1} % below it (Weibull modulus ≥ {WEIBULL_MIN} over {factor}× N); within_spread reports |mean − card| ≤ 2·sqrt(std² + std²) beside it", CHECK_TOLERANCE * 100.0, -sc_floor * 100.0)
             },
             "seconds": t.elapsed().as_secs_f64(),
         });
@@ -968,6 +996,15 @@ fn run_dim<const D: usize>(opt: &FitOptions) -> Result<FitResult> {
         notes.push(format!(
             "{} shape(s) were refused during the search because a quasi-static test failed numerically (treated as infeasible, like a packing that is not rigid; the card's own shape was rerun without failure); the first: {first}. All are in fit.refused_shapes.",
             refused.len()
+        ));
+    }
+    if tension_peaks < ev.curves.len() {
+        notes.push(format!(
+            "Ductile tension: {} of {} tension tests ended at the strain limit ({:.0} %) with the stress still rising, so σt is the stress at that strain, a lower bound of the model's tensile strength, not a brittle failure (mean strain at the highest stress {:.1} %; a ceramic fails at σt/E ≈ 10⁻³). Eq. 3's gap 2R0 − d0 is wide in an unordered packing; brittle tension is a model option beyond the paper (issue 16).",
+            ev.curves.len() - tension_peaks,
+            ev.curves.len(),
+            LoadSpec::new(TestKind::Tension).max_strain * 100.0,
+            tension_strain * 100.0
         ));
     }
     if check.is_none() {
@@ -1088,6 +1125,8 @@ fn run_dim<const D: usize>(opt: &FitOptions) -> Result<FitResult> {
             "iterations": res.state.get_iter(),
             "fit_gamma": opt.fit_gamma,
             "fix_theta": !free.theta,
+            "tension_peaks_reached": tension_peaks,
+            "tension_strain_at_peak": tension_strain,
             "seconds": seconds,
             "fit_seconds": fit_seconds,
             "sample_size_m": opt.size,

@@ -142,7 +142,7 @@ mod tests {
         // A chain 0-1-2-3-4 with the bond 2-3 broken: {0,1,2} and {3,4}.
         let x: Vec<Vector<2>> = (0..5).map(|i| Vector::<2>::new(i as f64, 0.0)).collect();
         let pairs: Vec<(u32, u32, f64)> = (0..4).map(|i| (i, i + 1, 1.0)).collect();
-        let mut net = BondNetwork::from_pairs(5, &pairs);
+        let mut net = BondNetwork::from_pairs(vec![1.0; 5], &pairs);
         let b = net.bonds.iter().position(|b| b.i == 2 && b.j == 3).unwrap();
         net.bspring[b] = 0.0;
         assert_eq!(labels(&net, 5), vec![0, 0, 0, 1, 1]);

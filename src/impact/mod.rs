@@ -280,6 +280,11 @@ fn run_dim<const D: usize>(
     let mut x = packing.x.clone();
     let mut mass = vec![packing.particle_mass(card.density_kg_m3); n_t];
     let mut body_of = vec![0u8; n_t];
+    // Particle radii (m): the target's (all R0 but for a polydisperse card), then the
+    // projectile's.
+    let mut radius = packing.network.radius.clone();
+    // The largest radius sets the clearance of the projectile (R0 for one radius).
+    let rmax = packing.network.max_radius();
     let mut pairs: Vec<(u32, u32, f64)> = packing
         .network
         .bonds
@@ -323,6 +328,7 @@ fn run_dim<const D: usize>(
             }
             let m_body = rho * dim::volume::<D>(region.measure::<D>(), r0);
             let k = x.len() - first;
+            radius.extend(std::iter::repeat_n(r0, k));
             mass.extend(std::iter::repeat_n(m_body / k as f64, k));
             body = Some(((first..x.len()).collect(), m_body, v));
         } else {
@@ -349,6 +355,7 @@ fn run_dim<const D: usize>(
             let m = rho * dim::volume::<D>(region.measure::<D>() * scale.powi(D as i32), r0)
                 / pk.len() as f64;
             mass.extend(std::iter::repeat_n(m, pk.len()));
+            radius.extend(pk.network.radius.iter().map(|r| r * scale));
             pairs.extend(
                 pk.network
                     .bonds
@@ -389,8 +396,8 @@ fn run_dim<const D: usize>(
                     min_d = min_d.min((q - t).norm());
                 }
             }
-            if min_d >= 2.0 * r0 || back.norm() == 0.0 {
-                if min_d < 2.0 * r0 {
+            if min_d >= 2.0 * rmax || back.norm() == 0.0 {
+                if min_d < 2.0 * rmax {
                     return Err(DemError::invalid(
                         "projectile.center_m",
                         format!("{:?}", p.center_m),
@@ -399,7 +406,7 @@ fn run_dim<const D: usize>(
                 }
                 break;
             }
-            let ds = (2.0 * r0 - min_d) * (1.0 + 1e-6) + 1e-12;
+            let ds = (2.0 * rmax - min_d) * (1.0 + 1e-6) + 1e-12;
             for q in &mut x[first..] {
                 *q += back * ds;
             }
@@ -411,7 +418,7 @@ fn run_dim<const D: usize>(
         .projectile
         .as_ref()
         .map(|p| Vector::<D>::from_column_slice(&p.velocity_m_s));
-    let network = BondNetwork::from_pairs(x.len(), &pairs);
+    let network = BondNetwork::from_pairs(radius, &pairs);
     let params = ModelParams {
         alpha: card.alpha_pa,
         beta: card.beta_pa,
@@ -439,7 +446,7 @@ fn run_dim<const D: usize>(
     let skin = scene
         .skin_r0
         .unwrap_or(if speed < FAST_SPEED_M_S { 0.3 } else { 0.8 });
-    sys.contacts = crate::engine::ContactList::new(2.0 * r0, skin * r0);
+    sys.contacts = crate::engine::ContactList::new(2.0 * sys.network.max_radius(), skin * r0);
     let dt = match scene.dt_s {
         Some(dt) => dt,
         None => {
@@ -525,6 +532,10 @@ fn run_dim<const D: usize>(
     let mut front = String::from("time_s,front_m\n");
     let mut front_pts: Vec<(f64, f64)> = Vec::new();
     let want_damage = scene.outputs.damage_history;
+    let want_profile = scene.outputs.damage_profile && projectile_v.is_some();
+    let mut profile = String::from("time_s,distance_m,bonds,broken_fraction\n");
+    let mut profile_pts: Vec<(String, Vec<(f64, f64)>)> = Vec::new();
+    let end_time = scene.duration_s;
     let rigid_kick = |sys: &mut System<D>, body: &mut Option<(Vec<usize>, f64, Vector<D>)>| {
         if let Some((ids, m, v)) = body {
             let mut f = Vector::<D>::zeros();
@@ -573,6 +584,18 @@ fn run_dim<const D: usize>(
                 lab.as_deref(),
             )?;
             files.push(p.display().to_string());
+        }
+        if want_profile && sys.time > 0.0 && (snap.is_some() || sys.time >= end_time - 0.5 * dt) {
+            let slabs = damage_profile(&sys.network, &sys.x, n_t, &dir, face, depth);
+            let mut pts = Vec::with_capacity(slabs.len());
+            for (k, (bonds, frac)) in slabs.iter().enumerate() {
+                let d = (k as f64 + 0.5) * depth / slabs.len() as f64;
+                let _ = writeln!(profile, "{},{d},{bonds},{frac}", sys.time);
+                if *bonds > 0 {
+                    pts.push((d * 1e3, frac * 100.0));
+                }
+            }
+            profile_pts.push((format!("t = {:.2} μs", sys.time * 1e6), pts));
         }
         if want_damage {
             let bf = sys.network.broken_fraction();
@@ -738,6 +761,23 @@ fn run_dim<const D: usize>(
     let loop_s = t_loop.elapsed().as_secs_f64();
     if sys.x.iter().any(|p| !p.iter().all(|c| c.is_finite())) {
         return Err(DemError::Numerical("non-finite position at the end".into()));
+    }
+    if want_profile {
+        let p = opt.out.join("damage_profile.csv");
+        write_atomic(&p, profile.as_bytes())?;
+        files.push(p.display().to_string());
+        let p = opt.out.join("damage_profile.svg");
+        crate::plot::xy_svg(
+            &p,
+            &format!(
+                "{}: broken bonds against distance from the impact face",
+                scene.name
+            ),
+            "distance from the impact face (mm)",
+            "broken bonds (%)",
+            &profile_pts,
+        )?;
+        files.push(p.display().to_string());
     }
     if want_damage {
         let p = opt.out.join("damage.csv");
@@ -974,6 +1014,46 @@ fn fragments_svg(
         "mass (% per bin)",
         &[("mass".to_string(), vel)],
     )
+}
+
+/// The broken fraction of the bonds among the first `n_t` particles (the target) in
+/// [`scene::PROFILE_SLABS`] slabs of `depth` (m) by the distance of the bond's midpoint
+/// from `face` (m) along `dir`: per slab, (bonds, broken fraction).
+pub fn damage_profile<const D: usize>(
+    net: &BondNetwork,
+    x: &[Vector<D>],
+    n_t: usize,
+    dir: &Vector<D>,
+    face: f64,
+    depth: f64,
+) -> Vec<(usize, f64)> {
+    let k = scene::PROFILE_SLABS;
+    let mut total = vec![0usize; k];
+    let mut broken = vec![0usize; k];
+    for (b, bond) in net.bonds.iter().enumerate() {
+        let (i, j) = (bond.i as usize, bond.j as usize);
+        if i >= n_t || j >= n_t {
+            continue;
+        }
+        let d = (0.5 * (x[i] + x[j])).dot(dir) - face;
+        let s = ((d / depth.max(1e-300) * k as f64).max(0.0) as usize).min(k - 1);
+        total[s] += 1;
+        if net.bspring[b] == 0.0 {
+            broken[s] += 1;
+        }
+    }
+    (0..k)
+        .map(|s| {
+            (
+                total[s],
+                if total[s] == 0 {
+                    0.0
+                } else {
+                    broken[s] as f64 / total[s] as f64
+                },
+            )
+        })
+        .collect()
 }
 
 /// Broken fraction of each particle's initial bonds (0 for particles without bonds).

@@ -157,7 +157,16 @@ pub struct Outputs {
     /// velocity, radius, body, damage) at this interval (s); absent: none.
     #[serde(default)]
     pub vtk_every_s: Option<f64>,
+    /// `damage_profile.csv` (`time_s,distance_m,bonds,broken_fraction`): the target's
+    /// broken-bond fraction in [`PROFILE_SLABS`] slabs by the distance of each bond's
+    /// midpoint from the impact face, along the projectile's velocity, at every snapshot
+    /// time (or only at the end without snapshots), and `damage_profile.svg`.
+    #[serde(default)]
+    pub damage_profile: bool,
 }
+
+/// Slabs of the `damage_profile` output across the target's depth.
+pub const PROFILE_SLABS: usize = 50;
 
 impl Outputs {
     /// Nothing but `summary.json`, with one record per `record_every_s` (s).
@@ -171,6 +180,7 @@ impl Outputs {
             fragments: false,
             leading_edge: false,
             vtk_every_s: None,
+            damage_profile: false,
         }
     }
 }

@@ -19,6 +19,11 @@ pub struct CurveSummary {
     pub strength_pa: f64,
     /// Strain at the peak.
     pub strain_at_peak: f64,
+    /// Whether the stress fell below [`PEAK_DROP`] of the peak after it: the sample
+    /// failed, and `strength_pa` is a strength. False when the test ended at its strain
+    /// limit while the stress still rose (a ductile sample): `strength_pa` is then only
+    /// the stress at that strain, a lower bound of the strength.
+    pub peak_reached: bool,
     /// Broken-bond fraction at the peak.
     pub broken_fraction_at_peak: f64,
     /// Broken-bond fraction at the end of the test.
@@ -26,6 +31,10 @@ pub struct CurveSummary {
     /// Number of points used for E.
     pub modulus_points: usize,
 }
+
+/// A peak counts as the sample's failure when a later point's stress is below this
+/// fraction of it.
+pub const PEAK_DROP: f64 = 0.9;
 
 /// Analyses a curve.
 ///
@@ -75,6 +84,7 @@ pub fn analyse(c: &Curve) -> CurveSummary {
         youngs_modulus_bulk_pa: c.probe_bulk_modulus_pa,
         strength_pa: peak.max(0.0),
         strain_at_peak: pts[ipk].strain,
+        peak_reached: pts[ipk..].iter().any(|p| p.stress_pa < PEAK_DROP * peak),
         broken_fraction_at_peak: pts[ipk].broken_fraction,
         broken_fraction_end: pts.last().map(|p| p.broken_fraction).unwrap_or(0.0),
         modulus_points: used.len(),

@@ -44,13 +44,25 @@ pub enum Protocol {
         /// Ratio of the two radii of the quench (> 1; 1.4 is the standard glass former).
         radius_ratio: f64,
     },
+    /// Particles of radii uniform in R0·[1 − `width`, 1 + `width`] (R0 the mean radius),
+    /// quenched by FIRE as soft discs of those radii; bonds where d0 < R_i + R_j, Eq. 3 at
+    /// d > R_i + R_j, never-bonded pairs repel from R_i + R_j; the prefactors of Eqs. 1-2
+    /// keep the one R0.
+    Polydisperse {
+        /// Relative half-width of the radius distribution (0 < width ≤ 0.5).
+        width: f64,
+    },
 }
+
+/// Default width of the `polydisperse` protocol: radii uniform in R0·[0.75, 1.25], a
+/// ratio of 1:1.67 as in PFC's specimens.
+pub const DEFAULT_WIDTH: f64 = 0.25;
 
 /// Default radius ratio of the `bidisperse` protocol (the standard 2D glass former).
 pub const DEFAULT_RADIUS_RATIO: f64 = 1.4;
 
 /// The protocols' names, for error messages.
-pub const PROTOCOL_NAMES: &str = "relaxed, bidisperse or random";
+pub const PROTOCOL_NAMES: &str = "relaxed, bidisperse, polydisperse or random";
 
 impl Protocol {
     /// The protocol's name, as on the command line.
@@ -59,6 +71,7 @@ impl Protocol {
             Protocol::Random { .. } => "random",
             Protocol::Relaxed => "relaxed",
             Protocol::Bidisperse { .. } => "bidisperse",
+            Protocol::Polydisperse { .. } => "polydisperse",
         }
     }
 
@@ -75,6 +88,15 @@ impl Protocol {
                     "radius_ratio",
                     radius_ratio,
                     "a ratio of the two radii with 1 < ratio ≤ 3",
+                ))
+            }
+            Protocol::Polydisperse { width }
+                if !(width.is_finite() && width > 0.0 && width <= 0.5) =>
+            {
+                Err(DemError::invalid(
+                    "width",
+                    width,
+                    "a relative half-width of the radii with 0 < width ≤ 0.5",
                 ))
             }
             _ => Ok(()),
@@ -122,6 +144,11 @@ pub fn default_bidisperse_theta<const D: usize>() -> f64 {
     if D == 2 { 1.2 } else { 1.0 }
 }
 
+/// Default packing fraction of the polydisperse protocol (at the mean radius).
+pub fn default_polydisperse_theta<const D: usize>() -> f64 {
+    if D == 2 { 0.95 } else { 0.75 }
+}
+
 impl<const D: usize> Packing<D> {
     /// Makes a packing of `n` particles filling `shape` (for a box exactly `n`; for other
     /// shapes about `n`, from a box packing cut to the shape).
@@ -160,9 +187,19 @@ impl<const D: usize> Packing<D> {
         let box_measure: f64 = size.iter().product();
         let n_box = ((n as f64) * box_measure / measure).round().max(1.0) as usize;
         let mut rng = <rand_chacha::ChaCha8Rng as rand::SeedableRng>::seed_from_u64(spec.seed);
+        let mut radius: Option<Vec<f64>> = None;
         let mut x = match spec.protocol {
             Protocol::Random { d_min_r0 } => {
                 random::place::<D>(n_box, size, r0, d_min_r0, spec.theta, &mut rng)?
+            }
+            Protocol::Polydisperse { width } => {
+                use rand::RngExt;
+                let rad: Vec<f64> = (0..n_box)
+                    .map(|_| r0 * (1.0 + width * (2.0 * rng.random::<f64>() - 1.0)))
+                    .collect();
+                let x = relaxed::place_polydisperse::<D>(size, r0, spec.theta, &rad, &mut rng)?;
+                radius = Some(rad);
+                x
             }
             Protocol::Relaxed => relaxed::place::<D>(n_box, size, r0, spec.theta, &mut rng)?,
             Protocol::Bidisperse { radius_ratio } => {
@@ -172,14 +209,33 @@ impl<const D: usize> Packing<D> {
         for p in &mut x {
             *p += lo;
         }
-        x.retain(|p| shape.contains(p));
-        if x.is_empty() {
-            return Err(DemError::Packing(format!(
-                "no particle lies inside {shape:?}"
-            )));
-        }
-        sort_spatially(&mut x, 2.0 * r0);
-        let network = BondNetwork::from_positions(&x, 2.0 * r0);
+        let network = match radius {
+            None => {
+                x.retain(|p| shape.contains(p));
+                if x.is_empty() {
+                    return Err(DemError::Packing(format!(
+                        "no particle lies inside {shape:?}"
+                    )));
+                }
+                sort_spatially(&mut x, 2.0 * r0);
+                BondNetwork::from_positions(&x, 2.0 * r0)
+            }
+            Some(rad) => {
+                let mut xr: Vec<(Vector<D>, f64)> = x
+                    .into_iter()
+                    .zip(rad)
+                    .filter(|(p, _)| shape.contains(p))
+                    .collect();
+                if xr.is_empty() {
+                    return Err(DemError::Packing(format!(
+                        "no particle lies inside {shape:?}"
+                    )));
+                }
+                sort_pairs_spatially(&mut xr, 2.0 * r0);
+                x = xr.iter().map(|p| p.0).collect();
+                BondNetwork::from_positions_radii(&x, xr.iter().map(|p| p.1).collect())
+            }
+        };
         Ok(Packing {
             x,
             r0,
@@ -232,6 +288,10 @@ impl<const D: usize> Packing<D> {
                     if D == 2 { 1.1 } else { 1.0 },
                     self.spec.theta
                 ),
+                Protocol::Polydisperse { .. } => format!(
+                    "Raise --theta (now {}) so that more particles overlap.",
+                    self.spec.theta
+                ),
                 Protocol::Random { d_min_r0 } => format!(
                     "Raise --theta (now {}) or lower --d-min (now {} R0).",
                     self.spec.theta, d_min_r0
@@ -280,13 +340,29 @@ fn sort_spatially<const D: usize>(x: &mut [Vector<D>], cell: f64) {
     if x.is_empty() {
         return;
     }
+    let key = morton_key(x, cell);
+    x.sort_by(|a, b| key(a).cmp(&key(b)).then(a[0].total_cmp(&b[0])));
+}
+
+/// [`sort_spatially`] of points that carry a value (a radius) along.
+fn sort_pairs_spatially<const D: usize>(x: &mut [(Vector<D>, f64)], cell: f64) {
+    if x.is_empty() {
+        return;
+    }
+    let pts: Vec<Vector<D>> = x.iter().map(|p| p.0).collect();
+    let key = morton_key(&pts, cell);
+    x.sort_by(|a, b| key(&a.0).cmp(&key(&b.0)).then(a.0[0].total_cmp(&b.0[0])));
+}
+
+/// The Morton key of a point, over cells of side `cell` (m) from the points' lower corner.
+fn morton_key<const D: usize>(x: &[Vector<D>], cell: f64) -> impl Fn(&Vector<D>) -> u64 + use<D> {
     let mut lo = x[0];
     for p in x.iter() {
         for k in 0..D {
             lo[k] = lo[k].min(p[k]);
         }
     }
-    let key = |p: &Vector<D>| -> u64 {
+    move |p: &Vector<D>| -> u64 {
         let mut key = 0u64;
         let bits = 63 / D as u32;
         for b in (0..bits).rev() {
@@ -296,8 +372,7 @@ fn sort_spatially<const D: usize>(x: &mut [Vector<D>], cell: f64) {
             }
         }
         key
-    };
-    x.sort_by(|a, b| key(a).cmp(&key(b)).then(a[0].total_cmp(&b[0])));
+    }
 }
 
 impl<const D: usize> Packing<D> {
@@ -320,18 +395,26 @@ impl<const D: usize> Packing<D> {
             h = (h ^ b as u64).wrapping_mul(0x0100_0000_01b3);
         }
         let path = dir.join(format!("packing-{D}d-n{n}-{h:016x}.bin"));
+        // Layout: R0, then D coordinates per particle (m), then for a protocol with
+        // per-particle radii one radius per particle (m).
+        let per = D + usize::from(matches!(spec.protocol, Protocol::Polydisperse { .. }));
         if let Ok(bytes) = std::fs::read(&path) {
             let vals: Vec<f64> = bytes
                 .chunks_exact(8)
-                .map(|c| f64::from_le_bytes(c.try_into().unwrap()))
+                .map(|c| f64::from_le_bytes(c.try_into().unwrap_or([0; 8])))
                 .collect();
-            if vals.len() >= 2 && (vals.len() - 1).is_multiple_of(D) && vals[0] > 0.0 {
+            if vals.len() >= 2 && (vals.len() - 1).is_multiple_of(per) && vals[0] > 0.0 {
                 let r0 = vals[0];
-                let x: Vec<Vector<D>> = vals[1..]
+                let m = (vals.len() - 1) / per;
+                let x: Vec<Vector<D>> = vals[1..1 + D * m]
                     .chunks_exact(D)
                     .map(Vector::<D>::from_column_slice)
                     .collect();
-                let network = BondNetwork::from_positions(&x, 2.0 * r0);
+                let network = if per > D {
+                    BondNetwork::from_positions_radii(&x, vals[1 + D * m..].to_vec())
+                } else {
+                    BondNetwork::from_positions(&x, 2.0 * r0)
+                };
                 return Ok(Packing {
                     x,
                     r0,
@@ -347,6 +430,11 @@ impl<const D: usize> Packing<D> {
         for x in &p.x {
             for k in 0..D {
                 bytes.extend_from_slice(&x[k].to_le_bytes());
+            }
+        }
+        if per > D {
+            for r in &p.network.radius {
+                bytes.extend_from_slice(&r.to_le_bytes());
             }
         }
         let _ = std::fs::create_dir_all(dir);

@@ -96,10 +96,12 @@ pub fn place<const D: usize>(
     theta: f64,
     rng: &mut impl rand::Rng,
 ) -> Result<Vec<Vector<D>>> {
-    quench::<D>(n, size, r0, theta, None, rng)
+    quench::<D>(n, size, r0, theta, "relaxed", |_| 1.0, rng)
 }
 
-/// Largest Θ of the relaxed and bidisperse protocols.
+/// Largest Θ of the relaxed protocol.
+pub const THETA_MAX_RELAXED: f64 = 2.5;
+/// Largest Θ of the bidisperse and polydisperse protocols.
 pub const THETA_MAX: f64 = 3.0;
 
 /// The `bidisperse` protocol's structure: like [`place`], but the soft discs of the
@@ -115,37 +117,64 @@ pub fn place_bidisperse<const D: usize>(
     ratio: f64,
     rng: &mut impl rand::Rng,
 ) -> Result<Vec<Vector<D>>> {
-    quench::<D>(n, size, r0, theta, Some(ratio), rng)
+    quench::<D>(
+        n,
+        size,
+        r0,
+        theta,
+        "bidisperse",
+        |i| if i % 2 == 1 { 1.0 / ratio } else { 1.0 },
+        rng,
+    )
 }
 
+/// The `polydisperse` protocol: like [`place`] with soft discs of the radii `radius`
+/// (m), which the bonded model then keeps. Returns positions (m) wrapped into the box.
+pub fn place_polydisperse<const D: usize>(
+    size: Vector<D>,
+    r0: f64,
+    theta: f64,
+    radius: &[f64],
+    rng: &mut impl rand::Rng,
+) -> Result<Vec<Vector<D>>> {
+    quench::<D>(
+        radius.len(),
+        size,
+        r0,
+        theta,
+        "polydisperse",
+        |i| radius[i] / r0,
+        rng,
+    )
+}
+
+/// The quench of `n` soft discs of radii `rad(i)`·R0 at Θ (at R0) in the periodic box.
 fn quench<const D: usize>(
     n: usize,
     size: Vector<D>,
     r0: f64,
     theta: f64,
-    ratio: Option<f64>,
+    name: &str,
+    rad: impl Fn(usize) -> f64,
     rng: &mut impl rand::Rng,
 ) -> Result<Vec<Vector<D>>> {
-    let max = if ratio.is_some() { THETA_MAX } else { 2.5 };
+    let max = if name == "relaxed" {
+        THETA_MAX_RELAXED
+    } else {
+        THETA_MAX
+    };
     if theta > max {
         return Err(DemError::invalid(
             "theta",
             theta,
-            format!(
-                "at most {max} for the {} protocol",
-                if ratio.is_some() {
-                    "bidisperse"
-                } else {
-                    "relaxed"
-                }
-            ),
+            format!("at most {max} for the {name} protocol"),
         ));
     }
     let l = size / r0;
     for k in 0..D {
         if l[k] < 4.0 {
             return Err(DemError::Packing(format!(
-                "the box is only {:.2} R0 wide on axis {k}; the relaxed protocol needs at least 4 R0 (use more particles or a thicker sample)",
+                "the box is only {:.2} R0 wide on axis {k}; the {name} protocol needs at least 4 R0 (use more particles or a thicker sample)",
                 l[k]
             )));
         }
@@ -156,17 +185,15 @@ fn quench<const D: usize>(
         .min(0.8 * 2.0 * (crate::dim::rsa_jamming_limit::<D>() / theta).powf(1.0 / D as f64));
     let x: Vec<Vector<D>> = super::random::place::<D>(n, l, 1.0, dmin, theta, rng)?;
     let boundary = Boundary::Periodic(l);
+    let rad: Vec<f64> = (0..n).map(rad).collect();
+    // The list's reach: 2 R0 for discs no larger than R0 (exactly 2 for `relaxed`).
+    let rad_max = rad.iter().copied().fold(1.0, f64::max);
     let mut discs = SoftDiscs {
         v: vec![Vector::<D>::zeros(); n],
         f: vec![Vector::<D>::zeros(); n],
         im: vec![1.0; n],
-        rad: (0..n)
-            .map(|i| match ratio {
-                Some(q) if i % 2 == 1 => 1.0 / q,
-                _ => 1.0,
-            })
-            .collect(),
-        list: ContactList::with_boundary(2.0, skin::<D>(), boundary),
+        list: ContactList::with_boundary(2.0 * rad_max, skin::<D>(), boundary),
+        rad,
         boundary,
         x,
     };
