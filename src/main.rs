@@ -30,8 +30,9 @@ struct FitArgs {
     /// Material to calibrate: a target file materials/M.json (sic, al2o3, alon, ...).
     #[arg(long)]
     material: Option<String>,
-    /// Accuracy: quick (N = 800, the charted start and its simplex, no size check),
-    /// standard (N = 800, 8 iterations) or precise (N = 800, 8 realisations, 15 iterations).
+    /// Accuracy: quick (N = 800, 2 realisations, the charted start and its simplex, no
+    /// checks), standard (N = 800, 4 realisations, 8 iterations) or precise (N = 800, 8
+    /// realisations, 15 iterations); both with 8-realisation checks at N and 4 N.
     #[arg(long, default_value = "standard")]
     accuracy: String,
     /// Dimension: 2 or 3.
@@ -1007,14 +1008,14 @@ fn fit_cmd(a: &FitArgs) -> Result<()> {
     }
     if !c.seed_dependent.is_empty() {
         eprintln!(
-            "seed-dependent (changed beyond the spread on fresh seeds at N = {}): {}",
+            "seed-dependent (failed the bar on 8 fresh seeds at N = {}): {}",
             c.check["fresh_seeds"]["n"],
             c.seed_dependent.join(", ")
         );
     }
     if !c.size_dependent.is_empty() {
         eprintln!(
-            "size-dependent (changed beyond the spread at N = {}): {}",
+            "size-dependent (failed the bar on 8 fresh seeds at N = {}): {}",
             c.check["n"],
             c.size_dependent.join(", ")
         );

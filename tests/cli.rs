@@ -455,6 +455,8 @@ fn reach_chart_points_are_the_mean_of_their_curves_with_standard_errors() {
     let (ok, _, err) = run(&[
         "reach",
         "--quick",
+        "--packing",
+        "relaxed",
         "--n",
         "400",
         "--seeds",

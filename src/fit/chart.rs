@@ -126,11 +126,15 @@ mod tests {
     use super::*;
 
     #[test]
-    fn bundled_chart_parses() {
-        let pts = parse(CHART_2D, "fits/reach-2d.csv").unwrap();
-        assert!(pts.len() >= 10);
-        let r = ratio_ranges(&pts);
-        assert!(r.iter().all(|[a, b]| a > &0.0 && a < b));
+    fn bundled_charts_parse() {
+        for p in [Protocol::Relaxed, crate::fit::DEFAULT_PROTOCOL] {
+            let (text, name) = bundled_2d(p).unwrap();
+            let pts = parse(text, name).unwrap();
+            assert!(pts.len() >= 10);
+            let r = ratio_ranges(&pts);
+            assert!(r.iter().all(|[a, b]| a > &0.0 && a < b));
+        }
+        assert!(bundled_2d(Protocol::Polydisperse { width: 0.25 }).is_err());
     }
 
     #[test]

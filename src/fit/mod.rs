@@ -77,7 +77,10 @@ pub enum Accuracy {
     /// (the charted start, checked against its neighbour in α/β, and in Θ where Θ is
     /// in the simplex), no size check.
     Quick,
-    /// N = 800, 2 realisations, ≤ 8 iterations, size check at 4 N.
+    /// N = 800, 4 realisations, ≤ 8 iterations, fresh-seed and size checks (8
+    /// realisations each, at N and 4 N). With the bidisperse packing one realisation's σc
+    /// scatters by 5-11 %, so 4 realisations put the mean within about 4 % (one standard
+    /// error), which the fresh-seed bar of 10 % needs; 2 did not (README, "Calibration").
     Standard,
     /// N = 800, 8 realisations, ≤ 15 iterations, size check at 4 N: spreads from 8
     /// packings and means with half the standard error of `standard`'s; on fresh
@@ -134,7 +137,7 @@ impl Accuracy {
             },
             Accuracy::Standard => AccuracySettings {
                 n: 800,
-                realizations: 2,
+                realizations: 4,
                 max_iters: 8,
                 check_factor: 4,
             },
@@ -883,8 +886,11 @@ fn run_dim<const D: usize>(opt: &FitOptions) -> Result<FitResult> {
             let change = m2[k] / mean[k] - 1.0;
             // The bar: at N every prediction within the tolerance; at factor × N, E_t,
             // E_c and σt within it and σc no faster than the Weibull floor.
-            let in_bar = match (k, factor) {
-                (3, f) if f > 1 => change >= sc_floor,
+            // σc's fall with N is weakest-link scaling, so it is measured like with like:
+            // this check's fresh seeds against the fresh seeds at N (both with
+            // CHECK_MIN_REALIZATIONS), not against the fit's own few packings.
+            let in_bar = match (k, factor, reference) {
+                (3, f, Some(r)) if f > 1 => m2[k] / r[k] - 1.0 >= sc_floor,
                 _ => change.abs() <= CHECK_TOLERANCE,
             };
             // The bar decides; the spread rule is reported beside it (with the tight
@@ -928,7 +934,7 @@ fn run_dim<const D: usize>(opt: &FitOptions) -> Result<FitResult> {
             "rule": if factor == 1 {
                 format!("holds when the mean is within {:.0} % of the card (E_t, E_c, σt, σc); the per-realisation CV of σc must be ≤ {:.0} %; within_spread reports |mean − card| ≤ 2·sqrt(std² + std²) beside it", CHECK_TOLERANCE * 100.0, CHECK_MAX_CV * 100.0)
             } else {
-                format!("holds when E_t, E_c and σt are within {:.0} % of the card and σc no more than {:.1} % below it (Weibull modulus ≥ {WEIBULL_MIN} over {factor}× N); within_spread reports |mean − card| ≤ 2·sqrt(std² + std²) beside it", CHECK_TOLERANCE * 100.0, -sc_floor * 100.0)
+                format!("holds when E_t, E_c and σt are within {:.0} % of the card and σc no more than {:.1} % below its fresh-seed mean at N (Weibull modulus ≥ {WEIBULL_MIN} over {factor}× N); within_spread reports |mean − card| ≤ 2·sqrt(std² + std²) beside it", CHECK_TOLERANCE * 100.0, -sc_floor * 100.0)
             },
             "seconds": t.elapsed().as_secs_f64(),
         });
@@ -1031,7 +1037,7 @@ fn run_dim<const D: usize>(opt: &FitOptions) -> Result<FitResult> {
             .unwrap_or(f64::NAN);
         if seed_dependent.is_empty() {
             notes.push(format!(
-                "Fresh-seed check passed: at the fitted N = {} on {check_realizations} fresh seeds ({}) E_c, σt and σc are within {:.0} % of the card and within the spread 2·sqrt(s₁² + s₂²), and one realisation's σc scatters by {:.1} % (≤ {:.0} %).",
+                "Fresh-seed check passed: at the fitted N = {} on {check_realizations} fresh seeds ({}) E_t, E_c, σt and σc are within {:.0} % of the card, and one realisation's σc scatters by {:.1} % (≤ {:.0} %).",
                 fresh["n"],
                 changes_of(fresh).join(", "),
                 CHECK_TOLERANCE * 100.0,
@@ -1040,7 +1046,7 @@ fn run_dim<const D: usize>(opt: &FitOptions) -> Result<FitResult> {
             ));
         } else {
             notes.push(format!(
-                "Seed scatter: at the fitted N = {} on {check_realizations} fresh seeds the predictions change by {} (σc's per-realisation CV {:.1} %); {} failed the bar (within {:.0} % and within the spread; CV of σc ≤ {:.0} %). The fit's {} realisation(s) do not describe every packing of the card: fit with more realisations (--realizations or --accuracy precise) or a larger N.",
+                "Seed scatter: at the fitted N = {} on {check_realizations} fresh seeds the predictions change by {} (σc's per-realisation CV {:.1} %); {} failed the bar (within {:.0} % of the card; CV of σc ≤ {:.0} %). The fit's {} realisation(s) do not describe every packing of the card: fit with more realisations (--realizations or --accuracy precise) or a larger N.",
                 fresh["n"],
                 changes_of(fresh).join(", "),
                 cv * 100.0,
@@ -1059,7 +1065,7 @@ fn run_dim<const D: usize>(opt: &FitOptions) -> Result<FitResult> {
         );
         if size_dependent.is_empty() {
             notes.push(format!(
-                "Size check passed: at N = {} on {check_realizations} fresh seeds ({}) E_c and σt stay within {:.0} % and σc falls by no more than a Weibull modulus of {WEIBULL_MIN} allows; {exponents}.",
+                "Size check passed: at N = {} on {check_realizations} fresh seeds ({}) E_t, E_c and σt stay within {:.0} % and σc falls from its fresh-seed mean at N by no more than a Weibull modulus of {WEIBULL_MIN} allows; {exponents}.",
                 c["n"],
                 changes.join(", "),
                 CHECK_TOLERANCE * 100.0
