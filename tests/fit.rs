@@ -6,7 +6,7 @@ use dem_fit::card::MaterialCard;
 use dem_fit::fit::{self, Accuracy, FitOptions, objective::Weights};
 use dem_fit::loading::{LoadSpec, TestKind};
 use dem_fit::material::{MaterialTargets, default_dir};
-use dem_fit::packing::{PackingSpec, Protocol};
+use dem_fit::packing::PackingSpec;
 use std::path::PathBuf;
 use std::process::Command;
 

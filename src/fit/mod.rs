@@ -1200,6 +1200,7 @@ fn run_dim<const D: usize>(opt: &FitOptions) -> Result<FitResult> {
 
 /// Plain-words notes for the card: what was matched, what was not and why (with the
 /// chart's reachable ranges), and what γ does.
+#[allow(clippy::too_many_arguments)]
 fn explain(
     m: &MaterialTargets,
     chart_points: &Option<Vec<chart::ChartPoint>>,
