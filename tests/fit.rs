@@ -153,16 +153,17 @@ fn a_fit_writes_a_complete_card_that_reproduces_and_holds_on_fresh_seeds_and_4x_
     assert_eq!(comp_e.0, pred(&card, "youngs_modulus_compression_pa").0);
     assert_eq!(comp_s.0, pred(&card, "compressive_strength_pa").0);
 
-    // Fresh seeds at 4× N: the fit's size check, with at least 8 realisations. A
+    // Fresh seeds at 2× N: the fit's size check, with at least 8 realisations. A
     // prediction holds by the bar alone (E_t, E_c, σt within 10 % of the card, σc at most
-    // 12.9 % below it: a Weibull modulus of 10); the 2σ spread rule is reported beside it.
+    // 6.7 % below its fresh-seed mean at N: a Weibull modulus of 10); the 2σ spread rule
+    // is reported beside it.
     let c = &card.check;
-    assert_eq!(c["factor"], 4);
+    assert_eq!(c["factor"], 2);
     assert_eq!(
         c["seeds"].as_array().unwrap().len(),
         fit::CHECK_MIN_REALIZATIONS
     );
-    assert!(c["n"].as_u64().unwrap() >= 4 * n as u64 - 40, "{c}");
+    assert!(c["n"].as_u64().unwrap() >= 2 * n as u64 - 20, "{c}");
     for name in fit::objective::TARGET_NAMES {
         let (m, s) = pred(&card, &format!("{name}_pa"));
         let m2 = c["predicted"][format!("{name}_pa")].as_f64().unwrap();

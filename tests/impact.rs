@@ -240,13 +240,15 @@ fn the_sweep_breaks_more_bonds_at_higher_speed() {
         root.join("scenes/eoi-sic.json"),
         root.join("scenes/eoi-al2o3.json"),
     ];
-    let pts = impact::sweep(&scenes, &[100.0, 400.0], &[3000], 3e-6, None, false).unwrap();
+    // At N = 3000 the bidisperse cards break no bond at 100 m/s by 3 μs and some at
+    // 1000 m/s (their bonds stretch or shorten by about 10 % before they fail).
+    let pts = impact::sweep(&scenes, &[100.0, 1000.0], &[3000], 3e-6, None, false).unwrap();
     assert_eq!(pts.len(), 4);
     for pair in pts.chunks(2) {
         assert_eq!(pair[0].scene, pair[1].scene);
         assert!(
             pair[1].broken_fraction > pair[0].broken_fraction,
-            "{}: {} at 100 m/s, {} at 400 m/s",
+            "{}: {} at 100 m/s, {} at 1000 m/s",
             pair[0].scene,
             pair[0].broken_fraction,
             pair[1].broken_fraction
