@@ -1251,7 +1251,7 @@ fn explain(
     if let Some(pts) = chart_points {
         let r = chart::ratio_ranges(pts);
         notes.push(format!(
-            "{} needs σt/E = {:.2e}, σc/E = {:.2e}, σc/σt = {:.1} and E_c/E_t = 1. The charted {dim}D region ({} packings, {}) reaches σt/E_c {:.1e}-{:.1e}, σc/E_c {:.1e}-{:.1e}, σc/σt {:.1}-{:.1} and E_c/E_t {:.2}-{:.0}, but not every combination: a high σc/σt needs a large α/β, which makes the model strongly bimodular (E_c ≫ E_t) and lowers σt/E_c.",
+            "{} needs σt/E = {:.2e}, σc/E = {:.2e}, σc/σt = {:.1} and E_c/E_t = 1. The charted {dim}D region ({} packings, {}) reaches σt/E_c {:.1e}-{:.1e}, σc/E_c {:.1e}-{:.1e}, σc/σt {:.1}-{:.1} and E_c/E_t {:.2}-{:.0}, but not every combination: {}.",
             m.name,
             st / e,
             sc / e,
@@ -1265,7 +1265,11 @@ fn explain(
             r[2][0],
             r[2][1],
             r[3][0],
-            r[3][1]
+            r[3][1],
+            match protocol {
+                Protocol::Bidisperse { .. } => "σc/σt rises mainly with Θ, α/β sets σt/E_c at nearly fixed σc/σt, and a large α/β makes the model strongly bimodular (E_c ≫ E_t)",
+                _ => "a high σc/σt needs a large α/β, which makes the model strongly bimodular (E_c ≫ E_t) and lowers σt/E_c",
+            }
         ));
         // The chart's answer for this material: the largest σc/σt among the points whose
         // σt/E_c is within 30 % of the target's σt/E.
