@@ -45,7 +45,7 @@ impl CardPacking {
     }
 }
 
-/// A material card (see README, "Material cards").
+/// A material card (see docs/reference.md, "Material cards").
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct MaterialCard {

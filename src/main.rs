@@ -283,11 +283,11 @@ struct CurveArgs {
     max_strain: Option<f64>,
     /// Stop once the strain passes this many times the strain at the peak (after the
     /// first break; 0 = off). Default 2: a later, higher peak of a multi-crack tail is
-    /// missed beyond it (README, `dem-fit curve`, for the cost of lower values).
+    /// missed beyond it (docs/reference.md, `dem-fit curve`, for the cost of lower values).
     #[arg(long)]
     peak_strain_factor: Option<f64>,
     /// Stop once the stress has fallen below this fraction of its peak (after the first
-    /// break). Default 0.6 (README: no strength changed in 87 of 88 paired samples against
+    /// break). Default 0.6 (docs/reference.md: no strength changed in 87 of 88 paired samples against
     /// 0.3).
     #[arg(long)]
     stop_fraction: Option<f64>,
@@ -1102,7 +1102,7 @@ fn impact_cmd(a: &ImpactArgs) -> Result<()> {
         };
         if !(0.8..=1.25).contains(&ratio) {
             eprintln!(
-                "warning: the card was calibrated with R0 = {:.3e} m (N = {} in a {} mm sample) and this run has R0 = {:.3e} m ({:.2}x); the model's strengths depend on how many particles span a specimen, so the card's strengths hold at its own R0 (README, Calibration: size effect){expected}",
+                "warning: the card was calibrated with R0 = {:.3e} m (N = {} in a {} mm sample) and this run has R0 = {:.3e} m ({:.2}x); the model's strengths depend on how many particles span a specimen, so the card's strengths hold at its own R0 (docs/reference.md, Calibration: size effect){expected}",
                 card_r0,
                 card.fit.get("n").and_then(|v| v.as_u64()).unwrap_or(0),
                 card.fit

@@ -276,27 +276,37 @@ fn bidisperse_packings_are_unordered() {
     assert!(s.crystal_fraction < 0.02, "{s:?}");
 }
 
+/// Runs `f` on a packing of several parallel tasks' worth of particles (so that two
+/// threads really split the work), made and used on a pool of `threads` threads.
+fn on_pool<T: Send>(
+    threads: usize,
+    theta: f64,
+    protocol: Protocol,
+    f: impl FnOnce(Packing<2>) -> T + Send,
+) -> T {
+    rayon::ThreadPoolBuilder::new()
+        .num_threads(threads)
+        .build()
+        .unwrap()
+        .install(|| {
+            let spec = PackingSpec {
+                theta,
+                protocol,
+                seed: 9,
+            };
+            let n = 3 * dem_fit::engine::par::MIN_TASK * dem_fit::engine::par::CHUNK;
+            f(
+                Packing::<2>::generate(&Shape::sized_box(Vector::<2>::repeat(0.01)), n, &spec)
+                    .unwrap(),
+            )
+        })
+}
+
 /// The bidisperse packing is the same for any thread count (the quench's forces are
 /// summed per particle in a fixed order).
 #[test]
 fn bidisperse_packing_is_the_same_for_any_thread_count() {
-    let make = |threads: usize| {
-        rayon::ThreadPoolBuilder::new()
-            .num_threads(threads)
-            .build()
-            .unwrap()
-            .install(|| {
-                let spec = PackingSpec {
-                    theta: 2.0,
-                    protocol: BIDISPERSE,
-                    seed: 9,
-                };
-                let n = 3 * dem_fit::engine::par::MIN_TASK * dem_fit::engine::par::CHUNK;
-                Packing::<2>::generate(&Shape::sized_box(Vector::<2>::repeat(0.01)), n, &spec)
-                    .unwrap()
-                    .x
-            })
-    };
+    let make = |threads: usize| on_pool(threads, 2.0, BIDISPERSE, |p| p.x);
     assert_eq!(make(1), make(2));
 }
 
@@ -304,29 +314,16 @@ fn bidisperse_packing_is_the_same_for_any_thread_count() {
 #[test]
 fn polydisperse_run_is_the_same_for_any_thread_count() {
     let run = |threads: usize| {
-        rayon::ThreadPoolBuilder::new()
-            .num_threads(threads)
-            .build()
-            .unwrap()
-            .install(|| {
-                let spec = PackingSpec {
-                    theta: 0.95,
-                    protocol: POLYDISPERSE,
-                    seed: 9,
-                };
-                let n = 3 * dem_fit::engine::par::MIN_TASK * dem_fit::engine::par::CHUNK;
-                let p =
-                    Packing::<2>::generate(&Shape::sized_box(Vector::<2>::repeat(0.01)), n, &spec)
-                        .unwrap();
-                let mut sys = p.to_system(ALPHA, BETA, GAMMA, RHO).unwrap();
-                let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(5);
-                for v in &mut sys.v {
-                    *v = Vector::<2>::from_fn(|_, _| rng.random_range(-5.0..5.0));
-                }
-                let dt = sys.default_dt(dem_fit::engine::DEFAULT_DT_FACTOR);
-                let broken = verlet::run(&mut sys, dt, 200);
-                (sys.x, broken)
-            })
+        on_pool(threads, 0.95, POLYDISPERSE, |p| {
+            let mut sys = p.to_system(ALPHA, BETA, GAMMA, RHO).unwrap();
+            let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(5);
+            for v in &mut sys.v {
+                *v = Vector::<2>::from_fn(|_, _| rng.random_range(-5.0..5.0));
+            }
+            let dt = sys.default_dt(dem_fit::engine::DEFAULT_DT_FACTOR);
+            let broken = verlet::run(&mut sys, dt, 200);
+            (sys.x, broken)
+        })
     };
     let (x1, b1) = run(1);
     let (x2, b2) = run(2);
@@ -336,7 +333,7 @@ fn polydisperse_run_is_the_same_for_any_thread_count() {
 }
 
 /// Elastic run (no failure): 10⁴ velocity-Verlet steps at the default time step conserve
-/// the ledger total. Measured: see the README (relative drift printed by this test).
+/// the ledger total. Measured: see docs/reference.md (relative drift printed by this test).
 fn elastic_run_conserves_energy<const D: usize>() {
     let mut sys = system::<D>(300, 6);
     sys.interactions = Interactions {

@@ -87,7 +87,7 @@ fn tensile_modulus_does_not_depend_on_n() {
     );
     // The interior modulus (virial stress over strain in the central quarter) is a
     // local measurement: it scatters with the packing's domains far more than the
-    // specimen's (README, Fig. 4), so only its sanity is asserted here.
+    // specimen's (docs/reference.md, Fig. 4), so only its sanity is asserted here.
     for (e, b) in [(e1, b1), (e2, b2)] {
         assert!(b > 0.5 * e && b < 1.5 * e, "specimen {e:e}, interior {b:e}");
     }
@@ -345,7 +345,7 @@ fn bad_settings_name_the_option() {
 /// cost of a test, not its answer: in the linear regime (failure off) the minimum is
 /// unique, and the curve with the predictor is the affine-map curve to the tolerance,
 /// in fewer iterations (measured at this tight tolerance: 1409 against 3381 in tension, 2682 against 3126
-/// in compression; at the default tolerance the whole tests save 28-44 %, README).
+/// in compression; at the default tolerance the whole tests save 28-44 %, docs/reference.md).
 #[test]
 fn the_predictor_changes_the_cost_not_the_curve() {
     for kind in [TestKind::Tension, TestKind::Compression] {

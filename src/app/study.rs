@@ -265,8 +265,8 @@ pub fn fig4(
             } else {
                 1e-12 // the elastic probe only
             };
-            // The figure shows the softening tail: follow it to 30 % of the peak (the
-            // default stop fraction until session 7), not just to 60 %.
+            // The figure shows the softening tail: follow it to 30 % of the peak, not
+            // just to the default 60 %.
             o.load.stop_fraction = 0.3;
             match run_one::<2>(&o, s) {
                 Ok(r) => Ok(Some((n, r))),

@@ -43,7 +43,7 @@ use std::time::Instant;
 /// The reference β (Pa) of the shape evaluations (any value gives the same shape).
 pub const BETA_REF: f64 = 350e9;
 
-/// The default packing protocol of a 2D fit (README, "Calibration": chosen by
+/// The default packing protocol of a 2D fit (docs/reference.md, "Calibration": chosen by
 /// measurement): the unordered network of the bidisperse quench.
 pub const DEFAULT_PROTOCOL: Protocol = Protocol::Bidisperse {
     radius_ratio: crate::packing::DEFAULT_RADIUS_RATIO,
@@ -69,7 +69,7 @@ const PENALTY_NOT_RIGID: f64 = 50.0;
 /// Cost of a shape outside the bounds (plus the distance to them).
 const PENALTY_OUT_OF_BOUNDS: f64 = 100.0;
 
-/// Accuracy levels of the fit (README, "Calibration", has their measured cost and error).
+/// Accuracy levels of the fit (docs/reference.md, "Calibration", has their measured cost and error).
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
 #[serde(rename_all = "lowercase")]
 pub enum Accuracy {
@@ -80,11 +80,11 @@ pub enum Accuracy {
     /// N = 800, 4 realisations, ≤ 8 iterations, fresh-seed and size checks (8
     /// realisations each, at N and 4 N). With the bidisperse packing one realisation's σc
     /// scatters by 5-11 %, so 4 realisations put the mean within about 4 % (one standard
-    /// error), which the fresh-seed bar of 10 % needs; 2 did not (README, "Calibration").
+    /// error), which the fresh-seed bar of 10 % needs; 2 did not (docs/reference.md, "Calibration").
     Standard,
     /// N = 800, 8 realisations, ≤ 15 iterations, size check at 4 N: spreads from 8
     /// packings and means with half the standard error of `standard`'s; on fresh
-    /// packings it halves the E_c error of `standard`, not σc's (README, "What accuracy
+    /// packings it halves the E_c error of `standard`, not σc's (docs/reference.md, "What accuracy
     /// buys").
     Precise,
 }
@@ -182,13 +182,13 @@ pub struct FitOptions {
     /// the level's).
     pub check_factor: Option<usize>,
     /// Put γ into the simplex. By default γ comes from stage 1 (the chart), since
-    /// uniaxial tests hardly depend on it (README, "Calibration").
+    /// uniaxial tests hardly depend on it (docs/reference.md, "Calibration").
     pub fit_gamma: bool,
     /// 2D: keep Θ at stage 1's value (the packing is then chosen from the chart alone,
     /// and the simplex moves α/β, and γ with `fit_gamma`). A change of Θ makes new
     /// packings, so a simplex that moves Θ can pick the packings that happen to fit;
     /// measured on 16 fresh packings, moving Θ fits no better and costs twice the
-    /// evaluations (README, "Calibration"). The default since session 8. In 3D Θ is always in the
+    /// evaluations (docs/reference.md, "Calibration"). In 3D Θ is always in the
     /// simplex: its simulated start grid is three values of Θ wide.
     pub fix_theta: bool,
 }

@@ -140,7 +140,7 @@ pub struct ImpactSummary {
     /// [`MaterialCard::calibration_r0_m`]: crate::card::MaterialCard::calibration_r0_m
     pub card_r0_m: Option<f64>,
     /// This run's R0 over the card's: the card's strengths hold where this is near 1
-    /// (the model's strengths depend on the particles per specimen; see README,
+    /// (the model's strengths depend on the particles per specimen; see docs/reference.md,
     /// Calibration).
     pub r0_over_card_r0: Option<f64>,
     /// The σt and σc (Pa) to expect from the card at this run's R0, from the size

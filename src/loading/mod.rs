@@ -92,10 +92,10 @@ fn yes() -> bool {
 
 impl LoadSpec {
     /// Default settings for a test (chosen from `dem-fit study accuracy` and `dem-fit
-    /// study paired`, see README). The force tolerance 2·10⁻⁴ (10⁻⁴ until session 6)
+    /// study paired`, see docs/reference.md). The force tolerance 2·10⁻⁴
     /// changes no mean strength measurably against 10⁻⁵ (16 paired seeds) and saves
-    /// 16-28 % of the iterations. The stop fraction 0.6 (0.3 until session 7) changed one
-    /// strength in 88 paired samples of 2D and 3D cards and the default sample, and saves
+    /// 16-28 % of the iterations. Against a stop fraction of 0.3, 0.6 changes one
+    /// strength in 88 paired samples (2D and 3D cards and the default sample) and saves
     /// 16-35 % of the 2D tension iterations.
     pub fn new(kind: TestKind) -> Self {
         LoadSpec {
@@ -291,7 +291,7 @@ pub fn run<const D: usize>(
     // The predictor of each increment: the elastic response (displacement field) of the
     // previous increment's first relaxation, before any bond of it broke. In the linear
     // regime it is the exact answer, so FIRE only resolves what changed (breaks); against
-    // the affine map it alone saves 15-34 % of a test's iterations (seeds 1-8, README,
+    // the affine map it alone saves 15-34 % of a test's iterations (seeds 1-8, docs/reference.md,
     // `dem-fit bench`). `x_start` holds the state at the previous strain.
     let mut response: Vec<Vector<D>> = vec![Vector::<D>::zeros(); sys.len()];
     let mut x_start: Vec<Vector<D>> = x_ref.clone();
