@@ -133,6 +133,20 @@ impl MaterialCard {
         Some((scale("tensile_strength")?, scale("compressive_strength")?))
     }
 
+    /// The platens of the card's calibration tests (`fit.load.compression.platens`). A
+    /// card whose `fit.load` has no `platens` was calibrated with clamped platens, the
+    /// only kind there was before the field; a card without `fit.load` gets the default.
+    pub fn platens(&self) -> crate::loading::Platens {
+        use crate::loading::Platens;
+        match self.fit.get("load").and_then(|l| l.get("compression")) {
+            None => Platens::default(),
+            Some(c) => c
+                .get("platens")
+                .and_then(|p| serde_json::from_value(p.clone()).ok())
+                .unwrap_or(Platens::Clamped),
+        }
+    }
+
     /// Reads and checks a card; errors name the file and the field.
     pub fn read(path: &Path) -> Result<Self> {
         let p = path.display().to_string();

@@ -157,7 +157,7 @@ struct ReachArgs {
     /// is then about 12 % at N = 800, against 25 % with 2).
     #[arg(long, default_value_t = 8)]
     seeds: usize,
-    /// A 4-point grid instead of 73 (relaxed) or 100 (bidisperse).
+    /// A 4-point grid instead of 73 (relaxed) or 46 (bidisperse).
     #[arg(long)]
     quick: bool,
     /// Chart these Θ values (with --ratios, at γ = 0.9) instead of the bundled grid.
@@ -220,6 +220,10 @@ struct StudyArgs {
     /// `fig4`, `paired`, `size`: cohesion prefactor β (Pa; default the card's or 350e9).
     #[arg(long)]
     beta: Option<f64>,
+    /// `fig4`, `paired`, `size`: platens (default the card's calibration platens, else
+    /// frictionless).
+    #[arg(long, value_enum)]
+    platens: Option<PlatensArg>,
     /// Output folder.
     #[arg(long, default_value = "out/study")]
     out: PathBuf,
@@ -291,9 +295,29 @@ struct CurveArgs {
     /// 0.3).
     #[arg(long)]
     stop_fraction: Option<f64>,
+    /// Platens: frictionless (axial coordinate held, free to slide across) or clamped
+    /// (every coordinate held). Default: the card's calibration platens, else
+    /// frictionless.
+    #[arg(long, value_enum)]
+    platens: Option<PlatensArg>,
     /// Output folder.
     #[arg(long, default_value = "out/curve")]
     out: PathBuf,
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, ValueEnum)]
+enum PlatensArg {
+    Frictionless,
+    Clamped,
+}
+
+impl PlatensArg {
+    fn platens(self) -> dem_fit::loading::Platens {
+        match self {
+            PlatensArg::Frictionless => dem_fit::loading::Platens::Frictionless,
+            PlatensArg::Clamped => dem_fit::loading::Platens::Clamped,
+        }
+    }
 }
 
 #[derive(Clone, Copy, Debug, PartialEq, ValueEnum)]
@@ -597,6 +621,12 @@ fn curve_cmd(a: &CurveArgs) -> Result<()> {
     if let Some(v) = a.stop_fraction {
         load.stop_fraction = v;
     }
+    if let Some(c) = &card {
+        load.platens = c.platens();
+    }
+    if let Some(p) = a.platens {
+        load.platens = p.platens();
+    }
     validate_load(&load)?;
     dem_fit::model::ModelParams {
         alpha,
@@ -683,6 +713,7 @@ fn study_base(a: &StudyArgs, n: usize) -> Result<(usize, dem_fit::app::curve::Cu
         }
         (base.alpha, base.beta, base.gamma, base.density) =
             (c.alpha_pa, c.beta_pa, c.gamma, c.density_kg_m3);
+        base.load.platens = c.platens();
     } else if a.pk.packing.is_some() && a.theta.is_none() {
         base.packing.theta = default_theta_for(protocol, dim);
     }
@@ -694,6 +725,9 @@ fn study_base(a: &StudyArgs, n: usize) -> Result<(usize, dem_fit::app::curve::Cu
     }
     if let Some(v) = a.beta {
         base.beta = v;
+    }
+    if let Some(p) = a.platens {
+        base.load.platens = p.platens();
     }
     base.out = a.out.clone();
     Ok((dim, base))

@@ -237,8 +237,11 @@ fn a_fit_writes_a_complete_card_that_reproduces_and_holds_on_fresh_seeds_and_4x_
     );
 }
 
-/// `b`'s modulus and strength are `factor` × `a`'s (E to 1e-6, strength to 1e-3) at the
-/// same peak strain (to 1e-12).
+/// `b`'s modulus and strength are `factor` × `a`'s (E to 1e-6, strength to 5e-3) at the
+/// same peak strain (to 1e-12). The two runs take the same path in exact arithmetic; in
+/// floating point their relaxations stop at slightly different states below the force
+/// tolerance (the sliding platens add soft modes), which moves a stress by up to 0.2 %
+/// with the same bonds broken (measured: relaxed Θ = 0.98, N = 300, seed 1, tension).
 fn assert_scaled(
     a: &dem_fit::loading::CurveSummary,
     b: &dem_fit::loading::CurveSummary,
@@ -251,8 +254,12 @@ fn assert_scaled(
         "{kind:?} E"
     );
     assert!(
-        rel(a.strength_pa, b.strength_pa) < 1e-3,
-        "{kind:?} strength"
+        rel(a.strength_pa, b.strength_pa) < 5e-3,
+        "{kind:?} strength: {} vs {} / {factor} (peak strains {}, {})",
+        a.strength_pa,
+        b.strength_pa,
+        a.strain_at_peak,
+        b.strain_at_peak
     );
     assert!(
         (a.strain_at_peak - b.strain_at_peak).abs() < 1e-12,

@@ -344,8 +344,10 @@ fn bad_settings_name_the_option() {
 /// The predictor of an increment (the previous increment's elastic response) changes the
 /// cost of a test, not its answer: in the linear regime (failure off) the minimum is
 /// unique, and the curve with the predictor is the affine-map curve to the tolerance,
-/// in fewer iterations (measured at this tight tolerance: 1409 against 3381 in tension, 2682 against 3126
-/// in compression; at the default tolerance the whole tests save 28-44 %, docs/reference.md).
+/// in fewer iterations (measured at this tight tolerance: 8394 against 12 504 in tension,
+/// 6571 against 8200 in compression; at the default tolerance the whole tests save
+/// 28-44 %, docs/reference.md). The tolerance is 10⁻¹⁰: the sliding platens' soft modes
+/// leave coherent residual forces, and at 10⁻⁸ the two curves differ by 4·10⁻⁴.
 #[test]
 fn the_predictor_changes_the_cost_not_the_curve() {
     for kind in [TestKind::Tension, TestKind::Compression] {
@@ -356,7 +358,7 @@ fn the_predictor_changes_the_cost_not_the_curve() {
             spec.strain_increment = 1e-4;
             spec.max_strain = 6e-4;
             // A tolerance far below the forces of one increment (the default is not).
-            spec.f_tol_rel = 1e-8;
+            spec.f_tol_rel = 1e-10;
             spec.predictor = predictor;
             run(&mut sys, &spec)
         };
@@ -424,4 +426,76 @@ fn paired_study_shares_the_packings_between_values() {
             .to_string()
             .contains("--knob")
     );
+}
+
+/// A triangular lattice of spacing a (rows along the lateral axis) with α chosen so that
+/// a compressed bond is twice as stiff as a stretched one (repulsion curvature
+/// 72αR0³/a² = spring 2βR0). Returns the system and the sample's corners.
+fn bimodular_lattice() -> (System<2>, Vector<2>, Vector<2>, f64) {
+    use dem_fit::engine::BondNetwork;
+    use dem_fit::model::ModelParams;
+    let (r0, beta) = (1e-4, 350e9);
+    let a = 1.8 * r0;
+    let alpha = beta * a * a / (36.0 * r0 * r0);
+    let h = a * 3f64.sqrt() / 2.0;
+    let (nx, ny) = (36, 42);
+    let mut x = Vec::new();
+    for j in 0..ny {
+        for i in 0..nx {
+            let shift = if j % 2 == 1 { 0.5 * a } else { 0.0 };
+            x.push(Vector::<2>::new(
+                0.5 * a + shift + i as f64 * a,
+                0.5 * a + j as f64 * h,
+            ));
+        }
+    }
+    let net = BondNetwork::from_positions(&x, 2.0 * r0);
+    let mass = vec![1e-9; x.len()];
+    let params = ModelParams {
+        alpha,
+        beta,
+        gamma: 0.5,
+        r0,
+    };
+    let sys = System::new(x, mass, net, params);
+    let hi = Vector::<2>::new((nx as f64 + 0.5) * a, (ny - 1) as f64 * h + a);
+    (sys, Vector::<2>::zeros(), hi, r0)
+}
+
+/// Uniaxial stress on a triangular lattice with bimodular bonds (k when stretched, k_h
+/// when compressed, affine response), per unit thickness: σ/ε = (2/√3)·9·k₀·k₁/(8·k₀+k₁)
+/// with k₀ the stiffness of the lateral bonds and k₁ that of the two inclined ones. In
+/// tension the lateral bonds are compressed (k₀ = 2k, k₁ = k), in compression the
+/// inclined ones (k₀ = k, k₁ = 2k). Frictionless platens give that uniaxial stress state
+/// (Poisson's ratio 3/17 in tension, 3/5 in compression); clamped platens confine the
+/// ends of the sample and do not.
+#[test]
+fn frictionless_platens_give_the_lattice_uniaxial_modulus() {
+    use dem_fit::loading::Platens;
+    for kind in [TestKind::Tension, TestKind::Compression] {
+        let mut got = Vec::new();
+        for platens in [Platens::Frictionless, Platens::Clamped] {
+            let (mut sys, lo, hi, r0) = bimodular_lattice();
+            let k = 2.0 * 350e9 * r0;
+            let (k0, k1) = match kind {
+                TestKind::Tension => (2.0 * k, k),
+                TestKind::Compression => (k, 2.0 * k),
+            };
+            let exact = 2.0 / 3f64.sqrt() * 9.0 * k0 * k1 / (8.0 * k0 + k1) / (2.0 * r0);
+            let spec = LoadSpec {
+                max_strain: 2e-4,
+                platens,
+                ..LoadSpec::new(kind)
+            };
+            let c = loading::run(&mut sys, lo, hi, &spec).unwrap();
+            got.push((platens, c.probe_modulus_pa / exact - 1.0));
+        }
+        let (free, clamped) = (got[0], got[1]);
+        // The platen stress over the platen strain: the closed form to 0.2 % (measured).
+        assert!(free.1.abs() < 0.005, "{kind:?}: frictionless {free:?}");
+        if kind == TestKind::Compression {
+            // Measured +7.4 %: the clamped ends stop the lateral expansion (ν = 0.6).
+            assert!(clamped.1 > 0.04, "{kind:?}: clamped {clamped:?}");
+        }
+    }
 }

@@ -461,31 +461,27 @@ pub fn reach_grid(quick: bool, protocol: Protocol) -> Vec<(f64, f64, f64)> {
         (true, false) => &[0.9, 0.93],
         (true, true) => &[1.2, 2.0],
         (false, false) => &[0.88, 0.9, 0.92, 0.94, 0.96, 0.97, 0.98, 0.99, 1.0, 1.02],
-        (false, true) => &[1.1, 1.2, 1.35, 1.5, 1.75, 2.0, 2.25, 2.5],
+        (false, true) => &[1.2, 1.5, 1.8, 2.0, 2.1, 2.2, 2.3, 2.5, 2.75, 3.0],
     };
     let ratios: &[f64] = match (quick, bidisperse) {
         (true, _) => &[0.06, 1.0],
         (false, false) => &[0.03, 0.1, 0.3, 1.0, 3.0, 10.0, 30.0],
-        (false, true) => &[0.1, 0.3, 1.0, 3.0, 10.0, 30.0],
+        // The ceramics' σt/E_c (0.7-1.2·10⁻³) needs α/β ≥ 3 on these packings.
+        (false, true) => &[3.0, 10.0, 30.0, 100.0],
     };
     let mut g: Vec<(f64, f64, f64)> = thetas
         .iter()
         .flat_map(|&t| ratios.iter().map(move |&r| (t, r, 0.9)))
         .collect();
     if !quick {
-        let (t, r) = if bidisperse { (2.0, 3.0) } else { (0.92, 0.3) };
+        let (t, r) = if bidisperse { (2.5, 30.0) } else { (0.92, 0.3) };
         for gamma in [0.7, 0.97, 0.99] {
             g.push((t, r, gamma));
         }
     }
     if bidisperse && !quick {
-        // The ceramics' region (σt/E_c 0.7-1.2·10⁻³, σc/σt 7-12), finer in Θ: σc/σt
-        // changes by about 1.6 per 0.05 of Θ there.
-        g.extend(custom_grid(
-            &[1.8, 1.85, 1.9, 1.95, 2.05, 2.1, 2.15, 2.2, 2.3],
-            &[3.0, 5.0, 10.0, 20.0, 30.0],
-        ));
-        g.extend(custom_grid(&[2.0, 2.25], &[5.0, 20.0]));
+        // The reach towards stiff, weak networks.
+        g.extend(custom_grid(&[1.2, 1.5, 2.0], &[1.0]));
     }
     g
 }
@@ -523,7 +519,10 @@ pub fn reach(
             o.alpha = ratio * beta;
             o.beta = beta;
             o.gamma = gamma;
-            o.load = LoadSpec::new(kind);
+            o.load = LoadSpec {
+                platens: o.load.platens,
+                ..LoadSpec::new(kind)
+            };
             // A packing that is not a rigid solid gives no point, not an error.
             run_one::<2>(&o, s)
                 .ok()
@@ -843,7 +842,10 @@ pub fn size<const D: usize>(
         .map(|&(n, s, kind)| {
             let mut o = base.clone();
             o.n = n;
-            o.load = LoadSpec::new(kind);
+            o.load = LoadSpec {
+                platens: o.load.platens,
+                ..LoadSpec::new(kind)
+            };
             match run_one::<D>(&o, s) {
                 Ok(r) => Ok(Some((
                     r.summary.youngs_modulus_pa,

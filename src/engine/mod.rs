@@ -18,6 +18,7 @@ pub use contacts::ContactList;
 pub use fire::{FireParams, FireReport, Relax};
 pub use ledger::EnergyLedger;
 pub use network::{Bond, BondEntry, BondNetwork, BreakEvent, FailureMode, pairs_within};
+pub use system::AxisLock;
 pub use system::{DEFAULT_DT_FACTOR, DEFAULT_SKIN_R0, Interactions, Sleep, StageTimes, System};
 
 impl<const D: usize> Relax<D> for System<D> {
@@ -28,6 +29,9 @@ impl<const D: usize> Relax<D> for System<D> {
         let failure = std::mem::replace(&mut self.interactions.failure, false);
         self.compute_forces(false);
         self.interactions.failure = failure;
+        if let Some(l) = &self.axis_lock {
+            l.mask(0, &mut self.f);
+        }
     }
 
     /// The forces with FIRE's power and largest force computed in the same pass (failure

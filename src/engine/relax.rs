@@ -60,6 +60,8 @@ struct Views<const D: usize> {
     moved: SharedMut<bool>,
     nc: usize,
     check: bool,
+    /// The system's held particles (frictionless platens), if any.
+    lock: Option<SharedMut<super::system::AxisLock>>,
 }
 
 /// Chunk `c`'s share of phase `p`.
@@ -106,6 +108,9 @@ unsafe fn chunk_work<const D: usize, const REP: bool>(w: &Views<D>, p: Phase, c:
                     &w.kernel,
                     fs,
                 );
+                if let Some(l) = w.lock {
+                    (*l.get().cast_const()).mask(r.start, fs);
+                }
                 let vs = from_raw_parts(w.v.get().add(r.start).cast_const(), len);
                 *w.stats.get().add(c) = fire_chunk_stats(fs, vs, im);
             }
@@ -202,6 +207,7 @@ impl<const D: usize> System<D> {
             moved: SharedMut(moved.as_mut_ptr()),
             nc,
             check: REP,
+            lock: self.axis_lock.as_mut().map(|l| SharedMut(l as *mut _)),
         };
         // SAFETY: `w` points into `self` and the local buffers, which outlive the crew and
         // are not resized during it; outside the phases only the leader touches them.

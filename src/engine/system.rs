@@ -88,6 +88,9 @@ pub struct System<const D: usize> {
     /// Chunks at rest whose forces are not computed (None: every chunk is computed).
     /// See [`System::enable_sleep`].
     pub sleep: Option<Sleep>,
+    /// Particles held on one coordinate during relaxations (frictionless platens); None:
+    /// no particle is held. See [`AxisLock`].
+    pub axis_lock: Option<AxisLock>,
     pub(super) kernel: PairKernel,
     /// Force on the first particle of each bond from the last evaluation (N), one array
     /// per axis (axis c at `c·stride ..`, stride = bonds + padding).
@@ -101,6 +104,30 @@ pub struct System<const D: usize> {
     fire_stats: bool,
     pub(super) energies_current: bool,
     pub(super) avx2: bool,
+}
+
+/// Particles whose coordinate along `axis` a relaxation ([`System::relax`]) holds fixed
+/// while they move freely across it: a frictionless platen. FIRE sees their force
+/// component along `axis` as zero; [`System::compute_forces`] still gives the full force,
+/// so the platen's reaction can be read after a relaxation.
+#[derive(Clone, Debug, PartialEq)]
+pub struct AxisLock {
+    /// The held axis (0-based).
+    pub axis: usize,
+    /// Per particle: held (true) or free.
+    pub held: Vec<bool>,
+}
+
+impl AxisLock {
+    /// Zeroes the held component of the forces `fs` of the particles from `start` on.
+    #[inline]
+    pub(super) fn mask<const D: usize>(&self, start: usize, fs: &mut [Vector<D>]) {
+        for (f, &h) in fs.iter_mut().zip(&self.held[start..]) {
+            if h {
+                f[self.axis] = 0.0;
+            }
+        }
+    }
 }
 
 /// Which chunks (of [`CHUNK`] particles) are awake. A chunk sleeps while all its
@@ -166,6 +193,7 @@ impl<const D: usize> System<D> {
             log_breaks: false,
             times: StageTimes::default(),
             sleep: None,
+            axis_lock: None,
             bond_force: Vec::new(),
             n_fail: vec![0; n],
             partials2: Vec::new(),
@@ -427,6 +455,7 @@ impl<const D: usize> System<D> {
         let fire_stats = self.fire_stats;
         self.fire_partials.resize(nc, [0.0; 2]);
         let (v, im) = (&self.v[..], &self.inv_mass[..]);
+        let lock = self.axis_lock.as_ref().filter(|_| fire_stats);
         self.f
             .par_chunks_mut(CHUNK)
             .with_min_len(MIN_TASK)
@@ -443,6 +472,9 @@ impl<const D: usize> System<D> {
                     *part = 0.0;
                 } else {
                     *part = gather_any::<D, REP, EN>(avx2, range.clone(), x, net, con, fbr, &k, fs);
+                }
+                if let Some(l) = lock {
+                    l.mask(range.start, fs);
                 }
                 if fire_stats {
                     // While the chunk's forces are in cache: FIRE's power and largest force.

@@ -101,12 +101,79 @@ pub fn parse(csv: &str, name: &str) -> Result<Vec<ChartPoint>> {
     Ok(out)
 }
 
-/// The charted point with the lowest objective, with its closed-form scale.
+/// Interpolation steps per cell side of [`refined`].
+pub const REFINE_STEPS: usize = 5;
+
+/// The charted point with the lowest objective, with its closed-form scale: over the
+/// charted points and the chart [`refined`] between them.
 pub fn best(points: &[ChartPoint], t: &[f64; 4], w: &Weights) -> Option<(ChartPoint, Scaled)> {
     points
         .iter()
-        .filter_map(|p| scale(&p.per_beta, t, w).map(|s| (*p, s)))
+        .copied()
+        .chain(refined(points))
+        .filter_map(|p| scale(&p.per_beta, t, w).map(|s| (p, s)))
         .min_by(|a, b| a.1.cost.total_cmp(&b.1.cost))
+}
+
+/// Points between the charted ones: in every cell of the grid (two neighbouring Θ × two
+/// neighbouring α/β at one γ, all four charted), a [`REFINE_STEPS`]² lattice of
+/// interpolations, linear in Θ and in ln(α/β), of the logarithms of E_t/β, E_c/β, σt/β
+/// and σc/β. The charted grid is coarse in α/β (a factor of about 3), and a material
+/// between two charted points is then found between them rather than at the nearer one.
+pub fn refined(points: &[ChartPoint]) -> Vec<ChartPoint> {
+    let sorted = |mut v: Vec<f64>| {
+        v.sort_by(f64::total_cmp);
+        v.dedup();
+        v
+    };
+    let mut out = Vec::new();
+    for gamma in sorted(points.iter().map(|p| p.gamma).collect()) {
+        let at: Vec<&ChartPoint> = points.iter().filter(|p| p.gamma == gamma).collect();
+        let thetas = sorted(at.iter().map(|p| p.theta).collect());
+        let ratios = sorted(at.iter().map(|p| p.alpha_over_beta).collect());
+        let find = |t: f64, r: f64| {
+            at.iter()
+                .find(|p| p.theta == t && p.alpha_over_beta == r)
+                .copied()
+        };
+        for tw in thetas.windows(2) {
+            for rw in ratios.windows(2) {
+                let (Some(a), Some(b), Some(c), Some(d)) = (
+                    find(tw[0], rw[0]),
+                    find(tw[0], rw[1]),
+                    find(tw[1], rw[0]),
+                    find(tw[1], rw[1]),
+                ) else {
+                    continue;
+                };
+                for i in 0..=REFINE_STEPS {
+                    for j in 0..=REFINE_STEPS {
+                        let u = i as f64 / REFINE_STEPS as f64;
+                        let v = j as f64 / REFINE_STEPS as f64;
+                        let mix = |x: f64, y: f64, z: f64, q: f64| {
+                            (1.0 - u) * ((1.0 - v) * x + v * y) + u * ((1.0 - v) * z + v * q)
+                        };
+                        let per_beta: [f64; 4] = std::array::from_fn(|k| {
+                            mix(
+                                a.per_beta[k].ln(),
+                                b.per_beta[k].ln(),
+                                c.per_beta[k].ln(),
+                                d.per_beta[k].ln(),
+                            )
+                            .exp()
+                        });
+                        out.push(ChartPoint {
+                            theta: tw[0] + u * (tw[1] - tw[0]),
+                            alpha_over_beta: (rw[0].ln() + v * (rw[1].ln() - rw[0].ln())).exp(),
+                            gamma,
+                            per_beta,
+                        });
+                    }
+                }
+            }
+        }
+    }
+    out
 }
 
 /// The range [min, max] of each of [`ChartPoint::ratios`] over the chart.
@@ -135,6 +202,48 @@ mod tests {
             assert!(r.iter().all(|[a, b]| a > &0.0 && a < b));
         }
         assert!(bundled_2d(Protocol::Polydisperse { width: 0.25 }).is_err());
+    }
+
+    #[test]
+    fn refined_chart_interpolates_between_the_charted_points() {
+        let p = |theta: f64, r: f64, x: f64| ChartPoint {
+            theta,
+            alpha_over_beta: r,
+            gamma: 0.9,
+            per_beta: [x, 2.0 * x, 3.0 * x, 4.0 * x],
+        };
+        let pts = [
+            p(2.0, 1.0, 1.0),
+            p(2.0, 100.0, 4.0),
+            p(3.0, 1.0, 9.0),
+            p(3.0, 100.0, 36.0),
+        ];
+        let r = refined(&pts);
+        assert_eq!(r.len(), (REFINE_STEPS + 1).pow(2));
+        // The corners' values are 4^v·9^u with u = Θ − 2 and v = log₁₀₀(α/β), which the
+        // ln-bilinear interpolation reproduces everywhere in the cell; the corners are
+        // the charted points.
+        for x in &r {
+            let (u, v) = (x.theta - 2.0, x.alpha_over_beta.ln() / 100f64.ln());
+            assert!(
+                (0.0..=1.0).contains(&u) && (-1e-12..=1.0 + 1e-12).contains(&v),
+                "{x:?}"
+            );
+            let want = 4f64.powf(v) * 9f64.powf(u);
+            for k in 0..4 {
+                let got = x.per_beta[k] / (k as f64 + 1.0);
+                assert!(
+                    (got / want - 1.0).abs() < 1e-12,
+                    "{x:?}: {got} against {want}"
+                );
+            }
+        }
+        for q in &pts {
+            assert!(r.iter().any(|x| (x.theta - q.theta).abs() < 1e-12
+                && (x.alpha_over_beta / q.alpha_over_beta - 1.0).abs() < 1e-12));
+        }
+        // An incomplete cell is not interpolated.
+        assert!(refined(&pts[..3]).is_empty());
     }
 
     #[test]

@@ -2,8 +2,10 @@
 //! paper's "uni-axial, quasi-static load simulations").
 //!
 //! Protocol (MODEL.md, standard in bonded-particle work):
-//! 1. a layer of thickness `platen_r0`·R0 at each loading face is clamped (a platen);
-//!    lateral faces are free;
+//! 1. a layer of thickness `platen_r0`·R0 at each loading face is a platen: its axial
+//!    coordinates are prescribed, and it either slides freely across the axis
+//!    ([`Platens::Frictionless`], the default, as the frictionless walls of a PFC test) or
+//!    is clamped ([`Platens::Clamped`]); lateral faces are free;
 //! 2. each strain increment moves the top platen, moves the free particles by the elastic
 //!    response of the previous increment (the first increment: the elastic probe's,
 //!    scaled; the affine map for a particle whose response departs from it by more than
@@ -24,7 +26,7 @@ pub use curve::{CurveSummary, analyse};
 
 use crate::dim::{self, Vector};
 use crate::engine::fire::FireParams;
-use crate::engine::{DEFAULT_DT_FACTOR, System};
+use crate::engine::{AxisLock, DEFAULT_DT_FACTOR, System};
 use crate::error::{DemError, Result};
 use serde::{Deserialize, Serialize};
 
@@ -56,6 +58,29 @@ impl TestKind {
     }
 }
 
+/// How the platens hold the sample's loading faces.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Platens {
+    /// Axial coordinates prescribed, lateral motion free: a uniaxial stress state, as
+    /// lubricated platens aim for and as PFC's frictionless walls give.
+    #[default]
+    Frictionless,
+    /// Every coordinate prescribed: the platens stop the faces' lateral expansion, which
+    /// confines the sample's ends.
+    Clamped,
+}
+
+impl Platens {
+    /// The name, as on the command line and in files.
+    pub fn name(&self) -> &'static str {
+        match self {
+            Platens::Frictionless => "frictionless",
+            Platens::Clamped => "clamped",
+        }
+    }
+}
+
 /// Settings of a quasi-static test. The accuracy knobs are `strain_increment` and
 /// `f_tol_rel` (see `dem-fit study accuracy`).
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
@@ -78,6 +103,9 @@ pub struct LoadSpec {
     pub max_strain: f64,
     /// Platen thickness in units of R0.
     pub platen_r0: f64,
+    /// How the platens hold the loading faces.
+    #[serde(default)]
+    pub platens: Platens,
     /// FIRE iteration limit per relaxation.
     pub max_fire_iter: usize,
     /// Start each increment from the previous increment's elastic response (true, the
@@ -109,6 +137,7 @@ impl LoadSpec {
                 TestKind::Compression => 0.3,
             },
             platen_r0: 2.0,
+            platens: Platens::default(),
             max_fire_iter: 20_000,
             predictor: true,
         }
@@ -252,20 +281,31 @@ pub fn run<const D: usize>(
             ),
         ));
     }
-    // Platens: bottom (fixed) and top (moved). Their particles have 1/m = 0.
+    // Platens: bottom (fixed) and top (moved). Clamped, their particles have 1/m = 0;
+    // frictionless, their axial coordinate is held (`AxisLock`) and they slide across.
     let mut top = Vec::new();
     let mut mobile = Vec::new();
+    let mut sliding = Vec::new();
+    let mut held = vec![false; sys.len()];
     for i in 0..sys.len() {
         let y = sys.x[i][axis];
-        if y < lo[axis] + platen {
-            sys.inv_mass[i] = 0.0;
-        } else if y > hi[axis] - platen {
-            sys.inv_mass[i] = 0.0;
-            top.push(i);
+        let in_top = y > hi[axis] - platen;
+        if y < lo[axis] + platen || in_top {
+            match spec.platens {
+                Platens::Clamped => sys.inv_mass[i] = 0.0,
+                Platens::Frictionless => {
+                    held[i] = true;
+                    sliding.push(i);
+                }
+            }
+            if in_top {
+                top.push(i);
+            }
         } else {
             mobile.push(i);
         }
     }
+    sys.axis_lock = (spec.platens == Platens::Frictionless).then_some(AxisLock { axis, held });
     if top.is_empty() || mobile.is_empty() {
         return Err(DemError::invalid(
             "sample",
@@ -413,6 +453,15 @@ pub fn run<const D: usize>(
             } else {
                 sys.x[i] += affine;
                 affine_fallbacks += usize::from(spec.predictor);
+            }
+        }
+        // A sliding platen particle: the lateral part of its response (its axial
+        // coordinate is the platen's).
+        for &i in &sliding {
+            let mut lateral = response[i];
+            lateral[axis] = 0.0;
+            if spec.predictor && lateral.norm_squared() <= max_dev2 {
+                sys.x[i] += lateral;
             }
         }
         // Relax, break, relax again until no bond breaks.

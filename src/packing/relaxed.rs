@@ -102,7 +102,7 @@ pub fn place<const D: usize>(
 /// Largest Θ of the relaxed protocol.
 pub const THETA_MAX_RELAXED: f64 = 2.5;
 /// Largest Θ of the bidisperse and polydisperse protocols.
-pub const THETA_MAX: f64 = 3.0;
+pub const THETA_MAX: f64 = 3.5;
 
 /// The `bidisperse` protocol's structure: like [`place`], but the soft discs of the
 /// quench are a 50:50 mixture of radii R0 and R0/`ratio` (every second particle small;
