@@ -237,11 +237,11 @@ fn a_fit_writes_a_complete_card_that_reproduces_and_holds_on_fresh_seeds_and_4x_
     );
 }
 
-/// `b`'s modulus and strength are `factor` × `a`'s (E to 1e-6, strength to 5e-3) at the
-/// same peak strain (to 1e-12). The two runs take the same path in exact arithmetic; in
-/// floating point their relaxations stop at slightly different states below the force
-/// tolerance (the sliding platens add soft modes), which moves a stress by up to 0.2 %
-/// with the same bonds broken (measured: relaxed Θ = 0.98, N = 300, seed 1, tension).
+/// `b`'s modulus and strength are `factor` × `a`'s (E to 1e-6, strength to 1e-3) at the
+/// same peak strain (to 1e-12). The two runs take the same path in exact arithmetic; at
+/// the default force tolerance their relaxations can stop at states that differ below
+/// it (the sliding platens add soft modes: measured 0.2 % in a stress, relaxed Θ = 0.98,
+/// N = 300, seed 1, tension), so the homogeneity test relaxes to 10⁻⁷.
 fn assert_scaled(
     a: &dem_fit::loading::CurveSummary,
     b: &dem_fit::loading::CurveSummary,
@@ -254,7 +254,7 @@ fn assert_scaled(
         "{kind:?} E"
     );
     assert!(
-        rel(a.strength_pa, b.strength_pa) < 5e-3,
+        rel(a.strength_pa, b.strength_pa) < 1e-3,
         "{kind:?} strength: {} vs {} / {factor} (peak strains {}, {})",
         a.strength_pa,
         b.strength_pa,
@@ -306,8 +306,14 @@ fn homogeneity_scaling_alpha_and_beta_scales_every_stress() {
     big.alpha_pa *= 3.0;
     big.beta_pa *= 3.0;
     for kind in [TestKind::Tension, TestKind::Compression] {
-        let a = run_all::<2>(&curve_options(&card, kind, 300, 1, 1)).unwrap();
-        let b = run_all::<2>(&curve_options(&big, kind, 300, 1, 1)).unwrap();
+        // A tight tolerance: both runs then stop at the same state to round-off.
+        let tight = |c: &MaterialCard| {
+            let mut o = curve_options(c, kind, 300, 1, 1);
+            o.load.f_tol_rel = 1e-7;
+            o
+        };
+        let a = run_all::<2>(&tight(&card)).unwrap();
+        let b = run_all::<2>(&tight(&big)).unwrap();
         assert_scaled(&a[0].summary, &b[0].summary, 3.0, kind);
     }
 }
