@@ -147,7 +147,7 @@ struct ImpactArgs {
 
 #[derive(Args, Debug)]
 struct ReachArgs {
-    /// Dimension (2 only for now).
+    /// Dimension, 2 or 3.
     #[arg(long, default_value_t = 2)]
     dim: usize,
     /// Particles per sample.
@@ -157,7 +157,8 @@ struct ReachArgs {
     /// is then about 12 % at N = 800, against 25 % with 2).
     #[arg(long, default_value_t = 8)]
     seeds: usize,
-    /// A 4-point grid instead of 73 (relaxed) or 46 (bidisperse).
+    /// A 4-point grid instead of the full one: in 2D 73 points (relaxed) or 46
+    /// (bidisperse), in 3D 6 (relaxed) or 9 (bidisperse).
     #[arg(long)]
     quick: bool,
     /// Chart these Θ values (with --ratios, at γ = 0.9) instead of the bundled grid.
@@ -936,11 +937,8 @@ fn study_cmd(a: &StudyArgs) -> Result<()> {
 
 fn reach_cmd(a: &ReachArgs) -> Result<()> {
     use dem_fit::app::study;
-    if a.dim != 2 {
-        bail!(
-            "invalid --dim {}: the reach chart is 2D only in this version",
-            a.dim
-        );
+    if a.dim != 2 && a.dim != 3 {
+        bail!("invalid --dim {}: expected 2 or 3", a.dim);
     }
     if a.seeds == 0 {
         bail!("invalid --seeds 0: expected at least 1");
@@ -951,11 +949,15 @@ fn reach_cmd(a: &ReachArgs) -> Result<()> {
         bail!("invalid --packing random: the reach chart is made for the quenched protocols");
     }
     let grid = if a.thetas.is_empty() {
-        study::reach_grid(a.quick, protocol)
+        if a.dim == 3 {
+            study::reach_grid_3d(a.quick, protocol)
+        } else {
+            study::reach_grid(a.quick, protocol)
+        }
     } else {
         study::custom_grid(&a.thetas, &a.ratios)
     };
-    let pts = study::reach(&grid, a.n, a.seeds, protocol).context("dem-fit reach")?;
+    let pts = study::reach(a.dim, &grid, a.n, a.seeds, protocol).context("dem-fit reach")?;
     study::write_reach(&a.out, &pts)?;
     print!("{}", study::reach_csv(&pts));
     eprintln!(

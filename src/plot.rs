@@ -205,9 +205,10 @@ pub fn histogram_svg(
     write_atomic(path, svg.as_bytes())
 }
 
-/// Stress-strain curves: stress in MPa against strain in %, one line per curve (the
-/// first drawn strongest), the broken-bond fraction (%) of the first curve on a second
-/// axis, and the initial modulus `e_pa` as a dashed line from the origin.
+/// Stress-strain curves: stress in MPa against the platen strain in %, one line per
+/// curve (the first drawn strongest), the broken-bond fraction (%) of the first curve on
+/// a second axis, and the initial modulus `e_pa` (Pa, read on the gauge section) as a
+/// dashed line from the origin, drawn with the slope it has on the platen strain.
 pub fn curve_svg(
     path: &Path,
     title: &str,
@@ -297,8 +298,22 @@ pub fn curve_svg(
                     PathElement::new(vec![(x, y), (x + 20, y)], grey.stroke_width(1))
                 });
         }
-        if let Some(e) = e_pa {
+        // The strain axis is the platen strain; a modulus read on the gauge section is
+        // drawn with the slope it has on that axis (the curves' mean ratio of the platen
+        // modulus to the gauge modulus).
+        let ratios: Vec<f64> = curves
+            .iter()
+            .map(|(_, c)| c.probe_modulus_pa / c.probe_gauge_modulus_pa)
+            .filter(|r| r.is_finite() && *r > 0.0)
+            .collect();
+        let on_axis = if ratios.is_empty() {
+            1.0
+        } else {
+            ratios.iter().sum::<f64>() / ratios.len() as f64
+        };
+        if let Some(e_gauge) = e_pa {
             // The initial modulus up to the peak stress.
+            let e = e_gauge * on_axis;
             let x_end = (ymax / 1.1) / (e / 1e6) * 100.0;
             let pts: Vec<(f64, f64)> = (0..=20)
                 .map(|k| k as f64 / 20.0 * x_end.min(xmax))
@@ -310,15 +325,20 @@ pub fn curve_svg(
                         .map(|w| PathElement::new(w.to_vec(), BLACK.stroke_width(1))),
                 )
                 .map_err(|e| plot_err(path, e))?
-                .label(format!("initial modulus E = {:.1} GPa", e / 1e9))
+                .label(format!(
+                    "initial modulus E = {:.1} GPa (gauge section; {:.1} GPa on the platen strain)",
+                    e_gauge / 1e9,
+                    e / 1e9
+                ))
                 .legend(|(x, y)| {
                     PathElement::new(vec![(x, y), (x + 20, y)], BLACK.stroke_width(1))
                 });
         }
-        if let Some((te, ts)) = target {
-            // The material's target: its modulus as a slope up to its strength, and the
-            // strength as a horizontal line.
+        if let Some((te_gauge, ts)) = target {
+            // The material's target: its modulus as a slope up to its strength (on the
+            // platen strain, like the measured one), and the strength as a horizontal line.
             let red = RGBColor(200, 30, 30);
+            let te = te_gauge * on_axis;
             let x_end = (ts / te * 100.0).min(xmax);
             chart
                 .draw_series(LineSeries::new(
@@ -326,7 +346,7 @@ pub fn curve_svg(
                     red.stroke_width(2),
                 ))
                 .map_err(|e| plot_err(path, e))?
-                .label(format!("target E = {:.0} GPa", te / 1e9))
+                .label(format!("target E = {:.0} GPa", te_gauge / 1e9))
                 .legend(move |(x, y)| {
                     PathElement::new(vec![(x, y), (x + 20, y)], red.stroke_width(2))
                 });

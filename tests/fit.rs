@@ -6,7 +6,7 @@ use dem_fit::card::MaterialCard;
 use dem_fit::fit::{self, Accuracy, FitOptions, objective::Weights};
 use dem_fit::loading::{LoadSpec, TestKind};
 use dem_fit::material::{MaterialTargets, default_dir};
-use dem_fit::packing::PackingSpec;
+use dem_fit::packing::{PackingSpec, Protocol};
 use std::path::PathBuf;
 use std::process::Command;
 
@@ -400,11 +400,50 @@ fn the_default_action_and_fit_subcommand_write_the_same_card() {
 }
 
 #[test]
-fn a_3d_fit_runs_its_simulated_start_grid_and_writes_a_3d_card() {
-    let out = tmp("sic3d");
+fn a_3d_fit_starts_from_the_bundled_3d_chart() {
+    let out = tmp("sic3d-chart");
+    // At N = 300 the dense charted packings (Θ up to 3) leave no free part between the
+    // platens of a 10 mm cube: a clear error, not a panic inside the optimiser.
     let mut o = options(out.clone(), 300);
     o.dim = 3;
     o.protocol = dem_fit::fit::default_protocol(3);
+    o.realizations = Some(1);
+    let e = fit::run(&o).unwrap_err().to_string();
+    assert!(e.contains("platen") && e.contains("more particles"), "{e}");
+    let mut o = options(out.clone(), 500);
+    o.dim = 3;
+    o.protocol = dem_fit::fit::default_protocol(3);
+    o.realizations = Some(1);
+    let r = fit::run(&o).unwrap();
+    assert_eq!(r.card.dim, 3);
+    let h = std::fs::read_to_string(out.join("sic-history.csv")).unwrap();
+    assert_eq!(h.lines().filter(|l| l.starts_with("chart,")).count(), 1);
+    assert_eq!(h.lines().filter(|l| l.starts_with("grid,")).count(), 0);
+    // The chart's Θ is kept, and it is one of the charted values of the 3D chart.
+    let (text, name) = fit::chart::bundled(3, o.protocol).unwrap();
+    let pts = fit::chart::parse(text, name).unwrap();
+    let card = MaterialCard::read(&out.join("sic.json")).unwrap();
+    assert_eq!(card.dim, 3);
+    let (tmin, tmax) = pts.iter().fold((f64::INFINITY, 0.0f64), |(a, b), p| {
+        (a.min(p.theta), b.max(p.theta))
+    });
+    assert!(
+        card.packing.theta >= tmin && card.packing.theta <= tmax,
+        "{}",
+        card.packing.theta
+    );
+    for name in fit::objective::TARGET_NAMES {
+        let (p, _) = pred(&r.card, &format!("{name}_pa"));
+        assert!(p.is_finite() && p > 0.0, "{name}");
+    }
+}
+
+#[test]
+fn a_3d_fit_without_a_chart_runs_its_simulated_start_grid_and_writes_a_3d_card() {
+    let out = tmp("sic3d");
+    let mut o = options(out.clone(), 300);
+    o.dim = 3;
+    o.protocol = Protocol::Relaxed;
     o.realizations = Some(1);
     let r = fit::run(&o).unwrap();
     assert_eq!(r.card.dim, 3);

@@ -93,6 +93,42 @@ fn tensile_modulus_does_not_depend_on_n() {
     }
 }
 
+/// Fig. 4 on the default calibration packing (bidisperse, Θ = 2.1): the modulus read on
+/// the gauge section does not depend on N, whereas the platen strain, which counts the
+/// platens' end zones, makes the small sample stiffer. Means over 8 seeds of the elastic
+/// probe; measured over 64 seeds (docs/reference.md, Fig. 4b): gauge −1.3 % from N = 625
+/// to 2500, platen +5.1 %.
+#[test]
+fn gauge_modulus_does_not_depend_on_n_where_the_platen_modulus_does() {
+    let moduli = |n: usize| -> (f64, f64) {
+        let bi = Protocol::Bidisperse {
+            radius_ratio: dem_fit::packing::DEFAULT_RADIUS_RATIO,
+        };
+        let c: Vec<Curve> = (1..=8u64)
+            .map(|seed| {
+                let mut sys = sample::<2>(n, 2.1, bi, seed, 20e9, 0.9);
+                let mut spec = LoadSpec::new(TestKind::Tension);
+                spec.max_strain = 1e-12; // the elastic probe only
+                run(&mut sys, &spec)
+            })
+            .collect();
+        (
+            c.iter().map(|c| c.probe_gauge_modulus_pa).sum::<f64>() / 8.0,
+            c.iter().map(|c| c.probe_modulus_pa).sum::<f64>() / 8.0,
+        )
+    };
+    let ((g1, p1), (g2, p2)) = (moduli(625), moduli(2500));
+    eprintln!(
+        "gauge E {:.1} / {:.1} GPa, platen E {:.1} / {:.1} GPa at N = 625 / 2500",
+        g1 / 1e9,
+        g2 / 1e9,
+        p1 / 1e9,
+        p2 / 1e9
+    );
+    assert!((g1 / g2 - 1.0).abs() < 0.03, "gauge: {g1:e} vs {g2:e}");
+    assert!(p1 / p2 - 1.0 > 0.03, "platen: {p1:e} vs {p2:e}");
+}
+
 /// The bonds' virial is exact: for central pair forces Σ_pairs c·r_a² = −Σ_i x_i,a·f_i,a
 /// over all particles (an identity, at any state), here on a stretched, perturbed sample
 /// whose forces all come from bonds.
@@ -489,6 +525,18 @@ fn frictionless_platens_give_the_lattice_uniaxial_modulus() {
             };
             let c = loading::run(&mut sys, lo, hi, &spec).unwrap();
             got.push((platens, c.probe_modulus_pa / exact - 1.0));
+            if platens == Platens::Frictionless {
+                // The gauge section (an extensometer on the central half of the free
+                // length) reads the strain of the free rows, whereas the platen strain
+                // spreads the same displacement over the whole length 41h + a, of which
+                // the held rows' outer half-spacings (a/2 at each face) do not strain:
+                // the two moduli differ by that share of the length (measured to 0.11 %
+                // in tension and 0.25 % in compression).
+                let h = 1.8 * r0 * 3f64.sqrt() / 2.0;
+                let share = (41.0 * h + 1.8 * r0) / (41.0 * h);
+                let g = c.probe_modulus_pa / c.probe_gauge_modulus_pa / share - 1.0;
+                assert!(g.abs() < 0.005, "{kind:?}: gauge {g}");
+            }
         }
         let (free, clamped) = (got[0], got[1]);
         // The platen stress over the platen strain: the closed form to 0.2 % (measured).

@@ -134,6 +134,8 @@ struct SummaryFile {
     load: LoadSpec,
     youngs_modulus_pa: f64,
     youngs_modulus_pa_std: f64,
+    youngs_modulus_platen_pa: f64,
+    youngs_modulus_platen_pa_std: f64,
     youngs_modulus_fit_pa: f64,
     youngs_modulus_fit_pa_std: f64,
     youngs_modulus_bulk_pa: f64,
@@ -167,6 +169,7 @@ pub fn run<const D: usize>(opt: &CurveOptions) -> Result<CurveSummary> {
         mean_std(&rs.iter().map(|r| f(&r.summary)).collect::<Vec<_>>())
     };
     let (e, e_s) = col(&|s| s.youngs_modulus_pa);
+    let (ep, ep_s) = col(&|s| s.youngs_modulus_platen_pa);
     let (ef, ef_s) = col(&|s| s.youngs_modulus_fit_pa);
     let (eb, eb_s) = col(&|s| s.youngs_modulus_bulk_pa);
     let (st, st_s) = col(&|s| s.strength_pa);
@@ -190,6 +193,8 @@ pub fn run<const D: usize>(opt: &CurveOptions) -> Result<CurveSummary> {
         load: opt.load,
         youngs_modulus_pa: e,
         youngs_modulus_pa_std: e_s,
+        youngs_modulus_platen_pa: ep,
+        youngs_modulus_platen_pa_std: ep_s,
         youngs_modulus_fit_pa: ef,
         youngs_modulus_fit_pa_std: ef_s,
         youngs_modulus_bulk_pa: eb,
@@ -233,6 +238,7 @@ pub fn run<const D: usize>(opt: &CurveOptions) -> Result<CurveSummary> {
     plot::curve_svg(&opt.out.join("curve.svg"), &title, &curves, Some(e), None)?;
     Ok(CurveSummary {
         youngs_modulus_pa: e,
+        youngs_modulus_platen_pa: ep,
         youngs_modulus_fit_pa: ef,
         youngs_modulus_bulk_pa: eb,
         strength_pa: st,

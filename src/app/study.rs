@@ -454,7 +454,21 @@ pub struct ReachPoint {
     pub rsem: [f64; 3],
 }
 
-/// The grid of `dem-fit reach` for a protocol: (Θ, α/β, γ).
+/// The grid of `dem-fit reach --dim 3` for a protocol: (Θ, α/β, γ). The relaxed sphere
+/// packing is rigid from Θ ≈ 0.72; the bidisperse one is charted over the dense range
+/// where 2D networks reach the ceramics' σc/σt.
+pub fn reach_grid_3d(quick: bool, protocol: Protocol) -> Vec<(f64, f64, f64)> {
+    let bidisperse = matches!(protocol, Protocol::Bidisperse { .. });
+    let (thetas, ratios): (&[f64], &[f64]) = match (quick, bidisperse) {
+        (true, false) => (&[0.8, 0.85], &[1.0, 10.0]),
+        (true, true) => (&[1.5, 2.0], &[10.0, 30.0]),
+        (false, false) => (&[0.8, 0.9], &[1.0, 10.0, 30.0]),
+        (false, true) => (&[2.0, 2.5, 3.0], &[10.0, 30.0, 100.0]),
+    };
+    custom_grid(thetas, ratios)
+}
+
+/// The grid of `dem-fit reach` (2D) for a protocol: (Θ, α/β, γ).
 pub fn reach_grid(quick: bool, protocol: Protocol) -> Vec<(f64, f64, f64)> {
     let bidisperse = matches!(protocol, Protocol::Bidisperse { .. });
     let thetas: &[f64] = match (quick, bidisperse) {
@@ -494,9 +508,23 @@ pub fn custom_grid(thetas: &[f64], ratios: &[f64]) -> Vec<(f64, f64, f64)> {
         .collect()
 }
 
-/// Charts the reachable region in 2D with `n` particles and `seeds` packings of
-/// `protocol` per point.
+/// Charts the reachable region in `dim` dimensions (2 or 3) with `n` particles and
+/// `seeds` packings of `protocol` per point.
 pub fn reach(
+    dim: usize,
+    grid: &[(f64, f64, f64)],
+    n: usize,
+    seeds: usize,
+    protocol: Protocol,
+) -> Result<Vec<ReachPoint>> {
+    match dim {
+        2 => reach_dim::<2>(grid, n, seeds, protocol),
+        3 => reach_dim::<3>(grid, n, seeds, protocol),
+        d => Err(crate::error::DemError::invalid("--dim", d, "2 or 3")),
+    }
+}
+
+fn reach_dim<const D: usize>(
     grid: &[(f64, f64, f64)],
     n: usize,
     seeds: usize,
@@ -524,7 +552,7 @@ pub fn reach(
                 ..LoadSpec::new(kind)
             };
             // A packing that is not a rigid solid gives no point, not an error.
-            run_one::<2>(&o, s)
+            run_one::<D>(&o, s)
                 .ok()
                 .map(|r| (g, kind, r.summary.youngs_modulus_pa, r.summary.strength_pa))
         })

@@ -15,20 +15,29 @@ pub const CHART_2D: &str = include_str!("../../fits/reach-2d.csv");
 /// The bundled 2D chart of bidisperse packings (radius ratio 1.4, N = 800, 8 seeds per
 /// point).
 pub const CHART_2D_BIDISPERSE: &str = include_str!("../../fits/reach-2d-bidisperse.csv");
+/// The bundled 3D chart of bidisperse packings (radius ratio 1.4, N = 800, 8 seeds per
+/// point).
+pub const CHART_3D_BIDISPERSE: &str = include_str!("../../fits/reach-3d-bidisperse.csv");
 
-/// The bundled 2D chart of a protocol and its name; an error for a protocol without one.
-pub fn bundled_2d(protocol: Protocol) -> Result<(&'static str, &'static str)> {
-    match protocol {
-        Protocol::Relaxed => Ok((CHART_2D, "fits/reach-2d.csv (bundled)")),
-        Protocol::Bidisperse { radius_ratio } if radius_ratio == DEFAULT_RADIUS_RATIO => Ok((
+/// The bundled chart of a dimension and protocol and its name; an error for a pair
+/// without one.
+pub fn bundled(dim: usize, protocol: Protocol) -> Result<(&'static str, &'static str)> {
+    let bidisperse = matches!(protocol, Protocol::Bidisperse { radius_ratio } if radius_ratio == DEFAULT_RADIUS_RATIO);
+    match (dim, protocol) {
+        (2, Protocol::Relaxed) => Ok((CHART_2D, "fits/reach-2d.csv (bundled)")),
+        (2, _) if bidisperse => Ok((
             CHART_2D_BIDISPERSE,
             "fits/reach-2d-bidisperse.csv (bundled)",
         )),
-        p => Err(DemError::invalid(
+        (3, _) if bidisperse => Ok((
+            CHART_3D_BIDISPERSE,
+            "fits/reach-3d-bidisperse.csv (bundled)",
+        )),
+        (d, p) => Err(DemError::invalid(
             "packing",
-            format!("{p:?}"),
+            format!("{p:?} in {d}D"),
             format!(
-                "a protocol with a bundled 2D chart: relaxed, or bidisperse with radius ratio {DEFAULT_RADIUS_RATIO}"
+                "a protocol with a bundled chart: relaxed (2D) or bidisperse with radius ratio {DEFAULT_RADIUS_RATIO} (2D, 3D)"
             ),
         )),
     }
@@ -194,14 +203,19 @@ mod tests {
 
     #[test]
     fn bundled_charts_parse() {
-        for p in [Protocol::Relaxed, crate::fit::DEFAULT_PROTOCOL] {
-            let (text, name) = bundled_2d(p).unwrap();
+        for (d, p) in [
+            (2, Protocol::Relaxed),
+            (2, crate::fit::DEFAULT_PROTOCOL),
+            (3, crate::fit::DEFAULT_PROTOCOL),
+        ] {
+            let (text, name) = bundled(d, p).unwrap();
             let pts = parse(text, name).unwrap();
-            assert!(pts.len() >= 10);
+            assert!(pts.len() >= 9);
             let r = ratio_ranges(&pts);
             assert!(r.iter().all(|[a, b]| a > &0.0 && a < b));
         }
-        assert!(bundled_2d(Protocol::Polydisperse { width: 0.25 }).is_err());
+        assert!(bundled(2, Protocol::Polydisperse { width: 0.25 }).is_err());
+        assert!(bundled(3, Protocol::Relaxed).is_err());
     }
 
     #[test]

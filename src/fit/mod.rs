@@ -3,10 +3,11 @@
 //!
 //! Stages:
 //! 1. **Packing and start point** from the charted reachable region ([`chart`]), scored
-//!    with the closed-form stress scale at no simulation cost (2D; in 3D a small grid is
-//!    simulated).
-//! 2. **Nelder-Mead** (argmin) over ln α/β (2D: the chart's Θ is kept unless
-//!    `fix_theta` is off; 3D: over Θ and ln α/β), and γ with `fit_gamma`. Each evaluation runs the
+//!    with the closed-form stress scale at no simulation cost (2D, and 3D bidisperse; for
+//!    a 3D protocol without a chart a small grid is simulated).
+//! 2. **Nelder-Mead** (argmin) over ln α/β (from a chart, its Θ is kept unless
+//!    `fix_theta` is off; from a simulated grid: over Θ and ln α/β), and γ with
+//!    `fit_gamma`. Each evaluation runs the
 //!    tension and the compression test on K packings with fixed seeds (common random
 //!    numbers, so the objective is a deterministic function of the shape), at a reference
 //!    β; β itself is the closed-form optimum ([`objective::scale`]).
@@ -43,21 +44,18 @@ use std::time::Instant;
 /// The reference β (Pa) of the shape evaluations (any value gives the same shape).
 pub const BETA_REF: f64 = 350e9;
 
-/// The default packing protocol of a 2D fit (docs/reference.md, "Calibration": chosen by
-/// measurement): the unordered network of the bidisperse quench.
+/// The default packing protocol of a fit (docs/reference.md, "Calibration": chosen by
+/// measurement in 2D and in 3D): the unordered network of the bidisperse quench.
 pub const DEFAULT_PROTOCOL: Protocol = Protocol::Bidisperse {
     radius_ratio: crate::packing::DEFAULT_RADIUS_RATIO,
 };
 
-/// The default packing protocol of a fit in `dim` dimensions: [`DEFAULT_PROTOCOL`] in 2D;
-/// in 3D `relaxed`, whose quench of monodisperse spheres is already unordered (measured
-/// at N = 3000, Θ = 0.75: Steinhardt q6 0.47 and 2 % crystal-like particles).
-pub fn default_protocol(dim: usize) -> Protocol {
-    if dim == 2 {
-        DEFAULT_PROTOCOL
-    } else {
-        Protocol::Relaxed
-    }
+/// The default packing protocol of a fit in `dim` dimensions: [`DEFAULT_PROTOCOL`] in 2D
+/// and in 3D. In 3D the relaxed quench of monodisperse spheres is unordered too, but its
+/// σc/σt is 2.3-2.6 (Θ 0.8-0.9, α/β 1-30, frictionless platens, 8 seeds), against
+/// 5.9-8.7 for the bidisperse one at Θ 2.0-3.0 and the ceramics' 7-12.
+pub fn default_protocol(_dim: usize) -> Protocol {
+    DEFAULT_PROTOCOL
 }
 
 /// A target is reached when its relative error is within this.
@@ -184,12 +182,12 @@ pub struct FitOptions {
     /// Put γ into the simplex. By default γ comes from stage 1 (the chart), since
     /// uniaxial tests hardly depend on it (docs/reference.md, "Calibration").
     pub fit_gamma: bool,
-    /// 2D: keep Θ at stage 1's value (the packing is then chosen from the chart alone,
+    /// Keep Θ at the chart's value (the packing is then chosen from the chart alone,
     /// and the simplex moves α/β, and γ with `fit_gamma`). A change of Θ makes new
     /// packings, so a simplex that moves Θ can pick the packings that happen to fit;
     /// measured on 16 fresh packings, moving Θ fits no better and costs twice the
-    /// evaluations (docs/reference.md, "Calibration"). In 3D Θ is always in the
-    /// simplex: its simulated start grid is three values of Θ wide.
+    /// evaluations (docs/reference.md, "Calibration"). A 3D protocol without a chart
+    /// always has Θ in the simplex: its simulated start grid is three values of Θ wide.
     pub fix_theta: bool,
 }
 
@@ -627,11 +625,11 @@ fn run_dim<const D: usize>(opt: &FitOptions) -> Result<FitResult> {
 
     // Stage 1: the packing and a start point.
     opt.protocol.validate()?;
-    let chart_points = if D == 2 {
-        let (text, name) = chart::bundled_2d(opt.protocol)?;
-        Some(chart::parse(text, name)?)
-    } else {
-        None
+    // 2D fits need a bundled chart; a 3D fit without one starts from a simulated grid.
+    let chart_points = match chart::bundled(D, opt.protocol) {
+        Ok((text, name)) => Some(chart::parse(text, name)?),
+        Err(e) if D == 2 => return Err(e),
+        Err(_) => None,
     };
     let bounds = match &chart_points {
         Some(pts) => Bounds {
@@ -693,7 +691,7 @@ fn run_dim<const D: usize>(opt: &FitOptions) -> Result<FitResult> {
             shape
         }
         None => {
-            // No bundled chart in 3D: a small simulated grid.
+            // No bundled chart for this protocol: a small simulated grid.
             let mut best: Option<(ShapeParams, Scaled)> = None;
             for theta in grid_3d_thetas(opt.protocol) {
                 for ratio in [0.1, 1.0, 10.0] {
@@ -723,7 +721,7 @@ fn run_dim<const D: usize>(opt: &FitOptions) -> Result<FitResult> {
     // Stage 2: Nelder-Mead over the shape.
     // The simplex spans half a chart cell in Θ and a factor 1.5 in α/β (and 0.04 in γ).
     let free = Free {
-        theta: !(opt.fix_theta && opt.dim == 2),
+        theta: !(opt.fix_theta && chart_points.is_some()),
         gamma: opt.fit_gamma,
     };
     let x0 = start.to_vec(free);
@@ -747,6 +745,16 @@ fn run_dim<const D: usize>(opt: &FitOptions) -> Result<FitResult> {
     let mut simplex = vec![x0.clone(); x0.len() + 1];
     for (k, d) in steps.into_iter().enumerate() {
         simplex[k + 1][k] += d;
+    }
+    // The initial simplex is evaluated here (the memo shares the results with the
+    // optimiser), so that an error of the samples themselves, for example a sample too
+    // small for its platens, is returned as an error: argmin's Nelder-Mead unwraps the
+    // costs of its initial vertices.
+    for v in &simplex {
+        let shape = ShapeParams::from_slice(v, free, start);
+        if shared.bounds.excess(&shape) == 0.0 && v.iter().all(|x| x.is_finite()) {
+            shared.score(shape)?;
+        }
     }
     let solver = NelderMead::new(simplex)
         .with_sd_tolerance(1e-4)
@@ -1211,7 +1219,7 @@ fn explain(
     dim: usize,
     protocol: Protocol,
 ) -> Vec<String> {
-    let chart_name = chart::bundled_2d(protocol).map_or("", |c| c.1);
+    let chart_name = chart::bundled(dim, protocol).map_or("", |c| c.1);
     let p = &m.properties;
     let e = p.youngs_modulus.value;
     let (st, sc) = (p.tensile_strength.value, p.compressive_strength.value);

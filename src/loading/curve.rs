@@ -6,8 +6,14 @@ use serde::Serialize;
 /// What a curve says about the material.
 #[derive(Clone, Copy, Debug, Serialize)]
 pub struct CurveSummary {
-    /// Initial tangent modulus E (Pa): the elastic probe's slope at zero strain.
+    /// Young's modulus E (Pa): the elastic probe's stress over the strain of the gauge
+    /// section, the central half of the free length (an extensometer; see
+    /// [`super::Curve::probe_gauge_modulus_pa`]). The initial tangent at zero strain.
     pub youngs_modulus_pa: f64,
+    /// The same probe's stress over the platen strain (platen displacement over the
+    /// sample's length, the strain axis of the curve) (Pa). Above E by the platens' end
+    /// zones' share of the length: a few per cent at N = 800 in 2D, falling as N^(−1/D).
+    pub youngs_modulus_platen_pa: f64,
     /// Modulus fitted to the recorded curve (Pa): least-squares slope through the origin
     /// over the pre-damage part (see [`analyse`]). Equal to E for a sample that stays
     /// intact at small strains; lower when bonds break from the first increments.
@@ -39,7 +45,7 @@ pub const PEAK_DROP: f64 = 0.9;
 /// Analyses a curve.
 ///
 /// E is the initial tangent modulus from the elastic probe (one relaxation at strain
-/// 10⁻⁶ with failure off, before the test). It is exact for the intact network, whereas
+/// 10⁻⁶ with failure off, before the test), read on the gauge section. It is exact for the intact network, whereas
 /// a relaxed packing breaks its most stretched bonds (d0 within 0.1 % of 2R0) from the
 /// first strain increments, which leaves no damage-free part of the curve to fit.
 ///
@@ -79,7 +85,8 @@ pub fn analyse(c: &Curve) -> CurveSummary {
     }
     let e = if sxx > 0.0 { sxy / sxx } else { 0.0 };
     CurveSummary {
-        youngs_modulus_pa: c.probe_modulus_pa,
+        youngs_modulus_pa: c.probe_gauge_modulus_pa,
+        youngs_modulus_platen_pa: c.probe_modulus_pa,
         youngs_modulus_fit_pa: e,
         youngs_modulus_bulk_pa: c.probe_bulk_modulus_pa,
         strength_pa: peak.max(0.0),

@@ -224,6 +224,14 @@ pub struct Curve {
     /// window (half the width, half the free length), away from the free faces and the
     /// platens. NaN when the window holds fewer than two mobile particles.
     pub probe_bulk_modulus_pa: f64,
+    /// The probe's extensometer modulus (Pa): the platen stress (reaction over the
+    /// cross-section) over the strain of the gauge section, the central half of the free
+    /// length across the whole width (least-squares slope of the axial displacement
+    /// against the axial coordinate of its particles), as a strain gauge on a real
+    /// specimen reads it. Free of the platens' end zones, whose share of the length
+    /// makes the platen modulus [`Self::probe_modulus_pa`] depend on N. NaN when the
+    /// section holds fewer than two mobile particles.
+    pub probe_gauge_modulus_pa: f64,
 }
 
 /// Relative change of any pair distance for which a relaxation's largest time step stays
@@ -338,6 +346,7 @@ pub fn run<const D: usize>(
     // The elastic probe: the initial tangent modulus, from one relaxation at a strain far
     // below the first break (linear response), with a tolerance scaled to its forces.
     let probe_bulk_modulus_pa;
+    let probe_gauge_modulus_pa;
     let probe_modulus_pa = {
         let e = PROBE_STRAIN;
         let dy = spec.kind.sign() * length * e;
@@ -380,24 +389,31 @@ pub fn run<const D: usize>(
         let window_volume: f64 =
             (0..D).map(|k| 2.0 * half[k]).product::<f64>() * dim::thickness::<D>(r0);
         let sigma_window = sys.bond_virial(axis, inside) / window_volume;
-        let (mut sy, mut su, mut syy, mut syu, mut m) = (0.0, 0.0, 0.0, 0.0, 0.0);
-        for &i in &mobile {
-            if inside(&x_ref[i]) {
-                let (y, u) = (x_ref[i][axis], sys.x[i][axis] - x_ref[i][axis]);
-                sy += y;
-                su += u;
-                syy += y * y;
-                syu += y * u;
-                m += 1.0;
+        // The strain of a set of particles: the least-squares slope of the axial
+        // displacement against the axial coordinate.
+        let slope = |take: &dyn Fn(&Vector<D>) -> bool| {
+            let (mut sy, mut su, mut syy, mut syu, mut m) = (0.0, 0.0, 0.0, 0.0, 0.0);
+            for &i in &mobile {
+                if take(&x_ref[i]) {
+                    let (y, u) = (x_ref[i][axis], sys.x[i][axis] - x_ref[i][axis]);
+                    sy += y;
+                    su += u;
+                    syy += y * y;
+                    syu += y * u;
+                    m += 1.0;
+                }
             }
-        }
-        let var = syy - sy * sy / m;
-        let eps_window = if m >= 2.0 && var > 0.0 {
-            spec.kind.sign() * (syu - sy * su / m) / var
-        } else {
-            f64::NAN
+            let var = syy - sy * sy / m;
+            if m >= 2.0 && var > 0.0 {
+                spec.kind.sign() * (syu - sy * su / m) / var
+            } else {
+                f64::NAN
+            }
         };
+        let eps_window = slope(&inside);
         probe_bulk_modulus_pa = spec.kind.sign() * sigma_window / eps_window;
+        let eps_gauge = slope(&|p: &Vector<D>| (p[axis] - y_mid).abs() <= 0.25 * l_free);
+        probe_gauge_modulus_pa = -spec.kind.sign() * reaction / area / eps_gauge;
         // The probe's displacement field, scaled to one increment: the predictor of the
         // first increment.
         let scale = spec.strain_increment / e;
@@ -557,5 +573,6 @@ pub fn run<const D: usize>(
         predictor_fallbacks: affine_fallbacks,
         probe_modulus_pa,
         probe_bulk_modulus_pa,
+        probe_gauge_modulus_pa,
     })
 }
