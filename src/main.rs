@@ -63,9 +63,9 @@ struct FitArgs {
     /// tests hardly depend on it).
     #[arg(long)]
     fit_gamma: bool,
-    /// 2D: put the packing fraction Θ into the optimiser's simplex as well (by default the
-    /// chart chooses the packing and the simplex moves α/β, and γ with --fit-gamma; in 3D
-    /// Θ is always in the simplex).
+    /// Put the packing fraction Θ into the optimiser's simplex as well (by default the
+    /// chart chooses the packing and the simplex moves α/β, and γ with --fit-gamma; a 3D
+    /// protocol without a bundled chart always has Θ in the simplex).
     #[arg(long)]
     free_theta: bool,
     /// Packing protocol of the calibration samples (default: bidisperse in 2D, relaxed in
