@@ -54,23 +54,34 @@ fn assert_sane<const D: usize>(c: &Curve, sys: &System<D>, what: &str) {
     );
 }
 
+/// The elastic probes of the tension test (α = 20 GPa, β = 350 GPa, γ = 0.9) on packings
+/// of seeds 1..=seeds: the test stops after the probe.
+fn tension_probes(n: usize, theta: f64, protocol: Protocol, seeds: u64) -> Vec<Curve> {
+    (1..=seeds)
+        .map(|seed| {
+            let mut sys = sample::<2>(n, theta, protocol, seed, 20e9, 0.9);
+            let mut spec = LoadSpec::new(TestKind::Tension);
+            spec.max_strain = 1e-12; // the elastic probe only
+            run(&mut sys, &spec)
+        })
+        .collect()
+}
+
+/// The mean of one figure over curves.
+fn mean_of(c: &[Curve], f: impl Fn(&Curve) -> f64) -> f64 {
+    c.iter().map(f).sum::<f64>() / c.len() as f64
+}
+
 /// Fig. 4b: the tensile modulus does not depend on N (α = 20, β = 350 in the paper's
 /// units, here GPa; relaxed packing at Θ = 0.9), averaged over two seeds.
 #[test]
 fn tensile_modulus_does_not_depend_on_n() {
     // (specimen modulus, interior modulus), each the mean over two seeds.
     let moduli = |n: usize| -> (f64, f64) {
-        let c: Vec<Curve> = (1..=2u64)
-            .map(|seed| {
-                let mut sys = sample::<2>(n, 0.9, Protocol::Relaxed, seed, 20e9, 0.9);
-                let mut spec = LoadSpec::new(TestKind::Tension);
-                spec.max_strain = 1e-12; // the elastic probe only
-                run(&mut sys, &spec)
-            })
-            .collect();
+        let c = tension_probes(n, 0.9, Protocol::Relaxed, 2);
         (
-            c.iter().map(|c| c.probe_modulus_pa).sum::<f64>() / 2.0,
-            c.iter().map(|c| c.probe_bulk_modulus_pa).sum::<f64>() / 2.0,
+            mean_of(&c, |c| c.probe_modulus_pa),
+            mean_of(&c, |c| c.probe_bulk_modulus_pa),
         )
     };
     let ((e1, b1), (e2, b2)) = (moduli(2500), moduli(5000));
@@ -104,17 +115,10 @@ fn gauge_modulus_does_not_depend_on_n_where_the_platen_modulus_does() {
         let bi = Protocol::Bidisperse {
             radius_ratio: dem_fit::packing::DEFAULT_RADIUS_RATIO,
         };
-        let c: Vec<Curve> = (1..=8u64)
-            .map(|seed| {
-                let mut sys = sample::<2>(n, 2.1, bi, seed, 20e9, 0.9);
-                let mut spec = LoadSpec::new(TestKind::Tension);
-                spec.max_strain = 1e-12; // the elastic probe only
-                run(&mut sys, &spec)
-            })
-            .collect();
+        let c = tension_probes(n, 2.1, bi, 8);
         (
-            c.iter().map(|c| c.probe_gauge_modulus_pa).sum::<f64>() / 8.0,
-            c.iter().map(|c| c.probe_modulus_pa).sum::<f64>() / 8.0,
+            mean_of(&c, |c| c.probe_gauge_modulus_pa),
+            mean_of(&c, |c| c.probe_modulus_pa),
         )
     };
     let ((g1, p1), (g2, p2)) = (moduli(625), moduli(2500));
