@@ -13,6 +13,7 @@ fn kernel<const D: usize>(c: &mut Criterion) {
         steps: 0,
         theta: default_theta::<D>(),
         seed: 1,
+        model: dem_fit::model::ModelOptions::PAPER,
     };
     let mut sys = setup::<D>(&spec).expect("benchmark packing");
     let mut group = c.benchmark_group(format!("force_kernel_{D}d"));

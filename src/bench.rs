@@ -22,6 +22,8 @@ pub struct BenchSpec {
     pub theta: f64,
     /// Random seed.
     pub seed: u64,
+    /// Model options beyond the paper (the benchmark of each term's cost).
+    pub model: crate::model::ModelOptions,
 }
 
 /// The figures `dem-fit bench` prints as one JSON line.
@@ -29,6 +31,9 @@ pub struct BenchSpec {
 pub struct BenchResult {
     /// Dimension.
     pub dim: usize,
+    /// The model options timed (absent: the paper's model).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub model: Option<crate::card::CardModel>,
     /// Particles.
     pub n: usize,
     /// Bonds.
@@ -82,7 +87,13 @@ fn bench_system<const D: usize>(spec: &BenchSpec) -> Result<System<D>> {
         None => Packing::<D>::generate(&shape, spec.n, &pspec)?,
     };
     packing.check_rigid()?;
-    packing.to_system(BENCH_ALPHA, BENCH_BETA, BENCH_GAMMA, BENCH_DENSITY)
+    packing.to_system_with(
+        BENCH_ALPHA,
+        BENCH_BETA,
+        BENCH_GAMMA,
+        BENCH_DENSITY,
+        spec.model,
+    )
 }
 
 /// Side of the benchmark sample (m).
@@ -117,6 +128,7 @@ pub fn run<const D: usize>(spec: &BenchSpec) -> Result<BenchResult> {
     let e1 = sys.ledger.total();
     Ok(BenchResult {
         dim: D,
+        model: crate::card::CardModel::of(spec.model),
         n: sys.len(),
         bonds: sys.network.bonds.len(),
         mean_z: sys.network.mean_coordination(),
@@ -147,6 +159,7 @@ pub fn default_spec<const D: usize>() -> BenchSpec {
         steps: 200,
         theta: default_theta::<D>(),
         seed: 1,
+        model: crate::model::ModelOptions::PAPER,
     }
 }
 
@@ -158,6 +171,9 @@ pub struct CurveBenchResult {
     pub curve: &'static str,
     /// Dimension.
     pub dim: usize,
+    /// The model options timed (absent: the paper's model).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub model: Option<crate::card::CardModel>,
     /// Particles.
     pub n: usize,
     /// Bonds.
@@ -206,6 +222,7 @@ pub fn run_curve<const D: usize>(
     Ok(CurveBenchResult {
         curve: kind.name(),
         dim: D,
+        model: crate::card::CardModel::of(spec.model),
         n: sys.len(),
         bonds: sys.network.bonds.len(),
         threads: rayon::current_num_threads(),

@@ -3,6 +3,7 @@
 //! fields are rejected, so that a misspelt field is an error rather than a silent default.
 
 use crate::error::{DemError, Result};
+use crate::model::{ModelOptions, TensileCriterion};
 use crate::packing::Protocol;
 use serde::{Deserialize, Serialize};
 use std::path::Path;
@@ -45,6 +46,80 @@ impl CardPacking {
     }
 }
 
+/// The model a card uses (field `model`; absent: the paper's Eqs. 1-4).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct CardModel {
+    /// `paper` (Eqs. 1-4, no parameters) or `extended` (the options below).
+    pub name: String,
+    /// `extended`: repulsion onset λ, 0 < λ ≤ 1 (default 1: Eq. 1).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub repulsion_onset: Option<f64>,
+    /// `extended`: bond strain ε_t of the tensile criterion d > (1 + ε_t)·d0, 0 < ε_t ≤ 1
+    /// (absent: Eq. 3).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub tensile_strain: Option<f64>,
+}
+
+/// The names a card's `model.name` takes.
+pub const MODEL_NAMES: &str = "paper, extended";
+
+impl CardModel {
+    /// The card section of model options: None for the paper's model (so that a card of
+    /// the paper's model is written as it always was).
+    pub fn of(options: ModelOptions) -> Option<Self> {
+        if options.is_paper() {
+            return None;
+        }
+        Some(CardModel {
+            name: "extended".into(),
+            repulsion_onset: (options.repulsion_onset != 1.0).then_some(options.repulsion_onset),
+            tensile_strain: match options.tension {
+                TensileCriterion::Contact => None,
+                TensileCriterion::Strain(e) => Some(e),
+            },
+        })
+    }
+
+    /// The options; an unknown name lists the known ones, a parameter of `paper` or one out
+    /// of range is an error naming the field.
+    pub fn options(&self) -> Result<ModelOptions> {
+        match self.name.as_str() {
+            "paper" => {
+                for (field, given) in [
+                    ("repulsion_onset", self.repulsion_onset.is_some()),
+                    ("tensile_strain", self.tensile_strain.is_some()),
+                ] {
+                    if given {
+                        return Err(DemError::invalid(
+                            format!("model.{field}"),
+                            "given",
+                            "no parameters with model \"paper\" (name \"extended\" takes them)",
+                        ));
+                    }
+                }
+                Ok(ModelOptions::PAPER)
+            }
+            "extended" => {
+                let o = ModelOptions {
+                    repulsion_onset: self.repulsion_onset.unwrap_or(1.0),
+                    tension: match self.tensile_strain {
+                        None => TensileCriterion::Contact,
+                        Some(e) => TensileCriterion::Strain(e),
+                    },
+                };
+                o.validate()?;
+                Ok(o)
+            }
+            other => Err(DemError::invalid(
+                "model.name",
+                other,
+                format!("one of {MODEL_NAMES}"),
+            )),
+        }
+    }
+}
+
 /// A material card (see docs/reference.md, "Material cards").
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -61,6 +136,9 @@ pub struct MaterialCard {
     pub beta_pa: f64,
     /// γ.
     pub gamma: f64,
+    /// Model options beyond the paper (absent: the paper's Eqs. 1-4).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub model: Option<CardModel>,
     /// Packing.
     pub packing: CardPacking,
     /// Density (kg/m³).
@@ -177,10 +255,21 @@ impl MaterialCard {
             path: p.clone(),
             message: e.to_string(),
         })?;
+        card.model_options().map_err(|e| DemError::Parse {
+            path: p.clone(),
+            message: e.to_string(),
+        })?;
         if !(card.packing.theta.is_finite() && card.packing.theta > 0.0) {
             return Err(bad("packing.theta", "a positive packing fraction"));
         }
         Ok(card)
+    }
+
+    /// The model options (the paper's model without a `model` section).
+    pub fn model_options(&self) -> Result<ModelOptions> {
+        self.model
+            .as_ref()
+            .map_or(Ok(ModelOptions::PAPER), CardModel::options)
     }
 
     /// The packing protocol; an unknown name lists the known ones, and a parameter the
@@ -307,5 +396,63 @@ mod tests {
             let e = c.protocol().unwrap_err().to_string();
             assert!(e.contains(needle), "{e}");
         }
+    }
+
+    #[test]
+    fn model_options_round_trip_and_bad_ones_name_the_field() {
+        // The committed cards have no `model`: the paper's model, written as it was.
+        let c = card("bidisperse", None, Some(1.4));
+        assert_eq!(c.model_options().unwrap(), ModelOptions::PAPER);
+        assert!(!serde_json::to_string(&c).unwrap().contains("\"model\""));
+        assert!(CardModel::of(ModelOptions::PAPER).is_none());
+        for o in [
+            ModelOptions {
+                repulsion_onset: 0.97,
+                tension: TensileCriterion::Contact,
+            },
+            ModelOptions {
+                repulsion_onset: 1.0,
+                tension: TensileCriterion::Strain(0.002),
+            },
+            ModelOptions {
+                repulsion_onset: 0.9,
+                tension: TensileCriterion::Strain(0.01),
+            },
+        ] {
+            let mut c = c.clone();
+            c.model = CardModel::of(o);
+            let text = serde_json::to_string(&c).unwrap();
+            let back: MaterialCard = serde_json::from_str(&text).unwrap();
+            assert_eq!(back.model_options().unwrap(), o, "{text}");
+        }
+        let model = |name: &str, l: Option<f64>, e: Option<f64>| CardModel {
+            name: name.into(),
+            repulsion_onset: l,
+            tensile_strain: e,
+        };
+        assert_eq!(
+            model("paper", None, None).options().unwrap(),
+            ModelOptions::PAPER
+        );
+        for (m, needle) in [
+            (model("angles", None, None), "paper, extended"),
+            (model("paper", Some(0.9), None), "model.repulsion_onset"),
+            (model("paper", None, Some(0.01)), "model.tensile_strain"),
+            (model("extended", Some(0.0), None), "model.repulsion_onset"),
+            (model("extended", Some(1.1), None), "model.repulsion_onset"),
+            (model("extended", None, Some(-0.1)), "model.tensile_strain"),
+            (
+                model("extended", None, Some(f64::NAN)),
+                "model.tensile_strain",
+            ),
+        ] {
+            let e = m.options().unwrap_err().to_string();
+            assert!(e.contains(needle), "{e}");
+        }
+        // A misspelt parameter is rejected by name.
+        let e = serde_json::from_str::<CardModel>(r#"{"name": "extended", "onset": 0.9}"#)
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("onset"), "{e}");
     }
 }

@@ -5,6 +5,7 @@ use anyhow::{Context, Result, bail};
 use clap::{Args, Parser, Subcommand, ValueEnum};
 use dem_fit::app::pack::{self, PackOptions};
 use dem_fit::bench::{self, BenchSpec};
+use dem_fit::model::{ModelOptions, TensileCriterion};
 use dem_fit::packing::{Protocol, default_theta};
 use std::path::PathBuf;
 
@@ -72,7 +73,8 @@ struct FitArgs {
     /// 3D; 2D needs a protocol with a bundled chart: relaxed or bidisperse).
     #[command(flatten)]
     pk: PackingArgs,
-    /// Folder of the target files (default: the bundled materials/).
+    /// Folder of target files to read instead of the bundled ones (materials/, embedded in
+    /// the binary).
     #[arg(long)]
     materials: Option<PathBuf>,
     /// Output folder: DIR/M.json (the card), M-tension.svg, M-compression.svg, M-history.csv.
@@ -170,6 +172,9 @@ struct ReachArgs {
     /// Placement protocol of the charted packings (default bidisperse).
     #[command(flatten)]
     pk: PackingArgs,
+    /// Model options beyond the paper (default: the paper's model).
+    #[command(flatten)]
+    model: ModelArgs,
     /// Output folder.
     #[arg(long, default_value = "out/reach")]
     out: PathBuf,
@@ -201,6 +206,10 @@ struct StudyArgs {
     /// Packing seeds per setting.
     #[arg(long, default_value_t = 2)]
     seeds: usize,
+    /// `size`: the first packing seed (the others follow it: seed, seed + 1, …). A
+    /// card's own checks use 1001… (fresh: its fit used 1…).
+    #[arg(long, default_value_t = 1)]
+    seed: u64,
     /// `fig4`: seeds of the modulus table (the seeds beyond --seeds run the elastic
     /// probe only; default: --seeds).
     #[arg(long)]
@@ -211,6 +220,10 @@ struct StudyArgs {
     /// `fig4`, `paired`, `size`: placement protocol (default relaxed, or the card's).
     #[command(flatten)]
     pk: PackingArgs,
+    /// `fig4`, `paired`, `size`: model options beyond the paper (default: the card's, else
+    /// the paper's model).
+    #[command(flatten)]
+    model: ModelArgs,
     /// `fig4`, `paired`, `size`: packing fraction Θ (default: the card's, or the
     /// protocol's default; Fig. 4: 0.9).
     #[arg(long)]
@@ -251,6 +264,9 @@ struct CurveArgs {
     /// Placement protocol (default relaxed, or the card's).
     #[command(flatten)]
     pk: PackingArgs,
+    /// Model options beyond the paper (default: the card's, else the paper's model).
+    #[command(flatten)]
+    model: ModelArgs,
     /// Repulsion prefactor α (Pa; default 20e9).
     #[arg(long, allow_negative_numbers = true)]
     alpha: Option<f64>,
@@ -351,6 +367,44 @@ impl ProtocolArg {
             ProtocolArg::Bidisperse => "bidisperse",
             ProtocolArg::Polydisperse => "polydisperse",
         }
+    }
+}
+
+/// Model options beyond the paper's Eqs. 1-4 (default: the card's `model`, else the
+/// paper's model).
+#[derive(Args, Debug, Clone)]
+struct ModelArgs {
+    /// Repulsion onset λ, 0 < λ ≤ 1: a pair that was bonded repels below λ·d0 (Eq. 1 with
+    /// d0 → λd0; 1 is the paper's). λ < 1 removes the repulsion's stiffness at rest, so
+    /// the tension and compression moduli are equal at small strain.
+    #[arg(long)]
+    repulsion_onset: Option<f64>,
+    /// Tensile criterion by bond strain: a bond breaks when d > (1 + ε_t)·d0, 0 < ε_t ≤ 1
+    /// (default: Eq. 3, d > 2R0).
+    #[arg(long)]
+    tensile_strain: Option<f64>,
+}
+
+impl ModelArgs {
+    /// The options: these flags over the card's `model` over the paper's model.
+    fn options(&self, card: Option<&dem_fit::card::MaterialCard>) -> Result<ModelOptions> {
+        let mut o = match card {
+            Some(c) => c.model_options()?,
+            None => ModelOptions::PAPER,
+        };
+        if let Some(l) = self.repulsion_onset {
+            if !(l > 0.0 && l <= 1.0) {
+                bail!("invalid --repulsion-onset {l}: expected 0 < λ ≤ 1 (1: the paper's Eq. 1)");
+            }
+            o.repulsion_onset = l;
+        }
+        if let Some(e) = self.tensile_strain {
+            if !(e > 0.0 && e <= 1.0) {
+                bail!("invalid --tensile-strain {e}: expected a bond strain 0 < ε_t ≤ 1");
+            }
+            o.tension = TensileCriterion::Strain(e);
+        }
+        Ok(o)
     }
 }
 
@@ -498,6 +552,10 @@ struct BenchArgs {
     /// instead of dynamic steps (use with e.g. `--n 2500`).
     #[arg(long)]
     curve: Option<String>,
+    /// Model options beyond the paper, to time what each term costs (default: the
+    /// paper's model).
+    #[command(flatten)]
+    model: ModelArgs,
     /// With `--curve`: the stop rule's factor on the strain at the peak (default 2; see
     /// `dem-fit curve --peak-strain-factor`).
     #[arg(long, requires = "curve")]
@@ -634,6 +692,7 @@ fn curve_cmd(a: &CurveArgs) -> Result<()> {
         beta,
         gamma,
         r0: 1.0,
+        options: ModelOptions::PAPER,
     }
     .validate()
     .map_err(|e| {
@@ -657,6 +716,7 @@ fn curve_cmd(a: &CurveArgs) -> Result<()> {
         beta,
         gamma,
         density,
+        model: a.model.options(card.as_ref())?,
         load,
         realizations: a.realizations,
         out: a.out.clone(),
@@ -730,6 +790,7 @@ fn study_base(a: &StudyArgs, n: usize) -> Result<(usize, dem_fit::app::curve::Cu
     if let Some(p) = a.platens {
         base.load.platens = p.platens();
     }
+    base.model = a.model.options(card.as_ref())?;
     base.out = a.out.clone();
     Ok((dim, base))
 }
@@ -745,9 +806,9 @@ fn size_cmd(a: &StudyArgs) -> Result<()> {
     };
     let t = std::time::Instant::now();
     let rows = if dim == 2 {
-        study::size::<2>(&base, &ns, a.seeds)
+        study::size::<2>(&base, &ns, a.seed, a.seeds)
     } else {
-        study::size::<3>(&base, &ns, a.seeds)
+        study::size::<3>(&base, &ns, a.seed, a.seeds)
     }
     .context("dem-fit study size")?;
     dem_fit::io::write_atomic(&a.out.join("size.csv"), study::size_csv(&rows).as_bytes())?;
@@ -957,7 +1018,8 @@ fn reach_cmd(a: &ReachArgs) -> Result<()> {
     } else {
         study::custom_grid(&a.thetas, &a.ratios)
     };
-    let pts = study::reach(a.dim, &grid, a.n, a.seeds, protocol).context("dem-fit reach")?;
+    let pts = study::reach(a.dim, &grid, a.n, a.seeds, protocol, a.model.options(None)?)
+        .context("dem-fit reach")?;
     study::write_reach(&a.out, &pts)?;
     print!("{}", study::reach_csv(&pts));
     eprintln!(
@@ -978,11 +1040,10 @@ fn fit_cmd(a: &FitArgs) -> Result<()> {
     check_dim(a.dim)?;
     let accuracy = Accuracy::parse(&a.accuracy)?;
     let weights = Weights::parse(&a.weights)?;
-    let dir = a
-        .materials
-        .clone()
-        .unwrap_or_else(dem_fit::material::default_dir);
-    let material = dem_fit::material::MaterialTargets::load(m, &dir)?;
+    let material = match &a.materials {
+        Some(dir) => dem_fit::material::MaterialTargets::load(m, dir)?,
+        None => dem_fit::material::MaterialTargets::bundled(m)?,
+    };
     if a.n == Some(0) {
         bail!("invalid --n 0: expected at least 1 particle");
     }
@@ -1293,6 +1354,7 @@ fn bench_cmd(a: &BenchArgs) -> Result<()> {
         steps: a.steps,
         theta,
         seed: a.seed,
+        model: a.model.options(None)?,
     };
     if let Some(path) = &a.scene {
         use dem_fit::impact::{self, ImpactOptions, scene::Scene};

@@ -56,9 +56,25 @@ pub struct MaterialTargets {
     pub notes: String,
 }
 
-/// The folder of the bundled target files: `materials/` of the crate.
+/// The folder the bundled target files come from: `materials/` of the checkout the binary
+/// was built from. The binary does not read it: the files are embedded ([`BUNDLED`]), so
+/// an installed binary works after its checkout is moved or deleted.
 pub fn default_dir() -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("materials")
+}
+
+/// The bundled target files, embedded at build time: (material, file text). A test checks
+/// that this list and `materials/` hold the same files.
+pub const BUNDLED: [(&str, &str); 4] = [
+    ("al2o3", include_str!("../materials/al2o3.json")),
+    ("al6061", include_str!("../materials/al6061.json")),
+    ("alon", include_str!("../materials/alon.json")),
+    ("sic", include_str!("../materials/sic.json")),
+];
+
+/// The names of the bundled materials, sorted.
+pub fn bundled_names() -> Vec<String> {
+    BUNDLED.iter().map(|(m, _)| m.to_string()).collect()
 }
 
 /// The materials with a target file in `dir`, sorted.
@@ -80,6 +96,22 @@ pub fn known(dir: &Path) -> Vec<String> {
 }
 
 impl MaterialTargets {
+    /// The bundled target file of `material` (embedded in the binary); an unknown material
+    /// lists the bundled ones.
+    pub fn bundled(material: &str) -> Result<Self> {
+        let Some((_, text)) = BUNDLED.iter().find(|(m, _)| *m == material) else {
+            return Err(DemError::invalid(
+                "--material",
+                material,
+                format!(
+                    "one of: {} (the bundled target files; --materials DIR reads another folder)",
+                    bundled_names().join(", ")
+                ),
+            ));
+        };
+        Self::parse(text, &format!("materials/{material}.json (bundled)"))
+    }
+
     /// Loads `dir/<material>.json`; an unknown material lists the known ones.
     pub fn load(material: &str, dir: &Path) -> Result<Self> {
         let path = dir.join(format!("{material}.json"));
@@ -110,7 +142,20 @@ impl MaterialTargets {
     /// Reads and checks one target file.
     pub fn read(path: &Path) -> Result<Self> {
         let p = path.display().to_string();
-        let t: MaterialTargets = crate::io::read_json(path)?;
+        let text = std::fs::read_to_string(path).map_err(|source| DemError::Io {
+            path: p.clone(),
+            source,
+        })?;
+        Self::parse(&text, &p)
+    }
+
+    /// Parses and checks the text of a target file; errors name `label` (the file).
+    pub fn parse(text: &str, label: &str) -> Result<Self> {
+        let p = label.to_string();
+        let t: MaterialTargets = serde_json::from_str(text).map_err(|e| DemError::Parse {
+            path: p.clone(),
+            message: e.to_string(),
+        })?;
         let bad = |field: &str, msg: String| DemError::Parse {
             path: p.clone(),
             message: format!("field `{field}`: {msg}"),

@@ -10,13 +10,80 @@
 //! R_i + R_j per pair (the bond network holds it), and the prefactors keep the one R0:
 //! the mean radius.
 //!
+//! Model options beyond the paper ([`ModelOptions`], a card's `model`): the repulsion's
+//! onset at λ·d0 for the pairs that were bonded (Eq. 1 with d0 replaced by λd0, continuous
+//! in energy and force), and a bond-strain tensile criterion d > (1 + ε_t)·d0 in place of
+//! Eq. 3. The defaults (λ = 1, Eq. 3) are the paper's model, bit for bit.
+//!
 //! Forces are returned as a coefficient `c` such that the force on particle i from j is
 //! `c · (x_j − x_i)` (N), i.e. `c = V'(d)/d` (N/m).
 
 use crate::error::{DemError, Result};
 use serde::{Deserialize, Serialize};
 
-/// The three fitted parameters and the particle radius.
+/// The tensile failure criterion of a bond.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub enum TensileCriterion {
+    /// Eq. 3: d > 2R0 (R_i + R_j with several radii).
+    Contact,
+    /// A bond strain: d > (1 + ε_t)·d0, ε_t > 0 (dimensionless).
+    Strain(f64),
+}
+
+/// Model options beyond the paper's Eqs. 1-4. [`ModelOptions::PAPER`] is the paper's model.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct ModelOptions {
+    /// Repulsion onset λ (dimensionless, 0 < λ ≤ 1): a pair that was bonded repels below
+    /// λ·d0 (Eq. 1 with d0 → λd0). 1 is the paper's Eq. 1. Pairs that meet later repel
+    /// from 2R0 (R_i + R_j) whatever λ.
+    pub repulsion_onset: f64,
+    /// The tensile criterion.
+    pub tension: TensileCriterion,
+}
+
+impl ModelOptions {
+    /// The paper's model: λ = 1 and Eq. 3.
+    pub const PAPER: ModelOptions = ModelOptions {
+        repulsion_onset: 1.0,
+        tension: TensileCriterion::Contact,
+    };
+
+    /// Whether these are the paper's model.
+    pub fn is_paper(&self) -> bool {
+        *self == Self::PAPER
+    }
+
+    /// Checks 0 < λ ≤ 1 and 0 < ε_t ≤ 1, naming the field (`model.repulsion_onset`,
+    /// `model.tensile_strain`).
+    pub fn validate(&self) -> Result<()> {
+        let l = self.repulsion_onset;
+        if !(l > 0.0 && l <= 1.0) {
+            return Err(DemError::invalid(
+                "model.repulsion_onset",
+                l,
+                "a ratio λ with 0 < λ ≤ 1 (1: the paper's Eq. 1)",
+            ));
+        }
+        if let TensileCriterion::Strain(e) = self.tension
+            && !(e > 0.0 && e <= 1.0)
+        {
+            return Err(DemError::invalid(
+                "model.tensile_strain",
+                e,
+                "a bond strain ε_t with 0 < ε_t ≤ 1",
+            ));
+        }
+        Ok(())
+    }
+}
+
+impl Default for ModelOptions {
+    fn default() -> Self {
+        Self::PAPER
+    }
+}
+
+/// The three fitted parameters, the particle radius and the model options.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 pub struct ModelParams {
     /// Repulsion prefactor α (Pa).
@@ -27,10 +94,14 @@ pub struct ModelParams {
     pub gamma: f64,
     /// Particle radius R0 (m).
     pub r0: f64,
+    /// Options beyond the paper (default: the paper's model).
+    #[serde(default)]
+    pub options: ModelOptions,
 }
 
 impl ModelParams {
-    /// Checks that α > 0, β > 0, 0 < γ < 1 and R0 > 0, naming the offending parameter.
+    /// Checks that α > 0, β > 0, 0 < γ < 1, R0 > 0 and the options, naming the offending
+    /// parameter.
     pub fn validate(&self) -> Result<()> {
         if !(self.alpha.is_finite() && self.alpha > 0.0) {
             return Err(DemError::invalid(
@@ -56,7 +127,7 @@ impl ModelParams {
         if !(self.r0.is_finite() && self.r0 > 0.0) {
             return Err(DemError::invalid("r0", self.r0, "a positive radius in m"));
         }
-        Ok(())
+        self.options.validate()
     }
 
     /// The precomputed constants the force kernel needs.
@@ -67,13 +138,29 @@ impl ModelParams {
             k_rep: 12.0 * self.alpha * self.r0.powi(3),
             e_rep: self.alpha * self.r0.powi(3),
             gamma_sq: self.gamma * self.gamma,
+            onset_sq: self.options.repulsion_onset * self.options.repulsion_onset,
         }
     }
 
     /// Stiffness (N/m) of the stiffest pair at rest distance `d0_min` (m): spring 2βR0 plus
-    /// repulsion 72αR0³/d0² (the repulsion acts in compression only).
+    /// repulsion 72αR0³/(λd0)² (the repulsion acts in compression only; with λ < 1 from
+    /// λd0 on, where its stiffness is that).
     pub fn max_pair_stiffness(&self, d0_min: f64) -> f64 {
-        2.0 * self.beta * self.r0 + 72.0 * self.alpha * self.r0.powi(3) / (d0_min * d0_min)
+        let d = self.options.repulsion_onset * d0_min;
+        2.0 * self.beta * self.r0 + 72.0 * self.alpha * self.r0.powi(3) / (d * d)
+    }
+
+    /// Tensile failure threshold on d² (m²) of a bond of rest length `d0` (m) whose pair's
+    /// contact distance is `contact` (m: 2R0, or R_i + R_j): `contact`² under Eq. 3,
+    /// ((1 + ε_t)·d0)² under a bond strain.
+    pub fn tension_cut2(&self, d0: f64, contact: f64) -> f64 {
+        match self.options.tension {
+            TensileCriterion::Contact => contact * contact,
+            TensileCriterion::Strain(e) => {
+                let c = (1.0 + e) * d0;
+                c * c
+            }
+        }
     }
 }
 
@@ -90,6 +177,8 @@ pub struct PairKernel {
     pub e_rep: f64,
     /// γ² (dimensionless): compressive failure threshold is d² < γ²·d0².
     pub gamma_sq: f64,
+    /// λ² (dimensionless): a pair that was bonded repels below d² < λ²·d0² (1: Eq. 1).
+    pub onset_sq: f64,
 }
 
 impl PairKernel {
@@ -150,6 +239,7 @@ mod tests {
             beta: 350e9,
             gamma: 0.9,
             r0: 1e-4,
+            options: ModelOptions::PAPER,
         }
     }
 

@@ -308,6 +308,35 @@ fn curve_takes_its_parameters_from_a_card_and_options_override() {
     let csv = std::fs::read_to_string(out.join("curve.csv")).unwrap();
     assert!(csv.starts_with("strain,stress_pa,broken_bonds,broken_fraction"));
     assert!(out.join("curve.svg").is_file());
+    // The paper's model: no `model` in the summary.
+    assert!(s.get("model").is_none());
+
+    // Model options from the command line are recorded in the summary as a card's `model`;
+    // a value out of range names the option.
+    let (ok, _, err) = run(&[
+        "curve",
+        "--card",
+        card.to_str().unwrap(),
+        "--n",
+        "300",
+        "--strain-increment",
+        "1e-3",
+        "--repulsion-onset",
+        "0.95",
+        "--tensile-strain",
+        "0.002",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(ok, "{err}");
+    let s = json(&out.join("summary.json"));
+    assert_eq!(s["model"]["name"], "extended");
+    assert_eq!(s["model"]["repulsion_onset"], 0.95);
+    assert_eq!(s["model"]["tensile_strain"], 0.002);
+    for (flag, value) in [("--repulsion-onset", "1.5"), ("--tensile-strain", "0")] {
+        let (ok, _, err) = run(&["curve", "--n", "300", flag, value]);
+        assert!(!ok && err.contains(flag), "{flag} {value}: {err}");
+    }
 }
 
 #[test]
@@ -327,6 +356,22 @@ fn a_bad_card_names_the_file_and_the_field() {
         ),
         ("negative.json", CARD.replace("300e9", "-300e9"), "beta_pa"),
         ("dim.json", CARD.replace("\"dim\": 2", "\"dim\": 4"), "dim"),
+        (
+            "model.json",
+            CARD.replace(
+                "\"gamma\": 0.8,",
+                "\"gamma\": 0.8, \"model\": { \"name\": \"angles\" },",
+            ),
+            "paper, extended",
+        ),
+        (
+            "onset.json",
+            CARD.replace(
+                "\"gamma\": 0.8,",
+                "\"gamma\": 0.8, \"model\": { \"name\": \"extended\", \"repulsion_onset\": 1.2 },",
+            ),
+            "model.repulsion_onset",
+        ),
     ] {
         let path = d.join(name);
         std::fs::write(&path, text).unwrap();

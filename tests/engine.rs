@@ -3,6 +3,7 @@
 
 use dem_fit::dim::{self, Vector};
 use dem_fit::engine::{Interactions, System, verlet};
+use dem_fit::model::{ModelOptions, TensileCriterion};
 use dem_fit::packing::{Packing, PackingSpec, Protocol, Shape, default_theta};
 use rand::{RngExt, SeedableRng};
 
@@ -23,10 +24,22 @@ fn packing<const D: usize>(n: usize, seed: u64) -> Packing<D> {
 }
 
 fn system<const D: usize>(n: usize, seed: u64) -> System<D> {
+    system_with::<D>(n, seed, ModelOptions::PAPER)
+}
+
+fn system_with<const D: usize>(n: usize, seed: u64, options: ModelOptions) -> System<D> {
     packing::<D>(n, seed)
-        .to_system(ALPHA, BETA, GAMMA, RHO)
+        .to_system_with(ALPHA, BETA, GAMMA, RHO, options)
         .unwrap()
 }
+
+/// The model options beyond the paper, both at once: the repulsion from 0.9·d0 and a bond
+/// strain of 0.02 % in tension (small enough for the random velocities of the dynamic
+/// tests to break bonds).
+const EXTENDED: ModelOptions = ModelOptions {
+    repulsion_onset: 0.9,
+    tension: TensileCriterion::Strain(2e-4),
+};
 
 /// Displaces every particle randomly by up to `amp`·R0, so that bonds are stretched and
 /// compressed and the repulsion is active.
@@ -195,6 +208,17 @@ fn forces_sum_to_zero_3d() {
 }
 
 fn packing_is_force_free<const D: usize>(protocol: Protocol, theta: f64) {
+    packing_is_force_free_with::<D>(protocol, theta, ModelOptions::PAPER);
+    packing_is_force_free_with::<D>(protocol, theta, EXTENDED);
+}
+
+/// Under the model options too: every bond at its d0 is above the onset λ·d0 and inside
+/// (1 + ε_t)·d0.
+fn packing_is_force_free_with<const D: usize>(
+    protocol: Protocol,
+    theta: f64,
+    options: ModelOptions,
+) {
     let spec = PackingSpec {
         theta,
         protocol,
@@ -202,7 +226,7 @@ fn packing_is_force_free<const D: usize>(protocol: Protocol, theta: f64) {
     };
     let p =
         Packing::<D>::generate(&Shape::sized_box(Vector::<D>::repeat(0.01)), 500, &spec).unwrap();
-    let mut sys = p.to_system(ALPHA, BETA, GAMMA, RHO).unwrap();
+    let mut sys = p.to_system_with(ALPHA, BETA, GAMMA, RHO, options).unwrap();
     let broken = sys.evaluate(true);
     assert_eq!(broken, 0, "a fresh packing must not break bonds");
     let scale = force_scale(&sys);
@@ -334,8 +358,8 @@ fn polydisperse_run_is_the_same_for_any_thread_count() {
 
 /// Elastic run (no failure): 10⁴ velocity-Verlet steps at the default time step conserve
 /// the ledger total. Measured: see docs/reference.md (relative drift printed by this test).
-fn elastic_run_conserves_energy<const D: usize>() {
-    let mut sys = system::<D>(300, 6);
+fn elastic_run_conserves_energy<const D: usize>(options: ModelOptions) {
+    let mut sys = system_with::<D>(300, 6, options);
     sys.interactions = Interactions {
         cohesion: true,
         repulsion: true,
@@ -369,33 +393,52 @@ fn elastic_run_conserves_energy<const D: usize>() {
 
 #[test]
 fn elastic_run_conserves_energy_2d() {
-    elastic_run_conserves_energy::<2>();
+    elastic_run_conserves_energy::<2>(ModelOptions::PAPER);
+    elastic_run_conserves_energy::<2>(EXTENDED);
 }
 
 #[test]
 fn elastic_run_conserves_energy_3d() {
-    elastic_run_conserves_energy::<3>();
+    elastic_run_conserves_energy::<3>(ModelOptions::PAPER);
+    elastic_run_conserves_energy::<3>(EXTENDED);
 }
 
 /// With failure on, the ledger (kinetic + potential + dissipated) is still balanced.
-fn breaking_run_balances_the_ledger<const D: usize>() {
-    let mut sys = system::<D>(300, 7);
+/// Returns the relative imbalance after 3000·`refine` steps of dt/`refine`.
+fn breaking_run_imbalance<const D: usize>(options: ModelOptions, refine: usize) -> f64 {
+    let mut sys = system_with::<D>(300, 7, options);
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
     for v in &mut sys.v {
         *v = Vector::<D>::from_fn(|_, _| rng.random_range(-4.0..4.0));
     }
-    let dt = sys.default_dt(dem_fit::engine::DEFAULT_DT_FACTOR);
+    let dt = sys.default_dt(dem_fit::engine::DEFAULT_DT_FACTOR) / refine as f64;
     sys.refresh_energies();
     let e0 = sys.ledger.total();
-    let broken = verlet::run(&mut sys, dt, 3000);
+    let broken = verlet::run(&mut sys, dt, 3000 * refine);
     sys.refresh_energies();
-    let rel = (sys.ledger.total() - e0) / e0;
     assert!(broken > 0, "the run must break bonds to test the ledger");
     assert!(sys.ledger.dissipated > 0.0);
     assert_eq!(sys.network.n_broken, broken);
+    (sys.ledger.total() - e0) / e0
+}
+
+/// The paper's model balances to 5·10⁻³ at the default step. With the bond-strain
+/// criterion hundreds of bonds break in this run (each removes its spring force within a
+/// step, an error of first order in dt): the imbalance must fall at least 4× when the step
+/// is 8× shorter, and be below 5·10⁻³ there, so it is the integrator's and not a leak.
+fn breaking_run_balances_the_ledger<const D: usize>() {
+    let rel = breaking_run_imbalance::<D>(ModelOptions::PAPER, 1);
+    assert!(rel.abs() < 5e-3, "paper: ledger imbalance {rel:e}");
+    let coarse = breaking_run_imbalance::<D>(EXTENDED, 1);
+    let fine = breaking_run_imbalance::<D>(EXTENDED, 8);
+    eprintln!("{D}D extended: imbalance {coarse:e} at dt, {fine:e} at dt/8");
     assert!(
-        rel.abs() < 5e-3,
-        "ledger imbalance {rel:e} after {broken} breaks"
+        fine.abs() < 5e-3,
+        "extended: ledger imbalance {fine:e} at dt/8"
+    );
+    assert!(
+        fine.abs() < 0.25 * coarse.abs(),
+        "extended: the imbalance does not converge with dt: {coarse:e} → {fine:e}"
     );
 }
 
@@ -457,7 +500,7 @@ fn forces_are_invariant_under_translation_and_rotation_3d() {
 }
 
 /// Packing, dynamics with breaking: bitwise identical for 1 and 2 threads.
-fn same_result_for_any_thread_count<const D: usize>() {
+fn same_result_for_any_thread_count<const D: usize>(options: ModelOptions) {
     let run = |threads: usize| {
         let pool = rayon::ThreadPoolBuilder::new()
             .num_threads(threads)
@@ -467,7 +510,7 @@ fn same_result_for_any_thread_count<const D: usize>() {
             // N of several parallel tasks (each at least MIN_TASK chunks of CHUNK
             // particles), so that the two threads really split the work.
             let n = 3 * dem_fit::engine::par::MIN_TASK * dem_fit::engine::par::CHUNK;
-            let mut sys = system::<D>(n, 11);
+            let mut sys = system_with::<D>(n, 11, options);
             let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(5);
             for v in &mut sys.v {
                 *v = Vector::<D>::from_fn(|_, _| rng.random_range(-5.0..5.0));
@@ -489,12 +532,14 @@ fn same_result_for_any_thread_count<const D: usize>() {
 
 #[test]
 fn same_result_for_any_thread_count_2d() {
-    same_result_for_any_thread_count::<2>();
+    same_result_for_any_thread_count::<2>(ModelOptions::PAPER);
+    same_result_for_any_thread_count::<2>(EXTENDED);
 }
 
 #[test]
 fn same_result_for_any_thread_count_3d() {
-    same_result_for_any_thread_count::<3>();
+    same_result_for_any_thread_count::<3>(ModelOptions::PAPER);
+    same_result_for_any_thread_count::<3>(EXTENDED);
 }
 
 fn rigidity_error_fires<const D: usize>(theta: f64) {
@@ -688,4 +733,113 @@ fn crew_relaxation_equals_plain_fire_2d() {
 #[test]
 fn crew_relaxation_equals_plain_fire_3d() {
     crew_relaxation_equals_plain_fire::<3>();
+}
+
+/// Model options: the repulsion from λ·d0 and the bond-strain criterion. Forces are minus
+/// the energy gradient across the onset: the perturbation puts bonds below λ·d0 (repulsion
+/// on) and between λ·d0 and d0 (compressed, the spring alone), which the test asserts.
+fn extended_force_is_minus_energy_gradient<const D: usize>() {
+    let mut sys = system_with::<D>(300, 3, EXTENDED);
+    perturb(&mut sys, 0.15, 21);
+    let net = &sys.network;
+    let (mut below, mut between) = (0, 0);
+    for b in 0..net.bonds.len() {
+        let d = (sys.x[net.bj[b] as usize] - sys.x[net.bi[b] as usize]).norm();
+        let d0 = net.bd0[b];
+        if d < 0.9 * d0 {
+            below += 1;
+        } else if d < d0 {
+            between += 1;
+        }
+    }
+    assert!(
+        below > 0 && between > 0,
+        "below λd0: {below}, between: {between}"
+    );
+    // check_gradient perturbs again (seed 9, 0.01 R0) from this state.
+    check_gradient(sys, 0.01);
+}
+
+#[test]
+fn extended_force_is_minus_energy_gradient_2d() {
+    extended_force_is_minus_energy_gradient::<2>();
+}
+
+#[test]
+fn extended_force_is_minus_energy_gradient_3d() {
+    extended_force_is_minus_energy_gradient::<3>();
+}
+
+/// With λ < 1 the repulsion of a bonded pair starts at λ·d0 (one pair alone): just above
+/// it the pair carries the spring force alone, below it the repulsion adds on, and the
+/// force is continuous there.
+#[test]
+fn the_repulsion_starts_at_the_onset() {
+    let (r0, d0) = (1e-4, 1.8e-4);
+    let force_at = |factor: f64, options: ModelOptions| {
+        let x = vec![Vector::<2>::zeros(), Vector::<2>::new(factor * d0, 0.0)];
+        let net = dem_fit::engine::BondNetwork::from_pairs(vec![r0; 2], &[(0, 1, d0)]);
+        let params = dem_fit::model::ModelParams {
+            alpha: ALPHA,
+            beta: BETA,
+            gamma: 0.5,
+            r0,
+            options,
+        };
+        let mut sys = System::new(x, vec![1e-9; 2], net, params);
+        sys.compute_forces(true);
+        (sys.f[1][0], sys.ledger.repulsion)
+    };
+    let spring = |factor: f64| -2.0 * BETA * r0 * (factor - 1.0) * d0;
+    for (factor, on) in [
+        (0.95, false),
+        (0.9 + 1e-9, false),
+        (0.9 - 1e-4, true),
+        (0.85, true),
+    ] {
+        let (f, e_rep) = force_at(factor, EXTENDED);
+        assert_eq!(
+            e_rep > 0.0,
+            on,
+            "factor {factor}: repulsion energy {e_rep:e}"
+        );
+        if on {
+            assert!(f > spring(factor), "factor {factor}: no repulsion in {f:e}");
+        } else {
+            assert!(
+                (f - spring(factor)).abs() <= 1e-9 * spring(factor).abs(),
+                "factor {factor}: {f:e} is not the spring's {:e}",
+                spring(factor)
+            );
+            // The paper's repulsion acts from d0 on.
+            assert!(force_at(factor, ModelOptions::PAPER).1 > 0.0);
+        }
+    }
+    let (f_above, _) = force_at(0.9 + 1e-9, EXTENDED);
+    let (f_below, _) = force_at(0.9 - 1e-9, EXTENDED);
+    assert!(
+        (f_above - f_below).abs() < 1e-6 * f_above.abs(),
+        "the force jumps at the onset: {f_above:e} vs {f_below:e}"
+    );
+}
+
+/// The bond-strain criterion breaks a bond once d > (1 + ε_t)·d0, and not before.
+#[test]
+fn the_bond_strain_criterion_breaks_at_one_plus_eps_t() {
+    let p = packing::<2>(300, 2);
+    for b in [0, p.network.bonds.len() / 2] {
+        let bd = p.network.bonds[b];
+        for (factor, breaks) in [(1.00019, false), (1.00021, true)] {
+            let mut sys = p.to_system_with(ALPHA, BETA, GAMMA, RHO, EXTENDED).unwrap();
+            let (i, j) = (bd.i as usize, bd.j as usize);
+            let u = (sys.x[j] - sys.x[i]).normalize();
+            sys.x[j] = sys.x[i] + u * (factor * bd.d0);
+            sys.evaluate(false);
+            assert_eq!(
+                !sys.network.bond_intact(b),
+                breaks,
+                "bond {b} factor {factor}"
+            );
+        }
+    }
 }

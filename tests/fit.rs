@@ -56,6 +56,7 @@ fn curve_options(
         beta: card.beta_pa,
         gamma: card.gamma,
         density: card.density_kg_m3,
+        model: card.model_options().unwrap(),
         load: LoadSpec::new(kind),
         realizations: k,
         out: PathBuf::new(),
@@ -276,6 +277,7 @@ fn shape_card() -> MaterialCard {
         alpha_pa: 3.0 * 350e9,
         beta_pa: 350e9,
         gamma: 0.9,
+        model: None,
         packing: dem_fit::card::CardPacking {
             protocol: "relaxed".into(),
             theta: 0.98,

@@ -93,3 +93,24 @@ fn an_unknown_material_lists_the_known_ones() {
     let stderr = String::from_utf8_lossy(&out.stderr);
     assert!(stderr.contains("al2o3, al6061, alon, sic"), "{stderr}");
 }
+
+#[test]
+fn the_embedded_targets_are_the_files_of_materials() {
+    // The binary carries materials/ (so an installed one works without its checkout);
+    // a file added, changed or removed there without the list changes this.
+    let dir = default_dir();
+    assert_eq!(dem_fit::material::bundled_names(), known(&dir));
+    for (m, text) in dem_fit::material::BUNDLED {
+        let file = std::fs::read_to_string(dir.join(format!("{m}.json"))).unwrap();
+        assert_eq!(text, file, "{m}");
+        assert_eq!(
+            MaterialTargets::bundled(m).unwrap(),
+            MaterialTargets::load(m, &dir).unwrap()
+        );
+    }
+    let err = MaterialTargets::bundled("b4c").unwrap_err().to_string();
+    assert!(
+        err.contains("b4c") && err.contains("al2o3, al6061, alon, sic"),
+        "{err}"
+    );
+}

@@ -345,6 +345,7 @@ fn curve_csv_is_identical_for_one_and_two_threads() {
         beta: 350e9,
         gamma: 0.9,
         density: 3210.0,
+        model: dem_fit::model::ModelOptions::PAPER,
         load,
         realizations: 1,
         out: std::env::temp_dir(),
@@ -496,6 +497,7 @@ fn bimodular_lattice() -> (System<2>, Vector<2>, Vector<2>, f64) {
         beta,
         gamma: 0.5,
         r0,
+        options: dem_fit::model::ModelOptions::PAPER,
     };
     let sys = System::new(x, mass, net, params);
     let hi = Vector::<2>::new((nx as f64 + 0.5) * a, (ny - 1) as f64 * h + a);
@@ -550,4 +552,56 @@ fn frictionless_platens_give_the_lattice_uniaxial_modulus() {
             assert!(clamped.1 > 0.04, "{kind:?}: clamped {clamped:?}");
         }
     }
+}
+
+/// Model options: with the repulsion's onset below d0 (λ = 0.95) the bonds near rest are
+/// springs alone in tension and in compression, so the gauge moduli of the two tests are
+/// equal at small strain (within 2 %), where the paper's model (λ = 1) is bimodular on the
+/// same packing (E_c > 2 E_t at α/β = 30: k_c/k_t = 1 + 36αR0²/(βd0²) per bond).
+#[test]
+fn a_repulsion_onset_below_d0_gives_one_modulus() {
+    use dem_fit::model::ModelOptions;
+    let spec = PackingSpec {
+        theta: 2.0,
+        protocol: Protocol::Bidisperse { radius_ratio: 1.4 },
+        seed: 3,
+    };
+    let p =
+        Packing::<2>::generate(&Shape::sized_box(Vector::<2>::repeat(SIZE)), 400, &spec).unwrap();
+    let modulus = |kind: TestKind, options: ModelOptions| {
+        let mut sys = p
+            .to_system_with(30.0 * 350e9, 350e9, 0.9, 3210.0, options)
+            .unwrap();
+        let mut load = LoadSpec::new(kind);
+        load.max_strain = 1e-12; // the elastic probe only
+        run(&mut sys, &load).probe_gauge_modulus_pa
+    };
+    let onset = ModelOptions {
+        repulsion_onset: 0.95,
+        ..ModelOptions::PAPER
+    };
+    let (et, ec) = (
+        modulus(TestKind::Tension, onset),
+        modulus(TestKind::Compression, onset),
+    );
+    let (et_paper, ec_paper) = (
+        modulus(TestKind::Tension, ModelOptions::PAPER),
+        modulus(TestKind::Compression, ModelOptions::PAPER),
+    );
+    eprintln!(
+        "λ = 0.95: E_t {:.1}, E_c {:.1} GPa; paper: E_t {:.1}, E_c {:.1} GPa",
+        et / 1e9,
+        ec / 1e9,
+        et_paper / 1e9,
+        ec_paper / 1e9
+    );
+    assert!((ec / et - 1.0).abs() < 0.02, "E_c/E_t = {}", ec / et);
+    assert!(
+        ec_paper > 2.0 * et_paper,
+        "paper: E_c/E_t = {}",
+        ec_paper / et_paper
+    );
+    // Under the paper's model the tension test is stiffer too: the lateral contraction
+    // compresses the lateral bonds onto the repulsion.
+    assert!(et_paper > et, "E_t {et_paper:e} vs {et:e}");
 }

@@ -5,6 +5,7 @@ use crate::dim::Vector;
 use crate::error::{DemError, Result};
 use crate::io::{write_atomic, write_json};
 use crate::loading::{self, Curve, CurveSummary, LoadSpec, TestKind};
+use crate::model::ModelOptions;
 use crate::packing::{Packing, PackingSpec, Shape};
 use crate::plot;
 use rayon::prelude::*;
@@ -29,6 +30,8 @@ pub struct CurveOptions {
     pub gamma: f64,
     /// Density (kg/m³).
     pub density: f64,
+    /// Model options beyond the paper (default: the paper's model).
+    pub model: ModelOptions,
     /// Test settings.
     pub load: LoadSpec,
     /// Number of realisations (seeds seed, seed + 1, …), run in parallel.
@@ -61,7 +64,7 @@ pub fn run_one<const D: usize>(opt: &CurveOptions, seed: u64) -> Result<Realizat
     };
     let packing = Packing::<D>::generate(&shape, opt.n, &spec)?;
     packing.check_rigid()?;
-    let mut sys = packing.to_system(opt.alpha, opt.beta, opt.gamma, opt.density)?;
+    let mut sys = packing.to_system_with(opt.alpha, opt.beta, opt.gamma, opt.density, opt.model)?;
     let curve = loading::run(&mut sys, Vector::<D>::zeros(), size, &opt.load)?;
     let summary = loading::analyse(&curve);
     Ok(Realization {
@@ -129,6 +132,9 @@ struct SummaryFile {
     alpha_pa: f64,
     beta_pa: f64,
     gamma: f64,
+    /// The card's `model` section (absent for the paper's model).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    model: Option<crate::card::CardModel>,
     density_kg_m3: f64,
     packing: PackingSpec,
     load: LoadSpec,
@@ -188,6 +194,7 @@ pub fn run<const D: usize>(opt: &CurveOptions) -> Result<CurveSummary> {
         alpha_pa: opt.alpha,
         beta_pa: opt.beta,
         gamma: opt.gamma,
+        model: crate::card::CardModel::of(opt.model),
         density_kg_m3: opt.density,
         packing: opt.packing,
         load: opt.load,

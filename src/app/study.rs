@@ -12,6 +12,7 @@ use super::curve::{CurveOptions, mean_std, run_one};
 use crate::error::Result;
 use crate::io::write_atomic;
 use crate::loading::{LoadSpec, TestKind};
+use crate::model::ModelOptions;
 use crate::packing::{PackingSpec, Protocol};
 use rayon::prelude::*;
 use std::fmt::Write as _;
@@ -74,6 +75,7 @@ pub fn reference_sample(n: usize) -> CurveOptions {
         beta: 350e9,
         gamma: 0.9,
         density: 3210.0,
+        model: crate::model::ModelOptions::PAPER,
         load: LoadSpec::new(TestKind::Tension),
         realizations: 1,
         out: ".".into(),
@@ -509,17 +511,18 @@ pub fn custom_grid(thetas: &[f64], ratios: &[f64]) -> Vec<(f64, f64, f64)> {
 }
 
 /// Charts the reachable region in `dim` dimensions (2 or 3) with `n` particles and
-/// `seeds` packings of `protocol` per point.
+/// `seeds` packings of `protocol` per point, under the model options `model`.
 pub fn reach(
     dim: usize,
     grid: &[(f64, f64, f64)],
     n: usize,
     seeds: usize,
     protocol: Protocol,
+    model: ModelOptions,
 ) -> Result<Vec<ReachPoint>> {
     match dim {
-        2 => reach_dim::<2>(grid, n, seeds, protocol),
-        3 => reach_dim::<3>(grid, n, seeds, protocol),
+        2 => reach_dim::<2>(grid, n, seeds, protocol, model),
+        3 => reach_dim::<3>(grid, n, seeds, protocol, model),
         d => Err(crate::error::DemError::invalid("--dim", d, "2 or 3")),
     }
 }
@@ -529,6 +532,7 @@ fn reach_dim<const D: usize>(
     n: usize,
     seeds: usize,
     protocol: Protocol,
+    model: ModelOptions,
 ) -> Result<Vec<ReachPoint>> {
     let tasks: Vec<(usize, u64, TestKind)> = (0..grid.len())
         .flat_map(|g| {
@@ -547,6 +551,7 @@ fn reach_dim<const D: usize>(
             o.alpha = ratio * beta;
             o.beta = beta;
             o.gamma = gamma;
+            o.model = model;
             o.load = LoadSpec {
                 platens: o.load.platens,
                 ..LoadSpec::new(kind)
@@ -642,7 +647,7 @@ pub fn write_reach(dir: &Path, pts: &[ReachPoint]) -> Result<()> {
     write_atomic(&dir.join("reach.csv"), reach_csv(pts).as_bytes())?;
     let mut targets = Vec::new();
     for m in ["alon", "al2o3", "sic"] {
-        if let Ok(t) = crate::material::MaterialTargets::load(m, &crate::material::default_dir()) {
+        if let Ok(t) = crate::material::MaterialTargets::bundled(m) {
             let p = &t.properties;
             targets.push((
                 m.to_string(),
@@ -749,8 +754,13 @@ pub fn paired<const D: usize>(
                 .iter()
                 .map(|(_, _, load)| {
                     let t = std::time::Instant::now();
-                    let mut sys =
-                        packing.to_system(base.alpha, base.beta, base.gamma, base.density)?;
+                    let mut sys = packing.to_system_with(
+                        base.alpha,
+                        base.beta,
+                        base.gamma,
+                        base.density,
+                        base.model,
+                    )?;
                     let c = crate::loading::run(&mut sys, Vector::<D>::zeros(), size, load)?;
                     let s = crate::loading::analyse(&c);
                     Ok((s.strength_pa, c.fire_iterations, t.elapsed().as_secs_f64()))
@@ -851,17 +861,20 @@ impl SizeRow {
 }
 
 /// The portability of one model and packing: tension and compression on `seeds` fresh
-/// packings (seeds 1…) at each of `ns`, in a sample of fixed size (so R0 shrinks as N
+/// packings (seeds `first_seed`, `first_seed` + 1, …) at each of `ns`, in a sample of fixed size (so R0 shrinks as N
 /// grows). Packings that are not rigid are skipped.
 pub fn size<const D: usize>(
     base: &CurveOptions,
     ns: &[usize],
+    first_seed: u64,
     seeds: usize,
 ) -> Result<Vec<SizeRow>> {
+    let seed_range = first_seed..first_seed + seeds as u64;
     let tasks: Vec<(usize, u64, TestKind)> = ns
         .iter()
         .flat_map(|&n| {
-            (1..=seeds as u64)
+            seed_range
+                .clone()
                 .flat_map(move |s| [TestKind::Tension, TestKind::Compression].map(|k| (n, s, k)))
         })
         .collect();
@@ -889,7 +902,7 @@ pub fn size<const D: usize>(
     for &n in ns {
         let mut vals: [Vec<f64>; 4] = Default::default();
         let mut seconds = 0.0;
-        for s in 1..=seeds as u64 {
+        for s in seed_range.clone() {
             let get = |kind: TestKind| {
                 tasks
                     .iter()

@@ -72,7 +72,8 @@ pub struct BondNetwork {
     /// the kernel), then padding.
     pub bspring: Vec<f64>,
     /// Tensile failure threshold of each bond on d² (m²): (R_i + R_j)², Eq. 3 (4R0² for
-    /// one radius), then padding.
+    /// one radius), or ((1 + ε_t)·d0)² under the bond-strain criterion (set by
+    /// [`BondNetwork::set_tension_cut`]), then padding.
     pub bcut2: Vec<f64>,
     /// Radius of each particle (m): R0 for the monodisperse protocols. Two particles
     /// bond when closer than R_i + R_j, a bond fails in tension beyond it, and a pair that
@@ -91,6 +92,15 @@ pub struct BondNetwork {
 }
 
 impl BondNetwork {
+    /// Sets every bond's tensile threshold `bcut2` for the criterion of `params`
+    /// ([`ModelParams::tension_cut2`]): Eq. 3 gives (R_i + R_j)², as [`Self::from_pairs`] does.
+    pub fn set_tension_cut(&mut self, params: &crate::model::ModelParams) {
+        for (b, bond) in self.bonds.iter().enumerate() {
+            let contact = self.radius[bond.i as usize] + self.radius[bond.j as usize];
+            self.bcut2[b] = params.tension_cut2(self.bd0[b], contact);
+        }
+    }
+
     /// Builds the network of particles of radii `radius` (m) from pairs (i, j, d0); the
     /// pairs may come in any order, each pair once.
     pub fn from_pairs(radius: Vec<f64>, pairs: &[(u32, u32, f64)]) -> Self {

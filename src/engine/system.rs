@@ -176,6 +176,8 @@ impl<const D: usize> System<D> {
             .collect();
         let r0 = params.r0;
         let contact_cutoff = 2.0 * network.max_radius().max(r0);
+        let mut network = network;
+        network.set_tension_cut(&params);
         System {
             v: vec![Vector::<D>::zeros(); n],
             f: vec![Vector::<D>::zeros(); n],
@@ -338,6 +340,9 @@ impl<const D: usize> System<D> {
     /// Changes the model parameters (α, β, γ; R0 must stay the same).
     pub fn set_params(&mut self, params: ModelParams) {
         assert_eq!(params.r0, self.params.r0, "R0 is fixed by the packing");
+        if params.options.tension != self.params.options.tension {
+            self.network.set_tension_cut(&params);
+        }
         self.params = params;
         self.kernel = params.kernel();
     }
@@ -525,7 +530,7 @@ impl<const D: usize> System<D> {
                 let r = self.x[j] - self.x[i];
                 let r2 = r.norm_squared();
                 let d0 = net.bd0[b];
-                let mut c = k.repulsion_coef(d0 * d0, r2);
+                let mut c = k.repulsion_coef(d0 * d0 * k.onset_sq, r2);
                 if net.bspring[b] != 0.0 {
                     c += k.spring_coef(d0, 1.0 / r2.sqrt());
                 }
@@ -675,6 +680,7 @@ impl<const D: usize> System<D> {
         let p = self.params;
         let ks = 2.0 * p.beta * p.r0;
         let a3 = p.alpha * p.r0.powi(3);
+        let lam = p.options.repulsion_onset;
         let rep = |d: f64, d0: f64| {
             if d >= d0 * (1.0 + margin) {
                 return 0.0;
@@ -697,7 +703,12 @@ impl<const D: usize> System<D> {
             for (e, &j) in net.row(i).zip(&net.nbr[net.row(i)]) {
                 let b = (net.code[e] >> 1) as usize;
                 let d = (x[j as usize] - x[i]).norm();
-                k += ks * net.bspring[b] + if repulsion { rep(d, net.bd0[b]) } else { 0.0 };
+                k += ks * net.bspring[b]
+                    + if repulsion {
+                        rep(d, lam * net.bd0[b])
+                    } else {
+                        0.0
+                    };
             }
             if contacts {
                 for &j in &con.neighbours[con.row(i)] {
@@ -858,6 +869,7 @@ unsafe fn bond_forces<
     let k_spring = L::splat(k.k_spring);
     let k_rep = L::splat(k.k_rep);
     let gamma_sq = L::splat(k.gamma_sq);
+    let onset_sq = L::splat(k.onset_sq);
     let mut e_s = L::splat(0.0);
     let mut e_r = L::splat(0.0);
     let mut flagged = 0u64;
@@ -900,7 +912,8 @@ unsafe fn bond_forces<
             }
         }
         if REP {
-            let q = d0sq.mul(inv_r2).max(one);
+            // Eq. 1 from λ·d0 on (λ = 1: the paper's; d0² · 1 is d0² exactly).
+            let q = d0sq.mul(onset_sq).mul(inv_r2).max(one);
             let q3 = q.mul(q).mul(q);
             coef = coef.add(k_rep.mul(q3.sub(q3.mul(q3))).mul(inv_r2));
             if EN {

@@ -1095,6 +1095,8 @@ fn run_dim<const D: usize>(opt: &FitOptions) -> Result<FitResult> {
         alpha_pa: alpha,
         beta_pa: beta,
         gamma: best.gamma,
+        // The fit calibrates the paper's model.
+        model: None,
         packing: CardPacking::of(opt.protocol, best.theta),
         density_kg_m3: p.density.value,
         targets: json!({

@@ -424,6 +424,7 @@ fn run_dim<const D: usize>(
         beta: card.beta_pa,
         gamma: card.gamma,
         r0,
+        options: card.model_options()?,
     };
     params.validate()?;
     let mut sys = System::new(x, mass, network, params);

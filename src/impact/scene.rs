@@ -289,13 +289,14 @@ impl Scene {
                 && other.alpha_pa == card.alpha_pa
                 && other.beta_pa == card.beta_pa
                 && other.gamma == card.gamma
+                && other.model_options()? == card.model_options()?
                 && other.packing.theta == card.packing.theta
                 && other.packing.protocol == card.packing.protocol;
             if !same {
                 return Err(bad(
                     "projectile.card",
-                    "a `particles` projectile must share the target's dim, α, β, γ and packing \
-                     (one parameter set per run in this version); only the density may differ"
+                    "a `particles` projectile must share the target's dim, α, β, γ, model and \
+                     packing (one parameter set per run in this version); only the density may differ"
                         .into(),
                 ));
             }

@@ -24,7 +24,7 @@ pub use stats::PackingStats;
 use crate::dim::{self, Vector};
 use crate::engine::{BondNetwork, System};
 use crate::error::{DemError, Result};
-use crate::model::ModelParams;
+use crate::model::{ModelOptions, ModelParams};
 use serde::{Deserialize, Serialize};
 
 /// How the particles are placed.
@@ -308,13 +308,27 @@ impl<const D: usize> Packing<D> {
         density * dim::volume::<D>(self.shape.measure::<D>(), self.r0) / self.len() as f64
     }
 
-    /// A system of these particles at rest with the given parameters and density (kg/m³).
+    /// A system of these particles at rest with the given parameters and density (kg/m³),
+    /// under the paper's model.
     pub fn to_system(&self, alpha: f64, beta: f64, gamma: f64, density: f64) -> Result<System<D>> {
+        self.to_system_with(alpha, beta, gamma, density, ModelOptions::PAPER)
+    }
+
+    /// [`Packing::to_system`] with model options beyond the paper.
+    pub fn to_system_with(
+        &self,
+        alpha: f64,
+        beta: f64,
+        gamma: f64,
+        density: f64,
+        options: ModelOptions,
+    ) -> Result<System<D>> {
         let params = ModelParams {
             alpha,
             beta,
             gamma,
             r0: self.r0,
+            options,
         };
         params.validate()?;
         if !(density.is_finite() && density > 0.0) {
