@@ -59,6 +59,10 @@ pub struct CardModel {
     /// (absent: Eq. 3).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub tensile_strain: Option<f64>,
+    /// `extended`: bond-angle stiffness κ ≥ 0 of the three-body springs κβR0³(cos θ −
+    /// cos θ⁰)² (absent: none).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub angle_stiffness: Option<f64>,
 }
 
 /// The names a card's `model.name` takes.
@@ -78,6 +82,7 @@ impl CardModel {
                 TensileCriterion::Contact => None,
                 TensileCriterion::Strain(e) => Some(e),
             },
+            angle_stiffness: (options.angle_stiffness != 0.0).then_some(options.angle_stiffness),
         })
     }
 
@@ -89,6 +94,7 @@ impl CardModel {
                 for (field, given) in [
                     ("repulsion_onset", self.repulsion_onset.is_some()),
                     ("tensile_strain", self.tensile_strain.is_some()),
+                    ("angle_stiffness", self.angle_stiffness.is_some()),
                 ] {
                     if given {
                         return Err(DemError::invalid(
@@ -107,6 +113,7 @@ impl CardModel {
                         None => TensileCriterion::Contact,
                         Some(e) => TensileCriterion::Strain(e),
                     },
+                    angle_stiffness: self.angle_stiffness.unwrap_or(0.0),
                 };
                 o.validate()?;
                 Ok(o)
@@ -408,15 +415,20 @@ mod tests {
         for o in [
             ModelOptions {
                 repulsion_onset: 0.97,
-                tension: TensileCriterion::Contact,
+                ..ModelOptions::PAPER
             },
             ModelOptions {
-                repulsion_onset: 1.0,
                 tension: TensileCriterion::Strain(0.002),
+                ..ModelOptions::PAPER
+            },
+            ModelOptions {
+                angle_stiffness: 0.1,
+                ..ModelOptions::PAPER
             },
             ModelOptions {
                 repulsion_onset: 0.9,
                 tension: TensileCriterion::Strain(0.01),
+                angle_stiffness: 0.5,
             },
         ] {
             let mut c = c.clone();
@@ -429,6 +441,7 @@ mod tests {
             name: name.into(),
             repulsion_onset: l,
             tensile_strain: e,
+            angle_stiffness: None,
         };
         assert_eq!(
             model("paper", None, None).options().unwrap(),
@@ -444,6 +457,20 @@ mod tests {
             (
                 model("extended", None, Some(f64::NAN)),
                 "model.tensile_strain",
+            ),
+            (
+                CardModel {
+                    angle_stiffness: Some(-1.0),
+                    ..model("extended", None, None)
+                },
+                "model.angle_stiffness",
+            ),
+            (
+                CardModel {
+                    angle_stiffness: Some(0.1),
+                    ..model("paper", None, None)
+                },
+                "model.angle_stiffness",
             ),
         ] {
             let e = m.options().unwrap_err().to_string();

@@ -163,12 +163,15 @@ struct ReachArgs {
     /// (bidisperse), in 3D 6 (relaxed) or 9 (bidisperse).
     #[arg(long)]
     quick: bool,
-    /// Chart these Θ values (with --ratios, at γ = 0.9) instead of the bundled grid.
+    /// Chart these Θ values (with --ratios) instead of the bundled grid.
     #[arg(long, value_delimiter = ',', requires = "ratios")]
     thetas: Vec<f64>,
     /// Chart these α/β values (with --thetas).
     #[arg(long, value_delimiter = ',', requires = "thetas")]
     ratios: Vec<f64>,
+    /// Chart these γ values (with --thetas; default 0.9).
+    #[arg(long, value_delimiter = ',', requires = "thetas")]
+    gammas: Vec<f64>,
     /// Placement protocol of the charted packings (default bidisperse).
     #[command(flatten)]
     pk: PackingArgs,
@@ -377,12 +380,16 @@ struct ModelArgs {
     /// Repulsion onset λ, 0 < λ ≤ 1: a pair that was bonded repels below λ·d0 (Eq. 1 with
     /// d0 → λd0; 1 is the paper's). λ < 1 removes the repulsion's stiffness at rest, so
     /// the tension and compression moduli are equal at small strain.
-    #[arg(long)]
+    #[arg(long, allow_negative_numbers = true)]
     repulsion_onset: Option<f64>,
     /// Tensile criterion by bond strain: a bond breaks when d > (1 + ε_t)·d0, 0 < ε_t ≤ 1
     /// (default: Eq. 3, d > 2R0).
-    #[arg(long)]
+    #[arg(long, allow_negative_numbers = true)]
     tensile_strain: Option<f64>,
+    /// Bond-angle stiffness κ ≥ 0: three-body springs κ·β·R0³·(cos θ − cos θ⁰)² on every
+    /// pair of intact bonds sharing a particle (default 0: none, the paper's model).
+    #[arg(long, allow_negative_numbers = true)]
+    angle_stiffness: Option<f64>,
 }
 
 impl ModelArgs {
@@ -403,6 +410,12 @@ impl ModelArgs {
                 bail!("invalid --tensile-strain {e}: expected a bond strain 0 < ε_t ≤ 1");
             }
             o.tension = TensileCriterion::Strain(e);
+        }
+        if let Some(k) = self.angle_stiffness {
+            if !(k >= 0.0 && k <= 100.0) {
+                bail!("invalid --angle-stiffness {k}: expected 0 ≤ κ ≤ 100 (0: no angle springs)");
+            }
+            o.angle_stiffness = k;
         }
         Ok(o)
     }
@@ -1016,7 +1029,15 @@ fn reach_cmd(a: &ReachArgs) -> Result<()> {
             study::reach_grid(a.quick, protocol)
         }
     } else {
-        study::custom_grid(&a.thetas, &a.ratios)
+        if a.gammas.iter().any(|g| !(*g > 0.0 && *g < 1.0)) {
+            bail!("invalid --gammas: expected ratios 0 < γ < 1");
+        }
+        let gammas = if a.gammas.is_empty() {
+            vec![0.9]
+        } else {
+            a.gammas.clone()
+        };
+        study::custom_grid(&a.thetas, &a.ratios, &gammas)
     };
     let pts = study::reach(a.dim, &grid, a.n, a.seeds, protocol, a.model.options(None)?)
         .context("dem-fit reach")?;

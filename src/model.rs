@@ -39,6 +39,10 @@ pub struct ModelOptions {
     pub repulsion_onset: f64,
     /// The tensile criterion.
     pub tension: TensileCriterion,
+    /// Bond-angle stiffness κ (dimensionless, ≥ 0; 0: none, the paper's): three-body
+    /// springs K·(cos θ − cos θ⁰)² with K = κ·β·R0³ on every pair of intact bonds that
+    /// share a particle (see `engine::angles`).
+    pub angle_stiffness: f64,
 }
 
 impl ModelOptions {
@@ -46,6 +50,7 @@ impl ModelOptions {
     pub const PAPER: ModelOptions = ModelOptions {
         repulsion_onset: 1.0,
         tension: TensileCriterion::Contact,
+        angle_stiffness: 0.0,
     };
 
     /// Whether these are the paper's model.
@@ -71,6 +76,14 @@ impl ModelOptions {
                 "model.tensile_strain",
                 e,
                 "a bond strain ε_t with 0 < ε_t ≤ 1",
+            ));
+        }
+        let k = self.angle_stiffness;
+        if !(k >= 0.0 && k <= 100.0) {
+            return Err(DemError::invalid(
+                "model.angle_stiffness",
+                k,
+                "an angle stiffness κ with 0 ≤ κ ≤ 100 (0: no angle springs)",
             ));
         }
         Ok(())
@@ -139,6 +152,7 @@ impl ModelParams {
             e_rep: self.alpha * self.r0.powi(3),
             gamma_sq: self.gamma * self.gamma,
             onset_sq: self.options.repulsion_onset * self.options.repulsion_onset,
+            k_angle: self.options.angle_stiffness * self.beta * self.r0.powi(3),
         }
     }
 
@@ -179,6 +193,8 @@ pub struct PairKernel {
     pub gamma_sq: f64,
     /// λ² (dimensionless): a pair that was bonded repels below d² < λ²·d0² (1: Eq. 1).
     pub onset_sq: f64,
+    /// K = κβR0³ (J): the bond-angle springs' energy prefactor (0: none).
+    pub k_angle: f64,
 }
 
 impl PairKernel {

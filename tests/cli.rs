@@ -325,6 +325,8 @@ fn curve_takes_its_parameters_from_a_card_and_options_override() {
         "0.95",
         "--tensile-strain",
         "0.002",
+        "--angle-stiffness",
+        "0.1",
         "--out",
         out.to_str().unwrap(),
     ]);
@@ -333,7 +335,12 @@ fn curve_takes_its_parameters_from_a_card_and_options_override() {
     assert_eq!(s["model"]["name"], "extended");
     assert_eq!(s["model"]["repulsion_onset"], 0.95);
     assert_eq!(s["model"]["tensile_strain"], 0.002);
-    for (flag, value) in [("--repulsion-onset", "1.5"), ("--tensile-strain", "0")] {
+    assert_eq!(s["model"]["angle_stiffness"], 0.1);
+    for (flag, value) in [
+        ("--repulsion-onset", "1.5"),
+        ("--tensile-strain", "0"),
+        ("--angle-stiffness", "-1"),
+    ] {
         let (ok, _, err) = run(&["curve", "--n", "300", flag, value]);
         assert!(!ok && err.contains(flag), "{flag} {value}: {err}");
     }

@@ -33,12 +33,13 @@ fn system_with<const D: usize>(n: usize, seed: u64, options: ModelOptions) -> Sy
         .unwrap()
 }
 
-/// The model options beyond the paper, both at once: the repulsion from 0.9·d0 and a bond
+/// The model options beyond the paper, all at once: the repulsion from 0.9·d0, a bond
 /// strain of 0.02 % in tension (small enough for the random velocities of the dynamic
-/// tests to break bonds).
+/// tests to break bonds) and bond-angle springs of stiffness κ = 0.3.
 const EXTENDED: ModelOptions = ModelOptions {
     repulsion_onset: 0.9,
     tension: TensileCriterion::Strain(2e-4),
+    angle_stiffness: 0.3,
 };
 
 /// Displaces every particle randomly by up to `amp`·R0, so that bonds are stretched and
@@ -684,13 +685,13 @@ fn ball_packing_3d() {
 fn crew_relaxation_equals_plain_fire<const D: usize>() {
     use dem_fit::engine::{FireParams, fire};
     let n = 3 * dem_fit::engine::par::CHUNK;
-    let relax = |threads: usize, crew: bool, repulsion: bool| {
+    let relax = |threads: usize, crew: bool, repulsion: bool, options: ModelOptions| {
         let pool = rayon::ThreadPoolBuilder::new()
             .num_threads(threads)
             .build()
             .unwrap();
         pool.install(|| {
-            let mut sys = system::<D>(n, 3);
+            let mut sys = system_with::<D>(n, 3, options);
             sys.interactions.repulsion = repulsion;
             perturb(&mut sys, 0.2, 9);
             // A few particles held fixed, as platens are.
@@ -709,9 +710,13 @@ fn crew_relaxation_equals_plain_fire<const D: usize>() {
             (report, sys.x, sys.contacts.builds() - builds)
         })
     };
-    for repulsion in [true, false] {
-        let (r1, x1, b1) = relax(1, false, repulsion);
-        let (r2, x2, b2) = relax(2, true, repulsion);
+    for (repulsion, options) in [
+        (true, ModelOptions::PAPER),
+        (false, ModelOptions::PAPER),
+        (true, EXTENDED),
+    ] {
+        let (r1, x1, b1) = relax(1, false, repulsion, options);
+        let (r2, x2, b2) = relax(2, true, repulsion, options);
         assert!(r1.converged && r1.iterations > 50, "{r1:?}");
         assert_eq!(r1, r2, "repulsion {repulsion}");
         assert_eq!(b1, b2);
@@ -841,5 +846,77 @@ fn the_bond_strain_criterion_breaks_at_one_plus_eps_t() {
                 "bond {b} factor {factor}"
             );
         }
+    }
+}
+
+/// Bond-angle springs: zero with zero force at rest, present on every pair of bonds of a
+/// particle, and gone with either bond (their energy moves to `dissipated`).
+#[test]
+fn angle_springs_act_between_intact_bonds_only() {
+    let p = packing::<2>(300, 4);
+    let angles_of = |i: usize| {
+        let z = p.network.row(i).len();
+        z * (z - 1) / 2
+    };
+    let mut sys = p.to_system_with(ALPHA, BETA, GAMMA, RHO, EXTENDED).unwrap();
+    assert_eq!(
+        sys.angles.len(),
+        (0..sys.len()).map(angles_of).sum::<usize>()
+    );
+    sys.compute_forces(true);
+    assert!(
+        sys.ledger.spring <= 1e-25,
+        "angle energy at rest {:e}",
+        sys.ledger.spring
+    );
+    // Bend: move one particle sideways; its angles store energy; break one of its bonds
+    // by hand through the failure pass and check that the energy goes to `dissipated`.
+    let i = (0..sys.len())
+        .find(|&i| p.network.row(i).len() >= 3)
+        .unwrap();
+    let off = 0.05 * sys.params.r0;
+    sys.x[i][0] += off;
+    sys.interactions.failure = false;
+    sys.compute_forces(true);
+    let bent = sys.ledger.potential();
+    assert!(bent > 0.0);
+    let b = (sys.network.entry(p.network.row(i).start)).j;
+    let bond = (0..sys.network.bonds.len())
+        .find(|&k| {
+            let bd = sys.network.bonds[k];
+            (bd.i as usize == i && bd.j == b) || (bd.j as usize == i && bd.i == b)
+        })
+        .unwrap();
+    // Stretch that bond beyond (1 + ε_t)·d0 and let the failure pass break it.
+    let (bi, bj) = (
+        sys.network.bonds[bond].i as usize,
+        sys.network.bonds[bond].j as usize,
+    );
+    let u = (sys.x[bj] - sys.x[bi]).normalize();
+    sys.x[bj] += u * (1e-3 * sys.network.bonds[bond].d0);
+    sys.interactions.failure = true;
+    sys.compute_forces(true);
+    let before = sys.ledger.potential();
+    let flagged = sys.compute_forces(true);
+    let broken = sys.apply_breaks(flagged);
+    assert!(broken >= 1 && !sys.network.bond_intact(bond));
+    let after_ledger = sys.ledger.potential() + sys.ledger.dissipated;
+    let f_after_break = sys.f.clone();
+    sys.compute_forces(true);
+    // The ledger moved exactly what the potential lost, and the forces after the pass are
+    // those of the potential without the broken bonds and their angles.
+    assert!(
+        (after_ledger - before).abs() <= 1e-12 * before,
+        "ledger {after_ledger:e} vs {before:e}"
+    );
+    assert!(
+        (sys.ledger.potential() + sys.ledger.dissipated - before).abs() <= 1e-9 * before,
+        "potential after the break {:e} + dissipated {:e} vs {before:e}",
+        sys.ledger.potential(),
+        sys.ledger.dissipated
+    );
+    let scale = force_scale(&sys);
+    for (a, b) in f_after_break.iter().zip(&sys.f) {
+        assert!((a - b).norm() <= 1e-9 * scale, "{a:?} vs {b:?}");
     }
 }

@@ -467,7 +467,7 @@ pub fn reach_grid_3d(quick: bool, protocol: Protocol) -> Vec<(f64, f64, f64)> {
         (false, false) => (&[0.8, 0.9], &[1.0, 10.0, 30.0]),
         (false, true) => (&[2.0, 2.5, 3.0], &[10.0, 30.0, 100.0]),
     };
-    custom_grid(thetas, ratios)
+    custom_grid(thetas, ratios, &[0.9])
 }
 
 /// The grid of `dem-fit reach` (2D) for a protocol: (Θ, α/β, γ).
@@ -497,16 +497,21 @@ pub fn reach_grid(quick: bool, protocol: Protocol) -> Vec<(f64, f64, f64)> {
     }
     if bidisperse && !quick {
         // The reach towards stiff, weak networks.
-        g.extend(custom_grid(&[1.2, 1.5, 2.0], &[1.0]));
+        g.extend(custom_grid(&[1.2, 1.5, 2.0], &[1.0], &[0.9]));
     }
     g
 }
 
-/// A grid of every Θ with every α/β, at γ = 0.9 (`dem-fit reach --thetas --ratios`).
-pub fn custom_grid(thetas: &[f64], ratios: &[f64]) -> Vec<(f64, f64, f64)> {
+/// A grid of every Θ with every α/β and every γ (`dem-fit reach --thetas --ratios
+/// --gammas`).
+pub fn custom_grid(thetas: &[f64], ratios: &[f64], gammas: &[f64]) -> Vec<(f64, f64, f64)> {
     thetas
         .iter()
-        .flat_map(|&t| ratios.iter().map(move |&r| (t, r, 0.9)))
+        .flat_map(|&t| {
+            ratios
+                .iter()
+                .flat_map(move |&r| gammas.iter().map(move |&g| (t, r, g)))
+        })
         .collect()
 }
 

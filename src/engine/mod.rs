@@ -1,6 +1,7 @@
 //! The simulation engine: state, neighbour search, force kernel, integrators, minimiser
 //! and the energy ledger. Everything here is generic over the dimension D.
 
+pub mod angles;
 mod cells;
 mod contacts;
 mod crew;

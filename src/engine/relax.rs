@@ -5,6 +5,7 @@
 //! instead of five rayon loops. At N = 10⁴ a rayon loop that wakes a worker costs about
 //! as much as the loop's work; a crew phase costs a fraction of a microsecond.
 
+use super::angles::AngleList;
 use super::contacts::ContactList;
 use super::crew::with_crew;
 use super::fire::{self, FireControl, FireParams, FireReport, kick_chunk, move_chunk};
@@ -62,6 +63,9 @@ struct Views<const D: usize> {
     check: bool,
     /// The system's held particles (frictionless platens), if any.
     lock: Option<SharedMut<super::system::AxisLock>>,
+    /// The bond-angle springs (read only) and their end forces (2·D per angle).
+    angles: SharedMut<AngleList>,
+    angle_force: SharedMut<f64>,
 }
 
 /// Chunk `c`'s share of phase `p`.
@@ -84,13 +88,19 @@ unsafe fn chunk_work<const D: usize, const REP: bool>(w: &Views<D>, p: Phase, c:
                 let nf = from_raw_parts_mut(w.n_fail.get().add(r.start), len);
                 bond_forces_any::<D, true, REP, false, false>(
                     w.avx2,
-                    r,
+                    r.clone(),
                     x,
                     net,
                     &w.kernel,
                     (w.bond_force, w.stride),
                     nf,
                 );
+                let angles = &*w.angles.get().cast_const();
+                if !angles.is_empty() {
+                    let br = angles.buf_range::<D>(r.clone());
+                    let buf = from_raw_parts_mut(w.angle_force.get().add(br.start), br.len());
+                    angles.forces_chunk(r, x, net, w.kernel.k_angle, buf);
+                }
             }
             Phase::Gather => {
                 let x = from_raw_parts(w.x.get().cast_const(), n);
@@ -108,6 +118,11 @@ unsafe fn chunk_work<const D: usize, const REP: bool>(w: &Views<D>, p: Phase, c:
                     &w.kernel,
                     fs,
                 );
+                let angles = &*w.angles.get().cast_const();
+                if !angles.is_empty() {
+                    let ab = from_raw_parts(w.angle_force.get().cast_const(), 2 * D * angles.len());
+                    angles.gather_chunk(r.clone(), ab, fs);
+                }
                 if let Some(l) = w.lock {
                     (*l.get().cast_const()).mask(r.start, fs);
                 }
@@ -182,6 +197,7 @@ impl<const D: usize> System<D> {
             "bond arrays lost their padding"
         );
         self.bond_force.resize(D * stride, 0.0);
+        self.angle_force.resize(2 * D * self.angles.len(), 0.0);
         self.v.iter_mut().for_each(|v| *v = Vector::<D>::zeros());
         // The first evaluation's neighbour update, as `compute_forces` does it.
         self.update_neighbours();
@@ -208,6 +224,8 @@ impl<const D: usize> System<D> {
             nc,
             check: REP,
             lock: self.axis_lock.as_mut().map(|l| SharedMut(l as *mut _)),
+            angles: SharedMut(&mut self.angles),
+            angle_force: SharedMut(self.angle_force.as_mut_ptr()),
         };
         // SAFETY: `w` points into `self` and the local buffers, which outlive the crew and
         // are not resized during it; outside the phases only the leader touches them.

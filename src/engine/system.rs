@@ -6,6 +6,7 @@
 //! bitwise identical for any thread count; energies are summed per fixed-size chunk and
 //! combined in chunk order.
 
+use super::angles::AngleList;
 use super::contacts::ContactList;
 use super::ledger::EnergyLedger;
 use super::network::BondNetwork;
@@ -92,6 +93,10 @@ pub struct System<const D: usize> {
     /// no particle is held. See [`AxisLock`].
     pub axis_lock: Option<AxisLock>,
     pub(super) kernel: PairKernel,
+    /// The bond-angle springs (empty unless the model option `angle_stiffness` is set).
+    pub angles: AngleList,
+    /// End forces of every angle from the last evaluation (N): 2·D values per angle.
+    pub(super) angle_force: Vec<f64>,
     /// Force on the first particle of each bond from the last evaluation (N), one array
     /// per axis (axis c at `c·stride ..`, stride = bonds + padding).
     pub(super) bond_force: Vec<f64>,
@@ -178,7 +183,15 @@ impl<const D: usize> System<D> {
         let contact_cutoff = 2.0 * network.max_radius().max(r0);
         let mut network = network;
         network.set_tension_cut(&params);
+        let angles = if params.options.angle_stiffness > 0.0 {
+            AngleList::build(&x, &network)
+        } else {
+            AngleList::default()
+        };
+        let angle_force = vec![0.0; 2 * D * angles.len()];
         System {
+            angles,
+            angle_force,
             v: vec![Vector::<D>::zeros(); n],
             f: vec![Vector::<D>::zeros(); n],
             x,
@@ -209,7 +222,11 @@ impl<const D: usize> System<D> {
 
     /// Lets chunks at rest sleep: only the chunks holding a moving particle start awake.
     /// Exact (to round-off) for a force-free state at rest, which is what a packing is.
+    /// With bond-angle springs every chunk stays awake (an angle reaches two bonds away).
     pub fn enable_sleep(&mut self) {
+        if !self.angles.is_empty() {
+            return;
+        }
         let n = self.x.len();
         let nc = n_chunks(n);
         let mut owners: Vec<Vec<u32>> = vec![Vec::new(); nc];
@@ -343,6 +360,13 @@ impl<const D: usize> System<D> {
         if params.options.tension != self.params.options.tension {
             self.network.set_tension_cut(&params);
         }
+        // Angle springs switched on take the current angles as their rest angles.
+        if params.options.angle_stiffness > 0.0 && self.angles.is_empty() {
+            self.angles = AngleList::build(&self.x, &self.network);
+        } else if params.options.angle_stiffness == 0.0 {
+            self.angles = AngleList::default();
+        }
+        self.angle_force.resize(2 * D * self.angles.len(), 0.0);
         self.params = params;
         self.kernel = params.kernel();
     }
@@ -422,8 +446,12 @@ impl<const D: usize> System<D> {
         self.bond_force.resize(D * stride, 0.0);
         self.partials2.resize(nc, 0.0);
         // Stage 1: every bond once, four (or two) at a time; a chunk of particles owns the
-        // bonds whose first particle it holds (a contiguous range, as bonds are sorted).
+        // bonds whose first particle it holds (a contiguous range, as bonds are sorted),
+        // and the angles centred on its particles.
         let fb = (SharedMut(self.bond_force.as_mut_ptr()), stride);
+        let angles = &self.angles;
+        let fa = SharedMut(self.angle_force.as_mut_ptr());
+        let k_angle = k.k_angle;
         let flagged: u64 = self
             .n_fail
             .par_chunks_mut(CHUNK)
@@ -436,7 +464,7 @@ impl<const D: usize> System<D> {
                     return 0;
                 }
                 // SAFETY: each chunk writes only the forces of the bonds it owns.
-                let (e, flagged) = unsafe {
+                let (mut e, flagged) = unsafe {
                     bond_forces_any::<D, COH, REP, FAIL, EN>(
                         avx2,
                         chunk_range(c, n),
@@ -447,6 +475,14 @@ impl<const D: usize> System<D> {
                         nf,
                     )
                 };
+                if COH && !angles.is_empty() {
+                    let r = chunk_range(c, n);
+                    let br = angles.buf_range::<D>(r.clone());
+                    // SAFETY: each chunk writes only the forces of the angles it owns.
+                    let buf =
+                        unsafe { std::slice::from_raw_parts_mut(fa.get().add(br.start), br.len()) };
+                    e[0] += angles.forces_chunk(r, x, net, k_angle, buf);
+                }
                 *part = e;
                 flagged
             })
@@ -454,6 +490,7 @@ impl<const D: usize> System<D> {
         // Stage 2: every particle sums its bonds' forces (with the sign of its side) and
         // its contacts, in a fixed order.
         let fbr = (&self.bond_force[..], stride);
+        let angle_buf = &self.angle_force[..];
         // Every code names an existing bond, and the code array carries its padding; a
         // network without bonds has nothing to gather (its padding codes name bond 0).
         assert!(net.code.len() >= net.row_start[n] as usize + super::network::BOND_PADDING);
@@ -477,6 +514,9 @@ impl<const D: usize> System<D> {
                     *part = 0.0;
                 } else {
                     *part = gather_any::<D, REP, EN>(avx2, range.clone(), x, net, con, fbr, &k, fs);
+                    if COH && !angles.is_empty() {
+                        angles.gather_chunk(range.clone(), angle_buf, fs);
+                    }
                 }
                 if let Some(l) = lock {
                     l.mask(range.start, fs);
@@ -576,6 +616,20 @@ impl<const D: usize> System<D> {
                     self.ledger.spring -= energy;
                 }
                 self.ledger.dissipated += energy;
+                // The bond's angles (with their other bond still intact) go with it.
+                for &a in self.angles.of_bond(b) {
+                    let a = a as usize;
+                    let (e, fj, fk) = self.angles.eval(a, &self.x, &self.network, k.k_angle);
+                    let c = self.angles.centre[a] as usize;
+                    let [aj, ak] = self.angles.ends[a];
+                    self.f[aj as usize] -= fj;
+                    self.f[ak as usize] -= fk;
+                    self.f[c] += fj + fk;
+                    if self.energies_current {
+                        self.ledger.spring -= e;
+                    }
+                    self.ledger.dissipated += e;
+                }
                 self.network.break_bond(b);
                 if self.log_breaks {
                     let mode = if r2 > cut2 {
@@ -664,7 +718,12 @@ impl<const D: usize> System<D> {
                 .iter()
                 .map(|&c| p.max_pair_stiffness(net.bd0[(c >> 1) as usize]))
                 .sum::<f64>()
-                .max(p.max_pair_stiffness(2.0 * p.r0));
+                .max(p.max_pair_stiffness(2.0 * p.r0))
+                + if self.angles.is_empty() {
+                    0.0
+                } else {
+                    self.angles.stiffness_bound(i, net, self.kernel.k_angle)
+                };
             w2 = w2.max(2.0 * ksum * self.inv_mass[i]);
         }
         w2.sqrt()
@@ -695,6 +754,7 @@ impl<const D: usize> System<D> {
         // Before the first force evaluation the contact list is empty (not yet built).
         let contacts = repulsion && con.row_start.len() > x.len();
         let cd0 = 2.0 * p.r0;
+        let (angles, k_angle) = (&self.angles, self.kernel.k_angle);
         let w2 = super::par::par_max(self.len(), |i| {
             if im[i] == 0.0 {
                 return 0.0;
@@ -714,6 +774,9 @@ impl<const D: usize> System<D> {
                 for &j in &con.neighbours[con.row(i)] {
                     k += rep((x[j as usize] - x[i]).norm(), cd0);
                 }
+            }
+            if !angles.is_empty() {
+                k += angles.stiffness_bound(i, net, k_angle);
             }
             2.0 * k * im[i]
         });
