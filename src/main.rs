@@ -412,7 +412,7 @@ impl ModelArgs {
             o.tension = TensileCriterion::Strain(e);
         }
         if let Some(k) = self.angle_stiffness {
-            if !(k >= 0.0 && k <= 100.0) {
+            if !(0.0..=100.0).contains(&k) {
                 bail!("invalid --angle-stiffness {k}: expected 0 ≤ κ ≤ 100 (0: no angle springs)");
             }
             o.angle_stiffness = k;

@@ -79,7 +79,7 @@ impl ModelOptions {
             ));
         }
         let k = self.angle_stiffness;
-        if !(k >= 0.0 && k <= 100.0) {
+        if !(0.0..=100.0).contains(&k) {
             return Err(DemError::invalid(
                 "model.angle_stiffness",
                 k,
