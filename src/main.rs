@@ -400,23 +400,16 @@ impl ModelArgs {
             None => ModelOptions::PAPER,
         };
         if let Some(l) = self.repulsion_onset {
-            if !(l > 0.0 && l <= 1.0) {
-                bail!("invalid --repulsion-onset {l}: expected 0 < λ ≤ 1 (1: the paper's Eq. 1)");
-            }
             o.repulsion_onset = l;
         }
         if let Some(e) = self.tensile_strain {
-            if !(e > 0.0 && e <= 1.0) {
-                bail!("invalid --tensile-strain {e}: expected a bond strain 0 < ε_t ≤ 1");
-            }
             o.tension = TensileCriterion::Strain(e);
         }
         if let Some(k) = self.angle_stiffness {
-            if !(0.0..=100.0).contains(&k) {
-                bail!("invalid --angle-stiffness {k}: expected 0 ≤ κ ≤ 100 (0: no angle springs)");
-            }
             o.angle_stiffness = k;
         }
+        // The card's values are valid (checked when it was read): an error names a flag.
+        o.validate_named(["--repulsion-onset", "--tensile-strain", "--angle-stiffness"])?;
         Ok(o)
     }
 }

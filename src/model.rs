@@ -58,13 +58,23 @@ impl ModelOptions {
         *self == Self::PAPER
     }
 
-    /// Checks 0 < λ ≤ 1 and 0 < ε_t ≤ 1, naming the field (`model.repulsion_onset`,
-    /// `model.tensile_strain`).
+    /// Checks 0 < λ ≤ 1, 0 < ε_t ≤ 1 and 0 ≤ κ ≤ 100, naming the card's field
+    /// (`model.repulsion_onset`, `model.tensile_strain`, `model.angle_stiffness`).
     pub fn validate(&self) -> Result<()> {
+        self.validate_named([
+            "model.repulsion_onset",
+            "model.tensile_strain",
+            "model.angle_stiffness",
+        ])
+    }
+
+    /// [`ModelOptions::validate`], naming λ, ε_t and κ by `names` (for example the
+    /// command-line options).
+    pub fn validate_named(&self, names: [&str; 3]) -> Result<()> {
         let l = self.repulsion_onset;
         if !(l > 0.0 && l <= 1.0) {
             return Err(DemError::invalid(
-                "model.repulsion_onset",
+                names[0],
                 l,
                 "a ratio λ with 0 < λ ≤ 1 (1: the paper's Eq. 1)",
             ));
@@ -73,7 +83,7 @@ impl ModelOptions {
             && !(e > 0.0 && e <= 1.0)
         {
             return Err(DemError::invalid(
-                "model.tensile_strain",
+                names[1],
                 e,
                 "a bond strain ε_t with 0 < ε_t ≤ 1",
             ));
@@ -81,7 +91,7 @@ impl ModelOptions {
         let k = self.angle_stiffness;
         if !(0.0..=100.0).contains(&k) {
             return Err(DemError::invalid(
-                "model.angle_stiffness",
+                names[2],
                 k,
                 "an angle stiffness κ with 0 ≤ κ ≤ 100 (0: no angle springs)",
             ));

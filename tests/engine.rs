@@ -166,13 +166,21 @@ fn polydisperse_bonds_and_breaks_at_the_sum_of_the_radii() {
     let bd = net.bonds[b];
     let cut = net.radius[bd.i as usize] + net.radius[bd.j as usize];
     for (factor, breaks) in [(0.999, false), (1.001, true)] {
-        let mut sys = p.to_system(ALPHA, BETA, GAMMA, RHO).unwrap();
-        let (i, j) = (bd.i as usize, bd.j as usize);
-        let u = (sys.x[j] - sys.x[i]).normalize();
-        sys.x[j] = sys.x[i] + u * (factor * cut);
-        sys.evaluate(false);
-        assert_eq!(!sys.network.bond_intact(b), breaks, "factor {factor}");
+        let broke = breaks_when_stretched(&p, ModelOptions::PAPER, b, factor * cut);
+        assert_eq!(broke, breaks, "factor {factor}");
     }
+}
+
+/// Whether bond `b` of a fresh system of `p` under `options` breaks when its second
+/// particle is moved to distance `d` (m) from its first along the bond.
+fn breaks_when_stretched(p: &Packing<2>, options: ModelOptions, b: usize, d: f64) -> bool {
+    let mut sys = p.to_system_with(ALPHA, BETA, GAMMA, RHO, options).unwrap();
+    let bd = p.network.bonds[b];
+    let (i, j) = (bd.i as usize, bd.j as usize);
+    let u = (sys.x[j] - sys.x[i]).normalize();
+    sys.x[j] = sys.x[i] + u * d;
+    sys.evaluate(false);
+    !sys.network.bond_intact(b)
 }
 
 #[test]
@@ -835,16 +843,8 @@ fn the_bond_strain_criterion_breaks_at_one_plus_eps_t() {
     for b in [0, p.network.bonds.len() / 2] {
         let bd = p.network.bonds[b];
         for (factor, breaks) in [(1.00019, false), (1.00021, true)] {
-            let mut sys = p.to_system_with(ALPHA, BETA, GAMMA, RHO, EXTENDED).unwrap();
-            let (i, j) = (bd.i as usize, bd.j as usize);
-            let u = (sys.x[j] - sys.x[i]).normalize();
-            sys.x[j] = sys.x[i] + u * (factor * bd.d0);
-            sys.evaluate(false);
-            assert_eq!(
-                !sys.network.bond_intact(b),
-                breaks,
-                "bond {b} factor {factor}"
-            );
+            let broke = breaks_when_stretched(&p, EXTENDED, b, factor * bd.d0);
+            assert_eq!(broke, breaks, "bond {b} factor {factor}");
         }
     }
 }
