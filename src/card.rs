@@ -232,6 +232,34 @@ impl MaterialCard {
         }
     }
 
+    /// The settings of the card's calibration test of `kind` (`fit.load.<kind>`: force
+    /// tolerance, strain increment, stop rules, platens), so that a test of the card runs
+    /// as the fit ran it. A card without `fit.load` gets the defaults; the platens are
+    /// [`MaterialCard::platens`].
+    /// [`MaterialCard::read`] has checked the section, so a card that was read never
+    /// falls back silently.
+    pub fn calibration_load(&self, kind: crate::loading::TestKind) -> crate::loading::LoadSpec {
+        self.checked_load(kind)
+            .unwrap_or_else(|_| crate::loading::LoadSpec::new(kind))
+    }
+
+    /// [`MaterialCard::calibration_load`], or what is wrong with `fit.load.<kind>`.
+    fn checked_load(
+        &self,
+        kind: crate::loading::TestKind,
+    ) -> std::result::Result<crate::loading::LoadSpec, String> {
+        use crate::loading::LoadSpec;
+        let mut load = match self.fit.get("load").and_then(|l| l.get(kind.name())) {
+            None => LoadSpec::new(kind),
+            Some(v) => serde_json::from_value::<LoadSpec>(v.clone())
+                .map_err(|e| e.to_string())?
+                .with_kind(kind),
+        };
+        load.platens = self.platens();
+        load.validate().map_err(|e| e.to_string())?;
+        Ok(load)
+    }
+
     /// Reads and checks a card; errors name the file and the field.
     pub fn read(path: &Path) -> Result<Self> {
         let p = path.display().to_string();
@@ -268,6 +296,18 @@ impl MaterialCard {
         })?;
         if !(card.packing.theta.is_finite() && card.packing.theta > 0.0) {
             return Err(bad("packing.theta", "a positive packing fraction"));
+        }
+        for kind in [
+            crate::loading::TestKind::Tension,
+            crate::loading::TestKind::Compression,
+        ] {
+            card.checked_load(kind).map_err(|e| DemError::Parse {
+                path: p.clone(),
+                message: format!(
+                    "field `fit.load.{}`: expected the settings of a quasi-static test ({e})",
+                    kind.name()
+                ),
+            })?;
         }
         Ok(card)
     }

@@ -31,8 +31,8 @@ struct FitArgs {
     /// Material to calibrate: a target file materials/M.json (sic, al2o3, alon, ...).
     #[arg(long)]
     material: Option<String>,
-    /// Accuracy: quick (N = 800, 2 realisations, the charted start and its simplex, no
-    /// checks), standard (N = 800, 4 realisations, 8 iterations) or precise (N = 800, 8
+    /// Accuracy: quick (N = 800, 2 realisations, the charted start alone, no checks),
+    /// standard (N = 800, 8 realisations, 8 iterations) or precise (N = 800, 16
     /// realisations, 15 iterations); both with 8-realisation checks at N and 4 N.
     #[arg(long, default_value = "standard")]
     accuracy: String,
@@ -69,6 +69,10 @@ struct FitArgs {
     /// protocol without a bundled chart always has Θ in the simplex).
     #[arg(long)]
     free_theta: bool,
+    /// FIRE force tolerance of the tests, relative to β·R0² (default: 1e-3 on the
+    /// bidisperse packing, 2e-4 on the others); the card records it.
+    #[arg(long)]
+    f_tol: Option<f64>,
     /// Packing protocol of the calibration samples (default: bidisperse in 2D, relaxed in
     /// 3D; 2D needs a protocol with a bundled chart: relaxed or bidisperse).
     #[command(flatten)]
@@ -97,6 +101,7 @@ impl FitArgs {
             || self.check.is_some()
             || self.fit_gamma
             || self.free_theta
+            || self.f_tol.is_some()
             || self.pk.given()
             || self.out != std::path::Path::new("fits")
     }
@@ -185,7 +190,8 @@ struct ReachArgs {
 
 #[derive(Args, Debug)]
 struct StudyArgs {
-    /// Which study: `accuracy` (error against wall time per knob), `fig4` (the paper's
+    /// Which study: `accuracy` (error against wall time per knob; with `--material`, per
+    /// accuracy level of the fit), `fig4` (the paper's
     /// Fig. 4b: mean tension curves for N = 625, 2500, 10⁴) or `paired` (one knob's
     /// values on the same packings, strength changes seed by seed).
     which: String,
@@ -206,6 +212,14 @@ struct StudyArgs {
     /// A small, fast version (N = 400-800), for a quick look or a test.
     #[arg(long)]
     quick: bool,
+    /// `accuracy`: fit this material (a bundled target file) at each of `--levels`, check
+    /// every card on max(8, K) fresh packings at N and 4 N, and report what each level buys and
+    /// costs: DIR/levels.csv, DIR/levels.svg, DIR/<level>/ (the cards).
+    #[arg(long)]
+    material: Option<String>,
+    /// `accuracy --material`: the levels to compare.
+    #[arg(long, value_delimiter = ',', default_value = "quick,standard,precise")]
+    levels: Vec<String>,
     /// Packing seeds per setting.
     #[arg(long, default_value_t = 2)]
     seeds: usize,
@@ -670,7 +684,9 @@ fn curve_cmd(a: &CurveArgs) -> Result<()> {
         .density
         .or(card.as_ref().map(|c| c.density_kg_m3))
         .unwrap_or(3210.0);
-    let mut load = LoadSpec::new(kind);
+    let mut load = card
+        .as_ref()
+        .map_or_else(|| LoadSpec::new(kind), |c| c.calibration_load(kind));
     if let Some(v) = a.strain_increment {
         load.strain_increment = v;
     }
@@ -685,9 +701,6 @@ fn curve_cmd(a: &CurveArgs) -> Result<()> {
     }
     if let Some(v) = a.stop_fraction {
         load.stop_fraction = v;
-    }
-    if let Some(c) = &card {
-        load.platens = c.platens();
     }
     if let Some(p) = a.platens {
         load.platens = p.platens();
@@ -736,11 +749,12 @@ fn curve_cmd(a: &CurveArgs) -> Result<()> {
     }
     .with_context(|| format!("dem-fit curve --test {} --dim {} --n {}", a.test, dim, a.n))?;
     eprintln!(
-        "{} {}D N = {}: E = {:.4} GPa, strength = {:.4} MPa at strain {:.4} %, {} realisation(s) in {:.2} s; wrote {}",
+        "{} {}D N = {}: E = {:.4} GPa, ν = {:.4}, strength = {:.4} MPa at strain {:.4} %, {} realisation(s) in {:.2} s; wrote {}",
         a.test,
         dim,
         a.n,
         s.youngs_modulus_pa / 1e9,
+        s.poissons_ratio,
         s.strength_pa / 1e6,
         s.strain_at_peak * 100.0,
         a.realizations,
@@ -780,7 +794,7 @@ fn study_base(a: &StudyArgs, n: usize) -> Result<(usize, dem_fit::app::curve::Cu
         }
         (base.alpha, base.beta, base.gamma, base.density) =
             (c.alpha_pa, c.beta_pa, c.gamma, c.density_kg_m3);
-        base.load.platens = c.platens();
+        base.load = c.calibration_load(dem_fit::loading::TestKind::Tension);
     } else if a.pk.packing.is_some() && a.theta.is_none() {
         base.packing.theta = default_theta_for(protocol, dim);
     }
@@ -983,6 +997,9 @@ fn study_cmd(a: &StudyArgs) -> Result<()> {
             a.which
         );
     }
+    if let Some(m) = &a.material {
+        return levels_cmd(a, m);
+    }
     let t = std::time::Instant::now();
     let rows = study::accuracy(a.quick, a.seeds).context("dem-fit study accuracy")?;
     study::write_accuracy(&a.out, &rows)?;
@@ -995,6 +1012,64 @@ fn study_cmd(a: &StudyArgs) -> Result<()> {
     }
     eprintln!(
         "study accuracy: {} settings in {:.1} s; wrote {}",
+        rows.len(),
+        t.elapsed().as_secs_f64(),
+        a.out.display()
+    );
+    Ok(())
+}
+
+/// `dem-fit study accuracy --material M`: the fit's accuracy levels, measured.
+fn levels_cmd(a: &StudyArgs, m: &str) -> Result<()> {
+    use dem_fit::app::levels::{self, LevelRow};
+    use dem_fit::fit::{Accuracy, FitOptions, objective::Weights};
+    let levels_list = a
+        .levels
+        .iter()
+        .map(|l| {
+            Accuracy::parse(l).map_err(|_| {
+                anyhow::anyhow!("invalid --levels {l:?}: expected quick, standard or precise")
+            })
+        })
+        .collect::<Result<Vec<_>>>()?;
+    let t = std::time::Instant::now();
+    let base = FitOptions {
+        material: dem_fit::material::MaterialTargets::bundled(m)?,
+        dim: 2,
+        accuracy: Accuracy::Standard,
+        n: a.n,
+        realizations: None,
+        max_iters: None,
+        seed: 1,
+        protocol: dem_fit::fit::default_protocol(2),
+        weights: Weights::default(),
+        out: a.out.clone(),
+        size: 0.01,
+        progress: std::io::IsTerminal::is_terminal(&std::io::stderr()),
+        check_factor: None,
+        fit_gamma: false,
+        fix_theta: true,
+        f_tol_rel: None,
+    };
+    let rows = levels::levels(&base, &levels_list, &a.out).context("dem-fit study accuracy")?;
+    levels::write_levels(&a.out, &rows)?;
+    println!(
+        "level,level_s,worst_err_card,worst_err_fresh,worst_err_4n,seed_dependent,size_dependent"
+    );
+    for r in &rows {
+        println!(
+            "{},{:.1},{:.4},{:.4},{:.4},{},{}",
+            r.level.name(),
+            r.level_s,
+            LevelRow::worst(&r.err_card),
+            LevelRow::worst(&r.err_fresh),
+            LevelRow::worst(&r.err_4n),
+            r.seed_dependent.join(" "),
+            r.size_dependent.join(" ")
+        );
+    }
+    eprintln!(
+        "study accuracy --material {m}: {} levels in {:.1} s; wrote {}",
         rows.len(),
         t.elapsed().as_secs_f64(),
         a.out.display()
@@ -1079,6 +1154,7 @@ fn fit_cmd(a: &FitArgs) -> Result<()> {
         check_factor: a.check,
         fit_gamma: a.fit_gamma,
         fix_theta: !a.free_theta,
+        f_tol_rel: a.f_tol,
     };
     let set = accuracy.settings();
     eprintln!(
@@ -1119,14 +1195,18 @@ fn fit_cmd(a: &FitArgs) -> Result<()> {
     }
     if !c.seed_dependent.is_empty() {
         eprintln!(
-            "seed-dependent (failed the bar on 8 fresh seeds at N = {}): {}",
+            "seed-dependent (failed the bar on {} fresh seeds at N = {}): {}",
+            c.check["fresh_seeds"]["seeds"]
+                .as_array()
+                .map_or(0, Vec::len),
             c.check["fresh_seeds"]["n"],
             c.seed_dependent.join(", ")
         );
     }
     if !c.size_dependent.is_empty() {
         eprintln!(
-            "size-dependent (failed the bar on 8 fresh seeds at N = {}): {}",
+            "size-dependent (failed the bar on {} fresh seeds at N = {}): {}",
+            c.check["seeds"].as_array().map_or(0, Vec::len),
             c.check["n"],
             c.size_dependent.join(", ")
         );

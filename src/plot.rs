@@ -372,7 +372,12 @@ pub fn curve_svg(
 }
 
 /// Error against cost on log-log axes: one marked line per series of (seconds, error).
-pub fn pareto_svg(path: &Path, title: &str, series: &[(String, Vec<(f64, f64)>)]) -> Result<()> {
+pub fn pareto_svg(
+    path: &Path,
+    title: &str,
+    x_desc: &str,
+    series: &[(String, Vec<(f64, f64)>)],
+) -> Result<()> {
     let mut svg = String::new();
     {
         let root = SVGBackend::with_string(&mut svg, (900, 560)).into_drawing_area();
@@ -396,7 +401,7 @@ pub fn pareto_svg(path: &Path, title: &str, series: &[(String, Vec<(f64, f64)>)]
             .map_err(|e| plot_err(path, e))?;
         chart
             .configure_mesh()
-            .x_desc("wall time of the setting (s, summed over its runs)")
+            .x_desc(x_desc)
             .y_desc("worst relative error")
             .draw()
             .map_err(|e| plot_err(path, e))?;

@@ -574,3 +574,162 @@ fn reach_chart_points_are_the_mean_of_their_curves_with_standard_errors() {
     assert!(close(num("sc_rsem"), sc_sd / sc / r3), "{table}");
     assert!(num("sc_rsem") > 0.0);
 }
+
+/// A card whose calibration ran at f_tol 10⁻³ and increment 10⁻³ (clamped platens).
+fn card_with_load(load: &str) -> String {
+    CARD.trim_end().trim_end_matches('}').trim_end().to_string()
+        + &format!(",\n  \"fit\": {{ \"load\": {load} }}\n}}")
+}
+
+#[test]
+fn a_card_runs_its_tests_with_its_own_calibration_settings() {
+    let d = tmp("card-load");
+    std::fs::create_dir_all(&d).unwrap();
+    let spec = |kind: &str, max: f64| {
+        format!(
+            r#"{{"kind": "{kind}", "strain_increment": 0.001, "f_tol_rel": 0.001, "stop_fraction": 0.6, "peak_strain_factor": 2.0, "max_strain": {max}, "platen_r0": 2.0, "platens": "clamped", "max_fire_iter": 20000, "predictor": true}}"#
+        )
+    };
+    let load = format!(
+        r#"{{"tension": {}, "compression": {}}}"#,
+        spec("tension", 0.1),
+        spec("compression", 0.3)
+    );
+    let card = d.join("card.json");
+    std::fs::write(&card, card_with_load(&load)).unwrap();
+    let out = d.join("out");
+    let c = card.to_str().unwrap();
+    let o = out.to_str().unwrap();
+    let (ok, _, err) = run(&[
+        "curve",
+        "--card",
+        c,
+        "--n",
+        "300",
+        "--test",
+        "compression",
+        "--out",
+        o,
+    ]);
+    assert!(ok, "{err}");
+    let s = json(&out.join("summary.json"));
+    assert_eq!(s["load"]["f_tol_rel"], 0.001);
+    assert_eq!(s["load"]["strain_increment"], 0.001);
+    assert_eq!(s["load"]["platens"], "clamped");
+    assert_eq!(s["load"]["kind"], "compression");
+    assert_eq!(s["load"]["max_strain"], 0.3);
+    // The command line still overrides the card.
+    let (ok, _, err) = run(&[
+        "curve",
+        "--card",
+        c,
+        "--n",
+        "300",
+        "--f-tol",
+        "5e-4",
+        "--platens",
+        "frictionless",
+        "--out",
+        o,
+    ]);
+    assert!(ok, "{err}");
+    let s = json(&out.join("summary.json"));
+    assert_eq!(s["load"]["f_tol_rel"], 0.0005);
+    assert_eq!(s["load"]["strain_increment"], 0.001);
+    assert_eq!(s["load"]["platens"], "frictionless");
+    // A card without fit.load gets the tests' defaults.
+    let plain = d.join("plain.json");
+    std::fs::write(&plain, CARD).unwrap();
+    let (ok, _, err) = run(&[
+        "curve",
+        "--card",
+        plain.to_str().unwrap(),
+        "--n",
+        "300",
+        "--out",
+        o,
+    ]);
+    assert!(ok, "{err}");
+    let s = json(&out.join("summary.json"));
+    assert_eq!(s["load"]["f_tol_rel"], 2e-4);
+    // A broken fit.load is an error naming the file and the field, not a silent default.
+    for bad in [
+        r#"{"tension": {"kind": "tension"}}"#.to_string(),
+        format!(
+            r#"{{"compression": {}}}"#,
+            spec("compression", 0.3).replace("0.001, \"stop", "-1, \"stop")
+        ),
+    ] {
+        std::fs::write(&card, card_with_load(&bad)).unwrap();
+        let (ok, _, err) = run(&["curve", "--card", c, "--n", "300", "--out", o]);
+        assert!(!ok, "{bad}");
+        assert!(
+            err.contains("card.json") && err.contains("fit.load."),
+            "{err}"
+        );
+    }
+}
+
+#[test]
+fn the_levels_study_reports_each_cards_own_checks_against_the_targets() {
+    let d = tmp("levels");
+    let (ok, stdout, err) = run(&[
+        "study",
+        "accuracy",
+        "--material",
+        "sic",
+        "--levels",
+        "quick",
+        "--n",
+        "100",
+        "--out",
+        d.to_str().unwrap(),
+    ]);
+    assert!(ok, "{err}");
+    assert!(stdout.starts_with("level,level_s"), "{stdout}");
+    let csv = std::fs::read_to_string(d.join("levels.csv")).unwrap();
+    let mut lines = csv.lines();
+    let head: Vec<&str> = lines.next().unwrap().split(',').collect();
+    let row: Vec<&str> = lines.next().unwrap().split(',').collect();
+    assert!(lines.next().is_none());
+    let get = |name: &str| -> f64 {
+        row[head.iter().position(|h| *h == name).unwrap()]
+            .parse()
+            .unwrap()
+    };
+    assert_eq!(row[0], "quick");
+    // The card the level wrote, checked at N and 4 N although quick skips its checks.
+    let card = json(&d.join("quick").join("sic.json"));
+    assert_eq!(card["fit"]["accuracy"], "quick");
+    assert_eq!(card["check"]["factor"], 4);
+    // Quick ships without its checks: its cost is the fit alone.
+    assert_eq!(get("level_s"), get("fit_s"));
+    assert!(get("fresh_check_s") > 0.0 && get("size_check_s") > 0.0);
+    let target = [410e9, 290e6, 3500e6];
+    for (k, name) in [
+        "youngs_modulus_compression",
+        "tensile_strength",
+        "compressive_strength",
+    ]
+    .iter()
+    .enumerate()
+    {
+        let key = format!("{name}_pa");
+        let card_v = card["predicted"][&key].as_f64().unwrap();
+        let fresh = card["check"]["fresh_seeds"]["predicted"][&key]
+            .as_f64()
+            .unwrap();
+        let big = card["check"]["predicted"][&key].as_f64().unwrap();
+        for (col, v) in [("card_err", card_v), ("fresh_err", fresh), ("4n_err", big)] {
+            let e = get(&format!("{col}_{name}"));
+            assert!(
+                (e - (v / target[k] - 1.0)).abs() < 1e-5,
+                "{col} {name}: {e}"
+            );
+        }
+    }
+    assert!(d.join("levels.svg").is_file());
+    // An unknown level names the option.
+    let (ok, _, err) = run(&["study", "accuracy", "--material", "sic", "--levels", "fast"]);
+    assert!(!ok && err.contains("--levels"), "{err}");
+}

@@ -4,7 +4,7 @@
 use dem_fit::app::curve::{CurveOptions, mean_std, run_all};
 use dem_fit::card::MaterialCard;
 use dem_fit::fit::{self, Accuracy, FitOptions, objective::Weights};
-use dem_fit::loading::{LoadSpec, TestKind};
+use dem_fit::loading::TestKind;
 use dem_fit::material::{MaterialTargets, default_dir};
 use dem_fit::packing::{PackingSpec, Protocol};
 use std::path::PathBuf;
@@ -33,6 +33,7 @@ fn options(out: PathBuf, n: usize) -> FitOptions {
         check_factor: Some(0),
         fit_gamma: false,
         fix_theta: true,
+        f_tol_rel: None,
     }
 }
 
@@ -57,7 +58,7 @@ fn curve_options(
         gamma: card.gamma,
         density: card.density_kg_m3,
         model: card.model_options().unwrap(),
-        load: LoadSpec::new(kind),
+        load: card.calibration_load(kind),
         realizations: k,
         out: PathBuf::new(),
         progress: false,
@@ -133,18 +134,24 @@ fn a_fit_writes_a_complete_card_that_reproduces_and_holds_on_fresh_seeds_and_4x_
     // The history has the chart start, the optimiser's iterations and the verification.
     let h = std::fs::read_to_string(out.join("sic-history.csv")).unwrap();
     assert!(h.lines().nth(1).unwrap().starts_with("chart,"));
-    // Θ is kept at the chart's (the default in 2D): the initial simplex is the start and
-    // its α/β neighbour (with Θ in it, three shapes), and every row has the start's Θ.
+    // Θ is kept at the chart's (the default in 2D), and with no iteration the start alone
+    // is simulated; every row has the start's Θ.
     assert_eq!(card.fit["fix_theta"], true);
-    assert_eq!(card.fit["evaluations"], 2, "{}", card.fit);
+    assert_eq!(card.fit["evaluations"], 1, "{}", card.fit);
     let head: Vec<&str> = h.lines().next().unwrap().split(',').collect();
     let col = head.iter().position(|c| *c == "theta").unwrap();
     for row in h.lines().skip(1) {
         let theta: f64 = row.split(',').nth(col).unwrap().parse().unwrap();
         assert_eq!(theta, card.packing.theta, "{row}");
     }
-    assert!(h.lines().any(|l| l.starts_with("simplex,")));
+    assert!(h.lines().any(|l| l.starts_with("start,")));
+    assert!(!h.lines().any(|l| l.starts_with("simplex,")));
     assert!(h.lines().last().unwrap().starts_with("verify,"));
+    // The tests ran at the bidisperse packing's force tolerance, and the card says so.
+    assert_eq!(
+        card.calibration_load(TestKind::Compression).f_tol_rel,
+        fit::BIDISPERSE_F_TOL_REL
+    );
 
     // Reproducible: the card's own tests on the fit's seeds give exactly its predictions.
     let [tension_e, tension_s] = predict(&card, TestKind::Tension, n, 1, 2);
@@ -399,6 +406,9 @@ fn the_default_action_and_fit_subcommand_write_the_same_card() {
     assert_eq!(ca.beta_pa, cb.beta_pa);
     assert_eq!(ca.gamma, cb.gamma);
     assert_eq!(ca.predicted, cb.predicted);
+    // With an iteration, the history has the optimiser's initial simplex.
+    let h = std::fs::read_to_string(a.join("sic-history.csv")).unwrap();
+    assert!(h.lines().any(|l| l.starts_with("simplex,")), "{h}");
 }
 
 #[test]

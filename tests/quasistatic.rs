@@ -532,6 +532,14 @@ fn frictionless_platens_give_the_lattice_uniaxial_modulus() {
             let c = loading::run(&mut sys, lo, hi, &spec).unwrap();
             got.push((platens, c.probe_modulus_pa / exact - 1.0));
             if platens == Platens::Frictionless {
+                // Poisson's ratio on the middle third: 3k₁/(8k₀ + k₁), 3/17 in tension and
+                // 3/5 in compression (the affine response of the uniaxial stress state).
+                let nu = 3.0 * k1 / (8.0 * k0 + k1);
+                let got_nu = loading::analyse(&c).poissons_ratio;
+                assert!(
+                    (got_nu / nu - 1.0).abs() < 0.01,
+                    "{kind:?}: ν = {got_nu}, closed form {nu}"
+                );
                 // The gauge section (an extensometer on the central half of the free
                 // length) reads the strain of the free rows, whereas the platen strain
                 // spreads the same displacement over the whole length 41h + a, of which

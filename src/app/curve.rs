@@ -146,6 +146,8 @@ struct SummaryFile {
     youngs_modulus_fit_pa_std: f64,
     youngs_modulus_bulk_pa: f64,
     youngs_modulus_bulk_pa_std: f64,
+    poissons_ratio: f64,
+    poissons_ratio_std: f64,
     strength_pa: f64,
     strength_pa_std: f64,
     strain_at_peak: f64,
@@ -178,6 +180,7 @@ pub fn run<const D: usize>(opt: &CurveOptions) -> Result<CurveSummary> {
     let (ep, ep_s) = col(&|s| s.youngs_modulus_platen_pa);
     let (ef, ef_s) = col(&|s| s.youngs_modulus_fit_pa);
     let (eb, eb_s) = col(&|s| s.youngs_modulus_bulk_pa);
+    let (nu, nu_s) = col(&|s| s.poissons_ratio);
     let (st, st_s) = col(&|s| s.strength_pa);
     let (sp, sp_s) = col(&|s| s.strain_at_peak);
     let (bp, bp_s) = col(&|s| s.broken_fraction_at_peak);
@@ -206,6 +209,8 @@ pub fn run<const D: usize>(opt: &CurveOptions) -> Result<CurveSummary> {
         youngs_modulus_fit_pa_std: ef_s,
         youngs_modulus_bulk_pa: eb,
         youngs_modulus_bulk_pa_std: eb_s,
+        poissons_ratio: nu,
+        poissons_ratio_std: nu_s,
         strength_pa: st,
         strength_pa_std: st_s,
         strain_at_peak: sp,
@@ -248,6 +253,7 @@ pub fn run<const D: usize>(opt: &CurveOptions) -> Result<CurveSummary> {
         youngs_modulus_platen_pa: ep,
         youngs_modulus_fit_pa: ef,
         youngs_modulus_bulk_pa: eb,
+        poissons_ratio: nu,
         strength_pa: st,
         strain_at_peak: sp,
         peak_reached: rs.iter().all(|r| r.summary.peak_reached),

@@ -2,5 +2,6 @@
 //! arguments and reports errors). Each command validates its inputs before any work.
 
 pub mod curve;
+pub mod levels;
 pub mod pack;
 pub mod study;

@@ -208,6 +208,7 @@ pub fn write_accuracy(dir: &Path, rows: &[AccuracyRow]) -> Result<()> {
     crate::plot::pareto_svg(
         &dir.join("accuracy.svg"),
         "What accuracy costs: worst relative error of E, σt, σc against wall time",
+        "wall time of the setting (s, summed over its runs)",
         &series,
     )
 }
@@ -888,10 +889,7 @@ pub fn size<const D: usize>(
         .map(|&(n, s, kind)| {
             let mut o = base.clone();
             o.n = n;
-            o.load = LoadSpec {
-                platens: o.load.platens,
-                ..LoadSpec::new(kind)
-            };
+            o.load = o.load.with_kind(kind);
             match run_one::<D>(&o, s) {
                 Ok(r) => Ok(Some((
                     r.summary.youngs_modulus_pa,

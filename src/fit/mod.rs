@@ -58,6 +58,24 @@ pub fn default_protocol(_dim: usize) -> Protocol {
     DEFAULT_PROTOCOL
 }
 
+/// The force tolerance f_tol/(βR0²) of a fit's tests on the bidisperse packing. Against
+/// the tests' default 2·10⁻⁴ it changes no mean strength of the three ceramic cards by
+/// more than about one standard error (8 paired seeds each: SiC 0.00 / +0.01 %, Al₂O₃
+/// −0.05 / +0.02 %, AlON −0.09 / +0.47 ± 0.42 % in σt / σc) and E not at all (the elastic
+/// probe has its own tolerance), with 33-53 % fewer FIRE iterations
+/// (docs/reference.md, "`dem-fit study paired`").
+pub const BIDISPERSE_F_TOL_REL: f64 = 1e-3;
+
+/// The default force tolerance f_tol/(βR0²) of a fit's tests for a protocol:
+/// [`BIDISPERSE_F_TOL_REL`] on the bidisperse packing, where it was measured, and the
+/// tests' default ([`LoadSpec::new`]) on the others.
+pub fn default_f_tol_rel(protocol: Protocol) -> f64 {
+    match protocol {
+        Protocol::Bidisperse { .. } => BIDISPERSE_F_TOL_REL,
+        _ => LoadSpec::new(TestKind::Tension).f_tol_rel,
+    }
+}
+
 /// A target is reached when its relative error is within this.
 pub const REACH_TOLERANCE: f64 = 0.05;
 
@@ -71,19 +89,18 @@ const PENALTY_OUT_OF_BOUNDS: f64 = 100.0;
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
 #[serde(rename_all = "lowercase")]
 pub enum Accuracy {
-    /// N = 800, 2 realisations, no Nelder-Mead iteration beyond the initial simplex
-    /// (the charted start, checked against its neighbour in α/β, and in Θ where Θ is
-    /// in the simplex), no size check.
+    /// N = 800, 2 realisations, the charted start alone (no Nelder-Mead), no checks: a
+    /// first look in about 16 s (SiC on 2 cores). Its card is the chart's point with the
+    /// closed-form β; on fresh packings SiC's was 8 % off in σc and its E_c failed the
+    /// fresh-seed bar (docs/reference.md, "What each accuracy level buys").
     Quick,
-    /// N = 800, 4 realisations, ≤ 8 iterations, fresh-seed and size checks (8
-    /// realisations each, at N and 4 N). With the bidisperse packing one realisation's σc
-    /// scatters by 5-11 %, so 4 realisations put the mean within about 4 % (one standard
-    /// error), which the fresh-seed bar of 10 % needs; 2 did not (docs/reference.md, "Calibration").
+    /// N = 800, 8 realisations, ≤ 8 iterations, fresh-seed and size checks (8
+    /// realisations each, at N and 4 N). The checks cost about 380 s whatever the level,
+    /// and 8 realisations instead of 4 add 140 s to the fit but halve the error on fresh
+    /// packings (SiC: worst of E_c, σt, σc 3.5 % against 7.6 %), so the default has 8.
     Standard,
-    /// N = 800, 8 realisations, ≤ 15 iterations, size check at 4 N: spreads from 8
-    /// packings and means with half the standard error of `standard`'s; on fresh
-    /// packings it halves the E_c error of `standard`, not σc's (docs/reference.md, "What accuracy
-    /// buys").
+    /// N = 800, 16 realisations, ≤ 15 iterations, the same checks: means with 1/√2 of
+    /// `standard`'s standard error.
     Precise,
 }
 
@@ -135,13 +152,13 @@ impl Accuracy {
             },
             Accuracy::Standard => AccuracySettings {
                 n: 800,
-                realizations: 4,
+                realizations: 8,
                 max_iters: 8,
                 check_factor: 4,
             },
             Accuracy::Precise => AccuracySettings {
                 n: 800,
-                realizations: 8,
+                realizations: 16,
                 max_iters: 15,
                 check_factor: 4,
             },
@@ -189,6 +206,9 @@ pub struct FitOptions {
     /// evaluations (docs/reference.md, "Calibration"). A 3D protocol without a chart
     /// always has Θ in the simplex: its simulated start grid is three values of Θ wide.
     pub fix_theta: bool,
+    /// Force tolerance f_tol/(βR0²) of the tests (None: [`default_f_tol_rel`]); the card
+    /// records it in `fit.load`, and `dem-fit curve --card` uses it.
+    pub f_tol_rel: Option<f64>,
 }
 
 /// Which shape parameters the simplex moves; the others keep the start's values.
@@ -314,6 +334,8 @@ struct Shared<const D: usize> {
     targets: [f64; 4],
     weights: Weights,
     bounds: Bounds,
+    /// The tension and compression test settings.
+    load: [LoadSpec; 2],
     packings: Mutex<HashMap<(u64, u64), Arc<Packing<D>>>>,
     memo: Mutex<HashMap<[u64; 3], Option<Scaled>>>,
     simulations: AtomicUsize,
@@ -390,7 +412,8 @@ impl<const D: usize> Shared<D> {
                     shape.gamma,
                     self.density,
                 )?;
-                let c = loading::run(&mut sys, Vector::<D>::zeros(), size, &LoadSpec::new(kind))?;
+                let load = &self.load[usize::from(kind == TestKind::Compression)];
+                let c = loading::run(&mut sys, Vector::<D>::zeros(), size, load)?;
                 self.simulations.fetch_add(1, Ordering::Relaxed);
                 Ok(Some(c))
             })
@@ -617,6 +640,12 @@ fn run_dim<const D: usize>(opt: &FitOptions) -> Result<FitResult> {
             "a positive length in m",
         ));
     }
+    let f_tol_rel = opt.f_tol_rel.unwrap_or(default_f_tol_rel(opt.protocol));
+    let load = [TestKind::Tension, TestKind::Compression].map(|kind| LoadSpec {
+        f_tol_rel,
+        ..LoadSpec::new(kind)
+    });
+    load[0].validate()?;
     let m = &opt.material;
     let targets = target_values(m);
     let name = m.material.clone();
@@ -667,6 +696,7 @@ fn run_dim<const D: usize>(opt: &FitOptions) -> Result<FitResult> {
         targets,
         weights: opt.weights,
         bounds,
+        load,
         packings: Mutex::new(HashMap::new()),
         memo: Mutex::new(HashMap::new()),
         simulations: AtomicUsize::new(0),
@@ -728,56 +758,70 @@ fn run_dim<const D: usize>(opt: &FitOptions) -> Result<FitResult> {
     // The start as the optimiser sees it (exp(ln r) may differ from r in the last bit),
     // so that its evaluation is shared through the memo.
     let start = ShapeParams::from_slice(&x0, free, start);
-    let dtheta = if start.theta + 0.01 <= bounds.theta[1] {
-        0.01
+    // With no iteration (quick), the start alone is scored: the chart's point with its
+    // closed-form β; otherwise argmin's Nelder-Mead from a simplex around it.
+    let (mut best, iterations) = if max_iters == 0 {
+        (start, 0)
     } else {
-        -0.01
-    };
-    // One vertex per free parameter, each moved along its own axis.
-    let mut steps = Vec::with_capacity(3);
-    if free.theta {
-        steps.push(dtheta);
-    }
-    steps.push(1.5f64.ln());
-    if free.gamma {
-        steps.push(-0.04);
-    }
-    let mut simplex = vec![x0.clone(); x0.len() + 1];
-    for (k, d) in steps.into_iter().enumerate() {
-        simplex[k + 1][k] += d;
-    }
-    // The initial simplex is evaluated here (the memo shares the results with the
-    // optimiser), so that an error of the samples themselves, for example a sample too
-    // small for its platens, is returned as an error: argmin's Nelder-Mead unwraps the
-    // costs of its initial vertices.
-    for v in &simplex {
-        let shape = ShapeParams::from_slice(v, free, start);
-        if shared.bounds.excess(&shape) == 0.0 && v.iter().all(|x| x.is_finite()) {
-            shared.score(shape)?;
+        let dtheta = if start.theta + 0.01 <= bounds.theta[1] {
+            0.01
+        } else {
+            -0.01
+        };
+        // One vertex per free parameter, each moved along its own axis.
+        let mut steps = Vec::with_capacity(3);
+        if free.theta {
+            steps.push(dtheta);
         }
-    }
-    let solver = NelderMead::new(simplex)
-        .with_sd_tolerance(1e-4)
-        .map_err(|e| DemError::Numerical(e.to_string()))?;
-    let observer = Observer {
-        shared: shared.clone(),
-        history: history.clone(),
-        free,
-        base: start,
+        steps.push(1.5f64.ln());
+        if free.gamma {
+            steps.push(-0.04);
+        }
+        let mut simplex = vec![x0.clone(); x0.len() + 1];
+        for (k, d) in steps.into_iter().enumerate() {
+            simplex[k + 1][k] += d;
+        }
+        // The initial simplex is evaluated here (the memo shares the results with the
+        // optimiser), so that an error of the samples themselves, for example a sample too
+        // small for its platens, is returned as an error: argmin's Nelder-Mead unwraps the
+        // costs of its initial vertices.
+        for v in &simplex {
+            let shape = ShapeParams::from_slice(v, free, start);
+            if shared.bounds.excess(&shape) == 0.0 && v.iter().all(|x| x.is_finite()) {
+                shared.score(shape)?;
+            }
+        }
+        let solver = NelderMead::new(simplex)
+            .with_sd_tolerance(1e-4)
+            .map_err(|e| DemError::Numerical(e.to_string()))?;
+        let observer = Observer {
+            shared: shared.clone(),
+            history: history.clone(),
+            free,
+            base: start,
+        };
+        let res = Executor::new(Problem(shared.clone(), free, start), solver)
+            .configure(|s| s.max_iters(max_iters))
+            .add_observer(observer, ObserverMode::Always)
+            .run()
+            .map_err(|e| DemError::Numerical(format!("the optimiser failed: {e}")))?;
+        let best_vec = res
+            .state
+            .get_best_param()
+            .cloned()
+            .unwrap_or_else(|| x0.clone());
+        (
+            ShapeParams::from_slice(&best_vec, free, start),
+            res.state.get_iter(),
+        )
     };
-    let res = Executor::new(Problem(shared.clone(), free, start), solver)
-        .configure(|s| s.max_iters(max_iters))
-        .add_observer(observer, ObserverMode::Always)
-        .run()
-        .map_err(|e| DemError::Numerical(format!("the optimiser failed: {e}")))?;
-    let best_vec = res
-        .state
-        .get_best_param()
-        .cloned()
-        .unwrap_or_else(|| x0.clone());
-    let mut best = ShapeParams::from_slice(&best_vec, free, start);
     let mut best_scaled = shared.score(best)?;
     let start_scaled = shared.score(start)?;
+    if max_iters == 0 {
+        let mut h = history.lock().unwrap_or_else(|e| e.into_inner());
+        h.push(shared.row("start", 0, start, start_scaled));
+        h.write()?;
+    }
     // The simplex can only improve on the start; keep the start if it was better.
     if let (Some(b), Some(s0)) = (best_scaled, start_scaled)
         && s0.cost < b.cost
@@ -822,7 +866,7 @@ fn run_dim<const D: usize>(opt: &FitOptions) -> Result<FitResult> {
                 / opt.weights.0.iter().sum::<f64>(),
             rel_err: rel,
         };
-        h.push(shared.row("verify", res.state.get_iter(), best, Some(final_scaled)));
+        h.push(shared.row("verify", iterations, best, Some(final_scaled)));
         h.write()?;
     }
     if let Some(b) = &shared.bar {
@@ -1088,6 +1132,18 @@ fn run_dim<const D: usize>(opt: &FitOptions) -> Result<FitResult> {
         }
     }
     let p = &m.properties;
+    // Poisson's ratio of each test (the elastic probe's, on the middle third), reported
+    // against the target; the fit does not aim at it.
+    let nu = |pick: fn(&(Curve, Curve)) -> &Curve| {
+        crate::app::curve::mean_std(
+            &ev.curves
+                .iter()
+                .map(|c| loading::analyse(pick(c)).poissons_ratio)
+                .collect::<Vec<_>>(),
+        )
+    };
+    let (nu_t, nu_c) = (nu(|c| &c.0), nu(|c| &c.1));
+    let nu_target = p.poissons_ratio.value;
     let card = MaterialCard {
         schema: "dem-fit/card/1".into(),
         material: name.clone(),
@@ -1118,12 +1174,18 @@ fn run_dim<const D: usize>(opt: &FitOptions) -> Result<FitResult> {
             "tensile_strength_pa_std": std[2],
             "compressive_strength_pa": mean[3],
             "compressive_strength_pa_std": std[3],
+            "poissons_ratio_tension": nu_t.0,
+            "poissons_ratio_tension_std": nu_t.1,
+            "poissons_ratio_compression": nu_c.0,
+            "poissons_ratio_compression_std": nu_c.1,
         }),
         relative_error: json!({
             TARGET_NAMES[0]: rel[0],
             TARGET_NAMES[1]: rel[1],
             TARGET_NAMES[2]: rel[2],
             TARGET_NAMES[3]: rel[3],
+            "poissons_ratio_tension": nu_t.0 / nu_target - 1.0,
+            "poissons_ratio_compression": nu_c.0 / nu_target - 1.0,
         }),
         out_of_reach,
         size_dependent,
@@ -1138,7 +1200,7 @@ fn run_dim<const D: usize>(opt: &FitOptions) -> Result<FitResult> {
             "simulations": simulations,
             "refused_shapes": refused,
             "evaluations": shared.evaluations.load(Ordering::Relaxed),
-            "iterations": res.state.get_iter(),
+            "iterations": iterations,
             "fit_gamma": opt.fit_gamma,
             "fix_theta": !free.theta,
             "tension_peaks_reached": tension_peaks,
@@ -1156,7 +1218,7 @@ fn run_dim<const D: usize>(opt: &FitOptions) -> Result<FitResult> {
             "objective_value": scaled.cost,
             "start": {"theta": start.theta, "alpha_over_beta": start.alpha_over_beta, "gamma": start.gamma},
             "alpha_over_beta": best.alpha_over_beta,
-            "load": {"tension": LoadSpec::new(TestKind::Tension), "compression": LoadSpec::new(TestKind::Compression)},
+            "load": {"tension": load[0], "compression": load[1]},
         }),
         notes,
         version: env!("CARGO_PKG_VERSION").into(),

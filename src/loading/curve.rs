@@ -21,6 +21,9 @@ pub struct CurveSummary {
     /// Interior modulus (Pa) from the elastic probe: virial stress over strain in the
     /// central window of the sample (see [`super::Curve::probe_bulk_modulus_pa`]).
     pub youngs_modulus_bulk_pa: f64,
+    /// Poisson's ratio at zero strain: the elastic probe's lateral over axial strain on
+    /// the middle third of the free length (see [`super::Curve::probe_poissons_ratio`]).
+    pub poissons_ratio: f64,
     /// Peak stress, the strength (Pa).
     pub strength_pa: f64,
     /// Strain at the peak.
@@ -89,6 +92,7 @@ pub fn analyse(c: &Curve) -> CurveSummary {
         youngs_modulus_platen_pa: c.probe_modulus_pa,
         youngs_modulus_fit_pa: e,
         youngs_modulus_bulk_pa: c.probe_bulk_modulus_pa,
+        poissons_ratio: c.probe_poissons_ratio,
         strength_pa: peak.max(0.0),
         strain_at_peak: pts[ipk].strain,
         peak_reached: pts[ipk..].iter().any(|p| p.stress_pa < PEAK_DROP * peak),

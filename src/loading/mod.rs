@@ -143,6 +143,16 @@ impl LoadSpec {
         }
     }
 
+    /// These settings for another test: `kind` and that test's default `max_strain`,
+    /// everything else (tolerance, increment, platens, stop rules) kept.
+    pub fn with_kind(self, kind: TestKind) -> Self {
+        LoadSpec {
+            kind,
+            max_strain: LoadSpec::new(kind).max_strain,
+            ..self
+        }
+    }
+
     /// Checks the settings, naming the offending one.
     pub fn validate(&self) -> Result<()> {
         let pos = |name: &str, v: f64| {
@@ -232,6 +242,12 @@ pub struct Curve {
     /// makes the platen modulus [`Self::probe_modulus_pa`] depend on N. NaN when the
     /// section holds fewer than two mobile particles.
     pub probe_gauge_modulus_pa: f64,
+    /// The probe's Poisson's ratio: minus the lateral strain over the axial strain of the
+    /// middle third of the free length (least-squares slopes of the lateral and the axial
+    /// displacement of its mobile particles against their coordinates, the lateral one
+    /// averaged over the lateral axes in 3D), as a biaxial strain gauge reads it. NaN
+    /// when the section holds fewer than two mobile particles.
+    pub probe_poissons_ratio: f64,
 }
 
 /// Relative change of any pair distance for which a relaxation's largest time step stays
@@ -347,6 +363,7 @@ pub fn run<const D: usize>(
     // below the first break (linear response), with a tolerance scaled to its forces.
     let probe_bulk_modulus_pa;
     let probe_gauge_modulus_pa;
+    let probe_poissons_ratio;
     let probe_modulus_pa = {
         let e = PROBE_STRAIN;
         let dy = spec.kind.sign() * length * e;
@@ -389,13 +406,13 @@ pub fn run<const D: usize>(
         let window_volume: f64 =
             (0..D).map(|k| 2.0 * half[k]).product::<f64>() * dim::thickness::<D>(r0);
         let sigma_window = sys.bond_virial(axis, inside) / window_volume;
-        // The strain of a set of particles: the least-squares slope of the axial
-        // displacement against the axial coordinate.
-        let slope = |take: &dyn Fn(&Vector<D>) -> bool| {
+        // The normal strain along axis k of a set of particles: the least-squares slope
+        // of their displacement along k against their coordinate along k.
+        let strain_along = |k: usize, take: &dyn Fn(&Vector<D>) -> bool| {
             let (mut sy, mut su, mut syy, mut syu, mut m) = (0.0, 0.0, 0.0, 0.0, 0.0);
             for &i in &mobile {
                 if take(&x_ref[i]) {
-                    let (y, u) = (x_ref[i][axis], sys.x[i][axis] - x_ref[i][axis]);
+                    let (y, u) = (x_ref[i][k], sys.x[i][k] - x_ref[i][k]);
                     sy += y;
                     su += u;
                     syy += y * y;
@@ -405,15 +422,20 @@ pub fn run<const D: usize>(
             }
             let var = syy - sy * sy / m;
             if m >= 2.0 && var > 0.0 {
-                spec.kind.sign() * (syu - sy * su / m) / var
+                (syu - sy * su / m) / var
             } else {
                 f64::NAN
             }
         };
+        // The axial strain as a magnitude (positive in both tests).
+        let slope = |take: &dyn Fn(&Vector<D>) -> bool| spec.kind.sign() * strain_along(axis, take);
         let eps_window = slope(&inside);
         probe_bulk_modulus_pa = spec.kind.sign() * sigma_window / eps_window;
         let eps_gauge = slope(&|p: &Vector<D>| (p[axis] - y_mid).abs() <= 0.25 * l_free);
         probe_gauge_modulus_pa = -spec.kind.sign() * reaction / area / eps_gauge;
+        let third = |p: &Vector<D>| (p[axis] - y_mid).abs() <= l_free / 6.0;
+        let lateral = (0..axis).map(|k| strain_along(k, &third)).sum::<f64>() / axis as f64;
+        probe_poissons_ratio = -lateral / strain_along(axis, &third);
         // The probe's displacement field, scaled to one increment: the predictor of the
         // first increment.
         let scale = spec.strain_increment / e;
@@ -574,5 +596,6 @@ pub fn run<const D: usize>(
         probe_modulus_pa,
         probe_bulk_modulus_pa,
         probe_gauge_modulus_pa,
+        probe_poissons_ratio,
     })
 }

@@ -1,0 +1,227 @@
+//! `dem-fit study accuracy --material M`: what each accuracy level of the fit buys in
+//! portability and what it costs in time.
+//!
+//! Each level (`quick`, `standard`, `precise`) fits the material from the same start, and
+//! every card, quick's included, is then checked the same way: on max(8, K) fresh
+//! packings at the fitted N and at 4 N (the card's own checks, seeds 1001…). What a level buys is how
+//! close those fresh packings come to the material's targets; what it costs is the
+//! level's wall time as shipped (quick runs no checks, so its time is the fit alone).
+
+use crate::card::MaterialCard;
+use crate::error::{DemError, Result};
+use crate::fit::objective::{TARGET_NAMES, target_values};
+use crate::fit::{self, Accuracy, FitOptions};
+use crate::io::write_atomic;
+use std::fmt::Write as _;
+use std::path::{Path, PathBuf};
+
+/// The quantities a level is judged on: E_c, σt and σc (indices into [`TARGET_NAMES`]);
+/// E_t is out of reach of the paper's model on every ceramic card and has weight 0.
+pub const JUDGED: [usize; 3] = [1, 2, 3];
+
+/// One accuracy level, measured.
+#[derive(Clone, Debug)]
+pub struct LevelRow {
+    /// The level.
+    pub level: Accuracy,
+    /// Particles per sample, realisations per evaluation, Nelder-Mead iteration limit.
+    pub n: usize,
+    /// See `n`.
+    pub realizations: usize,
+    /// See `n`.
+    pub max_iters: u64,
+    /// Shape evaluations and quasi-static tests the fit ran (checks excluded).
+    pub evaluations: u64,
+    /// Tests of the fit and its checks.
+    pub simulations: u64,
+    /// Wall time of the fit (stages 1-3), of the fresh-seed check at N and of the size
+    /// check at 4 N (s).
+    pub fit_s: f64,
+    /// See `fit_s`.
+    pub fresh_s: f64,
+    /// See `fit_s`.
+    pub size_s: f64,
+    /// What the level costs as shipped (s): the fit alone for quick, with its checks for
+    /// the others.
+    pub level_s: f64,
+    /// Relative error against the target of E_t, E_c, σt, σc: the card's prediction (its
+    /// fitted packings), the mean of the fresh packings at N, and at 4 N (max(8, K) each).
+    pub err_card: [f64; 4],
+    /// See `err_card`.
+    pub err_fresh: [f64; 4],
+    /// Standard error of the fresh mean at N, relative (E_t, E_c, σt, σc).
+    pub se_fresh: [f64; 4],
+    /// See `err_card`.
+    pub err_4n: [f64; 4],
+    /// Per-realisation coefficient of variation of σc on the fresh packings at N.
+    pub cv_sc_fresh: f64,
+    /// What the card's checks list as failing the bar.
+    pub seed_dependent: Vec<String>,
+    /// See `seed_dependent`.
+    pub size_dependent: Vec<String>,
+    /// Where the level's card was written.
+    pub card: PathBuf,
+}
+
+impl LevelRow {
+    /// The worst |error| over E_c, σt and σc of one of the error arrays.
+    pub fn worst(err: &[f64; 4]) -> f64 {
+        JUDGED.iter().map(|&k| err[k].abs()).fold(0.0, f64::max)
+    }
+}
+
+fn num(v: &serde_json::Value, path: &[&str], card: &Path) -> Result<f64> {
+    let mut x = v;
+    for p in path {
+        x = &x[*p];
+    }
+    x.as_f64().ok_or_else(|| DemError::Parse {
+        path: card.display().to_string(),
+        message: format!("field {} is missing or not a number", path.join(".")),
+    })
+}
+
+/// Runs the fit at each of `levels` (each card and its files in `out/<level>/`), every
+/// level with the card's checks at N and 4 N, and measures the cards against the targets.
+/// `base` gives everything but the level, its checks and the output folder.
+pub fn levels(base: &FitOptions, levels: &[Accuracy], out: &Path) -> Result<Vec<LevelRow>> {
+    let targets = target_values(&base.material);
+    let mut rows = Vec::new();
+    for &level in levels {
+        let dir = out.join(level.name());
+        let opt = FitOptions {
+            accuracy: level,
+            check_factor: Some(4),
+            out: dir.clone(),
+            ..base.clone()
+        };
+        let set = level.settings();
+        let r = fit::run(&opt)?;
+        let card_path = dir.join(format!("{}.json", base.material.material));
+        let row = measure(&r.card, &card_path, level, set, &targets)?;
+        rows.push(row);
+    }
+    Ok(rows)
+}
+
+fn measure(
+    card: &MaterialCard,
+    path: &Path,
+    level: Accuracy,
+    set: fit::AccuracySettings,
+    targets: &[f64; 4],
+) -> Result<LevelRow> {
+    let c = &card.check;
+    let f = &card.fit;
+    let mut err_card = [0.0; 4];
+    let mut err_fresh = [0.0; 4];
+    let mut se_fresh = [0.0; 4];
+    let mut err_4n = [0.0; 4];
+    let fresh_k = c["fresh_seeds"]["seeds"]
+        .as_array()
+        .map_or(1, |a| a.len().max(1)) as f64;
+    for (k, name) in TARGET_NAMES.iter().enumerate() {
+        let key = format!("{name}_pa");
+        let std_key = format!("{name}_pa_std");
+        err_card[k] = num(&card.predicted, &[&key], path)? / targets[k] - 1.0;
+        let fm = num(c, &["fresh_seeds", "predicted", &key], path)?;
+        err_fresh[k] = fm / targets[k] - 1.0;
+        se_fresh[k] = num(c, &["fresh_seeds", "predicted", &std_key], path)? / fm / fresh_k.sqrt();
+        err_4n[k] = num(c, &["predicted", &key], path)? / targets[k] - 1.0;
+    }
+    let fit_s = num(f, &["fit_seconds"], path)?;
+    let fresh_s = num(c, &["fresh_seeds", "seconds"], path)?;
+    let size_s = num(c, &["seconds"], path)?;
+    Ok(LevelRow {
+        level,
+        n: f["n"].as_u64().map_or(set.n, |v| v as usize),
+        realizations: f["realizations"]
+            .as_u64()
+            .map_or(set.realizations, |v| v as usize),
+        max_iters: set.max_iters,
+        evaluations: f["evaluations"].as_u64().unwrap_or(0),
+        simulations: f["simulations"].as_u64().unwrap_or(0),
+        fit_s,
+        fresh_s,
+        size_s,
+        level_s: if set.check_factor == 0 {
+            fit_s
+        } else {
+            fit_s + fresh_s + size_s
+        },
+        err_card,
+        err_fresh,
+        se_fresh,
+        err_4n,
+        cv_sc_fresh: num(c, &["fresh_seeds", "cv", "compressive_strength"], path)?,
+        seed_dependent: card.seed_dependent.clone(),
+        size_dependent: card.size_dependent.clone(),
+        card: path.to_path_buf(),
+    })
+}
+
+/// The rows as CSV (one line per level; errors are relative, times in s).
+pub fn levels_csv(rows: &[LevelRow]) -> String {
+    let mut s = String::from(
+        "level,n,realizations,max_iters,evaluations,simulations,fit_s,fresh_check_s,size_check_s,level_s",
+    );
+    for what in ["card_err", "fresh_err", "fresh_se", "4n_err"] {
+        for name in TARGET_NAMES {
+            let _ = write!(s, ",{what}_{name}");
+        }
+    }
+    s.push_str(",cv_compressive_strength_fresh,seed_dependent,size_dependent\n");
+    for r in rows {
+        let _ = write!(
+            s,
+            "{},{},{},{},{},{},{:.1},{:.1},{:.1},{:.1}",
+            r.level.name(),
+            r.n,
+            r.realizations,
+            r.max_iters,
+            r.evaluations,
+            r.simulations,
+            r.fit_s,
+            r.fresh_s,
+            r.size_s,
+            r.level_s
+        );
+        for e in [&r.err_card, &r.err_fresh, &r.se_fresh, &r.err_4n] {
+            for v in e {
+                let _ = write!(s, ",{v:.5}");
+            }
+        }
+        let _ = writeln!(
+            s,
+            ",{:.5},{},{}",
+            r.cv_sc_fresh,
+            r.seed_dependent.join(" "),
+            r.size_dependent.join(" ")
+        );
+    }
+    s
+}
+
+/// Writes DIR/levels.csv and DIR/levels.svg (the worst error over E_c, σt, σc on the
+/// fitted packings, on fresh ones at N and at 4 N, against the level's wall time).
+pub fn write_levels(dir: &Path, rows: &[LevelRow]) -> Result<()> {
+    write_atomic(&dir.join("levels.csv"), levels_csv(rows).as_bytes())?;
+    let series = |label: &str, pick: fn(&LevelRow) -> &[f64; 4]| {
+        (
+            label.to_string(),
+            rows.iter()
+                .map(|r| (r.level_s, LevelRow::worst(pick(r)).max(1e-4)))
+                .collect::<Vec<_>>(),
+        )
+    };
+    crate::plot::pareto_svg(
+        &dir.join("levels.svg"),
+        "What each accuracy level buys: worst error of E_c, σt, σc against the targets",
+        "wall time of the level (s; quick: the fit alone, the others with their checks)",
+        &[
+            series("on the fitted packings (the card)", |r| &r.err_card),
+            series("fresh packings at N (max(8, K))", |r| &r.err_fresh),
+            series("fresh packings at 4 N (max(8, K))", |r| &r.err_4n),
+        ],
+    )
+}
