@@ -573,6 +573,47 @@ fn reach_chart_points_are_the_mean_of_their_curves_with_standard_errors() {
     assert!(close(num("st_rsem"), st_sd / st / r3), "{table}");
     assert!(close(num("sc_rsem"), sc_sd / sc / r3), "{table}");
     assert!(num("sc_rsem") > 0.0);
+    // The chart records its model: the paper's here, the options when given.
+    assert_eq!(
+        [
+            col("repulsion_onset"),
+            col("tensile_strain"),
+            col("angle_stiffness")
+        ]
+        .map(|c| row[c]),
+        ["1", "eq3", "0"]
+    );
+    let (ok, _, err) = run(&[
+        "reach",
+        "--packing",
+        "bidisperse",
+        "--thetas",
+        "1.2",
+        "--ratios",
+        "4",
+        "--n",
+        "200",
+        "--seeds",
+        "1",
+        "--repulsion-onset",
+        "0.97",
+        "--tensile-strain",
+        "0.002",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(ok, "{err}");
+    let table = std::fs::read_to_string(out.join("reach.csv")).unwrap();
+    let row: Vec<&str> = table.lines().nth(1).unwrap().split(',').collect();
+    assert_eq!(
+        [
+            col("repulsion_onset"),
+            col("tensile_strain"),
+            col("angle_stiffness")
+        ]
+        .map(|c| row[c]),
+        ["0.97", "0.002", "0"]
+    );
 }
 
 /// A card whose calibration ran at f_tol 10⁻³ and increment 10⁻³ (clamped platens).

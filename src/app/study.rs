@@ -455,6 +455,8 @@ pub struct ReachPoint {
     /// (standard deviation / mean / √seeds; NaN for fewer than two): how far the chart's
     /// ratios can be from the model's mean at this N.
     pub rsem: [f64; 3],
+    /// The model options the point was charted with.
+    pub model: ModelOptions,
 }
 
 /// The grid of `dem-fit reach --dim 3` for a protocol: (Θ, α/β, γ). The relaxed sphere
@@ -615,6 +617,7 @@ fn reach_dim<const D: usize>(
             rigid,
             seeds: seeds_ok,
             rsem,
+            model,
         });
     }
     Ok(out)
@@ -623,12 +626,12 @@ fn reach_dim<const D: usize>(
 /// The reach table as CSV (what `reach.csv` holds and `dem-fit reach` prints).
 pub fn reach_csv(pts: &[ReachPoint]) -> String {
     let mut csv = String::from(
-        "theta,alpha_over_beta,gamma,rigid,e_t_over_beta,e_c_over_beta,st_over_ec,sc_over_ec,sc_over_st,seeds,e_c_rsem,st_rsem,sc_rsem\n",
+        "theta,alpha_over_beta,gamma,rigid,e_t_over_beta,e_c_over_beta,st_over_ec,sc_over_ec,sc_over_st,seeds,e_c_rsem,st_rsem,sc_rsem,repulsion_onset,tensile_strain,angle_stiffness\n",
     );
     for p in pts {
         let _ = writeln!(
             csv,
-            "{},{},{},{},{},{},{},{},{},{},{},{},{}",
+            "{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{}",
             p.theta,
             p.alpha_over_beta,
             p.gamma,
@@ -641,7 +644,13 @@ pub fn reach_csv(pts: &[ReachPoint]) -> String {
             p.seeds,
             p.rsem[0],
             p.rsem[1],
-            p.rsem[2]
+            p.rsem[2],
+            p.model.repulsion_onset,
+            match p.model.tension {
+                crate::model::TensileCriterion::Contact => "eq3".to_string(),
+                crate::model::TensileCriterion::Strain(e) => e.to_string(),
+            },
+            p.model.angle_stiffness
         );
     }
     csv

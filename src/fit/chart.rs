@@ -85,6 +85,17 @@ pub fn parse(csv: &str, name: &str) -> Result<Vec<ChartPoint>> {
         if f.len() < 8 {
             return Err(bad(i + 1, "expected at least 8 fields"));
         }
+        // A chart that records its model options (columns 14-16, as `dem-fit reach`
+        // writes them) must be of the paper's model: the fit calibrates that one.
+        if f.len() >= 16 && (f[13] != "1" || f[14] != "eq3" || f[15] != "0") {
+            return Err(bad(
+                i + 1,
+                &format!(
+                    "charted with model options (repulsion_onset {}, tensile_strain {}, angle_stiffness {}): the fit calibrates the paper's model (1, eq3, 0)",
+                    f[13], f[14], f[15]
+                ),
+            ));
+        }
         if f[3] != "true" {
             continue;
         }
@@ -215,6 +226,12 @@ mod tests {
             assert!(r.iter().all(|[a, b]| a > &0.0 && a < b));
         }
         assert!(bundled(2, Protocol::Polydisperse { width: 0.25 }).is_err());
+        // A chart written with model options is refused, one of the paper's model read.
+        let head = "theta,alpha_over_beta,gamma,rigid,e_t_over_beta,e_c_over_beta,st_over_ec,sc_over_ec,sc_over_st,seeds,e_c_rsem,st_rsem,sc_rsem,repulsion_onset,tensile_strain,angle_stiffness";
+        let row = "2,4,0.9,true,0.01,0.02,0.001,0.01,10,4,0.01,0.01,0.01";
+        assert!(parse(&format!("{head}\n{row},1,eq3,0\n"), "c.csv").is_ok());
+        let e = parse(&format!("{head}\n{row},0.97,0.002,0.1\n"), "c.csv").unwrap_err();
+        assert!(e.to_string().contains("model options"), "{e}");
         assert!(bundled(3, Protocol::Relaxed).is_err());
     }
 
