@@ -13,7 +13,19 @@ fn tmp(name: &str) -> PathBuf {
 
 /// A small edge-on scene: a 10 mm SiC tile (the bundled card) hit by a rigid steel block.
 fn scene(dir: &Path, name: &str, speed: f64, effects: &[&str], extra: &str) -> PathBuf {
-    let card = Path::new(env!("CARGO_MANIFEST_DIR")).join("fits/sic.json");
+    scene_with(dir, name, speed, effects, extra, "fits/sic.json")
+}
+
+/// [`scene`] with the tile's card at `card` (relative to the repository).
+fn scene_with(
+    dir: &Path,
+    name: &str,
+    speed: f64,
+    effects: &[&str],
+    extra: &str,
+    card: &str,
+) -> PathBuf {
+    let card = Path::new(env!("CARGO_MANIFEST_DIR")).join(card);
     let projectile = if effects.contains(&"projectile") {
         format!(
             r#""projectile": {{ "kind": "rigid", "size_m": [0.002, 0.004], "center_m": [-0.00105, 0.005],
@@ -99,6 +111,32 @@ fn hypervelocity_impacts_stay_finite_and_balanced() {
         assert_eq!(s.target_inside_projectile, 0, "{speed} m/s");
         assert!(s.energy_end.dissipated > 0.0);
     }
+}
+
+/// The model options at 10 km/s: with the repulsion's onset below d0 (λ = 0.97), brittle
+/// tension and the angle springs (the SiC trial card), no particle passes through
+/// another and the run stays finite, balanced in momentum and in energy.
+#[test]
+fn the_model_options_stay_stable_at_10_km_s() {
+    let d = tmp("hv-options");
+    let p = scene_with(
+        &d,
+        "hv-options",
+        10_000.0,
+        &["cohesion", "repulsion", "failure", "projectile"],
+        "",
+        "docs/options/sic-trial-card.json",
+    );
+    let s = run(&p, &d.join("out")).unwrap();
+    eprintln!(
+        "options at 10 km/s: broken {:.3}, energy balance {:.2e}, closest pair {:.3} R0",
+        s.broken_fraction, s.energy_balance_rel_error, s.min_pair_distance_r0
+    );
+    assert!(s.broken_fraction > 0.01, "broke only {}", s.broken_fraction);
+    assert_balanced(&s, "options, 10 km/s");
+    let v = s.projectile_velocity_m_s.unwrap();
+    assert!(v.iter().all(|c| c.is_finite()) && v[0] < 10_000.0, "{v:?}");
+    assert_eq!(s.target_inside_projectile, 0);
 }
 
 #[test]
