@@ -95,7 +95,7 @@ pub enum Accuracy {
     /// fresh-seed bar (docs/reference.md, "What each accuracy level buys").
     Quick,
     /// N = 800, 8 realisations, ≤ 8 iterations, fresh-seed and size checks (8
-    /// realisations each, at N and 4 N). The checks cost about 380 s whatever the level,
+    /// realisations each, at N and 4 N). The checks cost about 400 s (SiC, 8 packings each),
     /// and 8 realisations instead of 4 add 140 s to the fit but halve the error on fresh
     /// packings (SiC: worst of E_c, σt, σc 3.5 % against 7.6 %), so the default has 8.
     Standard,
