@@ -99,8 +99,8 @@ pub enum Accuracy {
     /// and 8 realisations instead of 4 add 140 s to the fit but halve the error on fresh
     /// packings (SiC: worst of E_c, σt, σc 3.5 % against 7.6 %), so the default has 8.
     Standard,
-    /// N = 800, 16 realisations, ≤ 15 iterations, the same checks: means with 1/√2 of
-    /// `standard`'s standard error.
+    /// N = 800, 16 realisations, ≤ 15 iterations, checks on 16 fresh packings at N and
+    /// 4 N: means with 1/√2 of `standard`'s standard error, for about 1.7 × its time.
     Precise,
 }
 
