@@ -91,52 +91,45 @@ fn assert_balanced(s: &impact::ImpactSummary, what: &str) {
 #[test]
 fn hypervelocity_impacts_stay_finite_and_balanced() {
     let d = tmp("hv");
-    for speed in [6700.0, 10_000.0] {
-        let p = scene(
+    // The paper's SiC card at 6.7 and 10 km/s, and the model options at 10 km/s: the SiC
+    // trial card (repulsion onset λ = 0.97 below d0, brittle tension, angle springs).
+    for (k, (card, speed)) in [
+        ("fits/sic.json", 6700.0),
+        ("fits/sic.json", 10_000.0),
+        ("docs/options/sic-trial-card.json", 10_000.0),
+    ]
+    .into_iter()
+    .enumerate()
+    {
+        let what = format!("{card} at {speed} m/s");
+        let name = format!("hv{k}");
+        let p = scene_with(
             &d,
-            &format!("hv{speed}"),
+            &name,
             speed,
             &["cohesion", "repulsion", "failure", "projectile"],
             "",
+            card,
         );
-        let s = run(&p, &d.join(format!("out{speed}"))).unwrap();
+        let s = run(&p, &d.join(format!("out-{name}"))).unwrap();
+        eprintln!(
+            "{what}: broken {:.3}, energy balance {:.2e}, closest pair {:.3} R0",
+            s.broken_fraction, s.energy_balance_rel_error, s.min_pair_distance_r0
+        );
         assert!(
             s.broken_fraction > 0.01,
-            "{speed} m/s broke only {}",
+            "{what} broke only {}",
             s.broken_fraction
         );
-        assert_balanced(&s, &format!("{speed} m/s"));
+        assert_balanced(&s, &what);
         let v = s.projectile_velocity_m_s.unwrap();
-        assert!(v.iter().all(|c| c.is_finite()) && v[0] < speed, "{v:?}");
-        assert_eq!(s.target_inside_projectile, 0, "{speed} m/s");
-        assert!(s.energy_end.dissipated > 0.0);
+        assert!(
+            v.iter().all(|c| c.is_finite()) && v[0] < speed,
+            "{what}: {v:?}"
+        );
+        assert_eq!(s.target_inside_projectile, 0, "{what}");
+        assert!(s.energy_end.dissipated > 0.0, "{what}");
     }
-}
-
-/// The model options at 10 km/s: with the repulsion's onset below d0 (λ = 0.97), brittle
-/// tension and the angle springs (the SiC trial card), no particle passes through
-/// another and the run stays finite, balanced in momentum and in energy.
-#[test]
-fn the_model_options_stay_stable_at_10_km_s() {
-    let d = tmp("hv-options");
-    let p = scene_with(
-        &d,
-        "hv-options",
-        10_000.0,
-        &["cohesion", "repulsion", "failure", "projectile"],
-        "",
-        "docs/options/sic-trial-card.json",
-    );
-    let s = run(&p, &d.join("out")).unwrap();
-    eprintln!(
-        "options at 10 km/s: broken {:.3}, energy balance {:.2e}, closest pair {:.3} R0",
-        s.broken_fraction, s.energy_balance_rel_error, s.min_pair_distance_r0
-    );
-    assert!(s.broken_fraction > 0.01, "broke only {}", s.broken_fraction);
-    assert_balanced(&s, "options, 10 km/s");
-    let v = s.projectile_velocity_m_s.unwrap();
-    assert!(v.iter().all(|c| c.is_finite()) && v[0] < 10_000.0, "{v:?}");
-    assert_eq!(s.target_inside_projectile, 0);
 }
 
 #[test]
