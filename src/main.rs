@@ -84,6 +84,25 @@ struct FitArgs {
     /// Output folder: DIR/M.json (the card), M-tension.svg, M-compression.svg, M-history.csv.
     #[arg(long, default_value = "fits")]
     out: PathBuf,
+    /// The model to calibrate: paper (Eqs. 1-4; the fit moves α/β from the bundled chart)
+    /// or extended (λ = 0.97, a bond strain ε_t, angle springs κ = 0.1: the fit moves ε_t
+    /// and γ on the bidisperse packing at Θ = 1.2, and weighs E_t, E_c, σt, σc alike).
+    /// --repulsion-onset and --angle-stiffness override λ and κ; --tensile-strain alone
+    /// also makes a fit of options (its value is only the criterion's kind: the fit
+    /// moves ε_t).
+    #[arg(long, value_enum, default_value = "paper")]
+    model: ModelArg,
+    #[command(flatten)]
+    options: ModelArgs,
+}
+
+/// The model a fit calibrates.
+#[derive(Clone, Copy, Debug, PartialEq, ValueEnum)]
+enum ModelArg {
+    /// The paper's Eqs. 1-4.
+    Paper,
+    /// λ = 0.97, a fitted bond strain ε_t and angle springs κ = 0.1.
+    Extended,
 }
 
 impl FitArgs {
@@ -104,6 +123,8 @@ impl FitArgs {
             || self.f_tol.is_some()
             || self.pk.given()
             || self.out != std::path::Path::new("fits")
+            || self.model != ModelArg::Paper
+            || self.options.given()
     }
 }
 
@@ -407,6 +428,29 @@ struct ModelArgs {
 }
 
 impl ModelArgs {
+    /// Whether any of the flags was given.
+    fn given(&self) -> bool {
+        self.repulsion_onset.is_some()
+            || self.tensile_strain.is_some()
+            || self.angle_stiffness.is_some()
+    }
+
+    /// The options of a fit: these flags over `base`.
+    fn over(&self, base: ModelOptions) -> Result<ModelOptions> {
+        let mut o = base;
+        if let Some(l) = self.repulsion_onset {
+            o.repulsion_onset = l;
+        }
+        if let Some(e) = self.tensile_strain {
+            o.tension = TensileCriterion::Strain(e);
+        }
+        if let Some(k) = self.angle_stiffness {
+            o.angle_stiffness = k;
+        }
+        o.validate_named(["--repulsion-onset", "--tensile-strain", "--angle-stiffness"])?;
+        Ok(o)
+    }
+
     /// The options: these flags over the card's `model` over the paper's model.
     fn options(&self, card: Option<&dem_fit::card::MaterialCard>) -> Result<ModelOptions> {
         let mut o = match card {
@@ -1050,6 +1094,7 @@ fn levels_cmd(a: &StudyArgs, m: &str) -> Result<()> {
         fit_gamma: false,
         fix_theta: true,
         f_tol_rel: None,
+        model: ModelOptions::PAPER,
     };
     let rows = levels::levels(&base, &levels_list, &a.out).context("dem-fit study accuracy")?;
     levels::write_levels(&a.out, &rows)?;
@@ -1128,7 +1173,16 @@ fn fit_cmd(a: &FitArgs) -> Result<()> {
     };
     check_dim(a.dim)?;
     let accuracy = Accuracy::parse(&a.accuracy)?;
-    let weights = Weights::parse(&a.weights)?;
+    let model = a.options.over(match a.model {
+        ModelArg::Paper => ModelOptions::PAPER,
+        ModelArg::Extended => ModelOptions::EXTENDED,
+    })?;
+    // One E for both moduli: a fit of options weighs all four targets alike.
+    let weights = if model.is_paper() {
+        Weights::parse(&a.weights)?
+    } else {
+        Weights::parse_over(&a.weights, Weights([1.0; 4]))?
+    };
     let material = match &a.materials {
         Some(dir) => dem_fit::material::MaterialTargets::load(m, dir)?,
         None => dem_fit::material::MaterialTargets::bundled(m)?,
@@ -1155,6 +1209,7 @@ fn fit_cmd(a: &FitArgs) -> Result<()> {
         fit_gamma: a.fit_gamma,
         fix_theta: !a.free_theta,
         f_tol_rel: a.f_tol,
+        model,
     };
     let set = accuracy.settings();
     eprintln!(

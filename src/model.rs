@@ -53,6 +53,25 @@ impl ModelOptions {
         angle_stiffness: 0.0,
     };
 
+    /// The options `dem-fit --material M --model extended` calibrates: λ = 0.97, a bond
+    /// strain (the fit moves ε_t; 10⁻³ is only its placeholder) and angle springs with
+    /// κ = 0.1. Chosen on the SiC trial cards (docs/reference.md, "Model options beyond
+    /// the paper"): λ = 0.97 gives E_t = E_c, κ = 0.1 stops the lateral splitting that
+    /// caps σc/σt near 3 and gives ν ≈ 0.24, the oxide ceramics' value.
+    pub const EXTENDED: ModelOptions = ModelOptions {
+        repulsion_onset: 0.97,
+        tension: TensileCriterion::Strain(1e-3),
+        angle_stiffness: 0.1,
+    };
+
+    /// The bond strain ε_t of the tensile criterion (None under Eq. 3).
+    pub fn tensile_strain(&self) -> Option<f64> {
+        match self.tension {
+            TensileCriterion::Contact => None,
+            TensileCriterion::Strain(e) => Some(e),
+        }
+    }
+
     /// Whether these are the paper's model.
     pub fn is_paper(&self) -> bool {
         *self == Self::PAPER

@@ -198,6 +198,47 @@ fn bad_options_are_clear_errors() {
             vec!["bench", "--curve", "tension", "--stop-fraction", "1.5"],
             "--stop-fraction",
         ),
+        (
+            vec!["--material", "sic", "--model", "keating", "--out", out],
+            "paper, extended",
+        ),
+        (
+            vec![
+                "--material",
+                "sic",
+                "--repulsion-onset",
+                "0.97",
+                "--out",
+                out,
+            ],
+            "bond strain",
+        ),
+        (
+            vec![
+                "--material",
+                "sic",
+                "--model",
+                "extended",
+                "--repulsion-onset",
+                "1.5",
+                "--out",
+                out,
+            ],
+            "--repulsion-onset",
+        ),
+        (
+            vec![
+                "--material",
+                "sic",
+                "--model",
+                "extended",
+                "--packing",
+                "relaxed",
+                "--out",
+                out,
+            ],
+            "bidisperse",
+        ),
     ] {
         let (ok, _, err) = run(&args);
         assert!(!ok, "{args:?} should fail");
@@ -773,4 +814,50 @@ fn the_levels_study_reports_each_cards_own_checks_against_the_targets() {
     // An unknown level names the option.
     let (ok, _, err) = run(&["study", "accuracy", "--material", "sic", "--levels", "fast"]);
     assert!(!ok && err.contains("--levels"), "{err}");
+}
+
+/// `--model extended` weighs the four targets alike unless `--weights` says otherwise,
+/// and its card names the model; `--angle-stiffness` overrides κ.
+#[test]
+fn the_extended_model_fit_weighs_one_modulus_and_writes_its_model() {
+    let d = tmp("fit-extended");
+    let out = d.to_str().unwrap();
+    let common = [
+        "--material",
+        "sic",
+        "--model",
+        "extended",
+        "--accuracy",
+        "quick",
+        "--n",
+        "300",
+        "--realizations",
+        "1",
+    ];
+    let mut args = common.to_vec();
+    args.extend(["--angle-stiffness", "0.2", "--out", out]);
+    let (ok, _, err) = run(&args);
+    assert!(ok, "{err}");
+    let c = json(&d.join("sic.json"));
+    assert_eq!(c["model"]["name"], "extended");
+    assert_eq!(c["model"]["repulsion_onset"], 0.97);
+    assert_eq!(c["model"]["angle_stiffness"], 0.2);
+    assert!(c["model"]["tensile_strain"].as_f64().unwrap() > 0.0);
+    for k in [
+        "youngs_modulus_tension",
+        "youngs_modulus_compression",
+        "tensile_strength",
+        "compressive_strength",
+    ] {
+        assert_eq!(c["fit"]["weights"][k], 1.0, "{k}");
+    }
+    let d2 = tmp("fit-extended-w");
+    let mut args = common.to_vec();
+    args.extend(["--weights", "et=0", "--out", d2.to_str().unwrap()]);
+    let (ok, _, err) = run(&args);
+    assert!(ok, "{err}");
+    let c = json(&d2.join("sic.json"));
+    assert_eq!(c["fit"]["weights"]["youngs_modulus_tension"], 0.0);
+    assert_eq!(c["fit"]["weights"]["compressive_strength"], 1.0);
+    assert_eq!(c["model"]["angle_stiffness"], 0.1);
 }

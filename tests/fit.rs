@@ -6,6 +6,7 @@ use dem_fit::card::MaterialCard;
 use dem_fit::fit::{self, Accuracy, FitOptions, objective::Weights};
 use dem_fit::loading::TestKind;
 use dem_fit::material::{MaterialTargets, default_dir};
+use dem_fit::model::ModelOptions;
 use dem_fit::packing::{PackingSpec, Protocol};
 use std::path::PathBuf;
 use std::process::Command;
@@ -34,6 +35,7 @@ fn options(out: PathBuf, n: usize) -> FitOptions {
         fit_gamma: false,
         fix_theta: true,
         f_tol_rel: None,
+        model: ModelOptions::PAPER,
     }
 }
 
@@ -469,4 +471,109 @@ fn a_3d_fit_without_a_chart_runs_its_simulated_start_grid_and_writes_a_3d_card()
     let card = MaterialCard::read(&out.join("sic.json")).unwrap();
     let [lo, hi] = fit::grid_3d_bounds(o.protocol);
     assert!(card.packing.theta >= lo && card.packing.theta <= hi);
+}
+
+/// A fit of the model options (issue 16): λ and κ kept, ε_t and γ moved from the start
+/// the measured slopes give, on the bidisperse packing at Θ = 1.2 and α/β = 4; one
+/// modulus, brittle tension, and a card that reproduces with `curve --card`.
+#[test]
+fn a_fit_of_the_model_options_moves_the_bond_strain_and_gamma_and_its_card_reproduces() {
+    let out = tmp("sic-options");
+    let n = 400;
+    let mut o = options(out.clone(), n);
+    o.model = ModelOptions::EXTENDED;
+    o.weights = Weights([1.0; 4]);
+    o.realizations = Some(1);
+    o.max_iters = Some(2);
+    let r = fit::run(&o).unwrap();
+    let card = MaterialCard::read(&out.join("sic.json")).unwrap();
+    assert_eq!(card, r.card);
+    let m = card.model_options().unwrap();
+    assert_eq!(m.repulsion_onset, 0.97);
+    assert_eq!(m.angle_stiffness, 0.1);
+    let eps = m.tensile_strain().expect("a bond strain");
+    assert_eq!(card.packing.theta, fit::OPTIONS_THETA);
+    assert!((card.alpha_pa / card.beta_pa / fit::OPTIONS_ALPHA_OVER_BETA - 1.0).abs() < 1e-12);
+    assert_eq!(
+        card.fit["free"],
+        serde_json::json!(["gamma", "tensile_strain"])
+    );
+    // The start: ε_t = (σt/E)/0.70 and 1 − γ = (σc/E)/0.73.
+    let p = &o.material.properties;
+    let e = p.youngs_modulus.value;
+    let start = &card.fit["start"];
+    let start_eps = start["tensile_strain"].as_f64().unwrap();
+    let start_gamma = start["gamma"].as_f64().unwrap();
+    assert!(
+        (start_eps / (p.tensile_strength.value / e / fit::OPTIONS_STRAIN_SLOPE) - 1.0).abs()
+            < 1e-12
+    );
+    assert!(
+        ((1.0 - start_gamma) / (p.compressive_strength.value / e / fit::OPTIONS_GAMMA_SLOPE) - 1.0)
+            .abs()
+            < 1e-9
+    );
+    // The simplex moved ε_t and γ: its rows carry several values of each, and the card's
+    // are those of the history's last row.
+    let h = std::fs::read_to_string(out.join("sic-history.csv")).unwrap();
+    let head: Vec<&str> = h.lines().next().unwrap().split(',').collect();
+    let col = |name: &str| head.iter().position(|c| *c == name).unwrap();
+    let (ce, cg) = (col("tensile_strain"), col("gamma"));
+    let rows: Vec<Vec<&str>> = h.lines().skip(1).map(|l| l.split(',').collect()).collect();
+    assert!(rows.iter().all(|r| r[ce].parse::<f64>().is_ok()), "{h}");
+    assert!(rows.iter().any(|r| r[0] == "simplex"), "{h}");
+    let last = rows.last().unwrap();
+    assert_eq!(last[0], "verify");
+    assert_eq!(last[ce].parse::<f64>().unwrap(), eps);
+    assert_eq!(last[cg].parse::<f64>().unwrap(), card.gamma);
+    assert!(
+        card.fit["evaluations"].as_u64().unwrap() >= 3,
+        "{}",
+        card.fit
+    );
+    // One modulus at small strain, and brittle tension (σt/E of a ceramic's order).
+    let (et, _) = pred(&card, "youngs_modulus_tension_pa");
+    let (ec, _) = pred(&card, "youngs_modulus_compression_pa");
+    assert!((et / ec - 1.0).abs() < 1e-3, "E_t {et}, E_c {ec}");
+    assert_eq!(card.fit["tension_peaks_reached"], 1);
+    assert!(
+        card.fit["tension_strain_at_peak"].as_f64().unwrap() < 0.005,
+        "{}",
+        card.fit
+    );
+    let (st, _) = pred(&card, "tensile_strength_pa");
+    assert!(st / et < 3.0 * eps, "σt/E {} against ε_t {eps}", st / et);
+    // Reproducible with the card's own tests (`curve --card`).
+    let [tension_e, tension_s] = predict(&card, TestKind::Tension, n, 1, 1);
+    let [comp_e, comp_s] = predict(&card, TestKind::Compression, n, 1, 1);
+    assert_eq!(tension_e.0, et);
+    assert_eq!(tension_s.0, st);
+    assert_eq!(comp_e.0, ec);
+    assert_eq!(comp_s.0, pred(&card, "compressive_strength_pa").0);
+    assert!(
+        card.notes
+            .iter()
+            .any(|n| n.contains("Model options beyond the paper"))
+    );
+}
+
+#[test]
+fn a_fit_of_options_needs_a_bond_strain_and_the_bidisperse_packing() {
+    let out = tmp("sic-options-bad");
+    let mut o = options(out.clone(), 300);
+    o.model = ModelOptions {
+        repulsion_onset: 0.97,
+        ..ModelOptions::PAPER
+    };
+    let e = fit::run(&o).unwrap_err().to_string();
+    assert!(e.contains("--model") && e.contains("bond strain"), "{e}");
+    o.model = ModelOptions::EXTENDED;
+    o.protocol = Protocol::Relaxed;
+    let e = fit::run(&o).unwrap_err().to_string();
+    assert!(e.contains("--packing") && e.contains("bidisperse"), "{e}");
+    o.protocol = dem_fit::fit::default_protocol(2);
+    o.model.angle_stiffness = -1.0;
+    let e = fit::run(&o).unwrap_err().to_string();
+    assert!(e.contains("--angle-stiffness"), "{e}");
+    assert!(!out.join("sic.json").exists());
 }

@@ -613,3 +613,54 @@ fn a_repulsion_onset_below_d0_gives_one_modulus() {
     // compresses the lateral bonds onto the repulsion.
     assert!(et_paper > et, "E_t {et_paper:e} vs {et:e}");
 }
+
+/// Fig. 4 with the model options of the extended cards (λ 0.97, κ 0.1, a bond strain,
+/// α/β 4, bidisperse Θ 1.2): the gauge moduli of tension and compression are one value,
+/// and it changes by less than 5 % from N = 625 to 2500 (means of the elastic probe over
+/// 8 seeds, standard error about 0.8 % each). Measured: 399.4 and 412.3 GPa, +3.2 %,
+/// more than the paper's model's −1.3 % on its bidisperse packing: the free lateral
+/// faces' particles have fewer bonds and angles, a soft layer whose share falls as
+/// 1/√N (the fit's size check sees the same +2.8 % from N = 800 to 3200).
+#[test]
+fn with_the_model_options_the_one_modulus_does_not_depend_on_n() {
+    use dem_fit::model::ModelOptions;
+    let moduli = |n: usize| -> (f64, f64) {
+        let (mut et, mut ec) = (0.0, 0.0);
+        for seed in 1..=8u64 {
+            let spec = PackingSpec {
+                theta: dem_fit::fit::OPTIONS_THETA,
+                protocol: dem_fit::fit::DEFAULT_PROTOCOL,
+                seed,
+            };
+            let p = Packing::<2>::generate(&Shape::sized_box(Vector::<2>::repeat(SIZE)), n, &spec)
+                .unwrap();
+            for (kind, e) in [
+                (TestKind::Tension, &mut et),
+                (TestKind::Compression, &mut ec),
+            ] {
+                let mut sys = p
+                    .to_system_with(4.0 * 385e9, 385e9, 0.988, 3210.0, ModelOptions::EXTENDED)
+                    .unwrap();
+                let mut load = LoadSpec::new(kind);
+                load.max_strain = 1e-12; // the elastic probe only
+                *e += run(&mut sys, &load).probe_gauge_modulus_pa / 8.0;
+            }
+        }
+        (et, ec)
+    };
+    let ((t1, c1), (t2, c2)) = (moduli(625), moduli(2500));
+    eprintln!(
+        "options: gauge E_t {:.1} / {:.1} GPa, E_c {:.1} / {:.1} GPa at N = 625 / 2500",
+        t1 / 1e9,
+        t2 / 1e9,
+        c1 / 1e9,
+        c2 / 1e9
+    );
+    for (t, c) in [(t1, c1), (t2, c2)] {
+        assert!((t / c - 1.0).abs() < 1e-3, "E_t {t:e} vs E_c {c:e}");
+    }
+    assert!(
+        (t1 / t2 - 1.0).abs() < 0.05,
+        "N-dependent: {t1:e} vs {t2:e}"
+    );
+}

@@ -7,7 +7,9 @@
 //! across; the compression wave is 17 % slow at 15 across and 6 % slow at 30 across.
 //! A plane wave in a tile pushed over its whole edge (uniaxial strain) runs at
 //! 1.03 × √(E_t/ρ) in tension but 1.63 × √(E_c/ρ) in compression: confined, every bond
-//! stays on its stiff branch.
+//! stays on its stiff branch. With the model options (λ < 1, angle springs) the network
+//! has one modulus: both bar waves run within 1.3 % of √(E/ρ) and the plane wave within
+//! 2.1 % of √(E/(1 − ν²)/ρ), the closed forms of an isotropic solid.
 
 use dem_fit::dim::Vector;
 use dem_fit::engine::{DEFAULT_DT_FACTOR, System, verlet};
@@ -163,4 +165,75 @@ fn plane_waves_show_the_confined_modulus_of_a_bimodular_network() {
     // soft one: the confined wave is far faster than the bar wave (measured 1.63 ×),
     // which is why an edge-on impact's front outruns √(E_c/ρ) of the card.
     assert!(push > 1.3 * c_c, "compression: {push} vs {c_c}");
+}
+
+/// The model options of the fitted extended cards (λ 0.97, κ 0.1, α/β 4) on the bidisperse
+/// packing at Θ = 1.2: one modulus at small strain.
+fn options_system(w: f64, l: f64, n: usize) -> System<2> {
+    let spec = PackingSpec {
+        theta: dem_fit::fit::OPTIONS_THETA,
+        protocol: dem_fit::fit::DEFAULT_PROTOCOL,
+        seed: 3,
+    };
+    let p = Packing::<2>::generate(&Shape::sized_box(Vector::<2>::new(w, l)), n, &spec).unwrap();
+    let beta = 385e9;
+    p.to_system_with(
+        dem_fit::fit::OPTIONS_ALPHA_OVER_BETA * beta,
+        beta,
+        0.988,
+        RHO,
+        dem_fit::model::ModelOptions::EXTENDED,
+    )
+    .unwrap()
+}
+
+/// Initial modulus (Pa) and Poisson's ratio of a system loaded along y (its box w × l).
+fn probe(sys: &System<2>, kind: TestKind, w: f64, l: f64) -> (f64, f64) {
+    let mut s = sys.clone();
+    let mut spec = LoadSpec::new(kind);
+    spec.max_strain = 2.0 * spec.strain_increment;
+    let c = loading::run(&mut s, Vector::<2>::zeros(), Vector::<2>::new(w, l), &spec).unwrap();
+    let a = analyse(&c);
+    (a.youngs_modulus_pa, a.poissons_ratio)
+}
+
+/// With the model options the network has one modulus at small strain, so a pushing and
+/// a pulling piston drive bar waves at the same √(E/ρ), and a plane wave (uniaxial
+/// strain) runs at √(M/ρ) with the 2D P-wave modulus M = E/(1 − ν²) of the measured E
+/// and ν: the closed forms of an ordinary isotropic solid, where the paper's model runs
+/// 1.6 × faster confined than its uniaxial E_c says.
+#[test]
+fn with_the_model_options_waves_run_at_the_closed_form_speeds_of_one_modulus() {
+    let strip = options_system(W, L, 3000);
+    let (e_t, nu_t) = probe(&strip, TestKind::Tension, W, L);
+    let (e_c, nu_c) = probe(&strip, TestKind::Compression, W, L);
+    assert!((e_t / e_c - 1.0).abs() < 1e-3, "E_t {e_t} E_c {e_c}");
+    let c_bar = (e_c / RHO).sqrt();
+    let push = wave_speed(&strip, 0.05, c_bar);
+    let pull = wave_speed(&strip, -0.05, c_bar);
+    let side = 0.02;
+    let tile = options_system(side, side, 4000);
+    let (e, nu) = probe(&tile, TestKind::Compression, side, side);
+    let c_p = (e / (1.0 - nu * nu) / RHO).sqrt();
+    let plane = |vp: f64| piston_speed(&tile, vp, side, 0.1 * side / c_p, 0.4 * side / c_p);
+    // Linear at this amplitude and with one modulus: the pulled plane wave is the pushed
+    // one mirrored (measured equal to 5 digits), so only the push runs.
+    let plane_push = plane(0.05);
+    eprintln!(
+        "options: E {:.1} GPa (E_t/E_c − 1 = {:.1e}), ν {nu_t:.3}/{nu_c:.3}; bar waves: push {push:.0}, pull {pull:.0} m/s against √(E/ρ) {c_bar:.0} ({:+.1} %, {:+.1} %); tile E {:.1} GPa ν {nu:.3}: plane wave {plane_push:.0} m/s against √(E/(1 − ν²)/ρ) {c_p:.0} ({:+.1} %)",
+        e_c / 1e9,
+        e_t / e_c - 1.0,
+        100.0 * (push / c_bar - 1.0),
+        100.0 * (pull / c_bar - 1.0),
+        e / 1e9,
+        100.0 * (plane_push / c_p - 1.0)
+    );
+    assert!((push / pull - 1.0).abs() < 0.02, "push {push} pull {pull}");
+    for (name, c, c0) in [
+        ("bar push", push, c_bar),
+        ("bar pull", pull, c_bar),
+        ("plane wave", plane_push, c_p),
+    ] {
+        assert!((c / c0 - 1.0).abs() < 0.04, "{name}: {c} against {c0}");
+    }
 }

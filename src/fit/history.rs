@@ -52,7 +52,7 @@ impl History {
     /// Writes the file (atomically).
     pub fn write(&self) -> Result<()> {
         let mut s = String::from(
-            "stage,iteration,evaluations,simulations,seconds,objective,theta,alpha_over_beta,gamma,alpha_pa,beta_pa,youngs_modulus_tension_pa,youngs_modulus_compression_pa,tensile_strength_pa,compressive_strength_pa,err_youngs_modulus_tension,err_youngs_modulus_compression,err_tensile_strength,err_compressive_strength\n",
+            "stage,iteration,evaluations,simulations,seconds,objective,theta,alpha_over_beta,gamma,tensile_strain,alpha_pa,beta_pa,youngs_modulus_tension_pa,youngs_modulus_compression_pa,tensile_strength_pa,compressive_strength_pa,err_youngs_modulus_tension,err_youngs_modulus_compression,err_tensile_strength,err_compressive_strength\n",
         );
         for r in &self.rows {
             let _ = write!(
@@ -61,6 +61,8 @@ impl History {
                 r.stage, r.iteration, r.evaluations, r.simulations, r.seconds
             );
             let sh = r.shape;
+            // Empty under Eq. 3 (the paper's tensile criterion).
+            let strain = sh.tensile_strain.map_or(String::new(), |e| e.to_string());
             match r.scaled {
                 Some(sc) => {
                     let pred: Vec<String> = (0..4)
@@ -69,7 +71,7 @@ impl History {
                     let err: Vec<String> = sc.rel_err.iter().map(|e| format!("{e}")).collect();
                     let _ = writeln!(
                         s,
-                        "{},{},{},{},{},{},{},{}",
+                        "{},{},{},{},{strain},{},{},{},{}",
                         sc.cost,
                         sh.theta,
                         sh.alpha_over_beta,
@@ -83,7 +85,7 @@ impl History {
                 None => {
                     let _ = writeln!(
                         s,
-                        "not rigid,{},{},{},,,,,,,,,,",
+                        "not rigid,{},{},{},{strain},,,,,,,,,,",
                         sh.theta, sh.alpha_over_beta, sh.gamma
                     );
                 }

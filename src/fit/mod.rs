@@ -26,6 +26,7 @@ use crate::error::{DemError, Result};
 use crate::io::write_json;
 use crate::loading::{self, Curve, LoadSpec, TestKind};
 use crate::material::MaterialTargets;
+use crate::model::{ModelOptions, TensileCriterion};
 use crate::packing::{Packing, PackingSpec, Protocol, Shape};
 use argmin::core::observers::ObserverMode;
 use argmin::core::{CostFunction, Executor, State};
@@ -209,14 +210,52 @@ pub struct FitOptions {
     /// Force tolerance f_tol/(βR0²) of the tests (None: [`default_f_tol_rel`]); the card
     /// records it in `fit.load`, and `dem-fit curve --card` uses it.
     pub f_tol_rel: Option<f64>,
+    /// The model: [`ModelOptions::PAPER`] (the paper's Eqs. 1-4: the fit moves α/β from
+    /// the bundled chart), or options with a bond strain ε_t, whose ε_t (the start's
+    /// value is ignored) and γ the fit moves at Θ = [`OPTIONS_THETA`] and α/β =
+    /// [`OPTIONS_ALPHA_OVER_BETA`], keeping λ and κ. Options under Eq. 3 are refused.
+    pub model: ModelOptions,
 }
 
 /// Which shape parameters the simplex moves; the others keep the start's values.
+///
+/// A fit of the paper's model moves ln α/β (and Θ, γ as asked). A fit of model options
+/// with a bond strain ([`FitOptions::model`]) moves ln ε_t and ln(1 − γ) at the fixed
+/// packing and α/β of [`OPTIONS_THETA`] and [`OPTIONS_ALPHA_OVER_BETA`]: there σt/E
+/// follows ε_t and σc/E follows 1 − γ, nearly in proportion.
 #[derive(Clone, Copy, Debug)]
 struct Free {
     theta: bool,
+    ratio: bool,
     gamma: bool,
+    strain: bool,
 }
+
+impl Free {
+    /// Whether γ's coordinate is ln(1 − γ) (the options' fit) rather than γ.
+    fn log_gamma(self) -> bool {
+        self.strain
+    }
+}
+
+/// The bidisperse packing fraction Θ of a fit of model options. At Θ = 1.2 with
+/// λ = 0.97, κ = 0.1 and α/β = 4 a hand-placed SiC card matched E, σt and σc within 5 %
+/// with σc's scatter at 1-3 % per realisation and no size effect from N = 800 to 3200
+/// (docs/reference.md, "Model options beyond the paper").
+pub const OPTIONS_THETA: f64 = 1.2;
+
+/// α/β of a fit of model options: with λ < 1 the repulsion acts only beyond a bond's
+/// 3 % compression, and α/β between 4 and 30 changes σc/σt by about 1 %
+/// (docs/reference.md, "What the options reach").
+pub const OPTIONS_ALPHA_OVER_BETA: f64 = 4.0;
+
+/// The start of a fit of model options: ε_t = (σt/E)/this. Measured on the SiC trial card
+/// (Θ 1.2, λ 0.97, κ 0.1, ε_t 1.05·10⁻³, 8 seeds): σt/E = 7.34·10⁻⁴.
+pub const OPTIONS_STRAIN_SLOPE: f64 = 0.70;
+
+/// The start of a fit of model options: 1 − γ = (σc/E)/this. Measured on the SiC trial
+/// card (γ 0.988, 8 seeds): σc/E = 8.77·10⁻³.
+pub const OPTIONS_GAMMA_SLOPE: f64 = 0.73;
 
 /// The card's checks run at least this many realisations (fresh seeds).
 pub const CHECK_MIN_REALIZATIONS: usize = 8;
@@ -241,18 +280,30 @@ pub struct ShapeParams {
     pub alpha_over_beta: f64,
     /// γ.
     pub gamma: f64,
+    /// The bond strain ε_t of the tensile criterion (None: Eq. 3, the paper's).
+    pub tensile_strain: Option<f64>,
 }
 
 impl ShapeParams {
-    /// The optimiser's vector: [Θ, ln α/β, γ] without the parameters that are not free.
+    /// The optimiser's vector: [Θ, ln α/β, γ or ln(1 − γ), ln ε_t] without the
+    /// parameters that are not free.
     fn to_vec(self, free: Free) -> Vec<f64> {
-        let mut v = Vec::with_capacity(3);
+        let mut v = Vec::with_capacity(4);
         if free.theta {
             v.push(self.theta);
         }
-        v.push(self.alpha_over_beta.ln());
+        if free.ratio {
+            v.push(self.alpha_over_beta.ln());
+        }
         if free.gamma {
-            v.push(self.gamma);
+            v.push(if free.log_gamma() {
+                (1.0 - self.gamma).ln()
+            } else {
+                self.gamma
+            });
+        }
+        if free.strain {
+            v.push(self.tensile_strain.unwrap_or(f64::NAN).ln());
         }
         v
     }
@@ -261,20 +312,41 @@ impl ShapeParams {
         let mut it = p.iter().copied();
         let mut next = |on: bool, v: f64| if on { it.next().unwrap_or(v) } else { v };
         let theta = next(free.theta, base.theta);
-        let ln_ratio = next(true, base.alpha_over_beta.ln());
-        let gamma = next(free.gamma, base.gamma);
+        let ln_ratio = next(free.ratio, base.alpha_over_beta.ln());
+        let gamma = if free.log_gamma() {
+            1.0 - next(free.gamma, (1.0 - base.gamma).ln()).exp()
+        } else {
+            next(free.gamma, base.gamma)
+        };
+        let tensile_strain = base.tensile_strain.map(|e| next(free.strain, e.ln()).exp());
         ShapeParams {
             theta,
-            alpha_over_beta: ln_ratio.exp(),
+            // Unchanged when not free (exp(ln r) may differ from r in the last bit).
+            alpha_over_beta: if free.ratio {
+                ln_ratio.exp()
+            } else {
+                base.alpha_over_beta
+            },
             gamma,
+            tensile_strain,
         }
     }
-    fn key(self) -> [u64; 3] {
+    fn key(self) -> [u64; 4] {
         [
             self.theta.to_bits(),
             self.alpha_over_beta.to_bits(),
             self.gamma.to_bits(),
+            self.tensile_strain.map_or(0, f64::to_bits),
         ]
+    }
+    /// The model options of this shape: `base` with its bond strain.
+    pub fn options(self, base: ModelOptions) -> ModelOptions {
+        ModelOptions {
+            tension: self
+                .tensile_strain
+                .map_or(base.tension, TensileCriterion::Strain),
+            ..base
+        }
     }
 }
 
@@ -284,6 +356,8 @@ struct Bounds {
     theta: [f64; 2],
     ln_ratio: [f64; 2],
     gamma: [f64; 2],
+    /// ln ε_t.
+    ln_strain: [f64; 2],
 }
 
 impl Bounds {
@@ -293,6 +367,8 @@ impl Bounds {
         out(s.theta, self.theta)
             + out(s.alpha_over_beta.ln(), self.ln_ratio)
             + out(s.gamma, self.gamma)
+            + s.tensile_strain
+                .map_or(0.0, |e| out(e.ln(), self.ln_strain))
     }
 }
 
@@ -336,8 +412,10 @@ struct Shared<const D: usize> {
     bounds: Bounds,
     /// The tension and compression test settings.
     load: [LoadSpec; 2],
+    /// The model options (a shape's ε_t replaces their tensile criterion).
+    model: ModelOptions,
     packings: Mutex<HashMap<(u64, u64), Arc<Packing<D>>>>,
-    memo: Mutex<HashMap<[u64; 3], Option<Scaled>>>,
+    memo: Mutex<HashMap<[u64; 4], Option<Scaled>>>,
     simulations: AtomicUsize,
     evaluations: AtomicUsize,
     start: Instant,
@@ -406,11 +484,12 @@ impl<const D: usize> Shared<D> {
                     Err(DemError::NotRigid { .. } | DemError::Packing(_)) => return Ok(None),
                     Err(e) => return Err(e),
                 };
-                let mut sys = p.to_system(
+                let mut sys = p.to_system_with(
                     shape.alpha_over_beta * beta,
                     beta,
                     shape.gamma,
                     self.density,
+                    shape.options(self.model),
                 )?;
                 let load = &self.load[usize::from(kind == TestKind::Compression)];
                 let c = loading::run(&mut sys, Vector::<D>::zeros(), size, load)?;
@@ -468,8 +547,13 @@ impl<const D: usize> Shared<D> {
                     .lock()
                     .unwrap_or_else(|e| e.into_inner())
                     .push(format!(
-                        "Θ = {:.5}, α/β = {:.4}, γ = {:.3}: {msg}",
-                        shape.theta, shape.alpha_over_beta, shape.gamma
+                        "Θ = {:.5}, α/β = {:.4}, γ = {:.5}{}: {msg}",
+                        shape.theta,
+                        shape.alpha_over_beta,
+                        shape.gamma,
+                        shape
+                            .tensile_strain
+                            .map_or(String::new(), |e| format!(", ε_t = {e:.4e}"))
                     ));
                 None
             }
@@ -654,13 +738,45 @@ fn run_dim<const D: usize>(opt: &FitOptions) -> Result<FitResult> {
 
     // Stage 1: the packing and a start point.
     opt.protocol.validate()?;
-    // 2D fits need a bundled chart; a 3D fit without one starts from a simulated grid.
-    let chart_points = match chart::bundled(D, opt.protocol) {
-        Ok((text, name)) => Some(chart::parse(text, name)?),
-        Err(e) if D == 2 => return Err(e),
-        Err(_) => None,
+    opt.model
+        .validate_named(["--repulsion-onset", "--tensile-strain", "--angle-stiffness"])?;
+    // A fit of model options moves ε_t and γ on the bidisperse packing.
+    let options_fit = !opt.model.is_paper();
+    if options_fit {
+        if opt.model.tensile_strain().is_none() {
+            return Err(DemError::invalid(
+                "--model",
+                "options under Eq. 3",
+                "the paper's model, or model options with a bond strain (--model extended, or --tensile-strain): the fit of options moves ε_t and γ",
+            ));
+        }
+        if !matches!(opt.protocol, Protocol::Bidisperse { .. }) {
+            return Err(DemError::invalid(
+                "--packing",
+                opt.protocol.name(),
+                "bidisperse for a fit of model options (their start was measured there)",
+            ));
+        }
+    }
+    // 2D fits of the paper's model need a bundled chart; a 3D fit without one starts
+    // from a simulated grid; a fit of options starts from the measured slopes.
+    let chart_points = if options_fit {
+        None
+    } else {
+        match chart::bundled(D, opt.protocol) {
+            Ok((text, name)) => Some(chart::parse(text, name)?),
+            Err(e) if D == 2 => return Err(e),
+            Err(_) => None,
+        }
     };
+    let ln_strain = [(1e-5f64).ln(), (0.1f64).ln()];
     let bounds = match &chart_points {
+        _ if options_fit => Bounds {
+            theta: [OPTIONS_THETA; 2],
+            ln_ratio: [OPTIONS_ALPHA_OVER_BETA.ln(); 2],
+            gamma: [0.5, 0.9995],
+            ln_strain,
+        },
         Some(pts) => Bounds {
             theta: [
                 pts.iter().map(|p| p.theta).fold(f64::INFINITY, f64::min),
@@ -668,11 +784,13 @@ fn run_dim<const D: usize>(opt: &FitOptions) -> Result<FitResult> {
             ],
             ln_ratio: [(1e-3f64).ln(), (1e3f64).ln()],
             gamma: [0.5, 0.995],
+            ln_strain,
         },
         None => Bounds {
             theta: grid_3d_bounds(opt.protocol),
             ln_ratio: [(1e-3f64).ln(), (1e3f64).ln()],
             gamma: [0.5, 0.995],
+            ln_strain,
         },
     };
     let bar = opt.progress.then(|| {
@@ -697,6 +815,7 @@ fn run_dim<const D: usize>(opt: &FitOptions) -> Result<FitResult> {
         weights: opt.weights,
         bounds,
         load,
+        model: opt.model,
         packings: Mutex::new(HashMap::new()),
         memo: Mutex::new(HashMap::new()),
         simulations: AtomicUsize::new(0),
@@ -707,6 +826,29 @@ fn run_dim<const D: usize>(opt: &FitOptions) -> Result<FitResult> {
         refused: Mutex::new(Vec::new()),
     });
     let start = match &chart_points {
+        _ if options_fit => {
+            // σt/E ≈ 0.70 ε_t and σc/E ≈ 0.73 (1 − γ) at the options' packing.
+            let p = &m.properties;
+            let e = p.youngs_modulus.value;
+            let shape = ShapeParams {
+                theta: OPTIONS_THETA,
+                alpha_over_beta: OPTIONS_ALPHA_OVER_BETA,
+                gamma: 1.0 - p.compressive_strength.value / e / OPTIONS_GAMMA_SLOPE,
+                tensile_strain: Some(p.tensile_strength.value / e / OPTIONS_STRAIN_SLOPE),
+            };
+            if bounds.excess(&shape) > 0.0 {
+                return Err(DemError::invalid(
+                    "the material's targets",
+                    format!(
+                        "σt/E = {:.3e}, σc/E = {:.3e}",
+                        p.tensile_strength.value / e,
+                        p.compressive_strength.value / e
+                    ),
+                    "ratios that put the options' start (ε_t, γ) inside 10⁻⁵ ≤ ε_t ≤ 0.1 and 0.5 ≤ γ ≤ 0.9995",
+                ));
+            }
+            shape
+        }
         Some(pts) => {
             let (p, s) = chart::best(pts, &targets, &opt.weights)
                 .ok_or_else(|| DemError::Numerical("no charted point can be scored".into()))?;
@@ -714,6 +856,7 @@ fn run_dim<const D: usize>(opt: &FitOptions) -> Result<FitResult> {
                 theta: p.theta,
                 alpha_over_beta: p.alpha_over_beta,
                 gamma: p.gamma,
+                tensile_strain: None,
             };
             let mut h = history.lock().unwrap_or_else(|e| e.into_inner());
             h.push(shared.row("chart", 0, shape, Some(s)));
@@ -729,6 +872,7 @@ fn run_dim<const D: usize>(opt: &FitOptions) -> Result<FitResult> {
                         theta,
                         alpha_over_beta: ratio,
                         gamma: 0.9,
+                        tensile_strain: None,
                     };
                     let s = shared.score(shape)?;
                     let mut h = history.lock().unwrap_or_else(|e| e.into_inner());
@@ -750,9 +894,20 @@ fn run_dim<const D: usize>(opt: &FitOptions) -> Result<FitResult> {
 
     // Stage 2: Nelder-Mead over the shape.
     // The simplex spans half a chart cell in Θ and a factor 1.5 in α/β (and 0.04 in γ).
-    let free = Free {
-        theta: !(opt.fix_theta && chart_points.is_some()),
-        gamma: opt.fit_gamma,
+    let free = if options_fit {
+        Free {
+            theta: false,
+            ratio: false,
+            gamma: true,
+            strain: true,
+        }
+    } else {
+        Free {
+            theta: !(opt.fix_theta && chart_points.is_some()),
+            ratio: true,
+            gamma: opt.fit_gamma,
+            strain: false,
+        }
     };
     let x0 = start.to_vec(free);
     // The start as the optimiser sees it (exp(ln r) may differ from r in the last bit),
@@ -768,14 +923,20 @@ fn run_dim<const D: usize>(opt: &FitOptions) -> Result<FitResult> {
         } else {
             -0.01
         };
-        // One vertex per free parameter, each moved along its own axis.
-        let mut steps = Vec::with_capacity(3);
+        // One vertex per free parameter, each moved along its own axis; the options' ε_t
+        // and 1 − γ by 10 %, about twice the start's error on the SiC trial card.
+        let mut steps = Vec::with_capacity(4);
         if free.theta {
             steps.push(dtheta);
         }
-        steps.push(1.5f64.ln());
+        if free.ratio {
+            steps.push(1.5f64.ln());
+        }
         if free.gamma {
-            steps.push(-0.04);
+            steps.push(if free.log_gamma() { 1.1f64.ln() } else { -0.04 });
+        }
+        if free.strain {
+            steps.push(1.1f64.ln());
         }
         let mut simplex = vec![x0.clone(); x0.len() + 1];
         for (k, d) in steps.into_iter().enumerate() {
@@ -1065,6 +1226,12 @@ fn run_dim<const D: usize>(opt: &FitOptions) -> Result<FitResult> {
             tension_strain * 100.0
         ));
     }
+    if let Some(e) = best.tensile_strain {
+        notes.push(format!(
+            "Model options beyond the paper: repulsion onset λ = {}, bond-strain tension ε_t = {e:.4e} (fitted), angle springs κ = {} and γ = {:.5} (fitted) on the bidisperse packing at Θ = {} with α/β = {}; E_t and E_c are one modulus at small strain, weighed against the one E.",
+            opt.model.repulsion_onset, opt.model.angle_stiffness, best.gamma, best.theta, best.alpha_over_beta
+        ));
+    }
     if check.is_none() {
         notes.push("No fresh-seed or size check was run (--check 0 or --accuracy quick): the predictions are those of the fitted packings only.".into());
     }
@@ -1144,6 +1311,16 @@ fn run_dim<const D: usize>(opt: &FitOptions) -> Result<FitResult> {
     };
     let (nu_t, nu_c) = (nu(|c| &c.0), nu(|c| &c.1));
     let nu_target = p.poissons_ratio.value;
+    let free_names: Vec<&str> = [
+        (free.theta, "theta"),
+        (free.ratio, "alpha_over_beta"),
+        (free.gamma, "gamma"),
+        (free.strain, "tensile_strain"),
+    ]
+    .iter()
+    .filter(|f| f.0)
+    .map(|f| f.1)
+    .collect();
     let card = MaterialCard {
         schema: "dem-fit/card/1".into(),
         material: name.clone(),
@@ -1151,8 +1328,8 @@ fn run_dim<const D: usize>(opt: &FitOptions) -> Result<FitResult> {
         alpha_pa: alpha,
         beta_pa: beta,
         gamma: best.gamma,
-        // The fit calibrates the paper's model.
-        model: None,
+        // None for the paper's model (its cards are written as they always were).
+        model: crate::card::CardModel::of(best.options(opt.model)),
         packing: CardPacking::of(opt.protocol, best.theta),
         density_kg_m3: p.density.value,
         targets: json!({
@@ -1216,7 +1393,11 @@ fn run_dim<const D: usize>(opt: &FitOptions) -> Result<FitResult> {
             },
             "objective": "weighted mean of ln²(predicted/target); β closed-form",
             "objective_value": scaled.cost,
-            "start": {"theta": start.theta, "alpha_over_beta": start.alpha_over_beta, "gamma": start.gamma},
+            "start": match start.tensile_strain {
+                None => json!({"theta": start.theta, "alpha_over_beta": start.alpha_over_beta, "gamma": start.gamma}),
+                Some(e) => json!({"theta": start.theta, "alpha_over_beta": start.alpha_over_beta, "gamma": start.gamma, "tensile_strain": e}),
+            },
+            "free": free_names,
             "alpha_over_beta": best.alpha_over_beta,
             "load": {"tension": load[0], "compression": load[1]},
         }),
@@ -1242,11 +1423,19 @@ fn run_dim<const D: usize>(opt: &FitOptions) -> Result<FitResult> {
                 )
             })
             .collect();
+        let options = match best.tensile_strain {
+            None => String::new(),
+            Some(e) => format!(
+                ", ε_t = {e:.3e}, λ = {}, κ = {}",
+                opt.model.repulsion_onset, opt.model.angle_stiffness
+            ),
+        };
         let title = format!(
-            "{name} {D}D {}: fitted α = {:.3e} Pa, β = {:.3e} Pa, γ = {:.3}, Θ = {:.4}, N = {}",
+            "{name} {D}D {}: fitted α = {:.3e} Pa, β = {:.3e} Pa, γ = {:.*}, Θ = {:.4}{options}, N = {}",
             kind.name(),
             alpha,
             beta,
+            if best.tensile_strain.is_some() { 4 } else { 3 },
             best.gamma,
             best.theta,
             ev.curves.first().map_or(n, |c| c.0.n),

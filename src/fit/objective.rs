@@ -40,7 +40,12 @@ impl Default for Weights {
 impl Weights {
     /// Parses `et=0,ec=1,st=1,sc=1` (any subset; the rest keep their defaults).
     pub fn parse(s: &str) -> Result<Self> {
-        let mut w = Weights::default();
+        Self::parse_over(s, Weights::default())
+    }
+
+    /// [`Weights::parse`] over `base` (the keys not named keep `base`'s weights).
+    pub fn parse_over(s: &str, base: Weights) -> Result<Self> {
+        let mut w = base;
         for part in s.split(',').filter(|p| !p.trim().is_empty()) {
             let (k, v) = part.split_once('=').ok_or_else(|| {
                 DemError::invalid("--weights", part, "KEY=VALUE pairs, keys et, ec, st, sc")
