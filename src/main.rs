@@ -259,7 +259,10 @@ struct StudyArgs {
     #[command(flatten)]
     pk: PackingArgs,
     /// `fig4`, `paired`, `size`: model options beyond the paper (default: the card's, else
-    /// the paper's model).
+    /// the paper's model). `accuracy --material`: with --tensile-strain the levels fit
+    /// the options (ε_t and γ, as `dem-fit --material M --tensile-strain …` does;
+    /// `--repulsion-onset 0.97 --tensile-strain 1e-3 --angle-stiffness 0.1` is
+    /// `--model extended`).
     #[command(flatten)]
     model: ModelArgs,
     /// `fig4`, `paired`, `size`: packing fraction Θ (default: the card's, or the
@@ -1077,6 +1080,8 @@ fn levels_cmd(a: &StudyArgs, m: &str) -> Result<()> {
         })
         .collect::<Result<Vec<_>>>()?;
     let t = std::time::Instant::now();
+    // With --tensile-strain the levels fit the model options, as `dem-fit fit` does.
+    let model = a.model.over(ModelOptions::PAPER)?;
     let base = FitOptions {
         material: dem_fit::material::MaterialTargets::bundled(m)?,
         dim: 2,
@@ -1086,7 +1091,11 @@ fn levels_cmd(a: &StudyArgs, m: &str) -> Result<()> {
         max_iters: None,
         seed: 1,
         protocol: dem_fit::fit::default_protocol(2),
-        weights: Weights::default(),
+        weights: if model.is_paper() {
+            Weights::default()
+        } else {
+            Weights([1.0; 4])
+        },
         out: a.out.clone(),
         size: 0.01,
         progress: std::io::IsTerminal::is_terminal(&std::io::stderr()),
@@ -1094,7 +1103,7 @@ fn levels_cmd(a: &StudyArgs, m: &str) -> Result<()> {
         fit_gamma: false,
         fix_theta: true,
         f_tol_rel: None,
-        model: ModelOptions::PAPER,
+        model,
     };
     let rows = levels::levels(&base, &levels_list, &a.out).context("dem-fit study accuracy")?;
     levels::write_levels(&a.out, &rows)?;

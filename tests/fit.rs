@@ -577,3 +577,27 @@ fn a_fit_of_options_needs_a_bond_strain_and_the_bidisperse_packing() {
     assert!(e.contains("--angle-stiffness"), "{e}");
     assert!(!out.join("sic.json").exists());
 }
+
+/// The committed cards of the extended model (`fits/extended/`) reproduce: their own
+/// tension tests on the fit's seeds give exactly the card's E_t and σt (the compression
+/// tests, 5 × dearer, are covered by the fit test above), and they carry the model.
+#[test]
+fn the_committed_extended_cards_reproduce_their_tension_predictions() {
+    let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("fits/extended");
+    for m in ["sic", "al2o3", "alon"] {
+        let card = MaterialCard::read(&dir.join(format!("{m}.json"))).unwrap();
+        let o = card.model_options().unwrap();
+        assert_eq!(o.repulsion_onset, 0.97, "{m}");
+        assert_eq!(o.angle_stiffness, 0.1, "{m}");
+        assert!(o.tensile_strain().is_some(), "{m}");
+        let n = card.fit["n_requested"].as_u64().unwrap() as usize;
+        let k = card.fit["realizations"].as_u64().unwrap() as usize;
+        let [e, s] = predict(&card, TestKind::Tension, n, 1, k);
+        assert_eq!(e.0, pred(&card, "youngs_modulus_tension_pa").0, "{m}");
+        assert_eq!(s.0, pred(&card, "tensile_strength_pa").0, "{m}");
+        // One modulus: the compression modulus the card predicts is the same.
+        let ec = pred(&card, "youngs_modulus_compression_pa").0;
+        assert!((e.0 / ec - 1.0).abs() < 1e-5, "{m}: E_t {} E_c {ec}", e.0);
+        assert!(card.out_of_reach.is_empty(), "{m}: {:?}", card.out_of_reach);
+    }
+}
