@@ -239,6 +239,19 @@ fn bad_options_are_clear_errors() {
             ],
             "bidisperse",
         ),
+        (
+            vec![
+                "--material",
+                "sic",
+                "--model",
+                "extended",
+                "--dim",
+                "3",
+                "--out",
+                out,
+            ],
+            "measured in 2D",
+        ),
     ] {
         let (ok, _, err) = run(&args);
         assert!(!ok, "{args:?} should fail");

@@ -750,6 +750,13 @@ fn run_dim<const D: usize>(opt: &FitOptions) -> Result<FitResult> {
                 "the paper's model, or model options with a bond strain (--model extended, or --tensile-strain): the fit of options moves ε_t and γ",
             ));
         }
+        if D != 2 {
+            return Err(DemError::invalid(
+                "--dim",
+                D,
+                "2 for a fit of model options (their start slopes were measured in 2D)",
+            ));
+        }
         if !matches!(opt.protocol, Protocol::Bidisperse { .. }) {
             return Err(DemError::invalid(
                 "--packing",
