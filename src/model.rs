@@ -12,8 +12,10 @@
 //!
 //! Model options beyond the paper ([`ModelOptions`], a card's `model`): the repulsion's
 //! onset at λ·d0 for the pairs that were bonded (Eq. 1 with d0 replaced by λd0, continuous
-//! in energy and force), and a bond-strain tensile criterion d > (1 + ε_t)·d0 in place of
-//! Eq. 3. The defaults (λ = 1, Eq. 3) are the paper's model, bit for bit.
+//! in energy and force), a bond-strain tensile criterion d > (1 + ε_t)·d0 in place of
+//! Eq. 3, and three-body bond-angle springs of stiffness κ (`engine::angles`). The
+//! defaults (λ = 1, Eq. 3, κ = 0) are the paper's model, bit for bit;
+//! [`ModelOptions::EXTENDED`] are the options the fit calibrates with `--model extended`.
 //!
 //! Forces are returned as a coefficient `c` such that the force on particle i from j is
 //! `c · (x_j − x_i)` (N), i.e. `c = V'(d)/d` (N/m).

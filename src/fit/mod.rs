@@ -15,6 +15,11 @@
 //!    card's predictions are exactly what `dem-fit curve --card` computes for the same
 //!    seeds and N. Targets still more than 5 % off are listed in `out_of_reach`, with
 //!    the chart's reachable range as the reason.
+//!
+//! With model options that have a bond strain ([`FitOptions::model`], `--model
+//! extended`), stage 1 is the start the measured slopes give ([`OPTIONS_STRAIN_SLOPE`],
+//! [`OPTIONS_GAMMA_SLOPE`]) at Θ = [`OPTIONS_THETA`] and α/β = [`OPTIONS_ALPHA_OVER_BETA`],
+//! and stage 2 moves ln ε_t and ln(1 − γ); the other stages are the same.
 
 pub mod chart;
 mod history;
