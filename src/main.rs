@@ -438,7 +438,8 @@ impl ModelArgs {
             || self.angle_stiffness.is_some()
     }
 
-    /// The options of a fit: these flags over `base`.
+    /// These flags over `base` (an error names a flag: `base` is valid, a card's having
+    /// been checked when it was read).
     fn over(&self, base: ModelOptions) -> Result<ModelOptions> {
         let mut o = base;
         if let Some(l) = self.repulsion_onset {
@@ -450,28 +451,16 @@ impl ModelArgs {
         if let Some(k) = self.angle_stiffness {
             o.angle_stiffness = k;
         }
-        o.validate_named(["--repulsion-onset", "--tensile-strain", "--angle-stiffness"])?;
+        o.validate_named(ModelOptions::FLAGS)?;
         Ok(o)
     }
 
     /// The options: these flags over the card's `model` over the paper's model.
     fn options(&self, card: Option<&dem_fit::card::MaterialCard>) -> Result<ModelOptions> {
-        let mut o = match card {
+        self.over(match card {
             Some(c) => c.model_options()?,
             None => ModelOptions::PAPER,
-        };
-        if let Some(l) = self.repulsion_onset {
-            o.repulsion_onset = l;
-        }
-        if let Some(e) = self.tensile_strain {
-            o.tension = TensileCriterion::Strain(e);
-        }
-        if let Some(k) = self.angle_stiffness {
-            o.angle_stiffness = k;
-        }
-        // The card's values are valid (checked when it was read): an error names a flag.
-        o.validate_named(["--repulsion-onset", "--tensile-strain", "--angle-stiffness"])?;
-        Ok(o)
+        })
     }
 }
 
@@ -1091,11 +1080,7 @@ fn levels_cmd(a: &StudyArgs, m: &str) -> Result<()> {
         max_iters: None,
         seed: 1,
         protocol: dem_fit::fit::default_protocol(2),
-        weights: if model.is_paper() {
-            Weights::default()
-        } else {
-            Weights([1.0; 4])
-        },
+        weights: Weights::for_model(&model),
         out: a.out.clone(),
         size: 0.01,
         progress: std::io::IsTerminal::is_terminal(&std::io::stderr()),
@@ -1186,12 +1171,7 @@ fn fit_cmd(a: &FitArgs) -> Result<()> {
         ModelArg::Paper => ModelOptions::PAPER,
         ModelArg::Extended => ModelOptions::EXTENDED,
     })?;
-    // One E for both moduli: a fit of options weighs all four targets alike.
-    let weights = if model.is_paper() {
-        Weights::parse(&a.weights)?
-    } else {
-        Weights::parse_over(&a.weights, Weights([1.0; 4]))?
-    };
+    let weights = Weights::parse_over(&a.weights, Weights::for_model(&model))?;
     let material = match &a.materials {
         Some(dir) => dem_fit::material::MaterialTargets::load(m, dir)?,
         None => dem_fit::material::MaterialTargets::bundled(m)?,

@@ -79,6 +79,10 @@ impl ModelOptions {
         *self == Self::PAPER
     }
 
+    /// The command-line options of λ, ε_t and κ, for [`ModelOptions::validate_named`].
+    pub const FLAGS: [&'static str; 3] =
+        ["--repulsion-onset", "--tensile-strain", "--angle-stiffness"];
+
     /// Checks 0 < λ ≤ 1, 0 < ε_t ≤ 1 and 0 ≤ κ ≤ 100, naming the card's field
     /// (`model.repulsion_onset`, `model.tensile_strain`, `model.angle_stiffness`).
     pub fn validate(&self) -> Result<()> {

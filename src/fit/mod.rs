@@ -743,8 +743,7 @@ fn run_dim<const D: usize>(opt: &FitOptions) -> Result<FitResult> {
 
     // Stage 1: the packing and a start point.
     opt.protocol.validate()?;
-    opt.model
-        .validate_named(["--repulsion-onset", "--tensile-strain", "--angle-stiffness"])?;
+    opt.model.validate_named(ModelOptions::FLAGS)?;
     // A fit of model options moves ε_t and γ on the bidisperse packing.
     let options_fit = !opt.model.is_paper();
     if options_fit {

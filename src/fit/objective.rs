@@ -38,6 +38,16 @@ impl Default for Weights {
 }
 
 impl Weights {
+    /// The default weights of a fit of `model`: [`Weights::default`] for the paper's
+    /// model, all 1 for model options (E_t and E_c are one modulus there).
+    pub fn for_model(model: &crate::model::ModelOptions) -> Self {
+        if model.is_paper() {
+            Weights::default()
+        } else {
+            Weights([1.0; 4])
+        }
+    }
+
     /// Parses `et=0,ec=1,st=1,sc=1` (any subset; the rest keep their defaults).
     pub fn parse(s: &str) -> Result<Self> {
         Self::parse_over(s, Weights::default())
