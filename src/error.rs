@@ -29,11 +29,11 @@ pub enum DemError {
     #[error("numerical failure: {0}")]
     Numerical(String),
     /// Reading or writing a file failed.
-    #[error("{path}: {source}")]
+    #[error("{path}: {error}")]
     Io {
         path: String,
-        #[source]
-        source: std::io::Error,
+        /// The operating system's error (its text is part of the message, not a source).
+        error: std::io::Error,
     },
     /// A file could not be parsed.
     #[error("{path}: {message}")]

@@ -7,9 +7,9 @@ use std::path::Path;
 
 /// Writes `bytes` to `path` atomically (temporary file + rename).
 pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
-    let io_err = |source| DemError::Io {
+    let io_err = |error| DemError::Io {
         path: path.display().to_string(),
-        source,
+        error,
     };
     let dir = path
         .parent()
@@ -48,9 +48,9 @@ pub fn write_json<T: serde::Serialize>(path: &Path, value: &T) -> Result<()> {
 /// the line).
 pub fn read_json<T: serde::de::DeserializeOwned>(path: &Path) -> Result<T> {
     let p = path.display().to_string();
-    let text = std::fs::read_to_string(path).map_err(|source| DemError::Io {
+    let text = std::fs::read_to_string(path).map_err(|error| DemError::Io {
         path: p.clone(),
-        source,
+        error,
     })?;
     serde_json::from_str(&text).map_err(|e| DemError::Parse {
         path: p,

@@ -142,9 +142,9 @@ impl MaterialTargets {
     /// Reads and checks one target file.
     pub fn read(path: &Path) -> Result<Self> {
         let p = path.display().to_string();
-        let text = std::fs::read_to_string(path).map_err(|source| DemError::Io {
+        let text = std::fs::read_to_string(path).map_err(|error| DemError::Io {
             path: p.clone(),
-            source,
+            error,
         })?;
         Self::parse(&text, &p)
     }

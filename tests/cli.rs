@@ -252,6 +252,23 @@ fn bad_options_are_clear_errors() {
             ],
             "measured in 2D",
         ),
+        (
+            vec!["impact", "--scenes", "scenes/eoi-sic.json", "--out", out],
+            "--sweep",
+        ),
+        (
+            vec![
+                "impact",
+                "--sweep",
+                "--scenes",
+                "no-such-scene.json",
+                "--ns",
+                "100",
+                "--out",
+                out,
+            ],
+            "no-such-scene.json: No such file",
+        ),
     ] {
         let (ok, _, err) = run(&args);
         assert!(!ok, "{args:?} should fail");
@@ -873,4 +890,12 @@ fn the_extended_model_fit_weighs_one_modulus_and_writes_its_model() {
     assert_eq!(c["fit"]["weights"]["youngs_modulus_tension"], 0.0);
     assert_eq!(c["fit"]["weights"]["compressive_strength"], 1.0);
     assert_eq!(c["model"]["angle_stiffness"], 0.1);
+}
+
+#[test]
+fn a_missing_file_is_named_once_with_the_systems_reason() {
+    let (ok, _, err) = run(&["impact", "no-such-scene.json"]);
+    assert!(!ok);
+    assert!(err.contains("no-such-scene.json"), "{err}");
+    assert_eq!(err.matches("No such file or directory").count(), 1, "{err}");
 }

@@ -261,6 +261,18 @@ fn bundled_scenes_parse_and_refer_to_bundled_cards() {
         assert_eq!(card.dim, 2);
         assert_eq!(s.target.n, 100_000);
         assert_eq!(s.has("failure"), name != "eoi-sic-elastic");
+        assert!(card.model_options().unwrap().is_paper(), "{name}");
+    }
+    // scenes/extended/: the same tiles with the model options' cards.
+    for m in ["sic", "al2o3", "alon"] {
+        let (s, card, _) = Scene::read(&dir.join(format!("scenes/extended/eoi-{m}.json"))).unwrap();
+        let (paper, _, _) = Scene::read(&dir.join(format!("scenes/eoi-{m}.json"))).unwrap();
+        assert_eq!(s.name, format!("eoi-{m}-extended"));
+        assert_eq!(s.target.card, Path::new(&format!("fits/extended/{m}.json")));
+        assert_eq!(s.target.n, paper.target.n);
+        assert_eq!(s.duration_s, paper.duration_s);
+        let o = card.model_options().unwrap();
+        assert!(!o.is_paper() && o.tensile_strain().is_some(), "{m}");
     }
 }
 

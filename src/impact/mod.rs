@@ -474,7 +474,7 @@ fn run_dim<const D: usize>(
     if vtk_dt.is_some() {
         std::fs::create_dir_all(opt.out.join("vtk")).map_err(|e| DemError::Io {
             path: opt.out.join("vtk").display().to_string(),
-            source: e,
+            error: e,
         })?;
     }
     sys.evaluate(true);

@@ -1,0 +1,218 @@
+//! `dem-fit --material M` and `dem-fit fit`: the calibration.
+
+use super::*;
+use anyhow::Context;
+
+#[derive(Args, Debug)]
+pub(crate) struct FitArgs {
+    /// Material to calibrate: a target file materials/M.json (sic, al2o3, alon, ...).
+    #[arg(long)]
+    pub(crate) material: Option<String>,
+    /// Accuracy: quick (N = 800, 2 realisations, the charted start alone, no checks),
+    /// standard (N = 800, 8 realisations, 8 iterations) or precise (N = 800, 16
+    /// realisations, 15 iterations); both with 8-realisation checks at N and 4 N.
+    #[arg(long, default_value = "standard")]
+    pub(crate) accuracy: String,
+    /// Dimension: 2 or 3.
+    #[arg(long, default_value_t = 2)]
+    pub(crate) dim: usize,
+    /// Seed of the first packing realisation (common random numbers: seed, seed + 1, ...).
+    #[arg(long, default_value_t = 1)]
+    pub(crate) seed: u64,
+    /// Target weights, e.g. `et=0,ec=1,st=1,sc=1` (tensile and compressive modulus,
+    /// tensile and compressive strength; unnamed keys keep their defaults).
+    #[arg(long, default_value = "")]
+    pub(crate) weights: String,
+    /// Override the level's particles per sample.
+    #[arg(long)]
+    pub(crate) n: Option<usize>,
+    /// Override the level's realisations per evaluation.
+    #[arg(long)]
+    pub(crate) realizations: Option<usize>,
+    /// Override the level's Nelder-Mead iteration limit.
+    #[arg(long)]
+    pub(crate) max_iters: Option<u64>,
+    /// Size check: rerun the fitted card at this many times N on fresh seeds and record
+    /// which predictions hold, after the same check on fresh seeds at N (0 skips both;
+    /// default 4, and 0 for --accuracy quick).
+    #[arg(long)]
+    pub(crate) check: Option<usize>,
+    /// Put γ into the optimiser's simplex (by default γ comes from the chart: uniaxial
+    /// tests hardly depend on it).
+    #[arg(long)]
+    pub(crate) fit_gamma: bool,
+    /// Put the packing fraction Θ into the optimiser's simplex as well (by default the
+    /// chart chooses the packing and the simplex moves α/β, and γ with --fit-gamma; a 3D
+    /// protocol without a bundled chart always has Θ in the simplex).
+    #[arg(long)]
+    pub(crate) free_theta: bool,
+    /// FIRE force tolerance of the tests, relative to β·R0² (default: 1e-3 on the
+    /// bidisperse packing, 2e-4 on the others); the card records it.
+    #[arg(long)]
+    pub(crate) f_tol: Option<f64>,
+    /// Packing protocol of the calibration samples (default: bidisperse in 2D, relaxed in
+    /// 3D; 2D needs a protocol with a bundled chart: relaxed or bidisperse).
+    #[command(flatten)]
+    pub(crate) pk: PackingArgs,
+    /// Folder of target files to read instead of the bundled ones (materials/, embedded in
+    /// the binary).
+    #[arg(long)]
+    pub(crate) materials: Option<PathBuf>,
+    /// Output folder: DIR/M.json (the card), M-tension.svg, M-compression.svg, M-history.csv.
+    #[arg(long, default_value = "fits")]
+    pub(crate) out: PathBuf,
+    /// The model to calibrate: paper (Eqs. 1-4; the fit moves α/β from the bundled chart)
+    /// or extended (λ = 0.97, a bond strain ε_t, angle springs κ = 0.1: the fit moves ε_t
+    /// and γ on the bidisperse packing at Θ = 1.2, and weighs E_t, E_c, σt, σc alike).
+    /// --repulsion-onset and --angle-stiffness override λ and κ; --tensile-strain alone
+    /// also makes a fit of options (its value is only the criterion's kind: the fit
+    /// moves ε_t).
+    #[arg(long, value_enum, default_value = "paper")]
+    pub(crate) model: ModelArg,
+    #[command(flatten)]
+    pub(crate) options: ModelArgs,
+}
+
+/// The model a fit calibrates.
+#[derive(Clone, Copy, Debug, PartialEq, ValueEnum)]
+pub(crate) enum ModelArg {
+    /// The paper's Eqs. 1-4.
+    Paper,
+    /// λ = 0.97, a fitted bond strain ε_t and angle springs κ = 0.1.
+    Extended,
+}
+
+impl FitArgs {
+    /// Whether any fit option differs from its default (given on the command line).
+    pub(crate) fn given(&self) -> bool {
+        self.material.is_some()
+            || self.accuracy != "standard"
+            || self.dim != 2
+            || self.seed != 1
+            || !self.weights.is_empty()
+            || self.n.is_some()
+            || self.realizations.is_some()
+            || self.max_iters.is_some()
+            || self.materials.is_some()
+            || self.check.is_some()
+            || self.fit_gamma
+            || self.free_theta
+            || self.f_tol.is_some()
+            || self.pk.given()
+            || self.out != std::path::Path::new("fits")
+            || self.model != ModelArg::Paper
+            || self.options.given()
+    }
+}
+
+pub(crate) fn fit_cmd(a: &FitArgs) -> Result<()> {
+    use dem_fit::fit::{self, Accuracy, FitOptions, objective::Weights};
+    use std::io::IsTerminal;
+    let Some(m) = &a.material else {
+        bail!("missing --material: name a target file of materials/ (e.g. --material sic)");
+    };
+    check_dim(a.dim)?;
+    let accuracy = Accuracy::parse(&a.accuracy)?;
+    let model = a.options.over(match a.model {
+        ModelArg::Paper => ModelOptions::PAPER,
+        ModelArg::Extended => ModelOptions::EXTENDED,
+    })?;
+    let weights = Weights::parse_over(&a.weights, Weights::for_model(&model))?;
+    let material = match &a.materials {
+        Some(dir) => dem_fit::material::MaterialTargets::load(m, dir)?,
+        None => dem_fit::material::MaterialTargets::bundled(m)?,
+    };
+    if a.n == Some(0) {
+        bail!("invalid --n 0: expected at least 1 particle");
+    }
+    let opt = FitOptions {
+        material,
+        dim: a.dim,
+        accuracy,
+        n: a.n,
+        realizations: a.realizations,
+        max_iters: a.max_iters,
+        seed: a.seed,
+        protocol: a
+            .pk
+            .protocol(ProtocolArg::of(dem_fit::fit::default_protocol(a.dim)), None)?,
+        weights,
+        out: a.out.clone(),
+        size: 0.01,
+        progress: std::io::stderr().is_terminal(),
+        check_factor: a.check,
+        fit_gamma: a.fit_gamma,
+        fix_theta: !a.free_theta,
+        f_tol_rel: a.f_tol,
+        model,
+    };
+    let set = accuracy.settings();
+    eprintln!(
+        "fit {m} ({}D, {} accuracy: N = {}, {} realisations, <= {} iterations; weights E_t {}, E_c {}, σt {}, σc {})",
+        a.dim,
+        accuracy.name(),
+        a.n.unwrap_or(set.n),
+        a.realizations.unwrap_or(set.realizations),
+        a.max_iters.unwrap_or(set.max_iters),
+        weights.0[0],
+        weights.0[1],
+        weights.0[2],
+        weights.0[3]
+    );
+    let r = fit::run(&opt).with_context(|| format!("dem-fit --material {m}"))?;
+    let c = &r.card;
+    let pred = |k: &str| c.predicted[k].as_f64().unwrap_or(f64::NAN);
+    let err = |k: &str| c.relative_error[k].as_f64().unwrap_or(f64::NAN) * 100.0;
+    println!(
+        "{m}: alpha = {:.4e} Pa, beta = {:.4e} Pa, gamma = {:.4}, {} theta = {:.4}",
+        c.alpha_pa, c.beta_pa, c.gamma, c.packing.protocol, c.packing.theta
+    );
+    for (label, key, unit, scale) in [
+        ("E (tension)", "youngs_modulus_tension", "GPa", 1e9),
+        ("E (compression)", "youngs_modulus_compression", "GPa", 1e9),
+        ("tensile strength", "tensile_strength", "MPa", 1e6),
+        ("compressive strength", "compressive_strength", "MPa", 1e6),
+    ] {
+        println!(
+            "  {label:<21} {:>9.1} ± {:>7.1} {unit}  ({:+.1} %)",
+            pred(&format!("{key}_pa")) / scale,
+            pred(&format!("{key}_pa_std")) / scale,
+            err(key)
+        );
+    }
+    if !c.out_of_reach.is_empty() {
+        eprintln!("out of reach: {}", c.out_of_reach.join(", "));
+    }
+    if !c.seed_dependent.is_empty() {
+        eprintln!(
+            "seed-dependent (failed the bar on {} fresh seeds at N = {}): {}",
+            c.check["fresh_seeds"]["seeds"]
+                .as_array()
+                .map_or(0, Vec::len),
+            c.check["fresh_seeds"]["n"],
+            c.seed_dependent.join(", ")
+        );
+    }
+    if !c.size_dependent.is_empty() {
+        eprintln!(
+            "size-dependent (failed the bar on {} fresh seeds at N = {}): {}",
+            c.check["seeds"].as_array().map_or(0, Vec::len),
+            c.check["n"],
+            c.size_dependent.join(", ")
+        );
+    }
+    for n in &c.notes {
+        eprintln!("note: {n}");
+    }
+    eprintln!(
+        "{} simulations in {:.1} s; wrote {}",
+        c.fit["simulations"],
+        c.fit["seconds"].as_f64().unwrap_or(0.0),
+        r.files
+            .iter()
+            .map(|p| p.display().to_string())
+            .collect::<Vec<_>>()
+            .join(", ")
+    );
+    Ok(())
+}
