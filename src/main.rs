@@ -2,7 +2,7 @@
 //! library and reports errors with context. All the work happens in the library.
 
 use anyhow::{Context, Result, bail};
-use clap::{Parser, Subcommand};
+use clap::{CommandFactory, FromArgMatches, Parser, Subcommand};
 
 mod cli;
 
@@ -52,7 +52,11 @@ enum Command {
 }
 
 fn main() -> std::process::ExitCode {
-    let cli = Cli::parse();
+    let matches = Cli::command().get_matches();
+    let cli = match Cli::from_arg_matches(&matches) {
+        Ok(c) => c,
+        Err(e) => e.exit(),
+    };
     let result = (|| -> Result<()> {
         let mut builder = rayon::ThreadPoolBuilder::new();
         if let Some(t) = cli.threads {
@@ -62,9 +66,9 @@ fn main() -> std::process::ExitCode {
             builder = builder.num_threads(t);
         }
         let pool = builder.build().context("cannot start the thread pool")?;
-        if cli.command.is_some() && cli.fit.given() {
+        if let Some(flag) = cli.command.as_ref().and(fit_option_given(&matches)) {
             bail!(
-                "the fit options (--material, --accuracy, --dim, ...) before a subcommand belong to the default action `dem-fit --material M`: put the subcommand's options after its name"
+                "--{flag} before a subcommand is an option of the default action `dem-fit --material M`: put the subcommand's options after its name"
             );
         }
         pool.install(|| match (&cli.command, &cli.fit.material) {
@@ -77,7 +81,6 @@ fn main() -> std::process::ExitCode {
             (Some(Command::Reach(a)), _) => reach_cmd(a),
             (None, Some(_)) => fit_cmd(&cli.fit),
             (None, None) => {
-                use clap::CommandFactory;
                 Cli::command().print_help()?;
                 println!();
                 Ok(())
@@ -91,4 +94,17 @@ fn main() -> std::process::ExitCode {
             std::process::ExitCode::FAILURE
         }
     }
+}
+
+/// The first of the default action's options (every top-level option but the global
+/// ones) given on the command line, by its long name.
+fn fit_option_given(matches: &clap::ArgMatches) -> Option<String> {
+    Cli::command()
+        .get_arguments()
+        .filter(|a| !a.is_global_set())
+        .find(|a| {
+            matches.value_source(a.get_id().as_str())
+                == Some(clap::parser::ValueSource::CommandLine)
+        })
+        .map(|a| a.get_long().unwrap_or(a.get_id().as_str()).to_string())
 }

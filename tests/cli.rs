@@ -256,6 +256,15 @@ fn bad_options_are_clear_errors() {
             vec!["impact", "--scenes", "scenes/eoi-sic.json", "--out", out],
             "--sweep",
         ),
+        // A fit option before a subcommand, even at its default value, is named.
+        (
+            vec!["--dim", "2", "pack", "--out", out],
+            "--dim before a subcommand",
+        ),
+        (
+            vec!["--model", "paper", "curve", "--out", out],
+            "--model before a subcommand",
+        ),
         (
             vec![
                 "impact",

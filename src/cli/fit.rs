@@ -82,29 +82,6 @@ pub(crate) enum ModelArg {
     Extended,
 }
 
-impl FitArgs {
-    /// Whether any fit option differs from its default (given on the command line).
-    pub(crate) fn given(&self) -> bool {
-        self.material.is_some()
-            || self.accuracy != "standard"
-            || self.dim != 2
-            || self.seed != 1
-            || !self.weights.is_empty()
-            || self.n.is_some()
-            || self.realizations.is_some()
-            || self.max_iters.is_some()
-            || self.materials.is_some()
-            || self.check.is_some()
-            || self.fit_gamma
-            || self.free_theta
-            || self.f_tol.is_some()
-            || self.pk.given()
-            || self.out != std::path::Path::new("fits")
-            || self.model != ModelArg::Paper
-            || self.options.given()
-    }
-}
-
 pub(crate) fn fit_cmd(a: &FitArgs) -> Result<()> {
     use dem_fit::fit::{self, Accuracy, FitOptions, objective::Weights};
     use std::io::IsTerminal;

@@ -83,13 +83,6 @@ pub(crate) struct ModelArgs {
 }
 
 impl ModelArgs {
-    /// Whether any of the flags was given.
-    pub(crate) fn given(&self) -> bool {
-        self.repulsion_onset.is_some()
-            || self.tensile_strain.is_some()
-            || self.angle_stiffness.is_some()
-    }
-
     /// These flags over `base` (an error names a flag: `base` is valid, a card's having
     /// been checked when it was read).
     pub(crate) fn over(&self, base: ModelOptions) -> Result<ModelOptions> {
@@ -138,14 +131,6 @@ pub(crate) struct PackingArgs {
 }
 
 impl PackingArgs {
-    /// Whether any packing option was given.
-    pub(crate) fn given(&self) -> bool {
-        self.packing.is_some()
-            || self.d_min.is_some()
-            || self.radius_ratio.is_some()
-            || self.width.is_some()
-    }
-
     /// The protocol of `--packing` (or `default` without it, or the card's `base`) with
     /// its options; an option the protocol does not take is an error naming it.
     pub(crate) fn protocol(
