@@ -256,6 +256,19 @@ fn bad_options_are_clear_errors() {
             vec!["impact", "--scenes", "scenes/eoi-sic.json", "--out", out],
             "--sweep",
         ),
+        // A library check of a value the command line set names the option.
+        (
+            vec!["curve", "--gamma", "1.5", "--out", out],
+            "invalid --gamma = 1.5",
+        ),
+        (
+            vec!["curve", "--strain-increment", "0", "--out", out],
+            "invalid --strain-increment = 0",
+        ),
+        (
+            vec!["curve", "--stop-fraction", "2", "--out", out],
+            "invalid --stop-fraction = 2",
+        ),
         // A fit option before a subcommand, even at its default value, is named.
         (
             vec!["--dim", "2", "pack", "--out", out],

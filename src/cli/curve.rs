@@ -141,12 +141,13 @@ pub(crate) fn curve_cmd(a: &CurveArgs) -> Result<()> {
     }
     .validate()
     .map_err(|e| {
-        anyhow::anyhow!(
-            "{}",
-            e.to_string()
-                .replace("invalid alpha", "invalid --alpha")
-                .replace("invalid beta", "invalid --beta")
-                .replace("invalid gamma", "invalid --gamma")
+        as_flag(
+            e,
+            &[
+                ("alpha", "--alpha"),
+                ("beta", "--beta"),
+                ("gamma", "--gamma"),
+            ],
         )
     })?;
     let opt = CurveOptions {

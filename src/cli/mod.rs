@@ -182,12 +182,13 @@ impl PackingArgs {
             },
         };
         p.validate().map_err(|e| {
-            anyhow::anyhow!(
-                "{}",
-                e.to_string()
-                    .replace("invalid d_min", "invalid --d-min")
-                    .replace("invalid radius_ratio", "invalid --radius-ratio")
-                    .replace("invalid width", "invalid --width")
+            as_flag(
+                e,
+                &[
+                    ("d_min", "--d-min"),
+                    ("radius_ratio", "--radius-ratio"),
+                    ("width", "--width"),
+                ],
             )
         })?;
         Ok(p)
@@ -197,16 +198,42 @@ impl PackingArgs {
 /// Checks test settings taken from the command line, naming the option in the error.
 pub(crate) fn validate_load(load: &dem_fit::loading::LoadSpec) -> Result<()> {
     load.validate().map_err(|e| {
-        anyhow::anyhow!(
-            "{}",
-            e.to_string()
-                .replace("invalid strain_increment", "invalid --strain-increment")
-                .replace("invalid f_tol_rel", "invalid --f-tol")
-                .replace("invalid max_strain", "invalid --max-strain")
-                .replace("invalid peak_strain_factor", "invalid --peak-strain-factor")
-                .replace("invalid stop_fraction", "invalid --stop-fraction")
+        as_flag(
+            e,
+            &[
+                ("strain_increment", "--strain-increment"),
+                ("f_tol_rel", "--f-tol"),
+                ("max_strain", "--max-strain"),
+                ("peak_strain_factor", "--peak-strain-factor"),
+                ("stop_fraction", "--stop-fraction"),
+            ],
         )
     })
+}
+
+/// A library error about a parameter that the command line set: where `flags` maps the
+/// parameter's field name (`f_tol_rel`) to an option (`--f-tol`), the error names the
+/// option. Other errors pass unchanged.
+pub(crate) fn as_flag(e: dem_fit::DemError, flags: &[(&str, &str)]) -> anyhow::Error {
+    match e {
+        dem_fit::DemError::InvalidParameter {
+            name,
+            value,
+            expected,
+        } => {
+            let name = flags
+                .iter()
+                .find(|(field, _)| *field == name)
+                .map_or(name, |(_, flag)| (*flag).into());
+            dem_fit::DemError::InvalidParameter {
+                name,
+                value,
+                expected,
+            }
+            .into()
+        }
+        e => e.into(),
+    }
 }
 
 /// The default Θ of a protocol: 1.5 for `random`, the bidisperse default of the

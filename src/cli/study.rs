@@ -203,12 +203,7 @@ pub(crate) fn paired_cmd(a: &StudyArgs) -> Result<()> {
     } else {
         study::paired::<3>(&base, &a.knob, &a.values, a.seeds)
     }
-    .map_err(|e| {
-        anyhow::anyhow!(
-            "{}",
-            e.to_string().replace("invalid knob", "invalid --knob")
-        )
-    })
+    .map_err(|e| as_flag(e, &[("knob", "--knob")]))
     .context("dem-fit study paired")?;
     study::write_paired(&a.out, &rows)?;
     println!(
