@@ -64,14 +64,15 @@ pub struct BenchResult {
     pub stage_seconds: [f64; 4],
 }
 
-/// Material used by the benchmark: SiC-like density and a card of the paper's scale.
-pub const BENCH_ALPHA: f64 = 20e9;
+/// α of the benchmark (Pa): the reference material, SiC-like density and a card of the
+/// paper's scale.
+pub const BENCH_ALPHA: f64 = crate::model::REFERENCE_ALPHA_PA;
 /// β of the benchmark (Pa).
-pub const BENCH_BETA: f64 = 350e9;
+pub const BENCH_BETA: f64 = crate::model::REFERENCE_BETA_PA;
 /// γ of the benchmark.
-pub const BENCH_GAMMA: f64 = 0.9;
+pub const BENCH_GAMMA: f64 = crate::model::REFERENCE_GAMMA;
 /// Density of the benchmark (kg/m³).
-pub const BENCH_DENSITY: f64 = 3210.0;
+pub const BENCH_DENSITY: f64 = crate::model::REFERENCE_DENSITY_KG_M3;
 
 /// The benchmark sample at rest: a relaxed, rigid packing of a 10 mm square (cube),
 /// taken from the cache when `spec.cache` is set, with the benchmark's material.

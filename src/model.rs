@@ -131,6 +131,17 @@ impl Default for ModelOptions {
     }
 }
 
+/// α of the reference material (Pa): the paper's scale, with [`REFERENCE_BETA_PA`],
+/// [`REFERENCE_GAMMA`] and [`REFERENCE_DENSITY_KG_M3`] the defaults of `dem-fit curve`
+/// and the studies without a card, the benchmark's material and the fit's β scale.
+pub const REFERENCE_ALPHA_PA: f64 = 20e9;
+/// β of the reference material (Pa).
+pub const REFERENCE_BETA_PA: f64 = 350e9;
+/// γ of the reference material.
+pub const REFERENCE_GAMMA: f64 = 0.9;
+/// Density of the reference material (kg/m³; SiC's).
+pub const REFERENCE_DENSITY_KG_M3: f64 = 3210.0;
+
 /// The three fitted parameters, the particle radius and the model options.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 pub struct ModelParams {

@@ -71,10 +71,10 @@ pub fn reference_sample(n: usize) -> CurveOptions {
             seed: 1,
         },
         size: vec![0.01],
-        alpha: 20e9,
-        beta: 350e9,
-        gamma: 0.9,
-        density: 3210.0,
+        alpha: crate::model::REFERENCE_ALPHA_PA,
+        beta: crate::model::REFERENCE_BETA_PA,
+        gamma: crate::model::REFERENCE_GAMMA,
+        density: crate::model::REFERENCE_DENSITY_KG_M3,
         model: crate::model::ModelOptions::PAPER,
         load: LoadSpec::new(TestKind::Tension),
         realizations: 1,
@@ -548,7 +548,7 @@ fn reach_dim<const D: usize>(
                 .flat_map(move |s| [TestKind::Tension, TestKind::Compression].map(|k| (g, s, k)))
         })
         .collect();
-    let beta = 350e9;
+    let beta = crate::model::REFERENCE_BETA_PA;
     let results: Vec<Option<(usize, TestKind, f64, f64)>> = tasks
         .par_iter()
         .map(|&(g, s, kind)| {

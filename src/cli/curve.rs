@@ -103,13 +103,19 @@ pub(crate) fn curve_cmd(a: &CurveArgs) -> Result<()> {
     let alpha = a
         .alpha
         .or(card.as_ref().map(|c| c.alpha_pa))
-        .unwrap_or(20e9);
-    let beta = a.beta.or(card.as_ref().map(|c| c.beta_pa)).unwrap_or(350e9);
-    let gamma = a.gamma.or(card.as_ref().map(|c| c.gamma)).unwrap_or(0.9);
+        .unwrap_or(dem_fit::model::REFERENCE_ALPHA_PA);
+    let beta = a
+        .beta
+        .or(card.as_ref().map(|c| c.beta_pa))
+        .unwrap_or(dem_fit::model::REFERENCE_BETA_PA);
+    let gamma = a
+        .gamma
+        .or(card.as_ref().map(|c| c.gamma))
+        .unwrap_or(dem_fit::model::REFERENCE_GAMMA);
     let density = a
         .density
         .or(card.as_ref().map(|c| c.density_kg_m3))
-        .unwrap_or(3210.0);
+        .unwrap_or(dem_fit::model::REFERENCE_DENSITY_KG_M3);
     let mut load = card
         .as_ref()
         .map_or_else(|| LoadSpec::new(kind), |c| c.calibration_load(kind));

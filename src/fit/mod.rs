@@ -48,7 +48,7 @@ use std::sync::{Arc, Mutex};
 use std::time::Instant;
 
 /// The reference β (Pa) of the shape evaluations (any value gives the same shape).
-pub const BETA_REF: f64 = 350e9;
+pub const BETA_REF: f64 = crate::model::REFERENCE_BETA_PA;
 
 /// The default packing protocol of a fit (docs/reference.md, "Calibration": chosen by
 /// measurement in 2D and in 3D): the unordered network of the bidisperse quench.
