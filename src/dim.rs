@@ -95,3 +95,18 @@ pub fn flat_mut<const D: usize>(v: &mut [Vector<D>]) -> &mut [f64] {
     // SAFETY: as in `flat`; the borrow is unique for its lifetime.
     unsafe { std::slice::from_raw_parts_mut(v.as_mut_ptr().cast::<f64>(), D * v.len()) }
 }
+
+/// Calls a function that is generic over the dimension with `D` = `dim`:
+/// `by_dim!(dim, curve::run(&opt))` is `curve::run::<2>(&opt)` for 2 and
+/// `curve::run::<3>(&opt)` for 3; any other `dim` is an error naming `dim` (the
+/// function's error type must come from [`DemError`](crate::DemError)).
+#[macro_export]
+macro_rules! by_dim {
+    ($dim:expr, $($f:ident)::+ ($($arg:expr),* $(,)?)) => {
+        match $dim {
+            2 => $($f)::+::<2>($($arg),*),
+            3 => $($f)::+::<3>($($arg),*),
+            d => Err($crate::DemError::invalid("dim", d, "2 or 3").into()),
+        }
+    };
+}

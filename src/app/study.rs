@@ -528,11 +528,7 @@ pub fn reach(
     protocol: Protocol,
     model: ModelOptions,
 ) -> Result<Vec<ReachPoint>> {
-    match dim {
-        2 => reach_dim::<2>(grid, n, seeds, protocol, model),
-        3 => reach_dim::<3>(grid, n, seeds, protocol, model),
-        d => Err(crate::error::DemError::invalid("--dim", d, "2 or 3")),
-    }
+    crate::by_dim!(dim, reach_dim(grid, n, seeds, protocol, model))
 }
 
 fn reach_dim<const D: usize>(

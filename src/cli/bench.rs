@@ -113,21 +113,12 @@ pub(crate) fn bench_cmd(a: &BenchArgs) -> Result<()> {
             load.stop_fraction = v;
         }
         validate_load(&load)?;
-        let r = if a.dim == 2 {
-            bench::run_curve::<2>(&spec, &load)
-        } else {
-            bench::run_curve::<3>(&spec, &load)
-        }
-        .context("dem-fit bench --curve")?;
+        let r = dem_fit::by_dim!(a.dim, bench::run_curve(&spec, &load))
+            .context("dem-fit bench --curve")?;
         println!("{}", serde_json::to_string(&r)?);
         return Ok(());
     }
-    let r = if a.dim == 2 {
-        bench::run::<2>(&spec)
-    } else {
-        bench::run::<3>(&spec)
-    }
-    .context("dem-fit bench")?;
+    let r = dem_fit::by_dim!(a.dim, bench::run(&spec)).context("dem-fit bench")?;
     println!("{}", serde_json::to_string(&r)?);
     Ok(())
 }

@@ -175,12 +175,8 @@ pub(crate) fn curve_cmd(a: &CurveArgs) -> Result<()> {
         progress: std::io::stderr().is_terminal(),
     };
     let t = std::time::Instant::now();
-    let s = if dim == 2 {
-        curve::run::<2>(&opt)
-    } else {
-        curve::run::<3>(&opt)
-    }
-    .with_context(|| format!("dem-fit curve --test {} --dim {} --n {}", a.test, dim, a.n))?;
+    let s = dem_fit::by_dim!(dim, curve::run(&opt))
+        .with_context(|| format!("dem-fit curve --test {} --dim {} --n {}", a.test, dim, a.n))?;
     eprintln!(
         "{} {}D N = {}: E = {:.4} GPa, ν = {:.4}, strength = {:.4} MPa at strain {:.4} %, {} realisation(s) in {:.2} s; wrote {}",
         a.test,

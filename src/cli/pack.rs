@@ -47,12 +47,8 @@ pub(crate) fn pack_cmd(a: &PackArgs) -> Result<()> {
         size: a.size.clone(),
         out: a.out.clone(),
     };
-    let stats = if a.dim == 2 {
-        pack::run::<2>(&opt)
-    } else {
-        pack::run::<3>(&opt)
-    }
-    .with_context(|| format!("dem-fit pack --dim {} --n {} --theta {theta}", a.dim, a.n))?;
+    let stats = dem_fit::by_dim!(a.dim, pack::run(&opt))
+        .with_context(|| format!("dem-fit pack --dim {} --n {} --theta {theta}", a.dim, a.n))?;
     eprintln!(
         "packing: N = {}, bonds = {}, mean z = {:.3}, d0 = {:.3e} ± {:.2e} m; wrote {}",
         stats.n,

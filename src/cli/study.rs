@@ -142,12 +142,8 @@ pub(crate) fn size_cmd(a: &StudyArgs) -> Result<()> {
         a.ns.clone()
     };
     let t = std::time::Instant::now();
-    let rows = if dim == 2 {
-        study::size::<2>(&base, &ns, a.seed, a.seeds)
-    } else {
-        study::size::<3>(&base, &ns, a.seed, a.seeds)
-    }
-    .context("dem-fit study size")?;
+    let rows = dem_fit::by_dim!(dim, study::size(&base, &ns, a.seed, a.seeds))
+        .context("dem-fit study size")?;
     dem_fit::io::write_atomic(&a.out.join("size.csv"), study::size_csv(&rows).as_bytes())?;
     println!(
         "{:>7} {:>5} {:>18} {:>18} {:>18} {:>18}   (mean ± standard error; CV per realisation)",
@@ -198,13 +194,9 @@ pub(crate) fn paired_cmd(a: &StudyArgs) -> Result<()> {
     }
     let (dim, base) = study_base(a, 2500)?;
     let t = std::time::Instant::now();
-    let rows = if dim == 2 {
-        study::paired::<2>(&base, &a.knob, &a.values, a.seeds)
-    } else {
-        study::paired::<3>(&base, &a.knob, &a.values, a.seeds)
-    }
-    .map_err(|e| as_flag(e, &[("knob", "--knob")]))
-    .context("dem-fit study paired")?;
+    let rows = dem_fit::by_dim!(dim, study::paired(&base, &a.knob, &a.values, a.seeds))
+        .map_err(|e| as_flag(e, &[("knob", "--knob")]))
+        .context("dem-fit study paired")?;
     study::write_paired(&a.out, &rows)?;
     println!(
         "{:<12} {:>10} {:>12} {:>9} {:>16} {:>8} {:>12} {:>9}",

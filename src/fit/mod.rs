@@ -706,11 +706,7 @@ pub fn grid_3d_bounds(protocol: Protocol) -> [f64; 2] {
 }
 
 pub fn run(opt: &FitOptions) -> Result<FitResult> {
-    match opt.dim {
-        2 => run_dim::<2>(opt),
-        3 => run_dim::<3>(opt),
-        d => Err(DemError::invalid("--dim", d, "2 or 3")),
-    }
+    crate::by_dim!(opt.dim, run_dim(opt))
 }
 
 fn run_dim<const D: usize>(opt: &FitOptions) -> Result<FitResult> {

@@ -167,10 +167,7 @@ pub fn run_scene(
     if opt.n == Some(0) {
         return Err(DemError::invalid("--n", 0, "at least 10 particles"));
     }
-    match scene.dim {
-        2 => run_dim::<2>(scene, card, opt),
-        _ => run_dim::<3>(scene, card, opt),
-    }
+    crate::by_dim!(scene.dim, run_dim(scene, card, opt))
 }
 
 /// One point of `dem-fit impact --sweep` (the paper's Fig. 6b).
