@@ -849,6 +849,76 @@ fn the_bond_strain_criterion_breaks_at_one_plus_eps_t() {
     }
 }
 
+/// The angle stage in SIMD lanes (SSE2, and AVX2 where the CPU has it) gives exactly
+/// `AngleList::eval` for every angle, broken ones included, and stage 2 sums each
+/// particle's angle forces in angle order, bit for bit, on a perturbed packing with
+/// broken bonds, in 2D and 3D.
+#[test]
+fn the_angle_lanes_match_the_scalar_angle_bit_for_bit() {
+    fn check<const D: usize>(n: usize) {
+        let mut sys = system_with::<D>(n, 7, EXTENDED);
+        perturb(&mut sys, 0.02, 3);
+        let flagged = sys.compute_forces(true);
+        let broken = sys.apply_breaks(flagged);
+        assert!(
+            broken > 0 && broken < sys.network.bonds.len(),
+            "{D}D: {broken} broken"
+        );
+        let k = sys.params.kernel().k_angle;
+        let (na, np) = (sys.angles.len(), sys.len());
+        let mut paths = vec![false];
+        if dem_fit::engine::simd_avx2_available() {
+            paths.push(true);
+        }
+        for avx2 in paths {
+            let mut buf = vec![f64::NAN; 2 * D * na];
+            let e = sys
+                .angles
+                .forces_chunk(0..np, &sys.x, &sys.network, k, &mut buf, avx2);
+            let (mut e_ref, mut live) = (0.0, 0);
+            for a in 0..na {
+                let (ea, fj, fk) = sys.angles.eval(a, &sys.x, &sys.network, k);
+                e_ref += ea;
+                live += usize::from(ea > 0.0);
+                for c in 0..D {
+                    assert_eq!(
+                        buf[2 * D * a + c].to_bits(),
+                        fj[c].to_bits(),
+                        "{D}D angle {a}"
+                    );
+                    assert_eq!(
+                        buf[2 * D * a + D + c].to_bits(),
+                        fk[c].to_bits(),
+                        "{D}D angle {a}"
+                    );
+                }
+            }
+            assert!(live > 0 && live < na, "{D}D: {live} of {na} angles intact");
+            assert_eq!(e.to_bits(), e_ref.to_bits(), "{D}D avx2 {avx2}");
+            let mut fs = vec![Vector::<D>::zeros(); np];
+            sys.angles.gather_chunk(0..np, &buf, &mut fs);
+            let al = &sys.angles;
+            for (p, f) in fs.iter().enumerate() {
+                let mut r = Vector::<D>::zeros();
+                for &code in &al.entries[al.row_start[p] as usize..al.row_start[p + 1] as usize] {
+                    let o = 2 * D * (code / 3) as usize;
+                    let end = |s: usize| Vector::<D>::from_fn(|c, _| buf[o + s + c]);
+                    match code % 3 {
+                        0 => r -= end(0) + end(D),
+                        1 => r += end(0),
+                        _ => r += end(D),
+                    }
+                }
+                for c in 0..D {
+                    assert_eq!(f[c].to_bits(), r[c].to_bits(), "{D}D particle {p}");
+                }
+            }
+        }
+    }
+    check::<2>(400);
+    check::<3>(300);
+}
+
 /// Bond-angle springs: zero with zero force at rest, present on every pair of bonds of a
 /// particle, and gone with either bond (their energy moves to `dissipated`).
 #[test]

@@ -11,6 +11,7 @@
 //! order (stage 2), so results do not depend on the thread count.
 
 use super::network::BondNetwork;
+use super::simd::{F2, Lanes};
 use crate::dim::Vector;
 
 /// The angles of a bond network, sorted by their centre particle.
@@ -31,6 +32,9 @@ pub struct AngleList {
     /// Angle × 3 + role (0: centre, 1: first end, 2: second end) of each particle's
     /// angles, in angle order.
     pub entries: Vec<u32>,
+    /// `own_at[p]`: where in `entries` particle p's own angles (role 0, the contiguous
+    /// angles `start[p]..start[p + 1]`) begin.
+    pub own_at: Vec<u32>,
     /// `bond_start[b]..bond_start[b + 1]` index `bond_angles` of bond b.
     pub bond_start: Vec<u32>,
     /// The angles of each bond.
@@ -80,6 +84,16 @@ impl AngleList {
                 *slot += 1;
             }
         }
+        a.own_at = (0..n)
+            .map(|p| {
+                let row = a.row_start[p] as usize..a.row_start[p + 1] as usize;
+                let before = a.entries[row.clone()]
+                    .iter()
+                    .take_while(|&&code| code / 3 < a.start[p])
+                    .count();
+                (row.start + before) as u32
+            })
+            .collect();
         let nb = network.bonds.len();
         let mut bs = vec![0u32; nb + 1];
         for b in &a.bonds {
@@ -170,6 +184,9 @@ impl AngleList {
 
     /// Stage 1 for the centres in `range`: the end forces of their angles into `buf`
     /// (2·D values per angle: first end, then second end); returns their energy (J).
+    /// Computes [`AngleList::eval`] for `L::N` angles at a time (AVX2 with `avx2`, which
+    /// the CPU must support; SSE2 otherwise), with the same IEEE operations in the same
+    /// order, so the results are identical to it.
     pub fn forces_chunk<const D: usize>(
         &self,
         range: std::ops::Range<usize>,
@@ -177,17 +194,106 @@ impl AngleList {
         net: &BondNetwork,
         k_angle: f64,
         buf: &mut [f64],
+        avx2: bool,
     ) -> f64 {
-        let (a0, a1) = (
-            self.start[range.start] as usize,
-            self.start[range.end] as usize,
-        );
+        let angles = self.start[range.start] as usize..self.start[range.end] as usize;
+        #[cfg(target_arch = "x86_64")]
+        if avx2 {
+            // SAFETY: the caller has detected AVX2.
+            return unsafe { self.forces_avx2(angles, x, net, k_angle, buf) };
+        }
+        let _ = avx2;
+        self.forces_lanes::<D, F2>(angles, x, net, k_angle, buf)
+    }
+
+    /// [`AngleList::forces_lanes`] with four AVX2 lanes.
+    ///
+    /// # Safety
+    /// The CPU must support AVX2.
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2")]
+    unsafe fn forces_avx2<const D: usize>(
+        &self,
+        angles: std::ops::Range<usize>,
+        x: &[Vector<D>],
+        net: &BondNetwork,
+        k_angle: f64,
+        buf: &mut [f64],
+    ) -> f64 {
+        self.forces_lanes::<D, super::simd::F4>(angles, x, net, k_angle, buf)
+    }
+
+    /// The end forces and energies of `angles` into `buf` (from its start), `L::N` at a
+    /// time: nalgebra's order of [`AngleList::eval`] (|u| = √(u₀u₀ + u₁u₁ [+ u₂u₂]), the
+    /// dot product likewise), and a broken angle's forces and energy exactly zero.
+    #[inline(always)]
+    fn forces_lanes<const D: usize, L: Lanes>(
+        &self,
+        angles: std::ops::Range<usize>,
+        x: &[Vector<D>],
+        net: &BondNetwork,
+        k_angle: f64,
+        buf: &mut [f64],
+    ) -> f64 {
+        let g2 = -2.0 * k_angle;
         let mut e = 0.0;
-        for (a, out) in (a0..a1).zip(buf.chunks_exact_mut(2 * D)) {
-            let (ea, fj, fk) = self.eval(a, x, net, k_angle);
-            e += ea;
-            out[..D].copy_from_slice(fj.as_slice());
-            out[D..].copy_from_slice(fk.as_slice());
+        let mut a = angles.start;
+        while a < angles.end {
+            let len = (angles.end - a).min(L::N);
+            // Dead lanes repeat the last live angle; their results are not used.
+            let mut ub = [[0.0f64; 4]; D];
+            let mut wb = [[0.0f64; 4]; D];
+            let mut c0 = [0.0f64; 4];
+            for m in 0..L::N {
+                let q = a + m.min(len - 1);
+                let xi = &x[self.centre[q] as usize];
+                let [j, k] = self.ends[q];
+                let (xj, xk) = (&x[j as usize], &x[k as usize]);
+                for c in 0..D {
+                    ub[c][m] = xj[c] - xi[c];
+                    wb[c][m] = xk[c] - xi[c];
+                }
+                c0[m] = self.cos0[q];
+            }
+            let u: [L; D] = std::array::from_fn(|c| L::from_fn(|m| ub[c][m]));
+            let w: [L; D] = std::array::from_fn(|c| L::from_fn(|m| wb[c][m]));
+            let (mut uu, mut ww, mut uw) = (u[0].mul(u[0]), w[0].mul(w[0]), u[0].mul(w[0]));
+            for c in 1..D {
+                uu = uu.add(u[c].mul(u[c]));
+                ww = ww.add(w[c].mul(w[c]));
+                uw = uw.add(u[c].mul(w[c]));
+            }
+            let (lu, lw) = (uu.sqrt(), ww.sqrt());
+            let inv = L::splat(1.0).div(lu.mul(lw));
+            let cth = uw.mul(inv);
+            let dc = cth.sub(L::from_fn(|m| c0[m]));
+            let g = L::splat(g2).mul(dc);
+            let (su, sw) = (cth.div(lu.mul(lu)), cth.div(lw.mul(lw)));
+            let mut fj = [[0.0f64; 4]; D];
+            let mut fk = [[0.0f64; 4]; D];
+            for c in 0..D {
+                w[c].mul(inv).sub(u[c].mul(su)).mul(g).store(&mut fj[c]);
+                u[c].mul(inv).sub(w[c].mul(sw)).mul(g).store(&mut fk[c]);
+            }
+            let mut en = [0.0f64; 4];
+            L::splat(k_angle).mul(dc).mul(dc).store(&mut en);
+            for m in 0..len {
+                let qa = a + m;
+                let [b1, b2] = self.bonds[qa];
+                let o = 2 * D * (qa - angles.start);
+                let out = &mut buf[o..o + 2 * D];
+                if net.bspring[b1 as usize] == 0.0 || net.bspring[b2 as usize] == 0.0 {
+                    out.fill(0.0);
+                    e += 0.0;
+                } else {
+                    for c in 0..D {
+                        out[c] = fj[c][m];
+                        out[D + c] = fk[c][m];
+                    }
+                    e += en[m];
+                }
+            }
+            a += len;
         }
         e
     }
@@ -201,24 +307,40 @@ impl AngleList {
     }
 
     /// Stage 2 for the particles in `range`: adds each one's angle forces from `buf` (all
-    /// angles) to `fs` (the chunk's forces, from `range.start`).
+    /// angles) to `fs` (the chunk's forces, from `range.start`), in angle order: the
+    /// angles where the particle is an end with a lower centre, its own angles (a
+    /// contiguous block of `buf`), then the ends with a higher centre.
     pub fn gather_chunk<const D: usize>(
         &self,
         range: std::ops::Range<usize>,
         buf: &[f64],
         fs: &mut [Vector<D>],
     ) {
-        for (p, f) in range.zip(fs.iter_mut()) {
-            for &code in &self.entries[self.row_start[p] as usize..self.row_start[p + 1] as usize] {
-                let (a, role) = ((code / 3) as usize, code % 3);
-                let o = 2 * D * a;
-                let end = |s: usize| Vector::<D>::from_fn(|c, _| buf[o + s + c]);
-                match role {
-                    0 => *f -= end(0) + end(D),
-                    1 => *f += end(0),
-                    _ => *f += end(D),
+        // An end's force: the angle's first (role 1) or second (role 2) D values.
+        let add_ends = |f: &mut Vector<D>, codes: &[u32]| {
+            for &code in codes {
+                let o = 2 * D * (code / 3) as usize + D * (code % 3 - 1) as usize;
+                let v = &buf[o..o + D];
+                for c in 0..D {
+                    f[c] += v[c];
                 }
             }
+        };
+        for (p, f) in range.zip(fs.iter_mut()) {
+            let (r0, own, r1) = (
+                self.row_start[p] as usize,
+                self.own_at[p] as usize,
+                self.row_start[p + 1] as usize,
+            );
+            let mine = (self.start[p + 1] - self.start[p]) as usize;
+            add_ends(f, &self.entries[r0..own]);
+            let block = &buf[2 * D * self.start[p] as usize..2 * D * self.start[p + 1] as usize];
+            for v in block.chunks_exact(2 * D) {
+                for c in 0..D {
+                    f[c] -= v[c] + v[D + c];
+                }
+            }
+            add_ends(f, &self.entries[own + mine..r1]);
         }
     }
 }

@@ -20,7 +20,10 @@ pub use fire::{FireParams, FireReport, Relax};
 pub use ledger::EnergyLedger;
 pub use network::{Bond, BondEntry, BondNetwork, BreakEvent, FailureMode, pairs_within};
 pub use system::AxisLock;
-pub use system::{DEFAULT_DT_FACTOR, DEFAULT_SKIN_R0, Interactions, Sleep, StageTimes, System};
+pub use system::{
+    DEFAULT_DT_FACTOR, DEFAULT_SKIN_R0, Interactions, Sleep, StageTimes, System,
+    simd_avx2_available,
+};
 
 impl<const D: usize> Relax<D> for System<D> {
     /// Forces without breaking: a relaxation never breaks bonds (the caller breaks at the

@@ -99,7 +99,7 @@ unsafe fn chunk_work<const D: usize, const REP: bool>(w: &Views<D>, p: Phase, c:
                 if !angles.is_empty() {
                     let br = angles.buf_range::<D>(r.clone());
                     let buf = from_raw_parts_mut(w.angle_force.get().add(br.start), br.len());
-                    angles.forces_chunk(r, x, net, w.kernel.k_angle, buf);
+                    angles.forces_chunk(r, x, net, w.kernel.k_angle, buf, w.avx2);
                 }
             }
             Phase::Gather => {

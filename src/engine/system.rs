@@ -481,7 +481,7 @@ impl<const D: usize> System<D> {
                     // SAFETY: each chunk writes only the forces of the angles it owns.
                     let buf =
                         unsafe { std::slice::from_raw_parts_mut(fa.get().add(br.start), br.len()) };
-                    e[0] += angles.forces_chunk(r, x, net, k_angle, buf);
+                    e[0] += angles.forces_chunk(r, x, net, k_angle, buf, avx2);
                 }
                 *part = e;
                 flagged
