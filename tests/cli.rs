@@ -921,3 +921,32 @@ fn a_missing_file_is_named_once_with_the_systems_reason() {
     assert!(err.contains("no-such-scene.json"), "{err}");
     assert_eq!(err.matches("No such file or directory").count(), 1, "{err}");
 }
+
+#[test]
+fn a_scene_finds_its_card_from_any_current_folder() {
+    // scenes/extended/eoi-sic.json names `fits/extended/sic.json`, which lies two folders
+    // above the scene: run from an empty folder, the card is found there.
+    let d = tmp("any-cwd");
+    std::fs::create_dir_all(&d).unwrap();
+    let scene = Path::new(env!("CARGO_MANIFEST_DIR")).join("scenes/extended/eoi-sic.json");
+    let out = bin()
+        .current_dir(&d)
+        .args([
+            "impact",
+            scene.to_str().unwrap(),
+            "--n",
+            "300",
+            "--out",
+            "o",
+        ])
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let s = json(&d.join("o/summary.json"));
+    assert_eq!(s["scene"], "eoi-sic-extended");
+    assert_eq!(s["n_target"], 300);
+}

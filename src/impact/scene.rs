@@ -226,13 +226,14 @@ pub struct Scene {
     pub outputs: Outputs,
 }
 
-/// A card path as given, or against the scene file's folder, or the folder above it.
+/// A card path as given (absolute, or found from the current folder), or against the scene
+/// file's folder or the first folder above it that has it.
 fn resolve(c: &Path, scene_path: &Path) -> PathBuf {
     if c.is_absolute() || c.exists() {
         return c.to_path_buf();
     }
     let dir = scene_path.parent().unwrap_or(Path::new("."));
-    for base in [Some(dir), dir.parent()].into_iter().flatten() {
+    for base in dir.ancestors() {
         let p = base.join(c);
         if p.exists() {
             return p;
