@@ -34,20 +34,41 @@ struct Cli {
 #[derive(Subcommand, Debug)]
 enum Command {
     /// Calibrate a material (same as the default action `dem-fit --material M`).
+    #[command(
+        after_help = "Examples:\n  dem-fit fit --material sic                      # the standard fit, card in fits/sic.json\n  dem-fit fit --material sic --accuracy quick --out out/quick\n  dem-fit fit --material al2o3 --model extended --out fits/extended"
+    )]
     Fit(FitArgs),
     /// Run an impact scene (scenes/*.json): DIR/summary.json and the scene's outputs.
+    #[command(
+        after_help = "Examples:\n  dem-fit impact scenes/eoi-sic.json --out out/eoi-sic\n  dem-fit impact scenes/eoi-sic.json --n 5000 --out out/eoi-small\n  dem-fit impact scenes/debris-al-6.7kms.json --out out/debris\n  dem-fit impact --sweep --out out/sweep\n  dem-fit impact --sweep --scenes scenes/extended/eoi-sic.json --ns 10000 --out out/sweep-ext"
+    )]
     Impact(ImpactArgs),
     /// Make a packing: DIR/packing.json, particles.csv, packing.svg, d0-histogram.svg.
+    #[command(
+        after_help = "Examples:\n  dem-fit pack --n 2500 --out out/pack\n  dem-fit pack --dim 3 --n 4000 --packing bidisperse --out out/pack3"
+    )]
     Pack(PackArgs),
     /// Time S dynamic steps of a relaxed bonded packing; prints one JSON line.
+    #[command(
+        after_help = "Examples:\n  dem-fit bench --dim 2 --n 100000 --steps 500 --threads 1\n  dem-fit bench --dim 2 --n 20000 --steps 200 --repulsion-onset 0.97 --tensile-strain 0.002 --angle-stiffness 0.1\n  dem-fit bench --curve tension --n 2500 --threads 1\n  dem-fit bench --scene scenes/eoi-sic.json"
+    )]
     Bench(BenchArgs),
     /// Quasi-static tension or compression test: DIR/curve.csv, summary.json, curve.svg.
+    #[command(
+        after_help = "Examples:\n  dem-fit curve --test compression --n 2500 --out out/curve\n  dem-fit curve --card fits/sic.json --test tension --realizations 8 --out out/sic-t\n  dem-fit curve --card fits/extended/sic.json --test compression --out out/sic-ext-c"
+    )]
     Curve(CurveArgs),
     /// Measured studies: `study accuracy` (error of E, σt, σc against wall time) and
     /// `study fig4` (the paper's Fig. 4b).
+    #[command(
+        after_help = "Examples:\n  dem-fit study fig4 --out docs\n  dem-fit study accuracy --material sic --out out/levels\n  dem-fit study paired --knob f_tol_rel --values 1e-3,2e-4 --seeds 8 --out out/paired\n  dem-fit study size --card fits/sic.json --ns 800,3200 --seeds 8 --out out/size"
+    )]
     Study(StudyArgs),
     /// Chart the reachable region: σt/E and σc/E over Θ, α/β and γ (2D), with the
     /// ceramics' targets marked: DIR/reach.csv, reach.svg.
+    #[command(
+        after_help = "Examples:\n  dem-fit reach --out out/reach\n  dem-fit reach --packing bidisperse --seeds 4 --out out/reach-bi"
+    )]
     Reach(ReachArgs),
 }
 
@@ -107,4 +128,38 @@ fn fit_option_given(matches: &clap::ArgMatches) -> Option<String> {
                 == Some(clap::parser::ValueSource::CommandLine)
         })
         .map(|a| a.get_long().unwrap_or(a.get_id().as_str()).to_string())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Every subcommand's help ends with examples, and each of them parses.
+    #[test]
+    fn every_command_has_examples_that_parse() {
+        let cmd = Cli::command();
+        for sub in cmd.get_subcommands() {
+            let help = sub
+                .get_after_help()
+                .map(|h| h.to_string())
+                .unwrap_or_default();
+            let examples: Vec<&str> = help
+                .lines()
+                .map(|l| l.split('#').next().unwrap().trim())
+                .filter(|l| l.starts_with("dem-fit "))
+                .collect();
+            assert!(
+                !examples.is_empty(),
+                "`dem-fit {} --help` has no example",
+                sub.get_name()
+            );
+            for e in examples {
+                let args: Vec<&str> = e.split_whitespace().collect();
+                assert_eq!(args[1], sub.get_name(), "{e}");
+                if let Err(err) = Cli::try_parse_from(&args) {
+                    panic!("{e}: {err}");
+                }
+            }
+        }
+    }
 }
