@@ -282,9 +282,10 @@ impl AngleList {
                 let [b1, b2] = self.bonds[qa];
                 let o = 2 * D * (qa - angles.start);
                 let out = &mut buf[o..o + 2 * D];
+                // A broken angle adds nothing to `e` (the scalar path's + 0.0 is exact:
+                // `e` is a sum of non-negative energies, never −0).
                 if net.bspring[b1 as usize] == 0.0 || net.bspring[b2 as usize] == 0.0 {
                     out.fill(0.0);
-                    e += 0.0;
                 } else {
                     for c in 0..D {
                         out[c] = fj[c][m];
