@@ -240,19 +240,6 @@ fn bad_options_are_clear_errors() {
             "bidisperse",
         ),
         (
-            vec![
-                "--material",
-                "sic",
-                "--model",
-                "extended",
-                "--dim",
-                "3",
-                "--out",
-                out,
-            ],
-            "measured in 2D",
-        ),
-        (
             vec!["impact", "--scenes", "scenes/eoi-sic.json", "--out", out],
             "--sweep",
         ),
@@ -807,11 +794,34 @@ fn a_card_runs_its_tests_with_its_own_calibration_settings() {
 #[test]
 fn the_levels_study_reports_each_cards_own_checks_against_the_targets() {
     let d = tmp("levels");
+    // SiC's target file with the ratios of the 2D chart's point Θ = 1.2, α/β = 10, whose
+    // tests are several times cheaper than those of the dense packing SiC needs.
+    let mats = d.join("materials");
+    std::fs::create_dir_all(&mats).unwrap();
+    let sic =
+        std::fs::read_to_string(Path::new(env!("CARGO_MANIFEST_DIR")).join("materials/sic.json"))
+            .unwrap()
+            .replace("\"material\": \"sic\"", "\"material\": \"light\"")
+            .replace(
+                "\"value\": 410e9, \"unit\": \"Pa\", \"range\": [370e9, 490e9]",
+                "\"value\": 100e9, \"unit\": \"Pa\", \"range\": [100e9, 100e9]",
+            )
+            .replace(
+                "\"value\": 290e6, \"unit\": \"Pa\", \"range\": [210e6, 370e6]",
+                "\"value\": 238.3e6, \"unit\": \"Pa\", \"range\": [238.3e6, 238.3e6]",
+            )
+            .replace(
+                "\"value\": 3.5e9, \"unit\": \"Pa\", \"range\": [2.78e9, 4.9e9]",
+                "\"value\": 1008e6, \"unit\": \"Pa\", \"range\": [1008e6, 1008e6]",
+            );
+    std::fs::write(mats.join("light.json"), sic).unwrap();
     let (ok, stdout, err) = run(&[
         "study",
         "accuracy",
+        "--materials",
+        mats.to_str().unwrap(),
         "--material",
-        "sic",
+        "light",
         "--levels",
         "quick",
         "--n",
@@ -833,13 +843,14 @@ fn the_levels_study_reports_each_cards_own_checks_against_the_targets() {
     };
     assert_eq!(row[0], "quick");
     // The card the level wrote, checked at N and 4 N although quick skips its checks.
-    let card = json(&d.join("quick").join("sic.json"));
+    let card = json(&d.join("quick").join("light.json"));
     assert_eq!(card["fit"]["accuracy"], "quick");
+    assert_eq!(card["packing"]["theta"], 1.2);
     assert_eq!(card["check"]["factor"], 4);
     // Quick ships without its checks: its cost is the fit alone.
     assert_eq!(get("level_s"), get("fit_s"));
     assert!(get("fresh_check_s") > 0.0 && get("size_check_s") > 0.0);
-    let target = [410e9, 290e6, 3500e6];
+    let target = [100e9, 238.3e6, 1008e6];
     for (k, name) in [
         "youngs_modulus_compression",
         "tensile_strength",

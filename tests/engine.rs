@@ -343,6 +343,13 @@ fn bidisperse_packing_is_the_same_for_any_thread_count() {
     assert_eq!(make(1), make(2));
 }
 
+/// The relaxed packing is the same for any thread count.
+#[test]
+fn relaxed_packing_is_the_same_for_any_thread_count() {
+    let make = |threads: usize| on_pool(threads, default_theta::<2>(), Protocol::Relaxed, |p| p.x);
+    assert_eq!(make(1), make(2));
+}
+
 /// A polydisperse packing and a breaking run on it are the same for any thread count.
 #[test]
 fn polydisperse_run_is_the_same_for_any_thread_count() {
@@ -508,18 +515,20 @@ fn forces_are_invariant_under_translation_and_rotation_3d() {
     forces_are_invariant_under_translation_and_rotation::<3>();
 }
 
-/// Packing, dynamics with breaking: bitwise identical for 1 and 2 threads.
+/// Dynamics with breaking: bitwise identical for 1 and 2 threads (the packings' own
+/// thread independence is tested below, so one packing serves both runs).
 fn same_result_for_any_thread_count<const D: usize>(options: ModelOptions) {
+    // N of several parallel tasks (each at least MIN_TASK chunks of CHUNK particles), so
+    // that the two threads really split the work.
+    let n = 3 * dem_fit::engine::par::MIN_TASK * dem_fit::engine::par::CHUNK;
+    let start = system_with::<D>(n, 11, options);
     let run = |threads: usize| {
         let pool = rayon::ThreadPoolBuilder::new()
             .num_threads(threads)
             .build()
             .unwrap();
         pool.install(|| {
-            // N of several parallel tasks (each at least MIN_TASK chunks of CHUNK
-            // particles), so that the two threads really split the work.
-            let n = 3 * dem_fit::engine::par::MIN_TASK * dem_fit::engine::par::CHUNK;
-            let mut sys = system_with::<D>(n, 11, options);
+            let mut sys = start.clone();
             let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(5);
             for v in &mut sys.v {
                 *v = Vector::<D>::from_fn(|_, _| rng.random_range(-5.0..5.0));

@@ -17,6 +17,25 @@ fn tmp(name: &str) -> PathBuf {
     d
 }
 
+/// A material named `name` with SiC's file but targets at the ratios of a cheap charted
+/// point: E = 100 GPa, σt = E·`st_over_e`, σc = E·`sc_over_e`. The fit's plumbing and
+/// rules do not depend on the targets; the dense packings SiC needs (Θ ≈ 3) make every
+/// test 5-10 × dearer.
+fn light(name: &str, st_over_e: f64, sc_over_e: f64) -> MaterialTargets {
+    let text = std::fs::read_to_string(default_dir().join("sic.json"))
+        .unwrap()
+        .replace(
+            "\"material\": \"sic\"",
+            &format!("\"material\": \"{name}\""),
+        );
+    let mut m = MaterialTargets::parse(&text, &format!("{name}.json")).unwrap();
+    let p = &mut m.properties;
+    p.youngs_modulus.value = 100e9;
+    p.tensile_strength.value = st_over_e * 100e9;
+    p.compressive_strength.value = sc_over_e * 100e9;
+    m
+}
+
 fn options(out: PathBuf, n: usize) -> FitOptions {
     FitOptions {
         material: MaterialTargets::load("sic", &default_dir()).unwrap(),
@@ -82,27 +101,42 @@ fn pred(card: &MaterialCard, key: &str) -> (f64, f64) {
     )
 }
 
+/// The card's contents and its checks' rules at N = 300 (the rules do not depend on N;
+/// the physics of the size check, E_t's N-independence, needs N = 800: the ignored test
+/// below).
 #[test]
-fn a_fit_writes_a_complete_card_that_reproduces_and_holds_on_fresh_seeds_and_4x_n() {
+fn a_fit_writes_a_complete_card_that_reproduces_and_applies_the_checks_rules() {
+    // At the 2D chart's point Θ = 1.2, α/β = 10 (σt/E_c 2.38·10⁻³, σc/E_c 1.01·10⁻²),
+    // N = 300: the checks' rules do not depend on N (E_t's N-independence at 2 N, from
+    // N = 800 on, is the ignored test's).
+    fit_card_and_checks(light("light", 2.383e-3, 1.008e-2), 300);
+}
+
+/// The same with SiC's targets, on the dense packing (Θ = 2.95) they need: about 30 min
+/// on 2 cores.
+#[test]
+#[ignore = "the SiC fit's checks at N = 800 on Θ = 2.95 (about 30 min); run with --ignored"]
+fn a_sic_fit_writes_a_complete_card_that_reproduces_and_holds_at_2x_n() {
+    fit_card_and_checks(MaterialTargets::load("sic", &default_dir()).unwrap(), 800);
+}
+
+fn fit_card_and_checks(material: MaterialTargets, n: usize) {
     // N = 800 is the smallest N whose moduli and tensile strength are N-independent
     // within the spread (at N = 300 → 1200 they change by 12-28 %: platens and surfaces
     // are a large part of so small a sample).
-    let out = tmp("sic");
-    let n = 800;
+    let name = material.material.clone();
+    let out = tmp(&name);
     let mut o = options(out.clone(), n);
+    o.material = material;
     // The size check at 2 N (the default is 4 N; 2 N tests the same rules in half the
     // time).
     o.check_factor = Some(2);
     let r = fit::run(&o).unwrap();
-    for f in [
-        "sic.json",
-        "sic-tension.svg",
-        "sic-compression.svg",
-        "sic-history.csv",
-    ] {
-        assert!(out.join(f).is_file(), "{f} missing");
+    for f in ["json", "-tension.svg", "-compression.svg", "-history.csv"] {
+        let f = format!("{name}{}{f}", if f == "json" { "." } else { "" });
+        assert!(out.join(&f).is_file(), "{f} missing");
     }
-    let card = MaterialCard::read(&out.join("sic.json")).unwrap();
+    let card = MaterialCard::read(&out.join(format!("{name}.json"))).unwrap();
     assert_eq!(card, r.card);
     assert_eq!(card.dim, 2);
     assert!(card.alpha_pa > 0.0 && card.beta_pa > 0.0 && card.gamma > 0.0 && card.gamma < 1.0);
@@ -134,7 +168,7 @@ fn a_fit_writes_a_complete_card_that_reproduces_and_holds_on_fresh_seeds_and_4x_
         );
     }
     // The history has the chart start, the optimiser's iterations and the verification.
-    let h = std::fs::read_to_string(out.join("sic-history.csv")).unwrap();
+    let h = std::fs::read_to_string(out.join(format!("{name}-history.csv"))).unwrap();
     assert!(h.lines().nth(1).unwrap().starts_with("chart,"));
     // Θ is kept at the chart's (the default in 2D), and with no iteration the start alone
     // is simulated; every row has the start's Θ.
@@ -168,6 +202,10 @@ fn a_fit_writes_a_complete_card_that_reproduces_and_holds_on_fresh_seeds_and_4x_
     // 6.7 % below its fresh-seed mean at N: a Weibull modulus of 10); the 2σ spread rule
     // is reported beside it.
     let c = &card.check;
+    let m_et = pred(&card, "youngs_modulus_tension_pa").0;
+    let m_et2 = c["predicted"]["youngs_modulus_tension_pa"]
+        .as_f64()
+        .unwrap();
     assert_eq!(c["factor"], 2);
     assert_eq!(
         c["seeds"].as_array().unwrap().len(),
@@ -204,11 +242,14 @@ fn a_fit_writes_a_complete_card_that_reproduces_and_holds_on_fresh_seeds_and_4x_
             / f["predicted"][format!("{name}_pa")].as_f64().unwrap();
         assert!((x - r.ln() / 2f64.ln()).abs() < 1e-12, "{name}: {x}");
     }
-    // The tensile modulus changes by less than 5 % (the paper's Fig. 4).
+    // The tensile modulus changes by less than 5 % (the paper's Fig. 4), from N = 800 on.
     let et_change = c["predicted"]["youngs_modulus_tension_change"]
         .as_f64()
         .unwrap();
-    assert!(et_change.abs() < 0.05, "E_t at 2N: {c}");
+    assert!((et_change - (m_et2 / m_et - 1.0)).abs() < 1e-12, "{c}");
+    if n >= 800 {
+        assert!(et_change.abs() < 0.05, "E_t at 2N: {c}");
+    }
     if !card.size_dependent.is_empty() {
         assert!(card.notes.iter().any(|n| n.contains("Size effect")));
     }
@@ -424,19 +465,23 @@ fn a_3d_fit_starts_from_the_bundled_3d_chart() {
     o.realizations = Some(1);
     let e = fit::run(&o).unwrap_err().to_string();
     assert!(e.contains("platen") && e.contains("more particles"), "{e}");
-    let mut o = options(out.clone(), 500);
+    // A material whose ratios are those of the 3D chart's least dense point (Θ = 2,
+    // α/β = 10), so that the fit runs on the cheapest charted packing.
+    let mut o = options(out.clone(), 300);
+    o.material = light("light", 4.887e-3, 2.877e-2);
     o.dim = 3;
     o.protocol = dem_fit::fit::default_protocol(3);
     o.realizations = Some(1);
     let r = fit::run(&o).unwrap();
     assert_eq!(r.card.dim, 3);
-    let h = std::fs::read_to_string(out.join("sic-history.csv")).unwrap();
+    assert_eq!(r.card.packing.theta, 2.0);
+    let h = std::fs::read_to_string(out.join("light-history.csv")).unwrap();
     assert_eq!(h.lines().filter(|l| l.starts_with("chart,")).count(), 1);
     assert_eq!(h.lines().filter(|l| l.starts_with("grid,")).count(), 0);
     // The chart's Θ is kept, and it is one of the charted values of the 3D chart.
     let (text, name) = fit::chart::bundled(3, o.protocol).unwrap();
     let pts = fit::chart::parse(text, name).unwrap();
-    let card = MaterialCard::read(&out.join("sic.json")).unwrap();
+    let card = MaterialCard::read(&out.join("light.json")).unwrap();
     assert_eq!(card.dim, 3);
     let (tmin, tmax) = pts.iter().fold((f64::INFINITY, 0.0f64), |(a, b), p| {
         (a.min(p.theta), b.max(p.theta))
@@ -557,6 +602,46 @@ fn a_fit_of_the_model_options_moves_the_bond_strain_and_gamma_and_its_card_repro
     );
 }
 
+/// A 3D fit of options starts from the slopes measured in 3D (σt/E ≈ 0.84 ε_t,
+/// σc/E ≈ 0.76 (1 − γ)), here without angle springs (the Al 6061 card of the extended
+/// debris cloud), and its card is 3D with one modulus.
+#[test]
+fn a_3d_fit_of_options_starts_from_the_3d_slopes() {
+    let out = tmp("al-options-3d");
+    let mut o = options(out.clone(), 400);
+    o.material = MaterialTargets::load("al6061", &default_dir()).unwrap();
+    o.dim = 3;
+    o.protocol = dem_fit::fit::default_protocol(3);
+    o.model = ModelOptions {
+        angle_stiffness: 0.0,
+        ..ModelOptions::EXTENDED
+    };
+    o.weights = Weights([1.0; 4]);
+    o.realizations = Some(1);
+    let r = fit::run(&o).unwrap();
+    let card = &r.card;
+    assert_eq!(card.dim, 3);
+    assert_eq!(fit::options_slopes(3), (0.84, 0.76));
+    let p = &o.material.properties;
+    let e = p.youngs_modulus.value;
+    let start = &card.fit["start"];
+    let eps = start["tensile_strain"].as_f64().unwrap();
+    let gamma = start["gamma"].as_f64().unwrap();
+    assert!((eps / (p.tensile_strength.value / e / 0.84) - 1.0).abs() < 1e-12);
+    assert!(((1.0 - gamma) / (p.compressive_strength.value / e / 0.76) - 1.0).abs() < 1e-9);
+    let (et, _) = pred(card, "youngs_modulus_tension_pa");
+    let (ec, _) = pred(card, "youngs_modulus_compression_pa");
+    assert!((et / ec - 1.0).abs() < 1e-3, "E_t {et}, E_c {ec}");
+    // The start alone lands within 15 % of σt: the 3D slope is the right one (the 2D
+    // slope, 0.70, would put it 20 % high).
+    let (st, _) = pred(card, "tensile_strength_pa");
+    assert!(
+        (st / p.tensile_strength.value - 1.0).abs() < 0.15,
+        "σt {st} against {}",
+        p.tensile_strength.value
+    );
+}
+
 #[test]
 fn a_fit_of_options_needs_a_bond_strain_and_the_bidisperse_packing() {
     let out = tmp("sic-options-bad");
@@ -578,8 +663,9 @@ fn a_fit_of_options_needs_a_bond_strain_and_the_bidisperse_packing() {
     assert!(!out.join("sic.json").exists());
 }
 
-/// The committed cards of the extended model (`fits/extended/`) reproduce: their own
-/// tension tests on the fit's seeds give exactly the card's E_t and σt (the compression
+/// The committed cards of the extended model (`fits/extended/`, the 2D ceramics and the
+/// 3D Al 6061) reproduce: their own tension tests on the fit's seeds give exactly the
+/// card's E_t and σt (the compression
 /// tests, 5 × dearer, are covered by the fit test above), and they carry the model.
 #[test]
 fn the_committed_extended_cards_reproduce_their_tension_predictions() {
@@ -600,4 +686,17 @@ fn the_committed_extended_cards_reproduce_their_tension_predictions() {
         assert!((e.0 / ec - 1.0).abs() < 1e-5, "{m}: E_t {} E_c {ec}", e.0);
         assert!(card.out_of_reach.is_empty(), "{m}: {:?}", card.out_of_reach);
     }
+    // The 3D Al 6061 card of the extended debris cloud: no angle springs, one modulus.
+    let card = MaterialCard::read(&dir.join("al6061.json")).unwrap();
+    assert_eq!(card.dim, 3);
+    let o = card.model_options().unwrap();
+    assert_eq!((o.repulsion_onset, o.angle_stiffness), (0.97, 0.0));
+    let n = card.fit["n_requested"].as_u64().unwrap() as usize;
+    let k = card.fit["realizations"].as_u64().unwrap() as usize;
+    let rs = run_all::<3>(&curve_options(&card, TestKind::Tension, n, 1, k)).unwrap();
+    let e: Vec<f64> = rs.iter().map(|r| r.summary.youngs_modulus_pa).collect();
+    let st: Vec<f64> = rs.iter().map(|r| r.summary.strength_pa).collect();
+    assert_eq!(mean_std(&e).0, pred(&card, "youngs_modulus_tension_pa").0);
+    assert_eq!(mean_std(&st).0, pred(&card, "tensile_strength_pa").0);
+    assert!(card.out_of_reach.is_empty(), "{:?}", card.out_of_reach);
 }

@@ -274,6 +274,17 @@ fn bundled_scenes_parse_and_refer_to_bundled_cards() {
         let o = card.model_options().unwrap();
         assert!(!o.is_paper() && o.tensile_strain().is_some(), "{m}");
     }
+    // The debris cloud with the 3D extended Al 6061 card: one modulus, brittle bonds, no
+    // angle springs; the same sphere, plate and speed as the paper's scene.
+    let (s, card, _) = Scene::read(&dir.join("scenes/extended/debris-al-6.7kms.json")).unwrap();
+    let (paper, _, _) = Scene::read(&dir.join("scenes/debris-al-6.7kms.json")).unwrap();
+    assert_eq!(s.name, "debris-al-6.7kms-extended");
+    assert_eq!(card.dim, 3);
+    assert_eq!(s.target.n, paper.target.n);
+    assert_eq!(s.duration_s, paper.duration_s);
+    let o = card.model_options().unwrap();
+    assert!(o.tensile_strain().is_some() && o.angle_stiffness == 0.0);
+    assert!(o.repulsion_onset < 1.0);
 }
 
 #[test]

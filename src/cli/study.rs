@@ -32,6 +32,9 @@ pub(crate) struct StudyArgs {
     /// costs: DIR/levels.csv, DIR/levels.svg, DIR/<level>/ (the cards).
     #[arg(long)]
     pub(crate) material: Option<String>,
+    /// `accuracy --material`: folder of target files to read instead of the bundled ones.
+    #[arg(long)]
+    pub(crate) materials: Option<std::path::PathBuf>,
     /// `accuracy --material`: the levels to compare.
     #[arg(long, value_delimiter = ',', default_value = "quick,standard,precise")]
     pub(crate) levels: Vec<String>,
@@ -340,7 +343,10 @@ pub(crate) fn levels_cmd(a: &StudyArgs, m: &str) -> Result<()> {
     // With --tensile-strain the levels fit the model options, as `dem-fit fit` does.
     let model = a.model.over(ModelOptions::PAPER)?;
     let base = FitOptions {
-        material: dem_fit::material::MaterialTargets::bundled(m)?,
+        material: match &a.materials {
+            Some(dir) => dem_fit::material::MaterialTargets::load(m, dir)?,
+            None => dem_fit::material::MaterialTargets::bundled(m)?,
+        },
         dim: 2,
         accuracy: Accuracy::Standard,
         n: a.n,

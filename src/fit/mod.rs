@@ -254,13 +254,30 @@ pub const OPTIONS_THETA: f64 = 1.2;
 /// (docs/reference.md, "What the options reach").
 pub const OPTIONS_ALPHA_OVER_BETA: f64 = 4.0;
 
-/// The start of a fit of model options: ε_t = (σt/E)/this. Measured on the SiC trial card
-/// (Θ 1.2, λ 0.97, κ 0.1, ε_t 1.05·10⁻³, 8 seeds): σt/E = 7.34·10⁻⁴.
+/// The start of a 2D fit of model options: ε_t = (σt/E)/this. Measured on the SiC trial
+/// card (Θ 1.2, λ 0.97, κ 0.1, ε_t 1.05·10⁻³, 8 seeds): σt/E = 7.34·10⁻⁴.
 pub const OPTIONS_STRAIN_SLOPE: f64 = 0.70;
 
-/// The start of a fit of model options: 1 − γ = (σc/E)/this. Measured on the SiC trial
+/// The start of a 2D fit of model options: 1 − γ = (σc/E)/this. Measured on the SiC trial
 /// card (γ 0.988, 8 seeds): σc/E = 8.77·10⁻³.
 pub const OPTIONS_GAMMA_SLOPE: f64 = 0.73;
+
+/// The start of a 3D fit of model options: ε_t = (σt/E)/this. Measured with the SiC
+/// extended card (`fits/extended/sic.json`) in 3D at N = 800, one realisation.
+pub const OPTIONS_STRAIN_SLOPE_3D: f64 = 0.84;
+
+/// The start of a 3D fit of model options: 1 − γ = (σc/E)/this, measured as
+/// [`OPTIONS_STRAIN_SLOPE_3D`].
+pub const OPTIONS_GAMMA_SLOPE_3D: f64 = 0.76;
+
+/// The slopes (σt/E per ε_t, σc/E per 1 − γ) a fit of options starts from in `dim`.
+pub fn options_slopes(dim: usize) -> (f64, f64) {
+    if dim == 3 {
+        (OPTIONS_STRAIN_SLOPE_3D, OPTIONS_GAMMA_SLOPE_3D)
+    } else {
+        (OPTIONS_STRAIN_SLOPE, OPTIONS_GAMMA_SLOPE)
+    }
+}
 
 /// The card's checks run at least this many realisations (fresh seeds).
 pub const CHECK_MIN_REALIZATIONS: usize = 8;
@@ -750,13 +767,6 @@ fn run_dim<const D: usize>(opt: &FitOptions) -> Result<FitResult> {
                 "the paper's model, or model options with a bond strain (--model extended, or --tensile-strain): the fit of options moves ε_t and γ",
             ));
         }
-        if D != 2 {
-            return Err(DemError::invalid(
-                "--dim",
-                D,
-                "2 for a fit of model options (their start slopes were measured in 2D)",
-            ));
-        }
         if !matches!(opt.protocol, Protocol::Bidisperse { .. }) {
             return Err(DemError::invalid(
                 "--packing",
@@ -834,14 +844,16 @@ fn run_dim<const D: usize>(opt: &FitOptions) -> Result<FitResult> {
     });
     let start = match &chart_points {
         _ if options_fit => {
-            // σt/E ≈ 0.70 ε_t and σc/E ≈ 0.73 (1 − γ) at the options' packing.
+            // σt/E ≈ 0.70 ε_t and σc/E ≈ 0.73 (1 − γ) at the options' packing in 2D,
+            // 0.84 and 0.76 in 3D.
             let p = &m.properties;
             let e = p.youngs_modulus.value;
+            let (strain_slope, gamma_slope) = options_slopes(D);
             let shape = ShapeParams {
                 theta: OPTIONS_THETA,
                 alpha_over_beta: OPTIONS_ALPHA_OVER_BETA,
-                gamma: 1.0 - p.compressive_strength.value / e / OPTIONS_GAMMA_SLOPE,
-                tensile_strain: Some(p.tensile_strength.value / e / OPTIONS_STRAIN_SLOPE),
+                gamma: 1.0 - p.compressive_strength.value / e / gamma_slope,
+                tensile_strain: Some(p.tensile_strength.value / e / strain_slope),
             };
             if bounds.excess(&shape) > 0.0 {
                 return Err(DemError::invalid(
