@@ -36,6 +36,45 @@ fn light(name: &str, st_over_e: f64, sc_over_e: f64) -> MaterialTargets {
     m
 }
 
+/// Writes [`light`]'s target file for the command line: `dir/light.json`.
+fn write_light(dir: &std::path::Path, st_over_e: f64, sc_over_e: f64) {
+    let m = light("light", st_over_e, sc_over_e);
+    let p = &m.properties;
+    let text = std::fs::read_to_string(default_dir().join("sic.json"))
+        .unwrap()
+        .replace("\"material\": \"sic\"", "\"material\": \"light\"")
+        .replace(
+            "\"value\": 410e9, \"unit\": \"Pa\", \"range\": [370e9, 490e9]",
+            "\"value\": 100e9, \"unit\": \"Pa\", \"range\": [100e9, 100e9]",
+        )
+        .replace(
+            "\"value\": 290e6, \"unit\": \"Pa\", \"range\": [210e6, 370e6]",
+            &format!(
+                "\"value\": {v:e}, \"unit\": \"Pa\", \"range\": [{v:e}, {v:e}]",
+                v = p.tensile_strength.value
+            ),
+        )
+        .replace(
+            "\"value\": 3.5e9, \"unit\": \"Pa\", \"range\": [2.78e9, 4.9e9]",
+            &format!(
+                "\"value\": {v:e}, \"unit\": \"Pa\", \"range\": [{v:e}, {v:e}]",
+                v = p.compressive_strength.value
+            ),
+        );
+    std::fs::create_dir_all(dir).unwrap();
+    std::fs::write(dir.join("light.json"), text).unwrap();
+    let back = MaterialTargets::load("light", dir).unwrap();
+    assert_eq!(
+        back.properties.tensile_strength.value,
+        p.tensile_strength.value
+    );
+    assert_eq!(
+        back.properties.compressive_strength.value,
+        p.compressive_strength.value
+    );
+    assert_eq!(back.properties.youngs_modulus.value, 100e9);
+}
+
 fn options(out: PathBuf, n: usize) -> FitOptions {
     FitOptions {
         material: MaterialTargets::load("sic", &default_dir()).unwrap(),
@@ -407,8 +446,13 @@ fn a_failed_fit_leaves_an_existing_card_untouched() {
 fn the_default_action_and_fit_subcommand_write_the_same_card() {
     let a = tmp("cli-a");
     let b = tmp("cli-b");
+    // The targets of the chart's point Θ = 1.2, α/β = 10 (cheap tests; see `light`).
+    let mats = tmp("cli-materials");
+    write_light(&mats, 2.383e-3, 1.008e-2);
     // With Θ in the simplex (the default keeps the chart's Θ, as the other 2D tests do).
     let common = [
+        "--materials",
+        mats.to_str().unwrap(),
         "--free-theta",
         "--n",
         "150",
@@ -427,14 +471,14 @@ fn the_default_action_and_fit_subcommand_write_the_same_card() {
         assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
         String::from_utf8_lossy(&o.stdout).into_owned()
     };
-    let mut args = vec!["--material", "sic", "--out", a.to_str().unwrap()];
+    let mut args = vec!["--material", "light", "--out", a.to_str().unwrap()];
     args.extend(common);
     let stdout = run(args);
     assert!(stdout.contains("compressive strength"), "{stdout}");
     let mut args = vec![
         "fit",
         "--material",
-        "sic",
+        "light",
         "--out",
         b.to_str().unwrap(),
         "--threads",
@@ -442,15 +486,15 @@ fn the_default_action_and_fit_subcommand_write_the_same_card() {
     ];
     args.extend(common);
     run(args);
-    let ca = MaterialCard::read(&a.join("sic.json")).unwrap();
-    let cb = MaterialCard::read(&b.join("sic.json")).unwrap();
+    let ca = MaterialCard::read(&a.join("light.json")).unwrap();
+    let cb = MaterialCard::read(&b.join("light.json")).unwrap();
     // Same seeds, same card, for any thread count (only the timing differs).
     assert_eq!(ca.alpha_pa, cb.alpha_pa);
     assert_eq!(ca.beta_pa, cb.beta_pa);
     assert_eq!(ca.gamma, cb.gamma);
     assert_eq!(ca.predicted, cb.predicted);
     // With an iteration, the history has the optimiser's initial simplex.
-    let h = std::fs::read_to_string(a.join("sic-history.csv")).unwrap();
+    let h = std::fs::read_to_string(a.join("light-history.csv")).unwrap();
     assert!(h.lines().any(|l| l.starts_with("simplex,")), "{h}");
 }
 

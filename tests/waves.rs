@@ -39,6 +39,18 @@ fn modulus(sys: &System<2>, kind: TestKind) -> f64 {
     analyse(&c).youngs_modulus_pa
 }
 
+/// The strip at 30 particles across (N = 12 000) with its compression and tension moduli
+/// (Pa), made once for the tests that share it.
+fn strip_12000() -> &'static (System<2>, f64, f64) {
+    static STRIP: std::sync::OnceLock<(System<2>, f64, f64)> = std::sync::OnceLock::new();
+    STRIP.get_or_init(|| {
+        let sys = strip(12000);
+        let e_c = modulus(&sys, TestKind::Compression);
+        let e_t = modulus(&sys, TestKind::Tension);
+        (sys, e_c, e_t)
+    })
+}
+
 /// Momentum along the strip of the free particles (kg·m/s).
 fn momentum(sys: &System<2>) -> f64 {
     (0..sys.len())
@@ -89,11 +101,14 @@ fn step_waves_travel_at_the_bar_speed_of_the_quasi_static_moduli() {
     // 15 and 30 particles across the strip.
     let mut push_err = Vec::new();
     for n in [3000, 12000] {
-        let sys = strip(n);
-        let (e_c, e_t) = (
-            modulus(&sys, TestKind::Compression),
-            modulus(&sys, TestKind::Tension),
-        );
+        let (sys, e_c, e_t) = if n == 12000 {
+            strip_12000().clone()
+        } else {
+            let sys = strip(n);
+            let e_c = modulus(&sys, TestKind::Compression);
+            let e_t = modulus(&sys, TestKind::Tension);
+            (sys, e_c, e_t)
+        };
         let (c_c, c_t) = ((e_c / RHO).sqrt(), (e_t / RHO).sqrt());
         assert!(c_c > 2.0 * c_t, "bimodular: c_c {c_c} c_t {c_t}");
         let push = wave_speed(&sys, 0.05, c_c);
@@ -143,9 +158,9 @@ fn plane_wave_speed(w: f64, n: usize, vp: f64, c_guess: f64) -> f64 {
 #[test]
 fn plane_waves_show_the_confined_modulus_of_a_bimodular_network() {
     // The same material (Θ 0.95, α/β 3) as the strip at 30 particles across.
-    let strip = strip(12000);
-    let c_c = (modulus(&strip, TestKind::Compression) / RHO).sqrt();
-    let c_t = (modulus(&strip, TestKind::Tension) / RHO).sqrt();
+    let (_, e_c, e_t) = strip_12000();
+    let c_c = (e_c / RHO).sqrt();
+    let c_t = (e_t / RHO).sqrt();
     let push = plane_wave_speed(0.02, 12000, 0.05, c_c);
     let pull = plane_wave_speed(0.02, 12000, -0.05, c_t);
     eprintln!(
