@@ -1,5 +1,7 @@
 //! The `dem-fit` binary: outputs, thread-count independence and clear errors.
 
+mod common;
+
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
@@ -797,24 +799,7 @@ fn the_levels_study_reports_each_cards_own_checks_against_the_targets() {
     // SiC's target file with the ratios of the 2D chart's point Θ = 1.2, α/β = 10, whose
     // tests are several times cheaper than those of the dense packing SiC needs.
     let mats = d.join("materials");
-    std::fs::create_dir_all(&mats).unwrap();
-    let sic =
-        std::fs::read_to_string(Path::new(env!("CARGO_MANIFEST_DIR")).join("materials/sic.json"))
-            .unwrap()
-            .replace("\"material\": \"sic\"", "\"material\": \"light\"")
-            .replace(
-                "\"value\": 410e9, \"unit\": \"Pa\", \"range\": [370e9, 490e9]",
-                "\"value\": 100e9, \"unit\": \"Pa\", \"range\": [100e9, 100e9]",
-            )
-            .replace(
-                "\"value\": 290e6, \"unit\": \"Pa\", \"range\": [210e6, 370e6]",
-                "\"value\": 238.3e6, \"unit\": \"Pa\", \"range\": [238.3e6, 238.3e6]",
-            )
-            .replace(
-                "\"value\": 3.5e9, \"unit\": \"Pa\", \"range\": [2.78e9, 4.9e9]",
-                "\"value\": 1008e6, \"unit\": \"Pa\", \"range\": [1008e6, 1008e6]",
-            );
-    std::fs::write(mats.join("light.json"), sic).unwrap();
+    common::write_light(&mats, 2.383e-3, 1.008e-2);
     let (ok, stdout, err) = run(&[
         "study",
         "accuracy",

@@ -1,6 +1,8 @@
 //! The calibration: the card it writes, its reproducibility, its predictions on fresh
 //! seeds and at 4× N, the homogeneity it relies on, and its outputs and errors.
 
+mod common;
+
 use dem_fit::app::curve::{CurveOptions, mean_std, run_all};
 use dem_fit::card::MaterialCard;
 use dem_fit::fit::{self, Accuracy, FitOptions, objective::Weights};
@@ -17,62 +19,13 @@ fn tmp(name: &str) -> PathBuf {
     d
 }
 
-/// A material named `name` with SiC's file but targets at the ratios of a cheap charted
-/// point: E = 100 GPa, σt = E·`st_over_e`, σc = E·`sc_over_e`. The fit's plumbing and
-/// rules do not depend on the targets; the dense packings SiC needs (Θ ≈ 3) make every
-/// test 5-10 × dearer.
-fn light(name: &str, st_over_e: f64, sc_over_e: f64) -> MaterialTargets {
-    let text = std::fs::read_to_string(default_dir().join("sic.json"))
-        .unwrap()
-        .replace(
-            "\"material\": \"sic\"",
-            &format!("\"material\": \"{name}\""),
-        );
-    let mut m = MaterialTargets::parse(&text, &format!("{name}.json")).unwrap();
-    let p = &mut m.properties;
-    p.youngs_modulus.value = 100e9;
-    p.tensile_strength.value = st_over_e * 100e9;
-    p.compressive_strength.value = sc_over_e * 100e9;
+/// [`common::write_light`]'s material, read back (its own temporary folder per call).
+fn light(st_over_e: f64, sc_over_e: f64) -> MaterialTargets {
+    let dir = tmp(&format!("light-{st_over_e:e}-{sc_over_e:e}"));
+    common::write_light(&dir, st_over_e, sc_over_e);
+    let m = MaterialTargets::load("light", &dir).unwrap();
+    assert_eq!(m.properties.youngs_modulus.value, 100e9);
     m
-}
-
-/// Writes [`light`]'s target file for the command line: `dir/light.json`.
-fn write_light(dir: &std::path::Path, st_over_e: f64, sc_over_e: f64) {
-    let m = light("light", st_over_e, sc_over_e);
-    let p = &m.properties;
-    let text = std::fs::read_to_string(default_dir().join("sic.json"))
-        .unwrap()
-        .replace("\"material\": \"sic\"", "\"material\": \"light\"")
-        .replace(
-            "\"value\": 410e9, \"unit\": \"Pa\", \"range\": [370e9, 490e9]",
-            "\"value\": 100e9, \"unit\": \"Pa\", \"range\": [100e9, 100e9]",
-        )
-        .replace(
-            "\"value\": 290e6, \"unit\": \"Pa\", \"range\": [210e6, 370e6]",
-            &format!(
-                "\"value\": {v:e}, \"unit\": \"Pa\", \"range\": [{v:e}, {v:e}]",
-                v = p.tensile_strength.value
-            ),
-        )
-        .replace(
-            "\"value\": 3.5e9, \"unit\": \"Pa\", \"range\": [2.78e9, 4.9e9]",
-            &format!(
-                "\"value\": {v:e}, \"unit\": \"Pa\", \"range\": [{v:e}, {v:e}]",
-                v = p.compressive_strength.value
-            ),
-        );
-    std::fs::create_dir_all(dir).unwrap();
-    std::fs::write(dir.join("light.json"), text).unwrap();
-    let back = MaterialTargets::load("light", dir).unwrap();
-    assert_eq!(
-        back.properties.tensile_strength.value,
-        p.tensile_strength.value
-    );
-    assert_eq!(
-        back.properties.compressive_strength.value,
-        p.compressive_strength.value
-    );
-    assert_eq!(back.properties.youngs_modulus.value, 100e9);
 }
 
 fn options(out: PathBuf, n: usize) -> FitOptions {
@@ -148,7 +101,7 @@ fn a_fit_writes_a_complete_card_that_reproduces_and_applies_the_checks_rules() {
     // At the 2D chart's point Θ = 1.2, α/β = 10 (σt/E_c 2.38·10⁻³, σc/E_c 1.01·10⁻²),
     // N = 300: the checks' rules do not depend on N (E_t's N-independence at 2 N, from
     // N = 800 on, is the ignored test's).
-    fit_card_and_checks(light("light", 2.383e-3, 1.008e-2), 300);
+    fit_card_and_checks(light(2.383e-3, 1.008e-2), 300);
 }
 
 /// The same with SiC's targets, on the dense packing (Θ = 2.95) they need: about 30 min
@@ -448,7 +401,7 @@ fn the_default_action_and_fit_subcommand_write_the_same_card() {
     let b = tmp("cli-b");
     // The targets of the chart's point Θ = 1.2, α/β = 10 (cheap tests; see `light`).
     let mats = tmp("cli-materials");
-    write_light(&mats, 2.383e-3, 1.008e-2);
+    common::write_light(&mats, 2.383e-3, 1.008e-2);
     // With Θ in the simplex (the default keeps the chart's Θ, as the other 2D tests do).
     let common = [
         "--materials",
@@ -512,7 +465,7 @@ fn a_3d_fit_starts_from_the_bundled_3d_chart() {
     // A material whose ratios are those of the 3D chart's least dense point (Θ = 2,
     // α/β = 10), so that the fit runs on the cheapest charted packing.
     let mut o = options(out.clone(), 300);
-    o.material = light("light", 4.887e-3, 2.877e-2);
+    o.material = light(4.887e-3, 2.877e-2);
     o.dim = 3;
     o.protocol = dem_fit::fit::default_protocol(3);
     o.realizations = Some(1);

@@ -1,0 +1,33 @@
+//! Helpers shared by the test files.
+
+use std::path::{Path, PathBuf};
+
+/// Writes `dir/light.json`: SiC's target file (`materials/sic.json`) renamed `light`, with
+/// E = 100 GPa, σt = E·`st_over_e` and σc = E·`sc_over_e` (each range the value alone).
+/// At the ratios of a charted point of low Θ a fit's tests are several times cheaper
+/// than on the dense packing SiC needs, and the fit's plumbing and rules do not depend on
+/// the targets. Returns the file's path.
+pub fn write_light(dir: &Path, st_over_e: f64, sc_over_e: f64) -> PathBuf {
+    let exact = |v: f64| format!("\"value\": {v:e}, \"unit\": \"Pa\", \"range\": [{v:e}, {v:e}]");
+    let text =
+        std::fs::read_to_string(Path::new(env!("CARGO_MANIFEST_DIR")).join("materials/sic.json"))
+            .unwrap()
+            .replace("\"material\": \"sic\"", "\"material\": \"light\"")
+            .replace(
+                "\"value\": 410e9, \"unit\": \"Pa\", \"range\": [370e9, 490e9]",
+                &exact(100e9),
+            )
+            .replace(
+                "\"value\": 290e6, \"unit\": \"Pa\", \"range\": [210e6, 370e6]",
+                &exact(st_over_e * 100e9),
+            )
+            .replace(
+                "\"value\": 3.5e9, \"unit\": \"Pa\", \"range\": [2.78e9, 4.9e9]",
+                &exact(sc_over_e * 100e9),
+            );
+    assert!(text.contains("\"material\": \"light\"") && !text.contains("410e9"));
+    std::fs::create_dir_all(dir).unwrap();
+    let path = dir.join("light.json");
+    std::fs::write(&path, text).unwrap();
+    path
+}
