@@ -796,10 +796,10 @@ fn a_card_runs_its_tests_with_its_own_calibration_settings() {
 #[test]
 fn the_levels_study_reports_each_cards_own_checks_against_the_targets() {
     let d = tmp("levels");
-    // SiC's target file with the ratios of the 2D chart's point Θ = 1.2, α/β = 10, whose
-    // tests are several times cheaper than those of the dense packing SiC needs.
+    // Cheap tests: the targets of a charted point of low Θ (`common::LIGHT_2D`).
     let mats = d.join("materials");
-    common::write_light(&mats, 2.383e-3, 1.008e-2);
+    let (st, sc) = common::LIGHT_2D;
+    common::write_light(&mats, st, sc);
     let (ok, stdout, err) = run(&[
         "study",
         "accuracy",
@@ -835,7 +835,7 @@ fn the_levels_study_reports_each_cards_own_checks_against_the_targets() {
     // Quick ships without its checks: its cost is the fit alone.
     assert_eq!(get("level_s"), get("fit_s"));
     assert!(get("fresh_check_s") > 0.0 && get("size_check_s") > 0.0);
-    let target = [100e9, 238.3e6, 1008e6];
+    let target = [100e9, st * 100e9, sc * 100e9];
     for (k, name) in [
         "youngs_modulus_compression",
         "tensile_strength",

@@ -78,9 +78,11 @@ fn curve_options(
     }
 }
 
-/// Mean and std of (E, strength) over realisations of a card's test.
+/// Mean and std of (E, strength) over realisations of a card's test, in the card's
+/// dimension.
 fn predict(card: &MaterialCard, kind: TestKind, n: usize, seed: u64, k: usize) -> [(f64, f64); 2] {
-    let rs = run_all::<2>(&curve_options(card, kind, n, seed, k)).unwrap();
+    let o = curve_options(card, kind, n, seed, k);
+    let rs = dem_fit::by_dim!(card.dim, run_all(&o)).unwrap();
     let e: Vec<f64> = rs.iter().map(|r| r.summary.youngs_modulus_pa).collect();
     let s: Vec<f64> = rs.iter().map(|r| r.summary.strength_pa).collect();
     [mean_std(&e), mean_std(&s)]
@@ -93,15 +95,13 @@ fn pred(card: &MaterialCard, key: &str) -> (f64, f64) {
     )
 }
 
-/// The card's contents and its checks' rules at N = 300 (the rules do not depend on N;
-/// the physics of the size check, E_t's N-independence, needs N = 800: the ignored test
-/// below).
+/// The card's contents and its checks' rules at N = 300, on [`common::LIGHT_2D`]'s
+/// targets (the rules do not depend on N or the targets; the physics of the size check,
+/// E_t's N-independence, needs N = 800: the ignored test below).
 #[test]
 fn a_fit_writes_a_complete_card_that_reproduces_and_applies_the_checks_rules() {
-    // At the 2D chart's point Θ = 1.2, α/β = 10 (σt/E_c 2.38·10⁻³, σc/E_c 1.01·10⁻²),
-    // N = 300: the checks' rules do not depend on N (E_t's N-independence at 2 N, from
-    // N = 800 on, is the ignored test's).
-    fit_card_and_checks(light(2.383e-3, 1.008e-2), 300);
+    let (st, sc) = common::LIGHT_2D;
+    fit_card_and_checks(light(st, sc), 300);
 }
 
 /// The same with SiC's targets, on the dense packing (Θ = 2.95) they need: about 30 min
@@ -124,8 +124,8 @@ fn fit_card_and_checks(material: MaterialTargets, n: usize) {
     // time).
     o.check_factor = Some(2);
     let r = fit::run(&o).unwrap();
-    for f in ["json", "-tension.svg", "-compression.svg", "-history.csv"] {
-        let f = format!("{name}{}{f}", if f == "json" { "." } else { "" });
+    for f in [".json", "-tension.svg", "-compression.svg", "-history.csv"] {
+        let f = format!("{name}{f}");
         assert!(out.join(&f).is_file(), "{f} missing");
     }
     let card = MaterialCard::read(&out.join(format!("{name}.json"))).unwrap();
@@ -399,9 +399,9 @@ fn a_failed_fit_leaves_an_existing_card_untouched() {
 fn the_default_action_and_fit_subcommand_write_the_same_card() {
     let a = tmp("cli-a");
     let b = tmp("cli-b");
-    // The targets of the chart's point Θ = 1.2, α/β = 10 (cheap tests; see `light`).
+    // Cheap tests: the targets of a charted point of low Θ (`common::LIGHT_2D`).
     let mats = tmp("cli-materials");
-    common::write_light(&mats, 2.383e-3, 1.008e-2);
+    common::write_light(&mats, common::LIGHT_2D.0, common::LIGHT_2D.1);
     // With Θ in the simplex (the default keeps the chart's Θ, as the other 2D tests do).
     let common = [
         "--materials",
@@ -690,10 +690,8 @@ fn the_committed_extended_cards_reproduce_their_tension_predictions() {
     assert_eq!((o.repulsion_onset, o.angle_stiffness), (0.97, 0.0));
     let n = card.fit["n_requested"].as_u64().unwrap() as usize;
     let k = card.fit["realizations"].as_u64().unwrap() as usize;
-    let rs = run_all::<3>(&curve_options(&card, TestKind::Tension, n, 1, k)).unwrap();
-    let e: Vec<f64> = rs.iter().map(|r| r.summary.youngs_modulus_pa).collect();
-    let st: Vec<f64> = rs.iter().map(|r| r.summary.strength_pa).collect();
-    assert_eq!(mean_std(&e).0, pred(&card, "youngs_modulus_tension_pa").0);
-    assert_eq!(mean_std(&st).0, pred(&card, "tensile_strength_pa").0);
+    let [e, s] = predict(&card, TestKind::Tension, n, 1, k);
+    assert_eq!(e.0, pred(&card, "youngs_modulus_tension_pa").0);
+    assert_eq!(s.0, pred(&card, "tensile_strength_pa").0);
     assert!(card.out_of_reach.is_empty(), "{:?}", card.out_of_reach);
 }

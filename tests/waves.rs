@@ -101,18 +101,20 @@ fn step_waves_travel_at_the_bar_speed_of_the_quasi_static_moduli() {
     // 15 and 30 particles across the strip.
     let mut push_err = Vec::new();
     for n in [3000, 12000] {
+        let small;
         let (sys, e_c, e_t) = if n == 12000 {
-            strip_12000().clone()
+            let (sys, e_c, e_t) = strip_12000();
+            (sys, *e_c, *e_t)
         } else {
-            let sys = strip(n);
-            let e_c = modulus(&sys, TestKind::Compression);
-            let e_t = modulus(&sys, TestKind::Tension);
-            (sys, e_c, e_t)
+            small = strip(n);
+            let e_c = modulus(&small, TestKind::Compression);
+            let e_t = modulus(&small, TestKind::Tension);
+            (&small, e_c, e_t)
         };
         let (c_c, c_t) = ((e_c / RHO).sqrt(), (e_t / RHO).sqrt());
         assert!(c_c > 2.0 * c_t, "bimodular: c_c {c_c} c_t {c_t}");
-        let push = wave_speed(&sys, 0.05, c_c);
-        let pull = wave_speed(&sys, -0.05, c_t);
+        let push = wave_speed(sys, 0.05, c_c);
+        let pull = wave_speed(sys, -0.05, c_t);
         eprintln!(
             "N {n}: E_c {:.1} GPa, E_t {:.1} GPa; compression wave {push:.0} m/s vs √(E_c/ρ) \
              {c_c:.0} m/s ({:+.1} %), tension wave {pull:.0} m/s vs √(E_t/ρ) {c_t:.0} m/s ({:+.1} %)",

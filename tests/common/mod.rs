@@ -2,6 +2,11 @@
 
 use std::path::{Path, PathBuf};
 
+/// σt/E_c and σc/E_c of the 2D bidisperse chart's point Θ = 1.2, α/β = 10
+/// (`fits/reach-2d-bidisperse.csv`), whose tests are several times cheaper than those of
+/// the dense packing (Θ ≈ 3) SiC needs.
+pub const LIGHT_2D: (f64, f64) = (2.383e-3, 1.008e-2);
+
 /// Writes `dir/light.json`: SiC's target file (`materials/sic.json`) renamed `light`, with
 /// E = 100 GPa, σt = E·`st_over_e` and σc = E·`sc_over_e` (each range the value alone).
 /// At the ratios of a charted point of low Θ a fit's tests are several times cheaper
