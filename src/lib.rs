@@ -15,6 +15,8 @@
 //! - [`packing`]: particle placement (random, relaxed), shapes, bonds, statistics;
 //! - [`engine`]: state, neighbour search, force kernel, Verlet, FIRE, energy ledger;
 //! - [`bench`](mod@bench): the throughput benchmark;
+//! - [`material`], [`card`] (typed report sections), [`impact::scene`]: the input files,
+//!   and [`schema`]: their JSON Schemas;
 //! - [`plot`], [`io`]: SVG figures and atomic file output.
 
 // Loops over the D axes index several vectors at once; an iterator chain would hide that.
@@ -34,5 +36,6 @@ pub mod material;
 pub mod model;
 pub mod packing;
 pub mod plot;
+pub mod schema;
 
 pub use error::{DemError, Result};

@@ -12,6 +12,7 @@ use cli::fit::{FitArgs, fit_cmd};
 use cli::impact::{ImpactArgs, impact_cmd};
 use cli::pack::{PackArgs, pack_cmd};
 use cli::reach::{ReachArgs, reach_cmd};
+use cli::schema::{SchemaArgs, schema_cmd};
 use cli::study::{StudyArgs, study_cmd};
 
 #[derive(Parser, Debug)]
@@ -70,6 +71,12 @@ enum Command {
         after_help = "Examples:\n  dem-fit reach --out out/reach\n  dem-fit reach --packing bidisperse --seeds 4 --out out/reach-bi"
     )]
     Reach(ReachArgs),
+    /// Write the JSON Schemas of the material, card and scene files (for editors and
+    /// validators)
+    #[command(
+        after_help = "Examples:\n  dem-fit schema                       # docs/schema/{material,card,scene}.schema.json\n  dem-fit schema --out /tmp/schema"
+    )]
+    Schema(SchemaArgs),
 }
 
 fn main() -> std::process::ExitCode {
@@ -100,6 +107,7 @@ fn main() -> std::process::ExitCode {
             (Some(Command::Curve(a)), _) => curve_cmd(a),
             (Some(Command::Study(a)), _) => study_cmd(a),
             (Some(Command::Reach(a)), _) => reach_cmd(a),
+            (Some(Command::Schema(a)), _) => schema_cmd(a),
             (None, Some(_)) => fit_cmd(&cli.fit),
             (None, None) => {
                 Cli::command().print_help()?;

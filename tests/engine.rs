@@ -373,7 +373,7 @@ fn polydisperse_run_is_the_same_for_any_thread_count() {
 }
 
 /// Elastic run (no failure): 10⁴ velocity-Verlet steps at the default time step conserve
-/// the ledger total. Measured: see docs/reference.md (relative drift printed by this test).
+/// the ledger total. Measured: see docs/architecture.md, "Tests" (relative drift printed by this test).
 fn elastic_run_conserves_energy<const D: usize>(options: ModelOptions) {
     let mut sys = system_with::<D>(300, 6, options);
     sys.interactions = Interactions {

@@ -88,11 +88,13 @@ fn predict(card: &MaterialCard, kind: TestKind, n: usize, seed: u64, k: usize) -
     [mean_std(&e), mean_std(&s)]
 }
 
-fn pred(card: &MaterialCard, key: &str) -> (f64, f64) {
-    (
-        card.predicted[key].as_f64().unwrap(),
-        card.predicted[format!("{key}_std")].as_f64().unwrap(),
-    )
+/// The card's predictions (mean, std) of E_t, E_c, σt, σc.
+fn preds(card: &MaterialCard) -> [(f64, f64); 4] {
+    card.predicted
+        .expect("a fitted card has predictions")
+        .values
+        .to_array()
+        .map(|v| (v.mean, v.std))
 }
 
 /// The card's contents and its checks' rules at N = 300, on [`common::LIGHT_2D`]'s
@@ -132,30 +134,26 @@ fn fit_card_and_checks(material: MaterialTargets, n: usize) {
     assert_eq!(card, r.card);
     assert_eq!(card.dim, 2);
     assert!(card.alpha_pa > 0.0 && card.beta_pa > 0.0 && card.gamma > 0.0 && card.gamma < 1.0);
-    assert_eq!(card.fit["n"], n);
-    assert_eq!(card.fit["realizations"], 2);
-    assert!(card.fit["simulations"].as_u64().unwrap() >= 4);
+    let fr = card.fit.as_ref().unwrap();
+    assert_eq!(fr.n, n);
+    assert_eq!(fr.realizations, 2);
+    assert!(fr.simulations >= 4);
     assert!(!card.notes.is_empty());
     // Relative errors agree with the predictions and the targets; out_of_reach is
     // exactly the targets more than 5 % off.
-    let e = card.targets["youngs_modulus_pa"].as_f64().unwrap();
-    let t = [
-        e,
-        e,
-        card.targets["tensile_strength_pa"].as_f64().unwrap(),
-        card.targets["compressive_strength_pa"].as_f64().unwrap(),
-    ];
+    let t = card.targets.as_ref().unwrap().values().to_array();
+    let p = preds(&card);
+    let rel = card.relative_error.unwrap().values.to_array();
     for (k, name) in fit::objective::TARGET_NAMES.iter().enumerate() {
-        let (p, s) = pred(&card, &format!("{name}_pa"));
+        let (m, s) = p[k];
         assert!(
-            p.is_finite() && p > 0.0 && s.is_finite() && s >= 0.0,
+            m.is_finite() && m > 0.0 && s.is_finite() && s >= 0.0,
             "{name}"
         );
-        let rel = card.relative_error[*name].as_f64().unwrap();
-        assert!((rel - (p / t[k] - 1.0)).abs() < 1e-12, "{name}");
+        assert!((rel[k] - (m / t[k] - 1.0)).abs() < 1e-12, "{name}");
         assert_eq!(
             card.out_of_reach.contains(&name.to_string()),
-            rel.abs() > fit::REACH_TOLERANCE,
+            rel[k].abs() > fit::REACH_TOLERANCE,
             "{name}"
         );
     }
@@ -164,8 +162,8 @@ fn fit_card_and_checks(material: MaterialTargets, n: usize) {
     assert!(h.lines().nth(1).unwrap().starts_with("chart,"));
     // Θ is kept at the chart's (the default in 2D), and with no iteration the start alone
     // is simulated; every row has the start's Θ.
-    assert_eq!(card.fit["fix_theta"], true);
-    assert_eq!(card.fit["evaluations"], 1, "{}", card.fit);
+    assert!(fr.fix_theta);
+    assert_eq!(fr.evaluations, 1, "{fr:?}");
     let head: Vec<&str> = h.lines().next().unwrap().split(',').collect();
     let col = head.iter().position(|c| *c == "theta").unwrap();
     for row in h.lines().skip(1) {
@@ -184,42 +182,35 @@ fn fit_card_and_checks(material: MaterialTargets, n: usize) {
     // Reproducible: the card's own tests on the fit's seeds give exactly its predictions.
     let [tension_e, tension_s] = predict(&card, TestKind::Tension, n, 1, 2);
     let [comp_e, comp_s] = predict(&card, TestKind::Compression, n, 1, 2);
-    assert_eq!(tension_e.0, pred(&card, "youngs_modulus_tension_pa").0);
-    assert_eq!(tension_s.0, pred(&card, "tensile_strength_pa").0);
-    assert_eq!(comp_e.0, pred(&card, "youngs_modulus_compression_pa").0);
-    assert_eq!(comp_s.0, pred(&card, "compressive_strength_pa").0);
+    assert_eq!(
+        [tension_e.0, comp_e.0, tension_s.0, comp_s.0],
+        p.map(|x| x.0)
+    );
 
     // Fresh seeds at 2× N: the fit's size check, with at least 8 realisations. A
     // prediction holds by the bar alone (E_t, E_c, σt within 10 % of the card, σc at most
     // 6.7 % below its fresh-seed mean at N: a Weibull modulus of 10); the 2σ spread rule
     // is reported beside it.
-    let c = &card.check;
-    let m_et = pred(&card, "youngs_modulus_tension_pa").0;
-    let m_et2 = c["predicted"]["youngs_modulus_tension_pa"]
-        .as_f64()
-        .unwrap();
-    assert_eq!(c["factor"], 2);
-    assert_eq!(
-        c["seeds"].as_array().unwrap().len(),
-        fit::CHECK_MIN_REALIZATIONS
-    );
-    assert!(c["n"].as_u64().unwrap() >= 2 * n as u64 - 20, "{c}");
-    for name in fit::objective::TARGET_NAMES {
-        let (m, s) = pred(&card, &format!("{name}_pa"));
-        let m2 = c["predicted"][format!("{name}_pa")].as_f64().unwrap();
-        let s2 = c["predicted"][format!("{name}_pa_std")].as_f64().unwrap();
+    let c = card.check.as_ref().unwrap();
+    let f = c.fresh_seeds.as_deref().unwrap();
+    let (c_pred, f_pred) = (c.predicted.0.to_array(), f.predicted.0.to_array());
+    let (holds, spread_of) = (c.holds.to_array(), c.within_spread.unwrap().to_array());
+    assert_eq!(c.factor, 2);
+    assert_eq!(c.seeds.len(), fit::CHECK_MIN_REALIZATIONS);
+    assert!(c.n >= 2 * n - 20, "{c:?}");
+    for (k, name) in fit::objective::TARGET_NAMES.iter().enumerate() {
+        let (m, s) = p[k];
+        let (m2, s2) = (c_pred[k].value.mean, c_pred[k].value.std);
         let change = m2 / m - 1.0;
-        let ok = if name == "compressive_strength" {
-            let fresh = c["fresh_seeds"]["predicted"]["compressive_strength_pa"]
-                .as_f64()
-                .unwrap();
-            m2 / fresh - 1.0 >= 2f64.powf(-0.1) - 1.0
+        assert!((c_pred[k].change - change).abs() < 1e-12, "{name}");
+        let ok = if k == 3 {
+            m2 / f_pred[3].value.mean - 1.0 >= 2f64.powf(-0.1) - 1.0
         } else {
             change.abs() <= fit::CHECK_TOLERANCE
         };
-        assert_eq!(c["holds"][name], ok, "{name}");
+        assert_eq!(holds[k], ok, "{name}");
         let spread = (m2 - m).abs() <= 2.0 * (s * s + s2 * s2).sqrt();
-        assert_eq!(c["within_spread"][name], spread, "{name}");
+        assert_eq!(spread_of[k], spread, "{name}");
         assert_eq!(
             card.size_dependent.contains(&name.to_string()),
             !ok,
@@ -227,47 +218,37 @@ fn fit_card_and_checks(material: MaterialTargets, n: usize) {
         );
     }
     // The size exponents of the strengths, against the fresh-seed means at N.
-    let f = &c["fresh_seeds"];
-    for name in ["tensile_strength", "compressive_strength"] {
-        let x = c["size_exponent"][name].as_f64().unwrap();
-        let r = c["predicted"][format!("{name}_pa")].as_f64().unwrap()
-            / f["predicted"][format!("{name}_pa")].as_f64().unwrap();
-        assert!((x - r.ln() / 2f64.ln()).abs() < 1e-12, "{name}: {x}");
+    let x = c.size_exponent.unwrap();
+    for (k, x) in [(2, x.tensile_strength), (3, x.compressive_strength)] {
+        let r = c_pred[k].value.mean / f_pred[k].value.mean;
+        assert!((x - r.ln() / 2f64.ln()).abs() < 1e-12, "{k}: {x}");
     }
     // The tensile modulus changes by less than 5 % (the paper's Fig. 4), from N = 800 on.
-    let et_change = c["predicted"]["youngs_modulus_tension_change"]
-        .as_f64()
-        .unwrap();
-    assert!((et_change - (m_et2 / m_et - 1.0)).abs() < 1e-12, "{c}");
+    let et_change = c_pred[0].change;
     if n >= 800 {
-        assert!(et_change.abs() < 0.05, "E_t at 2N: {c}");
+        assert!(et_change.abs() < 0.05, "E_t at 2N: {c:?}");
     }
     if !card.size_dependent.is_empty() {
         assert!(card.notes.iter().any(|n| n.contains("Size effect")));
     }
     // Fresh seeds at the fitted N, by the bar: what fails is the fitted packings' luck,
     // listed in seed_dependent and explained, with the CV of σc.
-    assert_eq!(f["factor"], 1);
-    assert!(f["n"].as_u64().unwrap().abs_diff(n as u64) <= 10, "{f}");
-    assert_eq!(f["seeds"], c["seeds"]);
-    for name in fit::objective::TARGET_NAMES {
-        let (m, _) = pred(&card, &format!("{name}_pa"));
-        let m2 = f["predicted"][format!("{name}_pa")].as_f64().unwrap();
-        assert_ne!(m2, m, "{name}: fresh seeds must give other packings");
-        let ok = (m2 / m - 1.0).abs() <= fit::CHECK_TOLERANCE;
-        assert_eq!(f["holds"][name], ok, "{name}");
+    assert_eq!(f.factor, 1);
+    assert!(f.n.abs_diff(n) <= 10, "{f:?}");
+    assert_eq!(f.seeds, c.seeds);
+    for (k, name) in fit::objective::TARGET_NAMES.iter().enumerate() {
+        let m2 = f_pred[k].value.mean;
+        assert_ne!(m2, p[k].0, "{name}: fresh seeds must give other packings");
+        let ok = (m2 / p[k].0 - 1.0).abs() <= fit::CHECK_TOLERANCE;
+        assert_eq!(f.holds.to_array()[k], ok, "{name}");
         assert_eq!(
             card.seed_dependent.contains(&name.to_string()),
             !ok,
             "{name}"
         );
     }
-    let cv = f["cv"]["compressive_strength"].as_f64().unwrap();
-    let s2 = f["predicted"]["compressive_strength_pa_std"]
-        .as_f64()
-        .unwrap();
-    let m2 = f["predicted"]["compressive_strength_pa"].as_f64().unwrap();
-    assert!((cv - s2 / m2).abs() < 1e-12);
+    let cv = f.cv.unwrap().compressive_strength;
+    assert!((cv - f_pred[3].value.cv()).abs() < 1e-12);
     assert_eq!(
         card.seed_dependent
             .contains(&"compressive_strength_cv".to_string()),
@@ -328,14 +309,14 @@ fn shape_card() -> MaterialCard {
             width: None,
         },
         density_kg_m3: 3210.0,
-        targets: serde_json::Value::Null,
-        predicted: serde_json::Value::Null,
-        relative_error: serde_json::Value::Null,
+        targets: None,
+        predicted: None,
+        relative_error: None,
         out_of_reach: vec![],
         size_dependent: vec![],
         seed_dependent: vec![],
-        check: serde_json::Value::Null,
-        fit: serde_json::Value::Null,
+        check: None,
+        fit: None,
         notes: vec![],
         version: String::new(),
     }
@@ -488,8 +469,7 @@ fn a_3d_fit_starts_from_the_bundled_3d_chart() {
         "{}",
         card.packing.theta
     );
-    for name in fit::objective::TARGET_NAMES {
-        let (p, _) = pred(&r.card, &format!("{name}_pa"));
+    for (name, (p, _)) in fit::objective::TARGET_NAMES.iter().zip(preds(&r.card)) {
         assert!(p.is_finite() && p > 0.0, "{name}");
     }
 }
@@ -505,8 +485,7 @@ fn a_3d_fit_without_a_chart_runs_its_simulated_start_grid_and_writes_a_3d_card()
     assert_eq!(r.card.dim, 3);
     let h = std::fs::read_to_string(out.join("sic-history.csv")).unwrap();
     assert_eq!(h.lines().filter(|l| l.starts_with("grid,")).count(), 9);
-    for name in fit::objective::TARGET_NAMES {
-        let (p, _) = pred(&r.card, &format!("{name}_pa"));
+    for (name, (p, _)) in fit::objective::TARGET_NAMES.iter().zip(preds(&r.card)) {
         assert!(p.is_finite() && p > 0.0, "{name}");
     }
     // A 3D card is read back as 3D and its packing Θ lies in the 3D search bounds.
@@ -536,16 +515,17 @@ fn a_fit_of_the_model_options_moves_the_bond_strain_and_gamma_and_its_card_repro
     let eps = m.tensile_strain().expect("a bond strain");
     assert_eq!(card.packing.theta, fit::OPTIONS_THETA);
     assert!((card.alpha_pa / card.beta_pa / fit::OPTIONS_ALPHA_OVER_BETA - 1.0).abs() < 1e-12);
+    let fr = card.fit.as_ref().unwrap();
     assert_eq!(
-        card.fit["free"],
-        serde_json::json!(["gamma", "tensile_strain"])
+        fr.free.as_deref(),
+        Some(&["gamma".to_string(), "tensile_strain".to_string()][..])
     );
     // The start: ε_t = (σt/E)/0.70 and 1 − γ = (σc/E)/0.73.
     let p = &o.material.properties;
     let e = p.youngs_modulus.value;
-    let start = &card.fit["start"];
-    let start_eps = start["tensile_strain"].as_f64().unwrap();
-    let start_gamma = start["gamma"].as_f64().unwrap();
+    let start = fr.start;
+    let start_eps = start.tensile_strain.unwrap();
+    let start_gamma = start.gamma;
     assert!(
         (start_eps / (p.tensile_strength.value / e / fit::OPTIONS_STRAIN_SLOPE) - 1.0).abs()
             < 1e-12
@@ -568,22 +548,14 @@ fn a_fit_of_the_model_options_moves_the_bond_strain_and_gamma_and_its_card_repro
     assert_eq!(last[0], "verify");
     assert_eq!(last[ce].parse::<f64>().unwrap(), eps);
     assert_eq!(last[cg].parse::<f64>().unwrap(), card.gamma);
-    assert!(
-        card.fit["evaluations"].as_u64().unwrap() >= 3,
-        "{}",
-        card.fit
-    );
+    assert!(fr.evaluations >= 3, "{fr:?}");
     // One modulus at small strain, and brittle tension (σt/E of a ceramic's order).
-    let (et, _) = pred(&card, "youngs_modulus_tension_pa");
-    let (ec, _) = pred(&card, "youngs_modulus_compression_pa");
+    let (et, _) = preds(&card)[0];
+    let (ec, _) = preds(&card)[1];
     assert!((et / ec - 1.0).abs() < 1e-3, "E_t {et}, E_c {ec}");
-    assert_eq!(card.fit["tension_peaks_reached"], 1);
-    assert!(
-        card.fit["tension_strain_at_peak"].as_f64().unwrap() < 0.005,
-        "{}",
-        card.fit
-    );
-    let (st, _) = pred(&card, "tensile_strength_pa");
+    assert_eq!(fr.tension_peaks_reached, Some(1));
+    assert!(fr.tension_strain_at_peak.unwrap() < 0.005, "{fr:?}");
+    let (st, _) = preds(&card)[2];
     assert!(st / et < 3.0 * eps, "σt/E {} against ε_t {eps}", st / et);
     // Reproducible with the card's own tests (`curve --card`).
     let [tension_e, tension_s] = predict(&card, TestKind::Tension, n, 1, 1);
@@ -591,7 +563,7 @@ fn a_fit_of_the_model_options_moves_the_bond_strain_and_gamma_and_its_card_repro
     assert_eq!(tension_e.0, et);
     assert_eq!(tension_s.0, st);
     assert_eq!(comp_e.0, ec);
-    assert_eq!(comp_s.0, pred(&card, "compressive_strength_pa").0);
+    assert_eq!(comp_s.0, preds(&card)[3].0);
     assert!(
         card.notes
             .iter()
@@ -621,17 +593,17 @@ fn a_3d_fit_of_options_starts_from_the_3d_slopes() {
     assert_eq!(fit::options_slopes(3), (0.84, 0.76));
     let p = &o.material.properties;
     let e = p.youngs_modulus.value;
-    let start = &card.fit["start"];
-    let eps = start["tensile_strain"].as_f64().unwrap();
-    let gamma = start["gamma"].as_f64().unwrap();
+    let start = card.fit.as_ref().unwrap().start;
+    let eps = start.tensile_strain.unwrap();
+    let gamma = start.gamma;
     assert!((eps / (p.tensile_strength.value / e / 0.84) - 1.0).abs() < 1e-12);
     assert!(((1.0 - gamma) / (p.compressive_strength.value / e / 0.76) - 1.0).abs() < 1e-9);
-    let (et, _) = pred(card, "youngs_modulus_tension_pa");
-    let (ec, _) = pred(card, "youngs_modulus_compression_pa");
+    let (et, _) = preds(card)[0];
+    let (ec, _) = preds(card)[1];
     assert!((et / ec - 1.0).abs() < 1e-3, "E_t {et}, E_c {ec}");
     // The start alone lands within 15 % of σt: the 3D slope is the right one (the 2D
     // slope, 0.70, would put it 20 % high).
-    let (st, _) = pred(card, "tensile_strength_pa");
+    let (st, _) = preds(card)[2];
     assert!(
         (st / p.tensile_strength.value - 1.0).abs() < 0.15,
         "σt {st} against {}",
@@ -673,13 +645,13 @@ fn the_committed_extended_cards_reproduce_their_tension_predictions() {
         assert_eq!(o.repulsion_onset, 0.97, "{m}");
         assert_eq!(o.angle_stiffness, 0.1, "{m}");
         assert!(o.tensile_strain().is_some(), "{m}");
-        let n = card.fit["n_requested"].as_u64().unwrap() as usize;
-        let k = card.fit["realizations"].as_u64().unwrap() as usize;
+        let n = card.fit.as_ref().unwrap().n_requested;
+        let k = card.fit.as_ref().unwrap().realizations;
         let [e, s] = predict(&card, TestKind::Tension, n, 1, k);
-        assert_eq!(e.0, pred(&card, "youngs_modulus_tension_pa").0, "{m}");
-        assert_eq!(s.0, pred(&card, "tensile_strength_pa").0, "{m}");
+        assert_eq!(e.0, preds(&card)[0].0, "{m}");
+        assert_eq!(s.0, preds(&card)[2].0, "{m}");
         // One modulus: the compression modulus the card predicts is the same.
-        let ec = pred(&card, "youngs_modulus_compression_pa").0;
+        let ec = preds(&card)[1].0;
         assert!((e.0 / ec - 1.0).abs() < 1e-5, "{m}: E_t {} E_c {ec}", e.0);
         assert!(card.out_of_reach.is_empty(), "{m}: {:?}", card.out_of_reach);
     }
@@ -688,10 +660,10 @@ fn the_committed_extended_cards_reproduce_their_tension_predictions() {
     assert_eq!(card.dim, 3);
     let o = card.model_options().unwrap();
     assert_eq!((o.repulsion_onset, o.angle_stiffness), (0.97, 0.0));
-    let n = card.fit["n_requested"].as_u64().unwrap() as usize;
-    let k = card.fit["realizations"].as_u64().unwrap() as usize;
+    let n = card.fit.as_ref().unwrap().n_requested;
+    let k = card.fit.as_ref().unwrap().realizations;
     let [e, s] = predict(&card, TestKind::Tension, n, 1, k);
-    assert_eq!(e.0, pred(&card, "youngs_modulus_tension_pa").0);
-    assert_eq!(s.0, pred(&card, "tensile_strength_pa").0);
+    assert_eq!(e.0, preds(&card)[0].0);
+    assert_eq!(s.0, preds(&card)[2].0);
     assert!(card.out_of_reach.is_empty(), "{:?}", card.out_of_reach);
 }

@@ -156,7 +156,11 @@ fn an_elastic_scene_conserves_energy_and_does_no_failure_checks() {
     assert!(s.momentum_rel_error < 1e-9);
     // The projectile has hit and slowed down.
     assert!(s.projectile_velocity_m_s.unwrap()[0] < 1000.0);
-    assert!(s.active_effects == ["cohesion", "repulsion", "projectile"]);
+    use dem_fit::impact::scene::Effect;
+    assert_eq!(
+        s.active_effects,
+        [Effect::Cohesion, Effect::Repulsion, Effect::Projectile]
+    );
 }
 
 #[test]
@@ -222,7 +226,7 @@ fn bad_scenes_are_rejected_before_any_simulation() {
         (
             "unknown effect",
             text.replace("\"failure\"", "\"gravity\""),
-            "unknown effect",
+            "effects[2]: unknown variant `gravity`, expected one of `cohesion`, `repulsion`",
         ),
         (
             "overlapping bodies",
@@ -260,7 +264,10 @@ fn bundled_scenes_parse_and_refer_to_bundled_cards() {
         assert_eq!(s.name, name);
         assert_eq!(card.dim, 2);
         assert_eq!(s.target.n, 100_000);
-        assert_eq!(s.has("failure"), name != "eoi-sic-elastic");
+        assert_eq!(
+            s.has(dem_fit::impact::scene::Effect::Failure),
+            name != "eoi-sic-elastic"
+        );
         assert!(card.model_options().unwrap().is_paper(), "{name}");
     }
     // scenes/extended/: the same tiles with the model options' cards.

@@ -98,7 +98,7 @@ fn tensile_modulus_does_not_depend_on_n() {
     );
     // The interior modulus (virial stress over strain in the central quarter) is a
     // local measurement: it scatters with the packing's domains far more than the
-    // specimen's (docs/reference.md, Fig. 4), so only its sanity is asserted here.
+    // specimen's (docs/calibration.md, Fig. 4), so only its sanity is asserted here.
     for (e, b) in [(e1, b1), (e2, b2)] {
         assert!(b > 0.5 * e && b < 1.5 * e, "specimen {e:e}, interior {b:e}");
     }
@@ -107,7 +107,7 @@ fn tensile_modulus_does_not_depend_on_n() {
 /// Fig. 4 on the default calibration packing (bidisperse, Θ = 2.1): the modulus read on
 /// the gauge section does not depend on N, whereas the platen strain, which counts the
 /// platens' end zones, makes the small sample stiffer. Means over 8 seeds of the elastic
-/// probe; measured over 64 seeds (docs/reference.md, Fig. 4b): gauge −1.3 % from N = 625
+/// probe; measured over 64 seeds (docs/calibration.md, Fig. 4b): gauge −1.3 % from N = 625
 /// to 2500, platen +5.1 %.
 #[test]
 fn gauge_modulus_does_not_depend_on_n_where_the_platen_modulus_does() {
@@ -387,7 +387,7 @@ fn bad_settings_name_the_option() {
 /// unique, and the curve with the predictor is the affine-map curve to the tolerance,
 /// in fewer iterations (measured at this tight tolerance: 8394 against 12 504 in tension,
 /// 6571 against 8200 in compression; at the default tolerance the whole tests save
-/// 28-44 %, docs/reference.md). The tolerance is 10⁻¹⁰: the sliding platens' soft modes
+/// 28-44 %, docs/calibration.md). The tolerance is 10⁻¹⁰: the sliding platens' soft modes
 /// leave coherent residual forces, and at 10⁻⁸ the two curves differ by 4·10⁻⁴.
 #[test]
 fn the_predictor_changes_the_cost_not_the_curve() {

@@ -70,17 +70,6 @@ impl LevelRow {
     }
 }
 
-fn num(v: &serde_json::Value, path: &[&str], card: &Path) -> Result<f64> {
-    let mut x = v;
-    for p in path {
-        x = &x[*p];
-    }
-    x.as_f64().ok_or_else(|| DemError::Parse {
-        path: card.display().to_string(),
-        message: format!("field {} is missing or not a number", path.join(".")),
-    })
-}
-
 /// Runs the fit at each of `levels` (each card and its files in `out/<level>/`), every
 /// level with the card's checks at N and 4 N, and measures the cards against the targets.
 /// `base` gives everything but the level, its checks and the output folder.
@@ -111,36 +100,35 @@ fn measure(
     set: fit::AccuracySettings,
     targets: &[f64; 4],
 ) -> Result<LevelRow> {
-    let c = &card.check;
-    let f = &card.fit;
-    let mut err_card = [0.0; 4];
-    let mut err_fresh = [0.0; 4];
-    let mut se_fresh = [0.0; 4];
-    let mut err_4n = [0.0; 4];
-    let fresh_k = c["fresh_seeds"]["seeds"]
-        .as_array()
-        .map_or(1, |a| a.len().max(1)) as f64;
-    for (k, name) in TARGET_NAMES.iter().enumerate() {
-        let key = format!("{name}_pa");
-        let std_key = format!("{name}_pa_std");
-        err_card[k] = num(&card.predicted, &[&key], path)? / targets[k] - 1.0;
-        let fm = num(c, &["fresh_seeds", "predicted", &key], path)?;
-        err_fresh[k] = fm / targets[k] - 1.0;
-        se_fresh[k] = num(c, &["fresh_seeds", "predicted", &std_key], path)? / fm / fresh_k.sqrt();
-        err_4n[k] = num(c, &["predicted", &key], path)? / targets[k] - 1.0;
-    }
-    let fit_s = num(f, &["fit_seconds"], path)?;
-    let fresh_s = num(c, &["fresh_seeds", "seconds"], path)?;
-    let size_s = num(c, &["seconds"], path)?;
+    let missing = |field: &str| DemError::Parse {
+        path: path.display().to_string(),
+        message: format!("field `{field}` is missing: the level's card has no checks"),
+    };
+    let predicted = card.predicted.ok_or_else(|| missing("predicted"))?;
+    let f = card.fit.as_ref().ok_or_else(|| missing("fit"))?;
+    let c = card.check.as_ref().ok_or_else(|| missing("check"))?;
+    let fresh = c
+        .fresh_seeds
+        .as_deref()
+        .ok_or_else(|| missing("check.fresh_seeds"))?;
+    let fresh_k = fresh.seeds.len().max(1) as f64;
+    let (card_p, fresh_p, size_p) = (
+        predicted.values.to_array(),
+        fresh.predicted.0.to_array(),
+        c.predicted.0.to_array(),
+    );
+    let err_card = std::array::from_fn(|k| card_p[k].mean / targets[k] - 1.0);
+    let err_fresh = std::array::from_fn(|k| fresh_p[k].value.mean / targets[k] - 1.0);
+    let se_fresh = std::array::from_fn(|k| fresh_p[k].value.cv() / fresh_k.sqrt());
+    let err_4n = std::array::from_fn(|k| size_p[k].value.mean / targets[k] - 1.0);
+    let (fit_s, fresh_s, size_s) = (f.fit_seconds, fresh.seconds, c.seconds);
     Ok(LevelRow {
         level,
-        n: f["n"].as_u64().map_or(set.n, |v| v as usize),
-        realizations: f["realizations"]
-            .as_u64()
-            .map_or(set.realizations, |v| v as usize),
+        n: f.n,
+        realizations: f.realizations,
         max_iters: set.max_iters,
-        evaluations: f["evaluations"].as_u64().unwrap_or(0),
-        simulations: f["simulations"].as_u64().unwrap_or(0),
+        evaluations: f.evaluations as u64,
+        simulations: f.simulations as u64,
         fit_s,
         fresh_s,
         size_s,
@@ -153,7 +141,10 @@ fn measure(
         err_fresh,
         se_fresh,
         err_4n,
-        cv_sc_fresh: num(c, &["fresh_seeds", "cv", "compressive_strength"], path)?,
+        cv_sc_fresh: fresh
+            .cv
+            .ok_or_else(|| missing("check.fresh_seeds.cv"))?
+            .compressive_strength,
         seed_dependent: card.seed_dependent.clone(),
         size_dependent: card.size_dependent.clone(),
         card: path.to_path_buf(),

@@ -64,11 +64,11 @@ pub(crate) struct CurveArgs {
     pub(crate) max_strain: Option<f64>,
     /// Stop once the strain passes this many times the strain at the peak (after the
     /// first break; 0 = off). Default 2: a later, higher peak of a multi-crack tail is
-    /// missed beyond it (docs/reference.md, `dem-fit curve`, for the cost of lower values).
+    /// missed beyond it (docs/calibration.md, `dem-fit curve`, for the cost of lower values).
     #[arg(long)]
     pub(crate) peak_strain_factor: Option<f64>,
     /// Stop once the stress has fallen below this fraction of its peak (after the first
-    /// break). Default 0.6 (docs/reference.md: no strength changed in 87 of 88 paired samples against
+    /// break). Default 0.6 (docs/calibration.md: no strength changed in 87 of 88 paired samples against
     /// 0.3).
     #[arg(long)]
     pub(crate) stop_fraction: Option<f64>,

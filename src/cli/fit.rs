@@ -138,43 +138,47 @@ pub(crate) fn fit_cmd(a: &FitArgs) -> Result<()> {
     );
     let r = fit::run(&opt).with_context(|| format!("dem-fit --material {m}"))?;
     let c = &r.card;
-    let pred = |k: &str| c.predicted[k].as_f64().unwrap_or(f64::NAN);
-    let err = |k: &str| c.relative_error[k].as_f64().unwrap_or(f64::NAN) * 100.0;
     println!(
         "{m}: alpha = {:.4e} Pa, beta = {:.4e} Pa, gamma = {:.4}, {} theta = {:.4}",
         c.alpha_pa, c.beta_pa, c.gamma, c.packing.protocol, c.packing.theta
     );
-    for (label, key, unit, scale) in [
-        ("E (tension)", "youngs_modulus_tension", "GPa", 1e9),
-        ("E (compression)", "youngs_modulus_compression", "GPa", 1e9),
-        ("tensile strength", "tensile_strength", "MPa", 1e6),
-        ("compressive strength", "compressive_strength", "MPa", 1e6),
-    ] {
-        println!(
-            "  {label:<21} {:>9.1} ± {:>7.1} {unit}  ({:+.1} %)",
-            pred(&format!("{key}_pa")) / scale,
-            pred(&format!("{key}_pa_std")) / scale,
-            err(key)
-        );
+    if let (Some(p), Some(e)) = (c.predicted, c.relative_error) {
+        let (p, e) = (p.values.to_array(), e.values.to_array());
+        for (k, (label, unit, scale)) in [
+            ("E (tension)", "GPa", 1e9),
+            ("E (compression)", "GPa", 1e9),
+            ("tensile strength", "MPa", 1e6),
+            ("compressive strength", "MPa", 1e6),
+        ]
+        .into_iter()
+        .enumerate()
+        {
+            println!(
+                "  {label:<21} {:>9.1} ± {:>7.1} {unit}  ({:+.1} %)",
+                p[k].mean / scale,
+                p[k].std / scale,
+                e[k] * 100.0
+            );
+        }
     }
     if !c.out_of_reach.is_empty() {
         eprintln!("out of reach: {}", c.out_of_reach.join(", "));
     }
+    let check = c.check.as_ref();
+    let fresh = check.and_then(|c| c.fresh_seeds.as_deref());
     if !c.seed_dependent.is_empty() {
         eprintln!(
             "seed-dependent (failed the bar on {} fresh seeds at N = {}): {}",
-            c.check["fresh_seeds"]["seeds"]
-                .as_array()
-                .map_or(0, Vec::len),
-            c.check["fresh_seeds"]["n"],
+            fresh.map_or(0, |f| f.seeds.len()),
+            fresh.map_or(0, |f| f.n),
             c.seed_dependent.join(", ")
         );
     }
     if !c.size_dependent.is_empty() {
         eprintln!(
             "size-dependent (failed the bar on {} fresh seeds at N = {}): {}",
-            c.check["seeds"].as_array().map_or(0, Vec::len),
-            c.check["n"],
+            check.map_or(0, |c| c.seeds.len()),
+            check.map_or(0, |c| c.n),
             c.size_dependent.join(", ")
         );
     }
@@ -183,8 +187,8 @@ pub(crate) fn fit_cmd(a: &FitArgs) -> Result<()> {
     }
     eprintln!(
         "{} simulations in {:.1} s; wrote {}",
-        c.fit["simulations"],
-        c.fit["seconds"].as_f64().unwrap_or(0.0),
+        c.fit.as_ref().map_or(0, |f| f.simulations),
+        c.fit.as_ref().map_or(0.0, |f| f.seconds),
         r.files
             .iter()
             .map(|p| p.display().to_string())

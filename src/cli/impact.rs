@@ -52,7 +52,12 @@ pub(crate) fn impact_cmd(a: &ImpactArgs) -> Result<()> {
         card.gamma,
         a.n.unwrap_or(scene.target.n),
         scene.duration_s,
-        scene.effects.join(", "),
+        scene
+            .effects
+            .iter()
+            .map(|e| e.name())
+            .collect::<Vec<_>>()
+            .join(", "),
         {
             let o = &scene.outputs;
             let mut v = vec!["summary"];
@@ -98,14 +103,10 @@ pub(crate) fn impact_cmd(a: &ImpactArgs) -> Result<()> {
         };
         if !(0.8..=1.25).contains(&ratio) {
             eprintln!(
-                "warning: the card was calibrated with R0 = {:.3e} m (N = {} in a {} mm sample) and this run has R0 = {:.3e} m ({:.2}x); the model's strengths depend on how many particles span a specimen, so the card's strengths hold at its own R0 (docs/reference.md, Calibration: size effect){expected}",
+                "warning: the card was calibrated with R0 = {:.3e} m (N = {} in a {} mm sample) and this run has R0 = {:.3e} m ({:.2}x); the model's strengths depend on how many particles span a specimen, so the card's strengths hold at its own R0 (docs/calibration.md, Calibration: size effect){expected}",
                 card_r0,
-                card.fit.get("n").and_then(|v| v.as_u64()).unwrap_or(0),
-                card.fit
-                    .get("sample_size_m")
-                    .and_then(|v| v.as_f64())
-                    .unwrap_or(0.0)
-                    * 1e3,
+                card.fit.as_ref().map_or(0, |f| f.n),
+                card.fit.as_ref().map_or(0.0, |f| f.sample_size_m) * 1e3,
                 r0,
                 ratio
             );

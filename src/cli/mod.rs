@@ -7,6 +7,7 @@ pub(crate) mod fit;
 pub(crate) mod impact;
 pub(crate) mod pack;
 pub(crate) mod reach;
+pub(crate) mod schema;
 pub(crate) mod study;
 
 use anyhow::{Result, bail};

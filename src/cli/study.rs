@@ -98,8 +98,9 @@ pub(crate) fn study_base(
     let n =
         a.n.or(card
             .as_ref()
-            .and_then(|c| c.fit.get("n")?.as_u64())
-            .map(|n| n as usize))
+            .and_then(|c| c.fit.as_ref())
+            .map(|f| f.n)
+            .filter(|&n| n > 0))
             .unwrap_or(n);
     let mut base = dem_fit::app::study::reference_sample(n);
     base.packing.protocol = protocol;
@@ -109,7 +110,7 @@ pub(crate) fn study_base(
             protocol,
             seed: 1,
         };
-        if let Some(size) = c.fit.get("sample_size_m").and_then(|v| v.as_f64()) {
+        if let Some(size) = c.fit.as_ref().map(|f| f.sample_size_m).filter(|&s| s > 0.0) {
             base.size = vec![size];
         }
         (base.alpha, base.beta, base.gamma, base.density) =

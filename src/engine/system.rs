@@ -371,6 +371,14 @@ impl<const D: usize> System<D> {
         self.kernel = params.kernel();
     }
 
+    /// Chooses the force kernel's lanes: AVX2 where `on` and the CPU has it (see
+    /// [`simd_avx2_available`]), else the two-lane SSE2 (portable) path. Returns whether
+    /// AVX2 is used. The paths agree to round-off (tests/kernel.rs).
+    pub fn set_avx2(&mut self, on: bool) -> bool {
+        self.avx2 = on && simd_avx2_available();
+        self.avx2
+    }
+
     /// The precomputed kernel constants.
     pub fn kernel(&self) -> &PairKernel {
         &self.kernel

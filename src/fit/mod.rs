@@ -25,7 +25,10 @@ pub mod chart;
 mod history;
 pub mod objective;
 
-use crate::card::{CardPacking, MaterialCard};
+use crate::card::{
+    CardCheck, CardPacking, CardTargets, CheckCv, CheckPredicted, Checked, FitLoads, FitRecord,
+    FitStart, MaterialCard, MeanStd, PerTarget, Predicted, RelativeError, Strengths,
+};
 use crate::dim::Vector;
 use crate::error::{DemError, Result};
 use crate::io::write_json;
@@ -39,8 +42,7 @@ use argmin::solver::neldermead::NelderMead;
 use history::{History, Row};
 use objective::{Scaled, TARGET_NAMES, Weights, scale, target_values};
 use rayon::prelude::*;
-use serde::Serialize;
-use serde_json::json;
+use serde::{Deserialize, Serialize};
 use std::collections::HashMap;
 use std::path::PathBuf;
 use std::sync::atomic::{AtomicUsize, Ordering};
@@ -50,7 +52,7 @@ use std::time::Instant;
 /// The reference β (Pa) of the shape evaluations (any value gives the same shape).
 pub const BETA_REF: f64 = crate::model::REFERENCE_BETA_PA;
 
-/// The default packing protocol of a fit (docs/reference.md, "Calibration": chosen by
+/// The default packing protocol of a fit (docs/calibration.md, "Calibration": chosen by
 /// measurement in 2D and in 3D): the unordered network of the bidisperse quench.
 pub const DEFAULT_PROTOCOL: Protocol = Protocol::Bidisperse {
     radius_ratio: crate::packing::DEFAULT_RADIUS_RATIO,
@@ -69,7 +71,7 @@ pub fn default_protocol(_dim: usize) -> Protocol {
 /// more than about one standard error (8 paired seeds each: SiC 0.00 / +0.01 %, Al₂O₃
 /// −0.05 / +0.02 %, AlON −0.09 / +0.47 ± 0.42 % in σt / σc) and E not at all (the elastic
 /// probe has its own tolerance), with 33-53 % fewer FIRE iterations
-/// (docs/reference.md, "`dem-fit study paired`").
+/// (docs/calibration.md, "`dem-fit study paired`").
 pub const BIDISPERSE_F_TOL_REL: f64 = 1e-3;
 
 /// The default force tolerance f_tol/(βR0²) of a fit's tests for a protocol:
@@ -91,19 +93,22 @@ const PENALTY_NOT_RIGID: f64 = 50.0;
 /// Cost of a shape outside the bounds (plus the distance to them).
 const PENALTY_OUT_OF_BOUNDS: f64 = 100.0;
 
-/// Accuracy levels of the fit (docs/reference.md, "Calibration", has their measured cost and error).
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
+/// Accuracy levels of the fit (docs/calibration.md, "Calibration", has their measured cost and error).
+#[derive(
+    Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize, schemars::JsonSchema,
+)]
 #[serde(rename_all = "lowercase")]
 pub enum Accuracy {
     /// N = 800, 2 realisations, the charted start alone (no Nelder-Mead), no checks: a
     /// first look in about 16 s (SiC on 2 cores). Its card is the chart's point with the
     /// closed-form β; on fresh packings SiC's was 8 % off in σc and its E_c failed the
-    /// fresh-seed bar (docs/reference.md, "What each accuracy level buys").
+    /// fresh-seed bar (docs/performance.md, "What each accuracy level buys").
     Quick,
     /// N = 800, 8 realisations, ≤ 8 iterations, fresh-seed and size checks (8
     /// realisations each, at N and 4 N). The checks cost about 400 s (SiC, 8 packings each),
     /// and 8 realisations instead of 4 add 140 s to the fit but halve the error on fresh
     /// packings (SiC: worst of E_c, σt, σc 3.5 % against 7.6 %), so the default has 8.
+    #[default]
     Standard,
     /// N = 800, 16 realisations, ≤ 15 iterations, checks on 16 fresh packings at N and
     /// 4 N: means with 1/√2 of `standard`'s standard error, for about 1.7 × its time.
@@ -203,13 +208,13 @@ pub struct FitOptions {
     /// the level's).
     pub check_factor: Option<usize>,
     /// Put γ into the simplex. By default γ comes from stage 1 (the chart), since
-    /// uniaxial tests hardly depend on it (docs/reference.md, "Calibration").
+    /// uniaxial tests hardly depend on it (docs/calibration.md, "Calibration").
     pub fit_gamma: bool,
     /// Keep Θ at the chart's value (the packing is then chosen from the chart alone,
     /// and the simplex moves α/β, and γ with `fit_gamma`). A change of Θ makes new
     /// packings, so a simplex that moves Θ can pick the packings that happen to fit;
     /// measured on 16 fresh packings, moving Θ fits no better and costs twice the
-    /// evaluations (docs/reference.md, "Calibration"). A 3D protocol without a chart
+    /// evaluations (docs/calibration.md, "Calibration"). A 3D protocol without a chart
     /// always has Θ in the simplex: its simulated start grid is three values of Θ wide.
     pub fix_theta: bool,
     /// Force tolerance f_tol/(βR0²) of the tests (None: [`default_f_tol_rel`]); the card
@@ -246,12 +251,12 @@ impl Free {
 /// The bidisperse packing fraction Θ of a fit of model options. At Θ = 1.2 with
 /// λ = 0.97, κ = 0.1 and α/β = 4 a hand-placed SiC card matched E, σt and σc within 5 %
 /// with σc's scatter at 1-3 % per realisation and no size effect from N = 800 to 3200
-/// (docs/reference.md, "Model options beyond the paper").
+/// (docs/model.md, "Model options beyond the paper").
 pub const OPTIONS_THETA: f64 = 1.2;
 
 /// α/β of a fit of model options: with λ < 1 the repulsion acts only beyond a bond's
 /// 3 % compression, and α/β between 4 and 30 changes σc/σt by about 1 %
-/// (docs/reference.md, "What the options reach").
+/// (docs/model.md, "What the options reach").
 pub const OPTIONS_ALPHA_OVER_BETA: f64 = 4.0;
 
 /// The start of a 2D fit of model options: ε_t = (σt/E)/this. Measured on the SiC trial
@@ -1067,7 +1072,7 @@ fn run_dim<const D: usize>(opt: &FitOptions) -> Result<FitResult> {
     let recheck = |factor: usize,
                    reference: Option<&[f64; 4]>,
                    failed: &mut Vec<String>|
-     -> Result<(serde_json::Value, [f64; 4])> {
+     -> Result<(CardCheck, [f64; 4])> {
         let t = Instant::now();
         let big = Shared::<D> {
             n: n * factor,
@@ -1106,11 +1111,16 @@ fn run_dim<const D: usize>(opt: &FitOptions) -> Result<FitResult> {
             .simulations
             .fetch_add(big.simulations.load(Ordering::Relaxed), Ordering::Relaxed);
         let (m2, s2) = ev_big.mean_std();
-        let mut holds = serde_json::Map::new();
-        let mut pred = serde_json::Map::new();
-        let mut bar = serde_json::Map::new();
-        let mut spread = serde_json::Map::new();
-        let mut exponent = serde_json::Map::new();
+        let mut holds = [false; 4];
+        let mut bar = [false; 4];
+        let mut spread = [false; 4];
+        let mut predicted = [Checked {
+            value: MeanStd {
+                mean: 0.0,
+                std: 0.0,
+            },
+            change: 0.0,
+        }; 4];
         let sc_floor = (factor as f64).powf(-1.0 / WEIBULL_MIN) - 1.0;
         for k in 0..4 {
             let band = 2.0 * (std[k] * std[k] + s2[k] * s2[k]).sqrt();
@@ -1132,53 +1142,67 @@ fn run_dim<const D: usize>(opt: &FitOptions) -> Result<FitResult> {
             if !ok {
                 failed.push(TARGET_NAMES[k].to_string());
             }
-            holds.insert(TARGET_NAMES[k].into(), json!(ok));
-            bar.insert(TARGET_NAMES[k].into(), json!(in_bar));
-            spread.insert(TARGET_NAMES[k].into(), json!(in_spread));
-            pred.insert(format!("{}_pa", TARGET_NAMES[k]), json!(m2[k]));
-            pred.insert(format!("{}_pa_std", TARGET_NAMES[k]), json!(s2[k]));
-            pred.insert(format!("{}_change", TARGET_NAMES[k]), json!(change));
-            if let (Some(r), true) = (reference, k >= 2) {
-                // σ ∝ N^x at a fixed specimen size, from the fresh-seed means at N.
-                exponent.insert(
-                    TARGET_NAMES[k].into(),
-                    json!((m2[k] / r[k]).ln() / (factor as f64).ln()),
-                );
-            }
+            holds[k] = ok;
+            bar[k] = in_bar;
+            spread[k] = in_spread;
+            predicted[k] = Checked {
+                value: MeanStd {
+                    mean: m2[k],
+                    std: s2[k],
+                },
+                change,
+            };
         }
         let cv_sc = s2[3] / m2[3];
         if factor == 1 && cv_sc > CHECK_MAX_CV {
             failed.push("compressive_strength_cv".to_string());
         }
-        let mut v = json!({
-            "n": ev_big.curves.first().map_or(big.n, |c| c.0.n),
-            "factor": factor,
-            "seeds": (0..check_realizations as u64).map(|k| big.seed + k).collect::<Vec<_>>(),
-            "predicted": pred,
-            "cv": {
-                "youngs_modulus_compression": s2[1] / m2[1],
-                "tensile_strength": s2[2] / m2[2],
-                "compressive_strength": cv_sc,
-            },
-            "holds": holds,
-            "within_bar": bar,
-            "within_spread": spread,
-            "rule": if factor == 1 {
-                format!("holds when the mean is within {:.0} % of the card (E_t, E_c, σt, σc); the per-realisation CV of σc must be ≤ {:.0} %; within_spread reports |mean − card| ≤ 2·sqrt(std² + std²) beside it", CHECK_TOLERANCE * 100.0, CHECK_MAX_CV * 100.0)
-            } else {
-                format!("holds when E_t, E_c and σt are within {:.0} % of the card and σc no more than {:.1} % below its fresh-seed mean at N (Weibull modulus ≥ {WEIBULL_MIN} over {factor}× N); within_spread reports |mean − card| ≤ 2·sqrt(std² + std²) beside it", CHECK_TOLERANCE * 100.0, -sc_floor * 100.0)
-            },
-            "seconds": t.elapsed().as_secs_f64(),
+        // σ ∝ N^x at a fixed specimen size, from the fresh-seed means at N.
+        let size_exponent = reference.map(|r| {
+            let x = |k: usize| (m2[k] / r[k]).ln() / (factor as f64).ln();
+            Strengths {
+                tensile_strength: x(2),
+                compressive_strength: x(3),
+            }
         });
-        if reference.is_some() {
-            v["size_exponent"] = serde_json::Value::Object(exponent);
-        }
-        Ok((v, m2))
+        let c = CardCheck {
+            n: ev_big.curves.first().map_or(big.n, |c| c.0.n),
+            factor,
+            seeds: (0..check_realizations as u64)
+                .map(|k| big.seed + k)
+                .collect(),
+            predicted: CheckPredicted(PerTarget::from_array(predicted)),
+            cv: Some(CheckCv {
+                youngs_modulus_compression: s2[1] / m2[1],
+                tensile_strength: s2[2] / m2[2],
+                compressive_strength: cv_sc,
+            }),
+            holds: PerTarget::from_array(holds),
+            within_bar: Some(PerTarget::from_array(bar)),
+            within_spread: Some(PerTarget::from_array(spread)),
+            rule: if factor == 1 {
+                format!(
+                    "holds when the mean is within {:.0} % of the card (E_t, E_c, σt, σc); the per-realisation CV of σc must be ≤ {:.0} %; within_spread reports |mean − card| ≤ 2·sqrt(std² + std²) beside it",
+                    CHECK_TOLERANCE * 100.0,
+                    CHECK_MAX_CV * 100.0
+                )
+            } else {
+                format!(
+                    "holds when E_t, E_c and σt are within {:.0} % of the card and σc no more than {:.1} % below its fresh-seed mean at N (Weibull modulus ≥ {WEIBULL_MIN} over {factor}× N); within_spread reports |mean − card| ≤ 2·sqrt(std² + std²) beside it",
+                    CHECK_TOLERANCE * 100.0,
+                    -sc_floor * 100.0
+                )
+            },
+            seconds: t.elapsed().as_secs_f64(),
+            size_exponent,
+            fresh_seeds: None,
+        };
+        Ok((c, m2))
     };
     let check = if check_factor > 0 {
         let (fresh, fresh_mean) = recheck(1, None, &mut seed_dependent)?;
         let (mut c, _) = recheck(check_factor, Some(&fresh_mean), &mut size_dependent)?;
-        c["fresh_seeds"] = fresh;
+        c.fresh_seeds = Some(Box::new(fresh));
         Some(c)
     } else {
         None
@@ -1255,28 +1279,19 @@ fn run_dim<const D: usize>(opt: &FitOptions) -> Result<FitResult> {
         notes.push("No fresh-seed or size check was run (--check 0 or --accuracy quick): the predictions are those of the fitted packings only.".into());
     }
     if let Some(c) = &check {
-        let changes_of = |c: &serde_json::Value| -> Vec<String> {
+        let changes_of = |c: &CardCheck| -> Vec<String> {
             TARGET_NAMES
                 .iter()
-                .map(|name| {
-                    format!(
-                        "{name} {:+.0} %",
-                        c["predicted"][format!("{name}_change")]
-                            .as_f64()
-                            .unwrap_or(f64::NAN)
-                            * 100.0
-                    )
-                })
+                .zip(c.predicted.0.to_array())
+                .map(|(name, p)| format!("{name} {:+.0} %", p.change * 100.0))
                 .collect()
         };
-        let fresh = &c["fresh_seeds"];
-        let cv = fresh["cv"]["compressive_strength"]
-            .as_f64()
-            .unwrap_or(f64::NAN);
+        let fresh = c.fresh_seeds.as_deref().unwrap_or(c);
+        let cv = fresh.cv.map_or(f64::NAN, |cv| cv.compressive_strength);
         if seed_dependent.is_empty() {
             notes.push(format!(
                 "Fresh-seed check passed: at the fitted N = {} on {check_realizations} fresh seeds ({}) E_t, E_c, σt and σc are within {:.0} % of the card, and one realisation's σc scatters by {:.1} % (≤ {:.0} %).",
-                fresh["n"],
+                fresh.n,
                 changes_of(fresh).join(", "),
                 CHECK_TOLERANCE * 100.0,
                 cv * 100.0,
@@ -1285,7 +1300,7 @@ fn run_dim<const D: usize>(opt: &FitOptions) -> Result<FitResult> {
         } else {
             notes.push(format!(
                 "Seed scatter: at the fitted N = {} on {check_realizations} fresh seeds the predictions change by {} (σc's per-realisation CV {:.1} %); {} failed the bar (within {:.0} % of the card; CV of σc ≤ {:.0} %). The fit's {} realisation(s) do not describe every packing of the card: fit with more realisations (--realizations or --accuracy precise) or a larger N.",
-                fresh["n"],
+                fresh.n,
                 changes_of(fresh).join(", "),
                 cv * 100.0,
                 seed_dependent.join(", "),
@@ -1295,23 +1310,25 @@ fn run_dim<const D: usize>(opt: &FitOptions) -> Result<FitResult> {
             ));
         }
         let changes = changes_of(c);
-        let ex = &c["size_exponent"];
+        let ex = c.size_exponent.unwrap_or(Strengths {
+            tensile_strength: f64::NAN,
+            compressive_strength: f64::NAN,
+        });
         let exponents = format!(
             "σt ∝ N^{:.3}, σc ∝ N^{:.3} at a fixed specimen size",
-            ex["tensile_strength"].as_f64().unwrap_or(f64::NAN),
-            ex["compressive_strength"].as_f64().unwrap_or(f64::NAN)
+            ex.tensile_strength, ex.compressive_strength
         );
         if size_dependent.is_empty() {
             notes.push(format!(
                 "Size check passed: at N = {} on {check_realizations} fresh seeds ({}) E_t, E_c and σt stay within {:.0} % and σc falls from its fresh-seed mean at N by no more than a Weibull modulus of {WEIBULL_MIN} allows; {exponents}.",
-                c["n"],
+                c.n,
                 changes.join(", "),
                 CHECK_TOLERANCE * 100.0
             ));
         } else {
             notes.push(format!(
                 "Size effect: at N = {} on {check_realizations} fresh seeds the predictions change by {}; {} failed the bar ({exponents}). These predictions hold only at the fitted N (the model's strengths depend on how many particles span a specimen): use the card at its calibration R0, or fit at the resolution of the scene (--n).",
-                c["n"],
+                c.n,
                 changes.join(", "),
                 size_dependent.join(", ")
             ));
@@ -1351,74 +1368,65 @@ fn run_dim<const D: usize>(opt: &FitOptions) -> Result<FitResult> {
         model: crate::card::CardModel::of(best.options(opt.model)),
         packing: CardPacking::of(opt.protocol, best.theta),
         density_kg_m3: p.density.value,
-        targets: json!({
-            "name": m.name,
-            "youngs_modulus_pa": p.youngs_modulus.value,
-            "tensile_strength_pa": p.tensile_strength.value,
-            "tensile_strength_kind": p.tensile_strength.kind,
-            "compressive_strength_pa": p.compressive_strength.value,
-            "density_kg_m3": p.density.value,
-            "poissons_ratio": p.poissons_ratio.value,
-            "source": format!("materials/{name}.json"),
+        targets: Some(CardTargets {
+            name: m.name.clone(),
+            youngs_modulus_pa: p.youngs_modulus.value,
+            tensile_strength_pa: p.tensile_strength.value,
+            tensile_strength_kind: p.tensile_strength.kind.clone(),
+            compressive_strength_pa: p.compressive_strength.value,
+            density_kg_m3: p.density.value,
+            poissons_ratio: p.poissons_ratio.value,
+            source: format!("materials/{name}.json"),
         }),
-        predicted: json!({
-            "youngs_modulus_tension_pa": mean[0],
-            "youngs_modulus_tension_pa_std": std[0],
-            "youngs_modulus_compression_pa": mean[1],
-            "youngs_modulus_compression_pa_std": std[1],
-            "tensile_strength_pa": mean[2],
-            "tensile_strength_pa_std": std[2],
-            "compressive_strength_pa": mean[3],
-            "compressive_strength_pa_std": std[3],
-            "poissons_ratio_tension": nu_t.0,
-            "poissons_ratio_tension_std": nu_t.1,
-            "poissons_ratio_compression": nu_c.0,
-            "poissons_ratio_compression_std": nu_c.1,
+        predicted: Some(Predicted {
+            values: PerTarget::from_array(std::array::from_fn(|k| MeanStd {
+                mean: mean[k],
+                std: std[k],
+            })),
+            poissons_ratio_tension: Some(nu_t.into()),
+            poissons_ratio_compression: Some(nu_c.into()),
         }),
-        relative_error: json!({
-            TARGET_NAMES[0]: rel[0],
-            TARGET_NAMES[1]: rel[1],
-            TARGET_NAMES[2]: rel[2],
-            TARGET_NAMES[3]: rel[3],
-            "poissons_ratio_tension": nu_t.0 / nu_target - 1.0,
-            "poissons_ratio_compression": nu_c.0 / nu_target - 1.0,
+        relative_error: Some(RelativeError {
+            values: PerTarget::from_array(rel),
+            poissons_ratio_tension: Some(nu_t.0 / nu_target - 1.0),
+            poissons_ratio_compression: Some(nu_c.0 / nu_target - 1.0),
         }),
         out_of_reach,
         size_dependent,
         seed_dependent,
-        check: check.unwrap_or(serde_json::Value::Null),
-        fit: json!({
-            "n": ev.curves.first().map_or(n, |c| c.0.n),
-            "n_requested": n,
-            "realizations": realizations,
-            "seed": opt.seed,
-            "accuracy": opt.accuracy.name(),
-            "simulations": simulations,
-            "refused_shapes": refused,
-            "evaluations": shared.evaluations.load(Ordering::Relaxed),
-            "iterations": iterations,
-            "fit_gamma": opt.fit_gamma,
-            "fix_theta": !free.theta,
-            "tension_peaks_reached": tension_peaks,
-            "tension_strain_at_peak": tension_strain,
-            "seconds": seconds,
-            "fit_seconds": fit_seconds,
-            "sample_size_m": opt.size,
-            "weights": {
-                "youngs_modulus_tension": opt.weights.0[0],
-                "youngs_modulus_compression": opt.weights.0[1],
-                "tensile_strength": opt.weights.0[2],
-                "compressive_strength": opt.weights.0[3],
+        check,
+        fit: Some(FitRecord {
+            n: ev.curves.first().map_or(n, |c| c.0.n),
+            n_requested: n,
+            realizations,
+            seed: opt.seed,
+            accuracy: opt.accuracy,
+            simulations,
+            refused_shapes: refused,
+            evaluations: shared.evaluations.load(Ordering::Relaxed),
+            iterations,
+            fit_gamma: opt.fit_gamma,
+            fix_theta: !free.theta,
+            tension_peaks_reached: Some(tension_peaks),
+            tension_strain_at_peak: Some(tension_strain),
+            seconds,
+            fit_seconds,
+            sample_size_m: opt.size,
+            weights: PerTarget::from_array(opt.weights.0),
+            objective: "weighted mean of ln²(predicted/target); β closed-form".into(),
+            objective_value: scaled.cost,
+            start: FitStart {
+                theta: start.theta,
+                alpha_over_beta: start.alpha_over_beta,
+                gamma: start.gamma,
+                tensile_strain: start.tensile_strain,
             },
-            "objective": "weighted mean of ln²(predicted/target); β closed-form",
-            "objective_value": scaled.cost,
-            "start": match start.tensile_strain {
-                None => json!({"theta": start.theta, "alpha_over_beta": start.alpha_over_beta, "gamma": start.gamma}),
-                Some(e) => json!({"theta": start.theta, "alpha_over_beta": start.alpha_over_beta, "gamma": start.gamma, "tensile_strain": e}),
+            free: Some(free_names.iter().map(|f| f.to_string()).collect()),
+            alpha_over_beta: best.alpha_over_beta,
+            load: FitLoads {
+                tension: Some(load[0]),
+                compression: Some(load[1]),
             },
-            "free": free_names,
-            "alpha_over_beta": best.alpha_over_beta,
-            "load": {"tension": load[0], "compression": load[1]},
         }),
         notes,
         version: env!("CARGO_PKG_VERSION").into(),

@@ -29,7 +29,7 @@ pub struct Weights(pub [f64; 4]);
 impl Default for Weights {
     /// E_t 0, E_c 1, σt 1, σc 1. The model is bimodular: where σc/σt reaches a
     /// ceramic's 8-12, E_c is about 20 E_t (fits/reach-2d.csv), so one E cannot match both
-    /// moduli, and any weight on E_t drags all the other targets off (docs/reference.md,
+    /// moduli, and any weight on E_t drags all the other targets off (docs/calibration.md,
     /// "Calibration"). E_c sets an impact's wave speed, so it is the modulus fitted; E_t
     /// is still predicted and reported.
     fn default() -> Self {

@@ -77,7 +77,7 @@ pub struct ImpactSummary {
     /// Scene name.
     pub scene: String,
     /// The effects assembled (the scene's declaration).
-    pub active_effects: Vec<String>,
+    pub active_effects: Vec<scene::Effect>,
     /// Target particles.
     pub n_target: usize,
     /// Projectile particles.
@@ -140,7 +140,7 @@ pub struct ImpactSummary {
     /// [`MaterialCard::calibration_r0_m`]: crate::card::MaterialCard::calibration_r0_m
     pub card_r0_m: Option<f64>,
     /// This run's R0 over the card's: the card's strengths hold where this is near 1
-    /// (the model's strengths depend on the particles per specimen; see docs/reference.md,
+    /// (the model's strengths depend on the particles per specimen; see docs/calibration.md,
     /// Calibration).
     pub r0_over_card_r0: Option<f64>,
     /// The σt and σc (Pa) to expect from the card at this run's R0, from the size
@@ -297,7 +297,7 @@ fn run_dim<const D: usize>(
         let first = x.len();
         let rho = p.density_kg_m3.unwrap_or(card.density_kg_m3);
         let v = Vector::<D>::from_column_slice(&p.velocity_m_s);
-        if p.kind == "rigid" {
+        if p.kind == scene::ProjectileKind::Rigid {
             let spacing = 2.0 * r0 * (1.0 + 1e-9);
             let (lo, hi) = region.bounds::<D>();
             let counts: Vec<usize> = (0..D)
@@ -426,9 +426,9 @@ fn run_dim<const D: usize>(
     params.validate()?;
     let mut sys = System::new(x, mass, network, params);
     sys.interactions = Interactions {
-        cohesion: scene.has("cohesion"),
-        repulsion: scene.has("repulsion"),
-        failure: scene.has("failure"),
+        cohesion: scene.has(scene::Effect::Cohesion),
+        repulsion: scene.has(scene::Effect::Repulsion),
+        failure: scene.has(scene::Effect::Failure),
     };
     if let Some(v) = projectile_v {
         for i in n_t..sys.len() {
@@ -834,7 +834,9 @@ fn run_dim<const D: usize>(
         fragments_svg(&p, &scene.name, fr, dir.as_slice())?;
         files.push(p.display().to_string());
     }
-    let e_c = card.predicted["youngs_modulus_compression_pa"].as_f64();
+    let e_c = card
+        .predicted
+        .map(|p| p.values.youngs_modulus_compression.mean);
     let c_l = e_c.map(|e| (e / card.density_kg_m3).sqrt());
     if snap_dt.is_some() {
         let p = opt.out.join("snapshots.csv");

@@ -7,11 +7,58 @@ use crate::error::{DemError, Result};
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
 
-/// The effects a scene can declare. Only the declared ones are assembled.
-pub const KNOWN_EFFECTS: [&str; 4] = ["cohesion", "repulsion", "failure", "projectile"];
+/// The effects a scene can declare. Only the declared ones are assembled; an unknown name
+/// is rejected with the list of known ones.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, schemars::JsonSchema)]
+#[serde(rename_all = "lowercase")]
+pub enum Effect {
+    /// The bonds' springs (Eq. 2).
+    Cohesion,
+    /// The repulsion between particles (Eq. 1), within and between bodies.
+    Repulsion,
+    /// Bonds break (Eq. 3 and the compressive criterion).
+    Failure,
+    /// A projectile (the `projectile` section).
+    Projectile,
+}
+
+impl Effect {
+    /// The name in a scene file.
+    pub fn name(self) -> &'static str {
+        match self {
+            Effect::Cohesion => "cohesion",
+            Effect::Repulsion => "repulsion",
+            Effect::Failure => "failure",
+            Effect::Projectile => "projectile",
+        }
+    }
+}
+
+/// What a projectile is made of.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, schemars::JsonSchema)]
+#[serde(rename_all = "lowercase")]
+pub enum ProjectileKind {
+    /// One rigid body of particles on a lattice.
+    Rigid,
+    /// A bonded packing of a card, which deforms, breaks and fragments.
+    Particles,
+}
+
+/// A projectile's shape.
+#[derive(
+    Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize, schemars::JsonSchema,
+)]
+#[serde(rename_all = "lowercase")]
+pub enum ProjectileShape {
+    /// A box of edge lengths `size_m`.
+    #[default]
+    Box,
+    /// A ball (disc in 2D) of diameter `diameter_m`.
+    Ball,
+}
 
 /// The target body: a box of the card's material.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct Target {
     /// The material card (a path; a relative path is tried against the current folder,
@@ -39,19 +86,9 @@ fn wake_default() -> f64 {
     1e-9
 }
 
-fn box_shape() -> String {
-    "box".into()
-}
-
 fn two() -> u64 {
     2
 }
-
-/// The projectile kinds.
-pub const PROJECTILE_KINDS: [&str; 2] = ["rigid", "particles"];
-
-/// The projectile shapes.
-pub const PROJECTILE_SHAPES: [&str; 2] = ["box", "ball"];
 
 /// The projectile.
 ///
@@ -62,14 +99,14 @@ pub const PROJECTILE_SHAPES: [&str; 2] = ["box", "ball"];
 ///   its own bonds, failure and fragments; the debris-cloud case (the paper's Fig. 7).
 ///   Its density is the card's; `card` may name another card of the same α, β, γ and Θ
 ///   (another density).
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct Projectile {
-    /// One of [`PROJECTILE_KINDS`].
-    pub kind: String,
-    /// One of [`PROJECTILE_SHAPES`] (default `box`).
-    #[serde(default = "box_shape")]
-    pub shape: String,
+    /// `rigid` or `particles`.
+    pub kind: ProjectileKind,
+    /// `box` (the default) or `ball`.
+    #[serde(default)]
+    pub shape: ProjectileShape,
     /// Edge lengths of a box (m).
     #[serde(default)]
     pub size_m: Vec<f64>,
@@ -94,8 +131,8 @@ pub struct Projectile {
 impl Projectile {
     /// The region it fills (m): a box or a ball around `center_m`.
     pub fn region(&self) -> crate::packing::Shape {
-        match (self.shape.as_str(), self.diameter_m) {
-            ("ball", Some(d)) => crate::packing::Shape::Ball {
+        match (self.shape, self.diameter_m) {
+            (ProjectileShape::Ball, Some(d)) => crate::packing::Shape::Ball {
                 center: self.center_m.clone(),
                 radius: 0.5 * d,
             },
@@ -112,15 +149,15 @@ impl Projectile {
 
     /// Half-extent along each axis (m).
     pub fn half_extent(&self) -> Vec<f64> {
-        match (self.shape.as_str(), self.diameter_m) {
-            ("ball", Some(d)) => vec![0.5 * d; self.center_m.len()],
+        match (self.shape, self.diameter_m) {
+            (ProjectileShape::Ball, Some(d)) => vec![0.5 * d; self.center_m.len()],
             _ => self.size_m.iter().map(|s| 0.5 * s).collect(),
         }
     }
 }
 
 /// What a run writes besides `summary.json`.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct Outputs {
     /// Interval of the time series (s).
@@ -186,7 +223,7 @@ impl Outputs {
 }
 
 /// A scene.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct Scene {
     /// `dem-fit/scene/1`.
@@ -220,8 +257,8 @@ pub struct Scene {
     /// skin halves the neighbour stage; results change only by round-off).
     #[serde(default)]
     pub skin_r0: Option<f64>,
-    /// Declared effects, a subset of [`KNOWN_EFFECTS`].
-    pub effects: Vec<String>,
+    /// Declared effects.
+    pub effects: Vec<Effect>,
     /// Requested outputs.
     pub outputs: Outputs,
 }
@@ -270,7 +307,7 @@ impl Scene {
         let projectile_card = s
             .projectile
             .as_ref()
-            .filter(|p| p.kind == "particles")
+            .filter(|p| p.kind == ProjectileKind::Particles)
             .map(|p| p.card.clone());
         if let Some(pc) = projectile_card {
             let other = match pc {
@@ -309,8 +346,8 @@ impl Scene {
     }
 
     /// Whether an effect is declared.
-    pub fn has(&self, effect: &str) -> bool {
-        self.effects.iter().any(|e| e == effect)
+    pub fn has(&self, effect: Effect) -> bool {
+        self.effects.contains(&effect)
     }
 
     fn check(&self, path: &Path, card_path: &Path) -> Result<()> {
@@ -359,14 +396,6 @@ impl Scene {
         {
             return Err(bad("dt_s", "expected a positive time step in s".into()));
         }
-        for e in &self.effects {
-            if !KNOWN_EFFECTS.contains(&e.as_str()) {
-                return Err(bad(
-                    "effects",
-                    format!("unknown effect {e:?}; known: {}", KNOWN_EFFECTS.join(", ")),
-                ));
-            }
-        }
         if !pos(self.outputs.record_every_s) {
             return Err(bad(
                 "outputs.record_every_s",
@@ -381,7 +410,7 @@ impl Scene {
                 "expected a positive interval in s".into(),
             ));
         }
-        match (&self.projectile, self.has("projectile")) {
+        match (&self.projectile, self.has(Effect::Projectile)) {
             (Some(_), false) => {
                 return Err(bad(
                     "projectile",
@@ -405,13 +434,7 @@ impl Scene {
             ));
         }
         if let Some(p) = &self.projectile {
-            if !PROJECTILE_KINDS.contains(&p.kind.as_str()) {
-                return Err(bad(
-                    "projectile.kind",
-                    format!("expected one of {}", PROJECTILE_KINDS.join(", ")),
-                ));
-            }
-            if !self.has("repulsion") {
+            if !self.has(Effect::Repulsion) {
                 return Err(bad(
                     "effects",
                     "a projectile acts on the target through the repulsion: declare `repulsion`"
@@ -419,8 +442,8 @@ impl Scene {
                 ));
             }
             let d = self.dim;
-            match p.shape.as_str() {
-                "box" => {
+            match p.shape {
+                ProjectileShape::Box => {
                     if p.size_m.len() != d || !p.size_m.iter().all(|&v| pos(v)) {
                         return Err(bad(
                             "projectile.size_m",
@@ -434,7 +457,7 @@ impl Scene {
                         ));
                     }
                 }
-                "ball" => {
+                ProjectileShape::Ball => {
                     if !p.diameter_m.is_some_and(pos) {
                         return Err(bad(
                             "projectile.diameter_m",
@@ -447,12 +470,6 @@ impl Scene {
                             "a ball has `diameter_m`, not `size_m`".into(),
                         ));
                     }
-                }
-                _ => {
-                    return Err(bad(
-                        "projectile.shape",
-                        format!("expected one of {}", PROJECTILE_SHAPES.join(", ")),
-                    ));
                 }
             }
             if p.center_m.len() != d || !p.center_m.iter().all(|v| v.is_finite()) {
@@ -467,9 +484,9 @@ impl Scene {
                     format!("expected {d} components in m/s"),
                 ));
             }
-            match (p.kind.as_str(), p.density_kg_m3) {
-                ("rigid", Some(rho)) if pos(rho) => {}
-                ("rigid", _) => {
+            match (p.kind, p.density_kg_m3) {
+                (ProjectileKind::Rigid, Some(rho)) if pos(rho) => {}
+                (ProjectileKind::Rigid, _) => {
                     return Err(bad(
                         "projectile.density_kg_m3",
                         "expected a positive density in kg/m³ for a rigid projectile".into(),
@@ -483,7 +500,7 @@ impl Scene {
                 }
                 _ => {}
             }
-            if p.kind == "rigid" && p.card.is_some() {
+            if p.kind == ProjectileKind::Rigid && p.card.is_some() {
                 return Err(bad(
                     "projectile.card",
                     "a rigid projectile has no card (give `density_kg_m3`)".into(),

@@ -31,7 +31,7 @@ use crate::error::{DemError, Result};
 use serde::{Deserialize, Serialize};
 
 /// Which test.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(rename_all = "snake_case")]
 pub enum TestKind {
     /// Uniaxial tension.
@@ -59,7 +59,9 @@ impl TestKind {
 }
 
 /// How the platens hold the sample's loading faces.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(
+    Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize, schemars::JsonSchema,
+)]
 #[serde(rename_all = "snake_case")]
 pub enum Platens {
     /// Axial coordinates prescribed, lateral motion free: a uniaxial stress state, as
@@ -83,7 +85,7 @@ impl Platens {
 
 /// Settings of a quasi-static test. The accuracy knobs are `strain_increment` and
 /// `f_tol_rel` (see `dem-fit study accuracy`).
-#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 pub struct LoadSpec {
     /// Tension or compression.
     pub kind: TestKind,
@@ -120,7 +122,7 @@ fn yes() -> bool {
 
 impl LoadSpec {
     /// Default settings for a test (chosen from `dem-fit study accuracy` and `dem-fit
-    /// study paired`, see docs/reference.md). The force tolerance 2·10⁻⁴
+    /// study paired`, see docs/calibration.md). The force tolerance 2·10⁻⁴
     /// changes no mean strength measurably against 10⁻⁵ (16 paired seeds) and saves
     /// 16-28 % of the iterations. Against a stop fraction of 0.3, 0.6 changes one
     /// strength in 88 paired samples (2D and 3D cards and the default sample) and saves
@@ -355,7 +357,7 @@ pub fn run<const D: usize>(
     // The predictor of each increment: the elastic response (displacement field) of the
     // previous increment's first relaxation, before any bond of it broke. In the linear
     // regime it is the exact answer, so FIRE only resolves what changed (breaks); against
-    // the affine map it alone saves 15-34 % of a test's iterations (seeds 1-8, docs/reference.md,
+    // the affine map it alone saves 15-34 % of a test's iterations (seeds 1-8, docs/performance.md,
     // `dem-fit bench`). `x_start` holds the state at the previous strain.
     let mut response: Vec<Vector<D>> = vec![Vector::<D>::zeros(); sys.len()];
     let mut x_start: Vec<Vector<D>> = x_ref.clone();

@@ -17,7 +17,7 @@ use serde::Serialize;
 /// Bond-orientational (hexatic) order of a 2D packing: how crystalline it is, and how far
 /// the crystal orientation persists. Relaxed monodisperse packings are polycrystals of
 /// hexagonal grains; a calibration specimen a grain or two wide is a single crystal or a
-/// bicrystal, which is what makes their strengths scatter (docs/reference.md, "Calibration").
+/// bicrystal, which is what makes their strengths scatter (docs/calibration.md, "Calibration").
 #[derive(Clone, Copy, Debug, Serialize)]
 pub struct HexaticOrder {
     /// Mean over interior particles of |ψ6|, ψ6 = the mean of exp(6iθ) over a particle's

@@ -8,8 +8,24 @@ use crate::packing::Protocol;
 use serde::{Deserialize, Serialize};
 use std::path::Path;
 
+mod report;
+
+pub use report::{
+    CardCheck, CardTargets, CheckCv, CheckPredicted, Checked, FitLoads, FitRecord, FitStart,
+    MeanStd, PerTarget, Predicted, RelativeError, Strengths,
+};
+
+/// Serialises a report section with its keys sorted, as every card is written: the
+/// section's types group related values ([`MeanStd`]) and keep the file's flat names at
+/// the serde boundary, and the sorted order keeps the file independent of field order.
+fn sorted<T: Serialize, S: serde::Serializer>(v: &T, s: S) -> std::result::Result<S::Ok, S::Error> {
+    serde_json::to_value(v)
+        .map_err(serde::ser::Error::custom)?
+        .serialize(s)
+}
+
 /// The packing a card was fitted with.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct CardPacking {
     /// `relaxed`, `bidisperse` or `random`.
@@ -47,7 +63,7 @@ impl CardPacking {
 }
 
 /// The model a card uses (field `model`; absent: the paper's Eqs. 1-4).
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct CardModel {
     /// `paper` (Eqs. 1-4, no parameters) or `extended` (the options below).
@@ -127,8 +143,8 @@ impl CardModel {
     }
 }
 
-/// A material card (see docs/reference.md, "Material cards").
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+/// A material card (see docs/formats.md, "Material cards").
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct MaterialCard {
     /// Schema name, `dem-fit/card/1`.
@@ -150,31 +166,48 @@ pub struct MaterialCard {
     pub packing: CardPacking,
     /// Density (kg/m³).
     pub density_kg_m3: f64,
-    /// Target properties (free-form until the calibration fixes them).
-    #[serde(default)]
-    pub targets: serde_json::Value,
-    /// Predicted properties.
-    #[serde(default)]
-    pub predicted: serde_json::Value,
-    /// Relative errors.
-    #[serde(default)]
-    pub relative_error: serde_json::Value,
+    /// The target properties the card was fitted to (absent in a hand-written card).
+    #[serde(
+        default,
+        skip_serializing_if = "Option::is_none",
+        serialize_with = "sorted"
+    )]
+    pub targets: Option<CardTargets>,
+    /// The predictions on the fit's own packings.
+    #[serde(
+        default,
+        skip_serializing_if = "Option::is_none",
+        serialize_with = "sorted"
+    )]
+    pub predicted: Option<Predicted>,
+    /// prediction/target − 1.
+    #[serde(
+        default,
+        skip_serializing_if = "Option::is_none",
+        serialize_with = "sorted"
+    )]
+    pub relative_error: Option<RelativeError>,
     /// Targets the model cannot reach.
     #[serde(default)]
     pub out_of_reach: Vec<String>,
-    /// Targets whose prediction changed beyond the spread at a larger N (the size check).
+    /// Targets whose prediction changed beyond the bar at a larger N (the size check).
     #[serde(default)]
     pub size_dependent: Vec<String>,
-    /// Targets whose prediction changed beyond the spread on fresh seeds at the fitted N
+    /// Targets whose prediction changed beyond the bar on fresh seeds at the fitted N
     /// (the fit matched them on its own packings only).
     #[serde(default)]
     pub seed_dependent: Vec<String>,
-    /// The size check: predictions at a larger N on fresh seeds, and whether they hold.
-    #[serde(default)]
-    pub check: serde_json::Value,
-    /// How the card was fitted.
-    #[serde(default)]
-    pub fit: serde_json::Value,
+    /// The size check, with the fresh-seed check inside (`null` when the checks were
+    /// skipped).
+    #[serde(default, serialize_with = "sorted")]
+    pub check: Option<CardCheck>,
+    /// How the card was fitted; a hand-written card may give `fit.load` alone.
+    #[serde(
+        default,
+        skip_serializing_if = "Option::is_none",
+        serialize_with = "sorted"
+    )]
+    pub fit: Option<FitRecord>,
     /// Plain-words notes of the fit: what was matched, what is out of reach and why.
     #[serde(default)]
     pub notes: Vec<String>,
@@ -190,14 +223,14 @@ impl MaterialCard {
     /// unit), so its strengths depend on how many particles span a specimen: a card's
     /// strengths are those of a specimen of `sample_size_m` resolved with this R0.
     pub fn calibration_r0_m(&self) -> Option<f64> {
-        let n = self.fit.get("n")?.as_f64()?;
-        let size = self.fit.get("sample_size_m")?.as_f64()?;
-        if !(n >= 1.0 && size > 0.0 && self.packing.theta > 0.0) {
+        let fit = self.fit.as_ref()?;
+        let (n, size) = (fit.n, fit.sample_size_m);
+        if !(n >= 1 && size > 0.0 && self.packing.theta > 0.0) {
             return None;
         }
         Some(crate::dim::radius_for_theta_dyn(
             self.dim,
-            n as usize,
+            n,
             self.packing.theta,
             size.powi(self.dim as i32),
         ))
@@ -209,32 +242,27 @@ impl MaterialCard {
     /// None when the card has no calibration R0, predictions or measured exponents.
     pub fn strengths_at_r0(&self, r0_m: f64) -> Option<(f64, f64)> {
         let r0c = self.calibration_r0_m()?;
-        let ex = self.check.get("size_exponent")?;
-        let scale = |name: &str| -> Option<f64> {
-            let sigma = self.predicted.get(format!("{name}_pa"))?.as_f64()?;
-            let x = ex.get(name)?.as_f64()?;
-            Some(sigma * (r0c / r0_m).powf(self.dim as f64 * x))
-        };
-        Some((scale("tensile_strength")?, scale("compressive_strength")?))
+        let ex = self.check.as_ref()?.size_exponent?;
+        let p = self.predicted?.values;
+        let scale = |sigma: f64, x: f64| sigma * (r0c / r0_m).powf(self.dim as f64 * x);
+        Some((
+            scale(p.tensile_strength.mean, ex.tensile_strength),
+            scale(p.compressive_strength.mean, ex.compressive_strength),
+        ))
     }
 
-    /// The platens of the card's calibration tests (`fit.load.compression.platens`). A
-    /// card whose `fit.load` has no `platens` was calibrated with clamped platens, the
-    /// only kind there was before the field; a card without `fit.load` gets the default.
+    /// The platens of the card's calibration tests (`fit.load.compression.platens`; the
+    /// default without it).
     pub fn platens(&self) -> crate::loading::Platens {
-        use crate::loading::Platens;
-        match self.fit.get("load").and_then(|l| l.get("compression")) {
-            None => Platens::default(),
-            Some(c) => c
-                .get("platens")
-                .and_then(|p| serde_json::from_value(p.clone()).ok())
-                .unwrap_or(Platens::Clamped),
-        }
+        self.fit
+            .as_ref()
+            .and_then(|f| f.load.compression)
+            .map_or_else(Default::default, |c| c.platens)
     }
 
     /// The settings of the card's calibration test of `kind` (`fit.load.<kind>`: force
     /// tolerance, strain increment, stop rules, platens), so that a test of the card runs
-    /// as the fit ran it. A card without `fit.load` gets the defaults; the platens are
+    /// as the fit ran it. A card without them gets the defaults; the platens are
     /// [`MaterialCard::platens`].
     /// [`MaterialCard::read`] has checked the section, so a card that was read never
     /// falls back silently.
@@ -244,19 +272,15 @@ impl MaterialCard {
     }
 
     /// [`MaterialCard::calibration_load`], or what is wrong with `fit.load.<kind>`.
-    fn checked_load(
-        &self,
-        kind: crate::loading::TestKind,
-    ) -> std::result::Result<crate::loading::LoadSpec, String> {
-        use crate::loading::LoadSpec;
-        let mut load = match self.fit.get("load").and_then(|l| l.get(kind.name())) {
-            None => LoadSpec::new(kind),
-            Some(v) => serde_json::from_value::<LoadSpec>(v.clone())
-                .map_err(|e| e.to_string())?
-                .with_kind(kind),
-        };
+    fn checked_load(&self, kind: crate::loading::TestKind) -> Result<crate::loading::LoadSpec> {
+        use crate::loading::{LoadSpec, TestKind};
+        let given = self.fit.as_ref().and_then(|f| match kind {
+            TestKind::Tension => f.load.tension,
+            TestKind::Compression => f.load.compression,
+        });
+        let mut load = given.map_or_else(|| LoadSpec::new(kind), |l| l.with_kind(kind));
         load.platens = self.platens();
-        load.validate().map_err(|e| e.to_string())?;
+        load.validate()?;
         Ok(load)
     }
 
@@ -393,6 +417,74 @@ impl MaterialCard {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// The committed cards, written by the calibration (and two hand-written trial cards).
+    fn committed_cards() -> Vec<std::path::PathBuf> {
+        let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+        let mut cards = Vec::new();
+        for dir in [
+            "fits",
+            "fits/extended",
+            "docs/levels",
+            "docs/eoi-packing",
+            "docs/options",
+        ] {
+            for e in std::fs::read_dir(root.join(dir)).unwrap() {
+                let p = e.unwrap().path();
+                if p.extension().is_some_and(|x| x == "json")
+                    && std::fs::read_to_string(&p)
+                        .unwrap()
+                        .contains("\"dem-fit/card/1\"")
+                {
+                    cards.push(p);
+                }
+            }
+        }
+        cards.sort();
+        cards
+    }
+
+    #[test]
+    fn every_committed_card_reads_into_the_typed_sections_and_writes_back_byte_for_byte() {
+        let cards = committed_cards();
+        assert!(cards.len() >= 14, "{cards:?}");
+        let mut full = 0;
+        for p in &cards {
+            let text = std::fs::read_to_string(p).unwrap();
+            let card = MaterialCard::read(p).unwrap_or_else(|e| panic!("{}: {e}", p.display()));
+            if card.version.is_empty() {
+                continue; // hand-written: read, not written back
+            }
+            let back = crate::io::json_text(&card).unwrap();
+            assert!(back == text, "{}: re-written card differs", p.display());
+            if let (Some(_), Some(pr), Some(c), Some(f)) =
+                (&card.targets, card.predicted, &card.check, &card.fit)
+            {
+                full += 1;
+                // The typed sections hold what the file says.
+                let v: serde_json::Value = serde_json::from_str(&text).unwrap();
+                assert_eq!(
+                    v["predicted"]["compressive_strength_pa_std"].as_f64(),
+                    Some(pr.values.compressive_strength.std)
+                );
+                assert_eq!(v["check"]["n"].as_u64(), Some(c.n as u64));
+                assert_eq!(
+                    v["check"]["fresh_seeds"]["predicted"]["tensile_strength_change"].as_f64(),
+                    Some(
+                        c.fresh_seeds
+                            .as_ref()
+                            .unwrap()
+                            .predicted
+                            .0
+                            .tensile_strength
+                            .change
+                    )
+                );
+                assert_eq!(v["fit"]["sample_size_m"].as_f64(), Some(f.sample_size_m));
+            }
+        }
+        assert!(full >= 12, "{full} full cards");
+    }
 
     fn card(protocol: &str, d_min: Option<f64>, radius_ratio: Option<f64>) -> MaterialCard {
         let mut c = MaterialCard::read(Path::new(concat!(
