@@ -59,8 +59,8 @@ enum Command {
         after_help = "Examples:\n  dem-fit curve --test compression --n 2500 --out out/curve\n  dem-fit curve --card fits/sic.json --test tension --realizations 8 --out out/sic-t\n  dem-fit curve --card fits/extended/sic.json --test compression --out out/sic-ext-c"
     )]
     Curve(CurveArgs),
-    /// Measured studies: `study accuracy` (error of E, σt, σc against wall time) and
-    /// `study fig4` (the paper's Fig. 4b).
+    /// Measured studies: `accuracy` (what accuracy costs in time), `fig4` (the paper's
+    /// Fig. 4b), `size` (a card at N, 4 N, 16 N) and `paired` (one knob, the same packings).
     #[command(
         after_help = "Examples:\n  dem-fit study fig4 --out docs\n  dem-fit study accuracy --material sic --out out/levels\n  dem-fit study paired --knob f_tol_rel --values 1e-3,2e-4 --seeds 8 --out out/paired\n  dem-fit study size --card fits/sic.json --ns 800,3200 --seeds 8 --out out/size"
     )]

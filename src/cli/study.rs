@@ -2,89 +2,163 @@
 
 use super::*;
 use anyhow::Context;
+use clap::Subcommand;
 
 #[derive(Args, Debug)]
 pub(crate) struct StudyArgs {
-    /// Which study: `accuracy` (error against wall time per knob; with `--material`, per
-    /// accuracy level of the fit), `fig4` (the paper's
-    /// Fig. 4b: mean tension curves for N = 625, 2500, 10⁴) or `paired` (one knob's
-    /// values on the same packings, strength changes seed by seed).
-    pub(crate) which: String,
-    /// `paired`: the test knob (f_tol_rel, strain_increment, peak_strain_factor or
-    /// stop_fraction).
-    #[arg(long, default_value = "f_tol_rel")]
-    pub(crate) knob: String,
-    /// `paired`: the knob's values, comma-separated; the first is the reference.
-    #[arg(long, value_delimiter = ',', default_values_t = [1e-4, 2e-4, 3e-4])]
-    pub(crate) values: Vec<f64>,
-    /// `paired`: the sample and model from a material card (its fitted N unless `--n`);
-    /// default: the `dem-fit curve` defaults.
-    #[arg(long)]
-    pub(crate) card: Option<PathBuf>,
-    /// `paired`: particles per sample (default 2500, or the card's fitted N).
-    #[arg(long)]
-    pub(crate) n: Option<usize>,
-    /// A small, fast version (N = 400-800), for a quick look or a test.
-    #[arg(long)]
-    pub(crate) quick: bool,
-    /// `accuracy`: fit this material (a bundled target file) at each of `--levels`, check
-    /// every card on max(8, K) fresh packings at N and 4 N, and report what each level buys and
-    /// costs: DIR/levels.csv, DIR/levels.svg, DIR/<level>/ (the cards).
-    #[arg(long)]
-    pub(crate) material: Option<String>,
-    /// `accuracy --material`: folder of target files to read instead of the bundled ones.
-    #[arg(long)]
-    pub(crate) materials: Option<std::path::PathBuf>,
-    /// `accuracy --material`: the levels to compare.
-    #[arg(long, value_delimiter = ',', default_value = "quick,standard,precise")]
-    pub(crate) levels: Vec<String>,
+    #[command(subcommand)]
+    pub(crate) which: Study,
+}
+
+/// The studies.
+#[derive(Subcommand, Debug)]
+pub(crate) enum Study {
+    /// Error of E, σt, σc against wall time for each accuracy knob of a quasi-static test;
+    /// with `--material`, what each accuracy level of the fit buys and costs
+    #[command(
+        after_help = "Examples:\n  dem-fit study accuracy --out out/accuracy\n  dem-fit study accuracy --material sic --out out/levels\n  dem-fit study accuracy --material sic --levels quick,standard --out out/levels"
+    )]
+    Accuracy(AccuracyArgs),
+    /// The paper's Fig. 4b: mean tension curves for N = 625, 2500, 10⁴ and the moduli
+    #[command(
+        after_help = "Examples:\n  dem-fit study fig4 --out docs\n  dem-fit study fig4 --quick --seeds 1 --moduli-seeds 3 --out out/fig4"
+    )]
+    Fig4(Fig4Args),
+    /// E and the strengths on fresh packings at N, 4 N and 16 N (does a card hold at
+    /// other N?)
+    #[command(
+        after_help = "Examples:\n  dem-fit study size --card fits/sic.json --seeds 8 --out out/size\n  dem-fit study size --card fits/sic.json --ns 800,3200 --seeds 8 --out out/size"
+    )]
+    Size(SizeArgs),
+    /// One test knob's values on the same packings: strength changes seed by seed
+    #[command(
+        after_help = "Examples:\n  dem-fit study paired --knob f_tol_rel --values 1e-3,2e-4 --seeds 8 --out out/paired\n  dem-fit study paired --card fits/sic.json --knob strain_increment --values 2e-4,1e-4 --out out/paired"
+    )]
+    Paired(PairedArgs),
+}
+
+/// Options every study takes.
+#[derive(Args, Debug)]
+pub(crate) struct CommonArgs {
     /// Packing seeds per setting.
     #[arg(long, default_value_t = 2)]
     pub(crate) seeds: usize,
-    /// `size`: the first packing seed (the others follow it: seed, seed + 1, …). A
-    /// card's own checks use 1001… (fresh: its fit used 1…).
-    #[arg(long, default_value_t = 1)]
-    pub(crate) seed: u64,
-    /// `fig4`: seeds of the modulus table (the seeds beyond --seeds run the elastic
-    /// probe only; default: --seeds).
-    #[arg(long)]
-    pub(crate) moduli_seeds: Option<usize>,
-    /// `size`: particle counts (default: N, 4 N and 16 N of the card's or --n's N).
-    #[arg(long, value_delimiter = ',')]
-    pub(crate) ns: Vec<usize>,
-    /// `fig4`, `paired`, `size`: placement protocol (default relaxed, or the card's).
-    #[command(flatten)]
-    pub(crate) pk: PackingArgs,
-    /// `fig4`, `paired`, `size`: model options beyond the paper (default: the card's, else
-    /// the paper's model). `accuracy --material`: with --tensile-strain the levels fit
-    /// the options (ε_t and γ, as `dem-fit --material M --tensile-strain …` does;
-    /// `--repulsion-onset 0.97 --tensile-strain 1e-3 --angle-stiffness 0.1` is
-    /// `--model extended`).
-    #[command(flatten)]
-    pub(crate) model: ModelArgs,
-    /// `fig4`, `paired`, `size`: packing fraction Θ (default: the card's, or the
-    /// protocol's default; Fig. 4: 0.9).
-    #[arg(long)]
-    pub(crate) theta: Option<f64>,
-    /// `fig4`, `paired`, `size`: repulsion prefactor α (Pa; default the card's or 20e9).
-    #[arg(long)]
-    pub(crate) alpha: Option<f64>,
-    /// `fig4`, `paired`, `size`: cohesion prefactor β (Pa; default the card's or 350e9).
-    #[arg(long)]
-    pub(crate) beta: Option<f64>,
-    /// `fig4`, `paired`, `size`: platens (default the card's calibration platens, else
-    /// frictionless).
-    #[arg(long, value_enum)]
-    pub(crate) platens: Option<PlatensArg>,
     /// Output folder.
     #[arg(long, default_value = "out/study")]
     pub(crate) out: PathBuf,
 }
 
+/// The sample of `study fig4`, `size` and `paired`: the `dem-fit curve` defaults, a
+/// card's sample and model where one is given, then these options.
+#[derive(Args, Debug)]
+pub(crate) struct SampleArgs {
+    /// The sample and model from a material card (its fitted N unless `--n`).
+    #[arg(long)]
+    pub(crate) card: Option<PathBuf>,
+    /// Particles per sample (default: the study's, or the card's fitted N).
+    #[arg(long)]
+    pub(crate) n: Option<usize>,
+    /// Placement protocol (default relaxed, or the card's).
+    #[command(flatten)]
+    pub(crate) pk: PackingArgs,
+    /// Model options beyond the paper (default: the card's, else the paper's model).
+    #[command(flatten)]
+    pub(crate) model: ModelArgs,
+    /// Packing fraction Θ (default: the card's, or the protocol's default; Fig. 4: 0.9).
+    #[arg(long)]
+    pub(crate) theta: Option<f64>,
+    /// Repulsion prefactor α (Pa; default the card's or 20e9).
+    #[arg(long)]
+    pub(crate) alpha: Option<f64>,
+    /// Cohesion prefactor β (Pa; default the card's or 350e9).
+    #[arg(long)]
+    pub(crate) beta: Option<f64>,
+    /// Platens (default the card's calibration platens, else frictionless).
+    #[arg(long, value_enum)]
+    pub(crate) platens: Option<PlatensArg>,
+}
+
+/// Options of `study accuracy`.
+#[derive(Args, Debug)]
+pub(crate) struct AccuracyArgs {
+    #[command(flatten)]
+    pub(crate) common: CommonArgs,
+    /// A small, fast version (N = 400-800), for a quick look or a test.
+    #[arg(long)]
+    pub(crate) quick: bool,
+    /// Fit this material (a bundled target file) at each of `--levels`, check every card
+    /// on max(8, K) fresh packings at N and 4 N, and report what each level buys and
+    /// costs: DIR/levels.csv, DIR/levels.svg, DIR/<level>/ (the cards).
+    #[arg(long)]
+    pub(crate) material: Option<String>,
+    /// With `--material`: folder of target files to read instead of the bundled ones.
+    #[arg(long)]
+    pub(crate) materials: Option<PathBuf>,
+    /// With `--material`: the levels to compare.
+    #[arg(long, value_delimiter = ',', default_value = "quick,standard,precise")]
+    pub(crate) levels: Vec<String>,
+    /// With `--material`: particles per sample of every level (default: the levels').
+    #[arg(long)]
+    pub(crate) n: Option<usize>,
+    /// With `--material` and `--tensile-strain`: the levels fit the model options (ε_t
+    /// and γ, as `dem-fit --material M --tensile-strain …` does; `--repulsion-onset 0.97
+    /// --tensile-strain 1e-3 --angle-stiffness 0.1` is `--model extended`).
+    #[command(flatten)]
+    pub(crate) model: ModelArgs,
+}
+
+/// Options of `study fig4`.
+#[derive(Args, Debug)]
+pub(crate) struct Fig4Args {
+    #[command(flatten)]
+    pub(crate) common: CommonArgs,
+    /// N = 400 and 1600 instead of 625, 2500 and 10⁴.
+    #[arg(long)]
+    pub(crate) quick: bool,
+    /// Seeds of the modulus table (the seeds beyond --seeds run the elastic probe only;
+    /// default: --seeds).
+    #[arg(long)]
+    pub(crate) moduli_seeds: Option<usize>,
+    #[command(flatten)]
+    pub(crate) sample: SampleArgs,
+}
+
+/// Options of `study size`.
+#[derive(Args, Debug)]
+pub(crate) struct SizeArgs {
+    #[command(flatten)]
+    pub(crate) common: CommonArgs,
+    /// The first packing seed (the others follow it: seed, seed + 1, …). A card's own
+    /// checks use 1001… (fresh: its fit used 1…).
+    #[arg(long, default_value_t = 1)]
+    pub(crate) seed: u64,
+    /// Particle counts (default: N, 4 N and 16 N of the card's or --n's N).
+    #[arg(long, value_delimiter = ',')]
+    pub(crate) ns: Vec<usize>,
+    #[command(flatten)]
+    pub(crate) sample: SampleArgs,
+}
+
+/// Options of `study paired`.
+#[derive(Args, Debug)]
+pub(crate) struct PairedArgs {
+    #[command(flatten)]
+    pub(crate) common: CommonArgs,
+    /// The test knob: f_tol_rel, strain_increment, peak_strain_factor or stop_fraction.
+    #[arg(long, default_value = "f_tol_rel")]
+    pub(crate) knob: String,
+    /// The knob's values, comma-separated; the first is the reference.
+    #[arg(long, value_delimiter = ',', default_values_t = [1e-4, 2e-4, 3e-4])]
+    pub(crate) values: Vec<f64>,
+    #[command(flatten)]
+    pub(crate) sample: SampleArgs,
+}
+
 /// The sample of `study paired`, `size` and `fig4`: the `dem-fit curve` defaults with
 /// `n` particles, the card's sample and model where one is given, then the options.
 pub(crate) fn study_base(
-    a: &StudyArgs,
+    a: &SampleArgs,
+    out: &std::path::Path,
     n: usize,
 ) -> Result<(usize, dem_fit::app::curve::CurveOptions)> {
     use dem_fit::packing::PackingSpec;
@@ -132,23 +206,24 @@ pub(crate) fn study_base(
         base.load.platens = p.platens();
     }
     base.model = a.model.options(card.as_ref())?;
-    base.out = a.out.clone();
+    base.out = out.to_path_buf();
     Ok((dim, base))
 }
 
 /// `dem-fit study size`: E and the strengths on fresh packings at N, 4 N and 16 N.
-pub(crate) fn size_cmd(a: &StudyArgs) -> Result<()> {
+fn size_cmd(a: &SizeArgs) -> Result<()> {
     use dem_fit::app::study;
-    let (dim, base) = study_base(a, 800)?;
+    let (seeds, out) = (a.common.seeds, &a.common.out);
+    let (dim, base) = study_base(&a.sample, out, 800)?;
     let ns: Vec<usize> = if a.ns.is_empty() {
         vec![base.n, 4 * base.n, 16 * base.n]
     } else {
         a.ns.clone()
     };
     let t = std::time::Instant::now();
-    let rows = dem_fit::by_dim!(dim, study::size(&base, &ns, a.seed, a.seeds))
+    let rows = dem_fit::by_dim!(dim, study::size(&base, &ns, a.seed, seeds))
         .context("dem-fit study size")?;
-    dem_fit::io::write_atomic(&a.out.join("size.csv"), study::size_csv(&rows).as_bytes())?;
+    dem_fit::io::write_atomic(&out.join("size.csv"), study::size_csv(&rows).as_bytes())?;
     println!(
         "{:>7} {:>5} {:>18} {:>18} {:>18} {:>18}   (mean ± standard error; CV per realisation)",
         "N", "seeds", "E_t GPa", "E_c GPa", "σt MPa", "σc MPa"
@@ -185,23 +260,24 @@ pub(crate) fn size_cmd(a: &StudyArgs) -> Result<()> {
         base.packing.theta,
         base.alpha / base.beta,
         t.elapsed().as_secs_f64(),
-        a.out.join("size.csv").display()
+        out.join("size.csv").display()
     );
     Ok(())
 }
 
 /// `dem-fit study paired`.
-pub(crate) fn paired_cmd(a: &StudyArgs) -> Result<()> {
+fn paired_cmd(a: &PairedArgs) -> Result<()> {
     use dem_fit::app::study;
     if a.values.is_empty() {
         bail!("invalid --values: expected at least one value");
     }
-    let (dim, base) = study_base(a, 2500)?;
+    let (seeds, out) = (a.common.seeds, &a.common.out);
+    let (dim, base) = study_base(&a.sample, out, 2500)?;
     let t = std::time::Instant::now();
-    let rows = dem_fit::by_dim!(dim, study::paired(&base, &a.knob, &a.values, a.seeds))
+    let rows = dem_fit::by_dim!(dim, study::paired(&base, &a.knob, &a.values, seeds))
         .map_err(|e| as_flag(e, &[("knob", "--knob")]))
         .context("dem-fit study paired")?;
-    study::write_paired(&a.out, &rows)?;
+    study::write_paired(out, &rows)?;
     println!(
         "{:<12} {:>10} {:>12} {:>9} {:>16} {:>8} {:>12} {:>9}",
         "test",
@@ -232,85 +308,91 @@ pub(crate) fn paired_cmd(a: &StudyArgs) -> Result<()> {
         "study paired ({}D, N = {}, {} seeds) in {:.1} s; wrote {}",
         dim,
         base.n,
-        a.seeds,
+        seeds,
         t.elapsed().as_secs_f64(),
-        a.out.display()
+        out.display()
     );
     Ok(())
 }
 
 pub(crate) fn study_cmd(a: &StudyArgs) -> Result<()> {
-    use dem_fit::app::study;
-    if a.seeds == 0 {
+    let common = match &a.which {
+        Study::Accuracy(x) => &x.common,
+        Study::Fig4(x) => &x.common,
+        Study::Size(x) => &x.common,
+        Study::Paired(x) => &x.common,
+    };
+    if common.seeds == 0 {
         bail!("invalid --seeds 0: expected at least 1");
     }
-    if a.moduli_seeds.is_some() && a.which != "fig4" {
-        bail!("--moduli-seeds is an option of `study fig4` only");
+    match &a.which {
+        Study::Accuracy(x) => match &x.material {
+            Some(m) => levels_cmd(x, m),
+            None => accuracy_cmd(x),
+        },
+        Study::Fig4(x) => fig4_cmd(x),
+        Study::Size(x) => size_cmd(x),
+        Study::Paired(x) => paired_cmd(x),
     }
-    if a.which == "fig4" {
-        let t = std::time::Instant::now();
-        let ns: &[usize] = if a.quick {
-            &[400, 1600]
-        } else {
-            &[625, 2500, 10_000]
-        };
-        let (dim, base) = study_base(a, ns[0])?;
-        if dim != 2 {
-            bail!("dem-fit study fig4 is the paper's 2D figure: the card is 3D");
-        }
-        let rows = study::fig4(&base, ns, a.seeds, a.moduli_seeds.unwrap_or(a.seeds))
-            .context("dem-fit study fig4")?;
-        study::write_fig4(&a.out, &rows, &base)?;
-        for r in &rows {
-            let k = (r.seeds as f64).sqrt();
-            println!(
-                "N = {}: E = {:.1} ± {:.1} GPa (standard deviation over {} seeds; standard error {:.1} GPa), interior E = {:.1} ± {:.1} GPa (standard error {:.1}){}",
-                r.n,
-                r.e / 1e9,
-                r.e_std / 1e9,
-                r.seeds,
-                r.e_std / 1e9 / k,
-                r.e_bulk / 1e9,
-                r.e_bulk_std / 1e9,
-                r.e_bulk_std / 1e9 / k,
-                if r.skipped > 0 {
-                    format!("; {} seed(s) skipped: packing not rigid", r.skipped)
-                } else {
-                    String::new()
-                }
-            );
-        }
-        if let Some((e_inf, a_s)) = study::fig4_surface_fit(&rows) {
-            println!(
-                "surface-layer fit E(N) = E∞ (1 − a/√N): E∞ = {:.1} GPa, a = {a_s:.2}",
-                e_inf / 1e9
-            );
-        }
-        eprintln!(
-            "study fig4 in {:.1} s; wrote {}",
-            t.elapsed().as_secs_f64(),
-            a.out.display()
-        );
-        return Ok(());
-    }
-    if a.which == "paired" {
-        return paired_cmd(a);
-    }
-    if a.which == "size" {
-        return size_cmd(a);
-    }
-    if a.which != "accuracy" {
-        bail!(
-            "unknown study {:?}: expected accuracy, fig4, paired or size",
-            a.which
-        );
-    }
-    if let Some(m) = &a.material {
-        return levels_cmd(a, m);
-    }
+}
+
+/// `dem-fit study fig4`.
+fn fig4_cmd(a: &Fig4Args) -> Result<()> {
+    use dem_fit::app::study;
+    let (seeds, out) = (a.common.seeds, &a.common.out);
     let t = std::time::Instant::now();
-    let rows = study::accuracy(a.quick, a.seeds).context("dem-fit study accuracy")?;
-    study::write_accuracy(&a.out, &rows)?;
+    let ns: &[usize] = if a.quick {
+        &[400, 1600]
+    } else {
+        &[625, 2500, 10_000]
+    };
+    let (dim, base) = study_base(&a.sample, out, ns[0])?;
+    if dim != 2 {
+        bail!("dem-fit study fig4 is the paper's 2D figure: the card is 3D");
+    }
+    let rows = study::fig4(&base, ns, seeds, a.moduli_seeds.unwrap_or(seeds))
+        .context("dem-fit study fig4")?;
+    study::write_fig4(out, &rows, &base)?;
+    for r in &rows {
+        let k = (r.seeds as f64).sqrt();
+        println!(
+            "N = {}: E = {:.1} ± {:.1} GPa (standard deviation over {} seeds; standard error {:.1} GPa), interior E = {:.1} ± {:.1} GPa (standard error {:.1}){}",
+            r.n,
+            r.e / 1e9,
+            r.e_std / 1e9,
+            r.seeds,
+            r.e_std / 1e9 / k,
+            r.e_bulk / 1e9,
+            r.e_bulk_std / 1e9,
+            r.e_bulk_std / 1e9 / k,
+            if r.skipped > 0 {
+                format!("; {} seed(s) skipped: packing not rigid", r.skipped)
+            } else {
+                String::new()
+            }
+        );
+    }
+    if let Some((e_inf, a_s)) = study::fig4_surface_fit(&rows) {
+        println!(
+            "surface-layer fit E(N) = E∞ (1 − a/√N): E∞ = {:.1} GPa, a = {a_s:.2}",
+            e_inf / 1e9
+        );
+    }
+    eprintln!(
+        "study fig4 in {:.1} s; wrote {}",
+        t.elapsed().as_secs_f64(),
+        out.display()
+    );
+    Ok(())
+}
+
+/// `dem-fit study accuracy` (without `--material`): each test knob's error against
+/// wall time.
+fn accuracy_cmd(a: &AccuracyArgs) -> Result<()> {
+    use dem_fit::app::study;
+    let t = std::time::Instant::now();
+    let rows = study::accuracy(a.quick, a.common.seeds).context("dem-fit study accuracy")?;
+    study::write_accuracy(&a.common.out, &rows)?;
     println!("knob,value,seconds,err_E,err_sigma_t,err_sigma_c");
     for r in &rows {
         println!(
@@ -322,13 +404,13 @@ pub(crate) fn study_cmd(a: &StudyArgs) -> Result<()> {
         "study accuracy: {} settings in {:.1} s; wrote {}",
         rows.len(),
         t.elapsed().as_secs_f64(),
-        a.out.display()
+        a.common.out.display()
     );
     Ok(())
 }
 
 /// `dem-fit study accuracy --material M`: the fit's accuracy levels, measured.
-pub(crate) fn levels_cmd(a: &StudyArgs, m: &str) -> Result<()> {
+fn levels_cmd(a: &AccuracyArgs, m: &str) -> Result<()> {
     use dem_fit::app::levels::{self, LevelRow};
     use dem_fit::fit::{Accuracy, FitOptions, objective::Weights};
     let levels_list = a
@@ -356,7 +438,7 @@ pub(crate) fn levels_cmd(a: &StudyArgs, m: &str) -> Result<()> {
         seed: 1,
         protocol: dem_fit::fit::default_protocol(2),
         weights: Weights::for_model(&model),
-        out: a.out.clone(),
+        out: a.common.out.clone(),
         size: 0.01,
         progress: std::io::IsTerminal::is_terminal(&std::io::stderr()),
         check_factor: None,
@@ -365,8 +447,9 @@ pub(crate) fn levels_cmd(a: &StudyArgs, m: &str) -> Result<()> {
         f_tol_rel: None,
         model,
     };
-    let rows = levels::levels(&base, &levels_list, &a.out).context("dem-fit study accuracy")?;
-    levels::write_levels(&a.out, &rows)?;
+    let rows =
+        levels::levels(&base, &levels_list, &a.common.out).context("dem-fit study accuracy")?;
+    levels::write_levels(&a.common.out, &rows)?;
     println!(
         "level,level_s,worst_err_card,worst_err_fresh,worst_err_4n,seed_dependent,size_dependent"
     );
@@ -386,7 +469,7 @@ pub(crate) fn levels_cmd(a: &StudyArgs, m: &str) -> Result<()> {
         "study accuracy --material {m}: {} levels in {:.1} s; wrote {}",
         rows.len(),
         t.elapsed().as_secs_f64(),
-        a.out.display()
+        a.common.out.display()
     );
     Ok(())
 }
