@@ -494,7 +494,7 @@ fn a_3d_fit_without_a_chart_runs_its_simulated_start_grid_and_writes_a_3d_card()
     assert!(card.packing.theta >= lo && card.packing.theta <= hi);
 }
 
-/// A fit of the model options (issue 16): λ and κ kept, ε_t and γ moved from the start
+/// A fit of the model options: λ and κ kept, ε_t and γ moved from the start
 /// the measured slopes give, on the bidisperse packing at Θ = 1.2 and α/β = 4; one
 /// modulus, brittle tension, and a card that reproduces with `curve --card`.
 #[test]

@@ -1262,7 +1262,7 @@ fn run_dim<const D: usize>(opt: &FitOptions) -> Result<FitResult> {
     }
     if tension_peaks < ev.curves.len() {
         notes.push(format!(
-            "Ductile tension: {} of {} tension tests ended at the strain limit ({:.0} %) with the stress still rising, so σt is the stress at that strain, a lower bound of the model's tensile strength, not a brittle failure (mean strain at the highest stress {:.1} %; a ceramic fails at σt/E ≈ 10⁻³). Eq. 3's gap 2R0 − d0 is wide in an unordered packing; brittle tension is a model option beyond the paper (issue 16).",
+            "Ductile tension: {} of {} tension tests ended at the strain limit ({:.0} %) with the stress still rising, so σt is the stress at that strain, a lower bound of the model's tensile strength, not a brittle failure (mean strain at the highest stress {:.1} %; a ceramic fails at σt/E ≈ 10⁻³). Eq. 3's gap 2R0 − d0 is wide in an unordered packing; brittle tension is a model option beyond the paper (`--model extended`).",
             ev.curves.len() - tension_peaks,
             ev.curves.len(),
             LoadSpec::new(TestKind::Tension).max_strain * 100.0,

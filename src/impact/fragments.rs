@@ -133,6 +133,76 @@ pub fn csv<const D: usize>(frags: &[Fragment]) -> String {
     s
 }
 
+/// `fragments.svg`: the cumulative mass distribution (fragments heavier than m, against
+/// m, log-log) and the mass-weighted distribution of the velocity along the impact.
+pub(super) fn svg(
+    path: &std::path::Path,
+    name: &str,
+    frags: &[Fragment],
+    dir: &[f64],
+) -> crate::error::Result<()> {
+    let total: f64 = frags.iter().map(|f| f.mass_kg).sum::<f64>().max(1e-300);
+    // Cumulative count against the mass fraction, both log10.
+    // (at most ~400 points, log-spaced in rank, so 10⁵ fragments make a small SVG).
+    let mut cum: Vec<(f64, f64)> = Vec::new();
+    let mut next = 1.0f64;
+    for (k, f) in frags.iter().enumerate() {
+        if (k + 1) as f64 >= next || k + 1 == frags.len() {
+            cum.push(((f.mass_kg / total).log10(), ((k + 1) as f64).log10()));
+            next = (next * 1.02).max(next + 1.0);
+        }
+    }
+    // Axial velocity (km/s) in 40 bins, mass fraction per bin (%).
+    let ax: Vec<f64> = frags
+        .iter()
+        .map(|f| {
+            f.velocity_m_s
+                .iter()
+                .zip(dir)
+                .map(|(a, b)| a * b)
+                .sum::<f64>()
+                * 1e-3
+        })
+        .collect();
+    let (lo, hi) = ax
+        .iter()
+        .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), &v| {
+            (a.min(v), b.max(v))
+        });
+    let bins = 40usize;
+    let w = ((hi - lo) / bins as f64).max(1e-9);
+    let mut hist = vec![0.0; bins];
+    for (f, &v) in frags.iter().zip(&ax) {
+        let k = (((v - lo) / w) as usize).min(bins - 1);
+        hist[k] += 100.0 * f.mass_kg / total;
+    }
+    let vel: Vec<(f64, f64)> = hist
+        .iter()
+        .enumerate()
+        .map(|(k, &m)| (lo + (k as f64 + 0.5) * w, m))
+        .collect();
+    let stem = path.with_extension("");
+    crate::plot::xy_svg(
+        path,
+        &format!("{name}: fragments, cumulative number heavier than m"),
+        "log10(fragment mass / total mass)",
+        "log10(number of fragments ≥ m)",
+        &[("fragments".to_string(), cum)],
+    )?;
+    crate::plot::xy_svg(
+        &stem.with_file_name(format!(
+            "{}-velocity.svg",
+            stem.file_name()
+                .and_then(|s| s.to_str())
+                .unwrap_or("fragments")
+        )),
+        &format!("{name}: mass-weighted velocity along the impact"),
+        "fragment velocity along the impact (km/s)",
+        "mass (% per bin)",
+        &[("mass".to_string(), vel)],
+    )
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -10,21 +10,31 @@
 //! target through the repulsion (new contacts, d0 = 2R0); the body's velocity is
 //! integrated with the same velocity-Verlet halves from the sum of the forces on its
 //! particles, so momentum and energy stay balanced.
+//!
+//! The run has four stages: assemble (the bodies, the network and the time step, in
+//! `run_dim`), step (velocity Verlet with the rigid body's kicks), record (the recorders
+//! in `record.rs`, one per declared output, each with its own buffers and files)
+//! and summarise ([`ImpactSummary`]). This file is over 600 lines because the summary's
+//! fields are documented one by one and the assembly of a rigid or a particle projectile
+//! is one sequence of steps.
 
+mod damage;
 pub mod fragments;
+mod record;
 pub mod scene;
 pub mod vtk;
+
+pub use damage::{damage_profile, particle_damage};
 
 use crate::dim::{self, Vector};
 use crate::engine::verlet::{drift, half_kick};
 use crate::engine::{BondNetwork, DEFAULT_DT_FACTOR, EnergyLedger, Interactions, System};
 use crate::error::{DemError, Result};
-use crate::io::{write_atomic, write_json};
+use crate::io::write_json;
 use crate::model::ModelParams;
 use crate::packing::{Packing, PackingSpec, Shape};
 use scene::Scene;
 use serde::Serialize;
-use std::fmt::Write as _;
 use std::path::PathBuf;
 use std::time::Instant;
 
@@ -468,12 +478,6 @@ fn run_dim<const D: usize>(
     let vtk_dt = scene.outputs.vtk_every_s;
     let mut next_vtk = vtk_dt.unwrap_or(f64::INFINITY);
     let mut vtk_idx = 0usize;
-    if vtk_dt.is_some() {
-        std::fs::create_dir_all(opt.out.join("vtk")).map_err(|e| DemError::Io {
-            path: opt.out.join("vtk").display().to_string(),
-            error: e,
-        })?;
-    }
     sys.evaluate(true);
     sys.ledger.kinetic = sys.kinetic_energy();
     if scene.skip_at_rest {
@@ -486,10 +490,6 @@ fn run_dim<const D: usize>(
     let setup = t0.elapsed().as_secs_f64();
     let mut outputs_s = 0.0;
     let mut rigid_s = 0.0;
-    let mut damage = String::from("time_s,broken_fraction\n");
-    let mut energy = String::from("time_s,kinetic_j,spring_j,repulsion_j,dissipated_j,total_j\n");
-    let mut damage_pts = Vec::new();
-    let mut snapshots = String::from("index,time_s,speed_scale_m_s,broken_fraction\n");
     let mut files = Vec::new();
     let bar = opt.progress.then(|| {
         let b = indicatif::ProgressBar::new(steps as u64);
@@ -503,37 +503,31 @@ fn run_dim<const D: usize>(
         b
     });
     let want_energy = scene.outputs.energy_ledger;
-    let want_front = scene.outputs.wave_front && projectile_v.is_some();
-    let want_edge = scene.outputs.leading_edge && projectile_v.is_some();
-    let want_fragments = scene.outputs.fragments;
     let dir = projectile_v.map_or(Vector::<D>::zeros(), |v| v / v.norm().max(1e-300));
-    let view = crate::plot::side_view(dir.as_slice());
-    // The rear face of the target along the impact direction: the debris cloud's leading
-    // edge is measured from it.
-    let rear = sys.x[..n_t]
-        .iter()
-        .map(|p| p.dot(&dir))
-        .fold(f64::NEG_INFINITY, f64::max);
-    let mut edge = String::from("time_s,edge_m,edge_p999_m\n");
-    let mut edge_pts: Vec<(f64, f64, f64)> = Vec::new();
-    let mut edge_scratch: Vec<f64> = Vec::new();
-    let face = sys.x[..n_t]
-        .iter()
-        .map(|p| p.dot(&dir))
-        .fold(f64::INFINITY, f64::min);
-    let depth = sys.x[..n_t]
-        .iter()
-        .map(|p| p.dot(&dir))
-        .fold(f64::NEG_INFINITY, f64::max)
-        - face;
-    let v_threshold = 0.01 * speed;
-    let mut front = String::from("time_s,front_m\n");
-    let mut front_pts: Vec<(f64, f64)> = Vec::new();
-    let want_damage = scene.outputs.damage_history;
-    let want_profile = scene.outputs.damage_profile && projectile_v.is_some();
-    let mut profile = String::from("time_s,distance_m,bonds,broken_fraction\n");
-    let mut profile_pts: Vec<(String, Vec<(f64, f64)>)> = Vec::new();
-    let end_time = scene.duration_s;
+    // The target's extent along the impact direction: the impact face (the wave front and
+    // the damage profile are measured from it) and the rear face (the debris cloud's
+    // leading edge is).
+    let along = |f: fn(f64, f64) -> f64, start: f64| {
+        sys.x[..n_t].iter().map(|p| p.dot(&dir)).fold(start, f)
+    };
+    let (face, rear) = (
+        along(f64::min, f64::INFINITY),
+        along(f64::max, f64::NEG_INFINITY),
+    );
+    let setting = record::Setting {
+        scene,
+        out: &opt.out,
+        n_t,
+        r0,
+        body_of: &body_of,
+        dir,
+        speed,
+        face,
+        rear,
+        depth: rear - face,
+        dt,
+    };
+    let mut recorders = record::recorders(&setting)?;
     let rigid_kick = |sys: &mut System<D>, body: &mut Option<(Vec<usize>, f64, Vector<D>)>| {
         if let Some((ids, m, v)) = body {
             let mut f = Vector::<D>::zeros();
@@ -547,150 +541,20 @@ fn run_dim<const D: usize>(
         }
     };
     let t_loop = Instant::now();
-    let mut record = |sys: &mut System<D>,
-                      snap: Option<usize>,
-                      vtk: Option<usize>,
-                      out_s: &mut f64|
-     -> Result<()> {
+    let mut record = |sys: &System<D>, at: record::Frame, out_s: &mut f64| -> Result<()> {
         let t = Instant::now();
-        if want_edge {
-            edge_scratch.clear();
-            edge_scratch.extend(sys.x.iter().map(|p| p.dot(&dir) - rear));
-            let e = edge_scratch
-                .iter()
-                .copied()
-                .fold(f64::NEG_INFINITY, f64::max);
-            // The 1/1000 foremost: a front that a few stray particles do not set.
-            let k = (edge_scratch.len() / 1000).max(1) - 1;
-            let (_, q, _) = edge_scratch.select_nth_unstable_by(k, |a, b| b.total_cmp(a));
-            let q = *q;
-            let _ = writeln!(edge, "{},{},{}", sys.time, e, q);
-            edge_pts.push((sys.time, e, q));
-        }
-        if let Some(idx) = vtk {
-            let dmg = particle_damage(&sys.network, sys.len());
-            let lab = want_fragments.then(|| fragments::labels(&sys.network, sys.len()));
-            let p = opt.out.join("vtk").join(format!("particles_{idx:03}.vtk"));
-            vtk::write(
-                &p,
-                &format!("{} t = {:.6e} s", scene.name, sys.time),
-                &sys.x,
-                &sys.v,
-                r0,
-                &body_of,
-                &dmg,
-                lab.as_deref(),
-            )?;
-            files.push(p.display().to_string());
-        }
-        if want_profile && sys.time > 0.0 && (snap.is_some() || sys.time >= end_time - 0.5 * dt) {
-            let slabs = damage_profile(&sys.network, &sys.x, n_t, &dir, face, depth);
-            let mut pts = Vec::with_capacity(slabs.len());
-            for (k, (bonds, frac)) in slabs.iter().enumerate() {
-                let d = (k as f64 + 0.5) * depth / slabs.len() as f64;
-                let _ = writeln!(profile, "{},{d},{bonds},{frac}", sys.time);
-                if *bonds > 0 {
-                    pts.push((d * 1e3, frac * 100.0));
-                }
-            }
-            profile_pts.push((format!("t = {:.2} μs", sys.time * 1e6), pts));
-        }
-        if want_damage {
-            let bf = sys.network.broken_fraction();
-            let _ = writeln!(damage, "{},{}", sys.time, bf);
-            damage_pts.push((sys.time * 1e6, bf * 100.0));
-        }
-        if want_energy {
-            let l = sys.ledger;
-            let _ = writeln!(
-                energy,
-                "{},{},{},{},{},{}",
-                sys.time,
-                l.kinetic,
-                l.spring,
-                l.repulsion,
-                l.dissipated,
-                l.total()
-            );
-        }
-        if want_front {
-            let f = (0..n_t)
-                .filter(|&i| sys.v[i].norm() > v_threshold)
-                .map(|i| sys.x[i].dot(&dir) - face)
-                .fold(0.0, f64::max);
-            let _ = writeln!(front, "{},{}", sys.time, f);
-            front_pts.push((sys.time, f));
-        }
-        if let Some(idx) = snap
-            && D == 3
-        {
-            let p = opt.out.join(format!("snapshot-{idx:03}-bodies.png"));
-            crate::plot::bodies_png(&p, &sys.x, r0, &body_of, view, 1000)?;
-            files.push(p.display().to_string());
-            let _ = writeln!(
-                snapshots,
-                "{idx},{},,{}",
-                sys.time,
-                sys.network.broken_fraction()
-            );
-        } else if let Some(idx) = snap {
-            let speed: Vec<f64> = sys.v.iter().map(|v| v.norm()).collect();
-            // The target's speeds set the scale (the projectile would swamp it), at their
-            // 99.5th percentile, so that a few ejected particles do not wash out the wave.
-            let vmax = {
-                let mut s: Vec<f64> = speed[..n_t].to_vec();
-                s.sort_by(f64::total_cmp);
-                s[((s.len() - 1) as f64 * 0.995) as usize]
-            };
-            let dmg = particle_damage(&sys.network, sys.len());
-            let t_us = sys.time * 1e6;
-            if sys.len() <= SVG_SNAPSHOT_LIMIT {
-                let p = opt.out.join(format!("snapshot-{idx:03}-speed.svg"));
-                crate::plot::field_svg(
-                    &p,
-                    &format!("{}: t = {t_us:.2} μs, speed", scene.name),
-                    &sys.x,
-                    r0,
-                    &speed,
-                    vmax,
-                    "speed (m/s)",
-                )?;
-                files.push(p.display().to_string());
-                let p = opt.out.join(format!("snapshot-{idx:03}-damage.svg"));
-                crate::plot::field_svg(
-                    &p,
-                    &format!(
-                        "{}: t = {t_us:.2} μs, broken bonds per particle",
-                        scene.name
-                    ),
-                    &sys.x,
-                    r0,
-                    &dmg,
-                    1.0,
-                    "broken fraction",
-                )?;
-                files.push(p.display().to_string());
-            } else {
-                for (kind, vals, top) in [("speed", &speed, vmax), ("damage", &dmg, 1.0)] {
-                    let p = opt.out.join(format!("snapshot-{idx:03}-{kind}.png"));
-                    crate::plot::field_png(&p, &sys.x, r0, vals, top, 1000)?;
-                    files.push(p.display().to_string());
-                }
-            }
-            let _ = writeln!(
-                snapshots,
-                "{idx},{},{vmax},{}",
-                sys.time,
-                sys.network.broken_fraction()
-            );
+        for r in recorders.iter_mut() {
+            r.record(sys, at, &setting, &mut files)?;
         }
         *out_s += t.elapsed().as_secs_f64();
         Ok(())
     };
     record(
-        &mut sys,
-        snap_dt.map(|_| 0),
-        vtk_dt.map(|_| 0),
+        &sys,
+        record::Frame {
+            snap: snap_dt.map(|_| 0),
+            vtk: vtk_dt.map(|_| 0),
+        },
         &mut outputs_s,
     )?;
     for step in 1..=steps {
@@ -745,7 +609,7 @@ fn run_dim<const D: usize>(
                 }
                 vtk_idx
             });
-            record(&mut sys, snap, vtk, &mut outputs_s)?;
+            record(&sys, record::Frame { snap, vtk }, &mut outputs_s)?;
         }
         if let Some(b) = &bar
             && step % 256 == 0
@@ -760,94 +624,15 @@ fn run_dim<const D: usize>(
     if sys.x.iter().any(|p| !p.iter().all(|c| c.is_finite())) {
         return Err(DemError::Numerical("non-finite position at the end".into()));
     }
-    if want_profile {
-        let p = opt.out.join("damage_profile.csv");
-        write_atomic(&p, profile.as_bytes())?;
-        files.push(p.display().to_string());
-        let p = opt.out.join("damage_profile.svg");
-        crate::plot::xy_svg(
-            &p,
-            &format!(
-                "{}: broken bonds against distance from the impact face",
-                scene.name
-            ),
-            "distance from the impact face (mm)",
-            "broken bonds (%)",
-            &profile_pts,
-        )?;
-        files.push(p.display().to_string());
+    let mut found = record::Findings::default();
+    for r in recorders.iter_mut() {
+        r.finish(&sys, &setting, &mut files, &mut found)?;
     }
-    if want_damage {
-        let p = opt.out.join("damage.csv");
-        write_atomic(&p, damage.as_bytes())?;
-        files.push(p.display().to_string());
-        let p = opt.out.join("damage.svg");
-        crate::plot::xy_svg(
-            &p,
-            &format!("{}: broken bonds", scene.name),
-            "time (μs)",
-            "broken bonds (%)",
-            &[("broken-bond fraction".to_string(), damage_pts.clone())],
-        )?;
-        files.push(p.display().to_string());
-    }
-    // The front speed: least squares over the records where the front is between 10 %
-    // and 80 % of the target's depth (after the first contact, before the far face).
-    let wave_speed = if want_front {
-        let p = opt.out.join("wave_front.csv");
-        write_atomic(&p, front.as_bytes())?;
-        files.push(p.display().to_string());
-        let pts: Vec<(f64, f64)> = front_pts
-            .iter()
-            .copied()
-            .filter(|&(_, f)| f > 0.1 * depth && f < 0.8 * depth)
-            .collect();
-        least_squares_slope(&pts)
-    } else {
-        None
-    };
-    // The leading-edge velocity: least squares over the second half of the records in
-    // which the edge is past the rear face (the cloud has formed).
-    let leading_edge_velocity = if want_edge {
-        let p = opt.out.join("leading_edge.csv");
-        write_atomic(&p, edge.as_bytes())?;
-        files.push(p.display().to_string());
-        let fit = |col: usize| {
-            let past: Vec<(f64, f64)> = edge_pts
-                .iter()
-                .map(|p| (p.0, if col == 1 { p.1 } else { p.2 }))
-                .filter(|&(_, e)| e > 0.0)
-                .collect();
-            least_squares_slope(&past[past.len() / 2..])
-        };
-        (fit(1), fit(2))
-    } else {
-        (None, None)
-    };
-    let frags = want_fragments
-        .then(|| fragments::fragments(&sys.network, &sys.x, &sys.v, &sys.mass, &body_of));
-    if let Some(fr) = &frags {
-        let p = opt.out.join("fragments.csv");
-        write_atomic(&p, fragments::csv::<D>(fr).as_bytes())?;
-        files.push(p.display().to_string());
-        let p = opt.out.join("fragments.svg");
-        fragments_svg(&p, &scene.name, fr, dir.as_slice())?;
-        files.push(p.display().to_string());
-    }
+    let frags = found.fragments;
     let e_c = card
         .predicted
         .map(|p| p.values.youngs_modulus_compression.mean);
     let c_l = e_c.map(|e| (e / card.density_kg_m3).sqrt());
-    if snap_dt.is_some() {
-        let p = opt.out.join("snapshots.csv");
-        write_atomic(&p, snapshots.as_bytes())?;
-        files.push(p.display().to_string());
-    }
-    if want_energy {
-        let p = opt.out.join("energy.csv");
-        write_atomic(&p, energy.as_bytes())?;
-        files.push(p.display().to_string());
-    }
     let e1 = sys.ledger;
     let p1 = sys.momentum();
     let min_pair = crate::engine::pairs_within(&sys.x, 2.0 * r0)
@@ -900,8 +685,8 @@ fn run_dim<const D: usize>(
         largest_fragment_mass_fraction: frags.as_ref().map(|f| {
             f.first().map_or(0.0, |g| g.mass_kg) / f.iter().map(|g| g.mass_kg).sum::<f64>()
         }),
-        leading_edge_velocity_m_s: leading_edge_velocity.0,
-        leading_edge_p999_velocity_m_s: leading_edge_velocity.1,
+        leading_edge_velocity_m_s: found.leading_edge.0,
+        leading_edge_p999_velocity_m_s: found.leading_edge.1,
         min_pair_distance_r0: min_pair,
         target_inside_projectile: inside,
         energy_start: e0,
@@ -912,7 +697,7 @@ fn run_dim<const D: usize>(
             .sleep
             .as_ref()
             .map_or(1.0, |s| s.woken.len() as f64 / s.awake.len().max(1) as f64),
-        wave_speed_m_s: wave_speed,
+        wave_speed_m_s: found.wave_speed,
         bar_wave_speed_m_s: c_l,
         card_r0_m: card.calibration_r0_m(),
         r0_over_card_r0: card.calibration_r0_m().map(|c| r0 / c),
@@ -929,152 +714,4 @@ fn run_dim<const D: usize>(
     };
     write_json(&opt.out.join("summary.json"), &summary)?;
     Ok(summary)
-}
-
-/// Slope of the least-squares line through (t, y) points; None for fewer than 3.
-fn least_squares_slope(pts: &[(f64, f64)]) -> Option<f64> {
-    if pts.len() < 3 {
-        return None;
-    }
-    let n = pts.len() as f64;
-    let (mt, mf) = (
-        pts.iter().map(|p| p.0).sum::<f64>() / n,
-        pts.iter().map(|p| p.1).sum::<f64>() / n,
-    );
-    let cov: f64 = pts.iter().map(|p| (p.0 - mt) * (p.1 - mf)).sum();
-    let var: f64 = pts.iter().map(|p| (p.0 - mt).powi(2)).sum();
-    (var > 0.0).then(|| cov / var)
-}
-
-/// `fragments.svg`: the cumulative mass distribution (fragments heavier than m, against
-/// m, log-log) and the mass-weighted distribution of the velocity along the impact.
-fn fragments_svg(
-    path: &std::path::Path,
-    name: &str,
-    frags: &[fragments::Fragment],
-    dir: &[f64],
-) -> Result<()> {
-    let total: f64 = frags.iter().map(|f| f.mass_kg).sum::<f64>().max(1e-300);
-    // Cumulative count against the mass fraction, both log10.
-    // (at most ~400 points, log-spaced in rank, so 10⁵ fragments make a small SVG).
-    let mut cum: Vec<(f64, f64)> = Vec::new();
-    let mut next = 1.0f64;
-    for (k, f) in frags.iter().enumerate() {
-        if (k + 1) as f64 >= next || k + 1 == frags.len() {
-            cum.push(((f.mass_kg / total).log10(), ((k + 1) as f64).log10()));
-            next = (next * 1.02).max(next + 1.0);
-        }
-    }
-    // Axial velocity (km/s) in 40 bins, mass fraction per bin (%).
-    let ax: Vec<f64> = frags
-        .iter()
-        .map(|f| {
-            f.velocity_m_s
-                .iter()
-                .zip(dir)
-                .map(|(a, b)| a * b)
-                .sum::<f64>()
-                * 1e-3
-        })
-        .collect();
-    let (lo, hi) = ax
-        .iter()
-        .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), &v| {
-            (a.min(v), b.max(v))
-        });
-    let bins = 40usize;
-    let w = ((hi - lo) / bins as f64).max(1e-9);
-    let mut hist = vec![0.0; bins];
-    for (f, &v) in frags.iter().zip(&ax) {
-        let k = (((v - lo) / w) as usize).min(bins - 1);
-        hist[k] += 100.0 * f.mass_kg / total;
-    }
-    let vel: Vec<(f64, f64)> = hist
-        .iter()
-        .enumerate()
-        .map(|(k, &m)| (lo + (k as f64 + 0.5) * w, m))
-        .collect();
-    let stem = path.with_extension("");
-    crate::plot::xy_svg(
-        path,
-        &format!("{name}: fragments, cumulative number heavier than m"),
-        "log10(fragment mass / total mass)",
-        "log10(number of fragments ≥ m)",
-        &[("fragments".to_string(), cum)],
-    )?;
-    crate::plot::xy_svg(
-        &stem.with_file_name(format!(
-            "{}-velocity.svg",
-            stem.file_name()
-                .and_then(|s| s.to_str())
-                .unwrap_or("fragments")
-        )),
-        &format!("{name}: mass-weighted velocity along the impact"),
-        "fragment velocity along the impact (km/s)",
-        "mass (% per bin)",
-        &[("mass".to_string(), vel)],
-    )
-}
-
-/// The broken fraction of the bonds among the first `n_t` particles (the target) in
-/// [`scene::PROFILE_SLABS`] slabs of `depth` (m) by the distance of the bond's midpoint
-/// from `face` (m) along `dir`: per slab, (bonds, broken fraction).
-pub fn damage_profile<const D: usize>(
-    net: &BondNetwork,
-    x: &[Vector<D>],
-    n_t: usize,
-    dir: &Vector<D>,
-    face: f64,
-    depth: f64,
-) -> Vec<(usize, f64)> {
-    let k = scene::PROFILE_SLABS;
-    let mut total = vec![0usize; k];
-    let mut broken = vec![0usize; k];
-    for (b, bond) in net.bonds.iter().enumerate() {
-        let (i, j) = (bond.i as usize, bond.j as usize);
-        if i >= n_t || j >= n_t {
-            continue;
-        }
-        let d = (0.5 * (x[i] + x[j])).dot(dir) - face;
-        let s = ((d / depth.max(1e-300) * k as f64).max(0.0) as usize).min(k - 1);
-        total[s] += 1;
-        if net.bspring[b] == 0.0 {
-            broken[s] += 1;
-        }
-    }
-    (0..k)
-        .map(|s| {
-            (
-                total[s],
-                if total[s] == 0 {
-                    0.0
-                } else {
-                    broken[s] as f64 / total[s] as f64
-                },
-            )
-        })
-        .collect()
-}
-
-/// Broken fraction of each particle's initial bonds (0 for particles without bonds).
-pub fn particle_damage(net: &BondNetwork, n: usize) -> Vec<f64> {
-    let mut total = vec![0u32; n];
-    let mut broken = vec![0u32; n];
-    for (b, bond) in net.bonds.iter().enumerate() {
-        for p in [bond.i as usize, bond.j as usize] {
-            total[p] += 1;
-            if net.bspring[b] == 0.0 {
-                broken[p] += 1;
-            }
-        }
-    }
-    (0..n)
-        .map(|i| {
-            if total[i] == 0 {
-                0.0
-            } else {
-                broken[i] as f64 / total[i] as f64
-            }
-        })
-        .collect()
 }
