@@ -69,3 +69,75 @@ pub fn parse_json<T: serde::de::DeserializeOwned>(text: &str) -> std::result::Re
     de.end().map_err(|e| e.to_string())?;
     Ok(value)
 }
+
+/// A CSV table built in memory with the `csv` crate (quoting and record layout) and
+/// written atomically: one header row, then rows of cells formatted as Rust prints them
+/// (numbers as the shortest decimal that reads back to the same f64).
+pub struct CsvTable {
+    w: csv::Writer<Vec<u8>>,
+}
+
+impl CsvTable {
+    /// A table with these column names.
+    pub fn new(header: &[&str]) -> Self {
+        let mut t = CsvTable {
+            w: csv::Writer::from_writer(Vec::new()),
+        };
+        t.record(header.iter().map(|h| h.to_string()));
+        t
+    }
+
+    /// Appends a row; each cell is written with its `Display` form.
+    pub fn row(&mut self, cells: &[&dyn std::fmt::Display]) {
+        self.record(cells.iter().map(|c| c.to_string()));
+    }
+
+    fn record(&mut self, cells: impl Iterator<Item = String>) {
+        // Writing into memory cannot fail.
+        let _ = self.w.write_record(cells.collect::<Vec<_>>());
+    }
+
+    /// The table's text.
+    pub fn text(&mut self) -> String {
+        let _ = self.w.flush();
+        String::from_utf8_lossy(self.w.get_ref()).into_owned()
+    }
+
+    /// Writes the table to `path` atomically.
+    pub fn write(&mut self, path: &Path) -> Result<()> {
+        let _ = self.w.flush();
+        write_atomic(path, self.w.get_ref())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::CsvTable;
+
+    #[test]
+    fn a_csv_table_round_trips_through_the_csv_reader() {
+        let mut t = CsvTable::new(&["time_s", "edge_m", "label"]);
+        let rows: [(f64, f64, &str); 3] = [
+            (0.0, -1.5e-3, "a"),
+            (2.5e-7, 0.1 + 0.2, "b,c"),
+            (1e-9, f64::MIN_POSITIVE, ""),
+        ];
+        for (a, b, c) in rows {
+            t.row(&[&a, &b, &c]);
+        }
+        let text = t.text();
+        assert!(
+            text.starts_with("time_s,edge_m,label\n0,-0.0015,a\n"),
+            "{text}"
+        );
+        let mut r = csv::Reader::from_reader(text.as_bytes());
+        assert_eq!(r.headers().unwrap(), vec!["time_s", "edge_m", "label"]);
+        let back: Vec<(f64, f64, String)> = r.deserialize().map(|x| x.unwrap()).collect();
+        for ((a, b, c), (x, y, z)) in rows.iter().zip(&back) {
+            assert_eq!(
+                (a.to_bits(), b.to_bits(), *c),
+                (x.to_bits(), y.to_bits(), z.as_str())
+            );
+        }
+    }
+}

@@ -10,7 +10,6 @@ use crate::packing::{Packing, PackingSpec, Shape};
 use crate::plot;
 use rayon::prelude::*;
 use serde::Serialize;
-use std::fmt::Write as _;
 use std::path::PathBuf;
 
 /// Options of `dem-fit curve`.
@@ -266,24 +265,29 @@ pub fn run<const D: usize>(opt: &CurveOptions) -> Result<CurveSummary> {
 /// The CSV of a curve: `strain,stress_pa,broken_bonds,broken_fraction,spring_j,
 /// repulsion_j,dissipated_j,fire_iterations`.
 pub fn curve_csv(c: &Curve) -> String {
-    let mut s = String::from(
-        "strain,stress_pa,broken_bonds,broken_fraction,spring_j,repulsion_j,dissipated_j,fire_iterations\n",
-    );
+    let mut t = crate::io::CsvTable::new(&[
+        "strain",
+        "stress_pa",
+        "broken_bonds",
+        "broken_fraction",
+        "spring_j",
+        "repulsion_j",
+        "dissipated_j",
+        "fire_iterations",
+    ]);
     for p in &c.points {
-        let _ = writeln!(
-            s,
-            "{},{},{},{},{},{},{},{}",
-            p.strain,
-            p.stress_pa,
-            p.broken_bonds,
-            p.broken_fraction,
-            p.spring_j,
-            p.repulsion_j,
-            p.dissipated_j,
-            p.fire_iterations
-        );
+        t.row(&[
+            &p.strain,
+            &p.stress_pa,
+            &p.broken_bonds,
+            &p.broken_fraction,
+            &p.spring_j,
+            &p.repulsion_j,
+            &p.dissipated_j,
+            &p.fire_iterations,
+        ]);
     }
-    s
+    t.text()
 }
 
 /// Parses a test name.

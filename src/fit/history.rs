@@ -4,8 +4,7 @@
 use super::ShapeParams;
 use super::objective::Scaled;
 use crate::error::Result;
-use crate::io::write_atomic;
-use std::fmt::Write as _;
+use crate::io::CsvTable;
 use std::path::PathBuf;
 
 /// One row.
@@ -51,46 +50,73 @@ impl History {
 
     /// Writes the file (atomically).
     pub fn write(&self) -> Result<()> {
-        let mut s = String::from(
-            "stage,iteration,evaluations,simulations,seconds,objective,theta,alpha_over_beta,gamma,tensile_strain,alpha_pa,beta_pa,youngs_modulus_tension_pa,youngs_modulus_compression_pa,tensile_strength_pa,compressive_strength_pa,err_youngs_modulus_tension,err_youngs_modulus_compression,err_tensile_strength,err_compressive_strength\n",
-        );
+        let mut t = CsvTable::new(&HEADER);
         for r in &self.rows {
-            let _ = write!(
-                s,
-                "{},{},{},{},{:.3},",
-                r.stage, r.iteration, r.evaluations, r.simulations, r.seconds
-            );
             let sh = r.shape;
+            let mut cells: Vec<String> = vec![
+                r.stage.clone(),
+                r.iteration.to_string(),
+                r.evaluations.to_string(),
+                r.simulations.to_string(),
+                format!("{:.3}", r.seconds),
+            ];
             // Empty under Eq. 3 (the paper's tensile criterion).
             let strain = sh.tensile_strain.map_or(String::new(), |e| e.to_string());
+            let shape = [
+                sh.theta.to_string(),
+                sh.alpha_over_beta.to_string(),
+                sh.gamma.to_string(),
+                strain,
+            ];
             match r.scaled {
                 Some(sc) => {
-                    let pred: Vec<String> = (0..4)
-                        .map(|k| format!("{}", self.targets[k] * (1.0 + sc.rel_err[k])))
-                        .collect();
-                    let err: Vec<String> = sc.rel_err.iter().map(|e| format!("{e}")).collect();
-                    let _ = writeln!(
-                        s,
-                        "{},{},{},{},{strain},{},{},{},{}",
-                        sc.cost,
-                        sh.theta,
-                        sh.alpha_over_beta,
-                        sh.gamma,
-                        sh.alpha_over_beta * sc.beta,
-                        sc.beta,
-                        pred.join(","),
-                        err.join(",")
+                    cells.push(sc.cost.to_string());
+                    cells.extend(shape);
+                    cells.push((sh.alpha_over_beta * sc.beta).to_string());
+                    cells.push(sc.beta.to_string());
+                    cells.extend(
+                        (0..4).map(|k| (self.targets[k] * (1.0 + sc.rel_err[k])).to_string()),
                     );
+                    cells.extend(sc.rel_err.iter().map(|e| e.to_string()));
                 }
                 None => {
-                    let _ = writeln!(
-                        s,
-                        "not rigid,{},{},{},{strain},,,,,,,,,,",
-                        sh.theta, sh.alpha_over_beta, sh.gamma
-                    );
+                    // Not a rigid solid: no objective, β or predictions.
+                    cells.push("not rigid".into());
+                    cells.extend(shape);
+                    cells.resize(HEADER.len(), String::new());
                 }
             }
+            t.row(
+                &cells
+                    .iter()
+                    .map(|c| c as &dyn std::fmt::Display)
+                    .collect::<Vec<_>>(),
+            );
         }
-        write_atomic(&self.path, s.as_bytes())
+        t.write(&self.path)
     }
 }
+
+/// The history's columns.
+const HEADER: [&str; 20] = [
+    "stage",
+    "iteration",
+    "evaluations",
+    "simulations",
+    "seconds",
+    "objective",
+    "theta",
+    "alpha_over_beta",
+    "gamma",
+    "tensile_strain",
+    "alpha_pa",
+    "beta_pa",
+    "youngs_modulus_tension_pa",
+    "youngs_modulus_compression_pa",
+    "tensile_strength_pa",
+    "compressive_strength_pa",
+    "err_youngs_modulus_tension",
+    "err_youngs_modulus_compression",
+    "err_tensile_strength",
+    "err_compressive_strength",
+];

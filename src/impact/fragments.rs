@@ -104,33 +104,27 @@ pub fn fragments<const D: usize>(
     out.into_iter().map(|(_, f)| f).collect()
 }
 
-/// `fragments.csv`: one row per fragment, heaviest first.
-pub fn csv<const D: usize>(frags: &[Fragment]) -> String {
-    use std::fmt::Write as _;
+/// `fragments.csv`: one row per fragment, heaviest first: `fragment,particles,mass_kg,
+/// impactor_particles`, the centre `x_m,y_m[,z_m]`, the velocity `vx_m_s,vy_m_s[,vz_m_s]`
+/// and `speed_m_s`.
+pub fn csv<const D: usize>(frags: &[Fragment]) -> crate::io::CsvTable {
     let axes = ["x", "y", "z"];
-    let mut s = String::from("fragment,particles,mass_kg,impactor_particles");
-    for a in &axes[..D] {
-        let _ = write!(s, ",{a}_m");
-    }
-    for a in &axes[..D] {
-        let _ = write!(s, ",v{a}_m_s");
-    }
-    s.push_str(",speed_m_s\n");
+    let mut head: Vec<String> = ["fragment", "particles", "mass_kg", "impactor_particles"]
+        .map(String::from)
+        .to_vec();
+    head.extend(axes[..D].iter().map(|a| format!("{a}_m")));
+    head.extend(axes[..D].iter().map(|a| format!("v{a}_m_s")));
+    head.push("speed_m_s".into());
+    let mut t = crate::io::CsvTable::new(&head.iter().map(String::as_str).collect::<Vec<_>>());
     for (k, f) in frags.iter().enumerate() {
-        let _ = write!(
-            s,
-            "{k},{},{},{}",
-            f.particles, f.mass_kg, f.impactor_particles
-        );
-        for c in &f.center_m {
-            let _ = write!(s, ",{c}");
-        }
-        for c in &f.velocity_m_s {
-            let _ = write!(s, ",{c}");
-        }
-        let _ = writeln!(s, ",{}", f.speed_m_s);
+        let mut row: Vec<&dyn std::fmt::Display> =
+            vec![&k, &f.particles, &f.mass_kg, &f.impactor_particles];
+        row.extend(f.center_m.iter().map(|c| c as &dyn std::fmt::Display));
+        row.extend(f.velocity_m_s.iter().map(|c| c as &dyn std::fmt::Display));
+        row.push(&f.speed_m_s);
+        t.row(&row);
     }
-    s
+    t
 }
 
 /// `fragments.svg`: the cumulative mass distribution (fragments heavier than m, against
@@ -240,7 +234,7 @@ mod tests {
             *s = 0.0;
         }
         assert_eq!(labels(&net, 5), vec![0, 1, 2, 3, 4]);
-        let csv = csv::<2>(&fragments(&net, &x, &v, &mass, &body));
+        let csv = csv::<2>(&fragments(&net, &x, &v, &mass, &body)).text();
         assert_eq!(csv.lines().count(), 6);
         assert!(csv.starts_with("fragment,particles,mass_kg,impactor_particles,x_m,y_m,vx_m_s"));
     }

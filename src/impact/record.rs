@@ -12,8 +12,7 @@ use super::scene::Scene;
 use crate::dim::Vector;
 use crate::engine::System;
 use crate::error::{DemError, Result};
-use crate::io::write_atomic;
-use std::fmt::Write as _;
+use crate::io::CsvTable;
 use std::path::Path;
 
 /// What every recorder may read besides the state: the scene, the output folder and the
@@ -95,16 +94,29 @@ pub(super) fn recorders<const D: usize>(s: &Setting<D>) -> Result<Vec<Box<dyn Re
     let impact = s.scene.projectile.is_some();
     let mut r: Vec<Box<dyn Recorder<D>>> = Vec::new();
     if o.damage_profile && impact {
-        r.push(Box::new(Profile::default()));
+        r.push(Box::new(Profile {
+            csv: CsvTable::new(&["time_s", "distance_m", "bonds", "broken_fraction"]),
+            curves: Vec::new(),
+        }));
     }
     if o.damage_history {
-        r.push(Box::new(Damage::default()));
+        r.push(Box::new(Damage {
+            csv: CsvTable::new(&["time_s", "broken_fraction"]),
+            pts: Vec::new(),
+        }));
     }
     if o.wave_front && impact {
-        r.push(Box::new(Front::default()));
+        r.push(Box::new(Front {
+            csv: CsvTable::new(&["time_s", "front_m"]),
+            pts: Vec::new(),
+        }));
     }
     if o.leading_edge && impact {
-        r.push(Box::new(Edge::default()));
+        r.push(Box::new(Edge {
+            csv: CsvTable::new(&["time_s", "edge_m", "edge_p999_m"]),
+            pts: Vec::new(),
+            scratch: Vec::new(),
+        }));
     }
     if o.fragments {
         r.push(Box::new(Fragments));
@@ -113,10 +125,21 @@ pub(super) fn recorders<const D: usize>(s: &Setting<D>) -> Result<Vec<Box<dyn Re
         r.push(Box::new(Vtk::new(s.out)?));
     }
     if o.snapshots_every_s.is_some() {
-        r.push(Box::new(Snapshots::default()));
+        r.push(Box::new(Snapshots {
+            csv: CsvTable::new(&["index", "time_s", "speed_scale_m_s", "broken_fraction"]),
+        }));
     }
     if o.energy_ledger {
-        r.push(Box::new(Energy::default()));
+        r.push(Box::new(Energy {
+            csv: CsvTable::new(&[
+                "time_s",
+                "kinetic_j",
+                "spring_j",
+                "repulsion_j",
+                "dissipated_j",
+                "total_j",
+            ]),
+        }));
     }
     Ok(r)
 }
@@ -128,17 +151,8 @@ fn push(files: &mut Vec<String>, p: &Path) {
 /// `damage_profile.csv` and `.svg`: the target's broken fraction by depth at every
 /// snapshot (or at the end).
 struct Profile {
-    csv: String,
+    csv: CsvTable,
     curves: Vec<(String, Vec<(f64, f64)>)>,
-}
-
-impl Default for Profile {
-    fn default() -> Self {
-        Profile {
-            csv: "time_s,distance_m,bonds,broken_fraction\n".into(),
-            curves: Vec::new(),
-        }
-    }
 }
 
 impl<const D: usize> Recorder<D> for Profile {
@@ -155,7 +169,7 @@ impl<const D: usize> Recorder<D> for Profile {
             let mut pts = Vec::with_capacity(slabs.len());
             for (k, (bonds, frac)) in slabs.iter().enumerate() {
                 let d = (k as f64 + 0.5) * s.depth / slabs.len() as f64;
-                let _ = writeln!(self.csv, "{},{d},{bonds},{frac}", sys.time);
+                self.csv.row(&[&sys.time, &d, bonds, frac]);
                 if *bonds > 0 {
                     pts.push((d * 1e3, frac * 100.0));
                 }
@@ -174,7 +188,7 @@ impl<const D: usize> Recorder<D> for Profile {
         _: &mut Findings,
     ) -> Result<()> {
         let p = s.out.join("damage_profile.csv");
-        write_atomic(&p, self.csv.as_bytes())?;
+        self.csv.write(&p)?;
         push(files, &p);
         let p = s.out.join("damage_profile.svg");
         crate::plot::xy_svg(
@@ -194,17 +208,8 @@ impl<const D: usize> Recorder<D> for Profile {
 
 /// `damage.csv` and `damage.svg`: the broken-bond fraction over time.
 struct Damage {
-    csv: String,
+    csv: CsvTable,
     pts: Vec<(f64, f64)>,
-}
-
-impl Default for Damage {
-    fn default() -> Self {
-        Damage {
-            csv: "time_s,broken_fraction\n".into(),
-            pts: Vec::new(),
-        }
-    }
 }
 
 impl<const D: usize> Recorder<D> for Damage {
@@ -216,7 +221,7 @@ impl<const D: usize> Recorder<D> for Damage {
         _: &mut Vec<String>,
     ) -> Result<()> {
         let bf = sys.network.broken_fraction();
-        let _ = writeln!(self.csv, "{},{}", sys.time, bf);
+        self.csv.row(&[&sys.time, &bf]);
         self.pts.push((sys.time * 1e6, bf * 100.0));
         Ok(())
     }
@@ -229,7 +234,7 @@ impl<const D: usize> Recorder<D> for Damage {
         _: &mut Findings,
     ) -> Result<()> {
         let p = s.out.join("damage.csv");
-        write_atomic(&p, self.csv.as_bytes())?;
+        self.csv.write(&p)?;
         push(files, &p);
         let p = s.out.join("damage.svg");
         crate::plot::xy_svg(
@@ -247,17 +252,8 @@ impl<const D: usize> Recorder<D> for Damage {
 /// `wave_front.csv`: the furthest target particle faster than 1 % of the projectile's
 /// speed, and the fitted front speed.
 struct Front {
-    csv: String,
+    csv: CsvTable,
     pts: Vec<(f64, f64)>,
-}
-
-impl Default for Front {
-    fn default() -> Self {
-        Front {
-            csv: "time_s,front_m\n".into(),
-            pts: Vec::new(),
-        }
-    }
 }
 
 impl<const D: usize> Recorder<D> for Front {
@@ -273,7 +269,7 @@ impl<const D: usize> Recorder<D> for Front {
             .filter(|&i| sys.v[i].norm() > v_threshold)
             .map(|i| sys.x[i].dot(&s.dir) - s.face)
             .fold(0.0, f64::max);
-        let _ = writeln!(self.csv, "{},{}", sys.time, f);
+        self.csv.row(&[&sys.time, &f]);
         self.pts.push((sys.time, f));
         Ok(())
     }
@@ -286,7 +282,7 @@ impl<const D: usize> Recorder<D> for Front {
         found: &mut Findings,
     ) -> Result<()> {
         let p = s.out.join("wave_front.csv");
-        write_atomic(&p, self.csv.as_bytes())?;
+        self.csv.write(&p)?;
         push(files, &p);
         // Least squares over the records where the front is between 10 % and 80 % of
         // the target's depth (after the first contact, before the far face).
@@ -304,19 +300,9 @@ impl<const D: usize> Recorder<D> for Front {
 /// `leading_edge.csv`: how far the foremost particle (and the 1/1000 foremost) is past
 /// the target's rear face, and the fitted velocities.
 struct Edge {
-    csv: String,
+    csv: CsvTable,
     pts: Vec<(f64, f64, f64)>,
     scratch: Vec<f64>,
-}
-
-impl Default for Edge {
-    fn default() -> Self {
-        Edge {
-            csv: "time_s,edge_m,edge_p999_m\n".into(),
-            pts: Vec::new(),
-            scratch: Vec::new(),
-        }
-    }
 }
 
 impl<const D: usize> Recorder<D> for Edge {
@@ -341,7 +327,7 @@ impl<const D: usize> Recorder<D> for Edge {
             .scratch
             .select_nth_unstable_by(k, |a, b| b.total_cmp(a));
         let q = *q;
-        let _ = writeln!(self.csv, "{},{},{}", sys.time, e, q);
+        self.csv.row(&[&sys.time, &e, &q]);
         self.pts.push((sys.time, e, q));
         Ok(())
     }
@@ -354,7 +340,7 @@ impl<const D: usize> Recorder<D> for Edge {
         found: &mut Findings,
     ) -> Result<()> {
         let p = s.out.join("leading_edge.csv");
-        write_atomic(&p, self.csv.as_bytes())?;
+        self.csv.write(&p)?;
         push(files, &p);
         // Least squares over the second half of the records in which the edge is past
         // the rear face (the cloud has formed).
@@ -386,7 +372,7 @@ impl<const D: usize> Recorder<D> for Fragments {
     ) -> Result<()> {
         let fr = fragments::fragments(&sys.network, &sys.x, &sys.v, &sys.mass, s.body_of);
         let p = s.out.join("fragments.csv");
-        write_atomic(&p, fragments::csv::<D>(&fr).as_bytes())?;
+        fragments::csv::<D>(&fr).write(&p)?;
         push(files, &p);
         let p = s.out.join("fragments.svg");
         fragments::svg(&p, &s.scene.name, &fr, s.dir.as_slice())?;
@@ -445,15 +431,7 @@ impl<const D: usize> Recorder<D> for Vtk {
 /// Snapshots (2D: speed and damage, SVG up to [`super::SVG_SNAPSHOT_LIMIT`] particles,
 /// PNG above; 3D: a side view of the bodies) and `snapshots.csv`.
 struct Snapshots {
-    csv: String,
-}
-
-impl Default for Snapshots {
-    fn default() -> Self {
-        Snapshots {
-            csv: "index,time_s,speed_scale_m_s,broken_fraction\n".into(),
-        }
-    }
+    csv: CsvTable,
 }
 
 impl<const D: usize> Recorder<D> for Snapshots {
@@ -473,12 +451,8 @@ impl<const D: usize> Recorder<D> for Snapshots {
             let view = crate::plot::side_view(s.dir.as_slice());
             crate::plot::bodies_png(&p, &sys.x, r0, s.body_of, view, 1000)?;
             push(files, &p);
-            let _ = writeln!(
-                self.csv,
-                "{idx},{},,{}",
-                sys.time,
-                sys.network.broken_fraction()
-            );
+            self.csv
+                .row(&[&idx, &sys.time, &"", &sys.network.broken_fraction()]);
             return Ok(());
         }
         let speed: Vec<f64> = sys.v.iter().map(|v| v.norm()).collect();
@@ -521,12 +495,8 @@ impl<const D: usize> Recorder<D> for Snapshots {
                 push(files, &p);
             }
         }
-        let _ = writeln!(
-            self.csv,
-            "{idx},{},{vmax},{}",
-            sys.time,
-            sys.network.broken_fraction()
-        );
+        self.csv
+            .row(&[&idx, &sys.time, &vmax, &sys.network.broken_fraction()]);
         Ok(())
     }
 
@@ -538,7 +508,7 @@ impl<const D: usize> Recorder<D> for Snapshots {
         _: &mut Findings,
     ) -> Result<()> {
         let p = s.out.join("snapshots.csv");
-        write_atomic(&p, self.csv.as_bytes())?;
+        self.csv.write(&p)?;
         push(files, &p);
         Ok(())
     }
@@ -547,15 +517,7 @@ impl<const D: usize> Recorder<D> for Snapshots {
 /// `energy.csv`: the ledger's terms over time (the run computes energies at every record
 /// time when this output is declared).
 struct Energy {
-    csv: String,
-}
-
-impl Default for Energy {
-    fn default() -> Self {
-        Energy {
-            csv: "time_s,kinetic_j,spring_j,repulsion_j,dissipated_j,total_j\n".into(),
-        }
-    }
+    csv: CsvTable,
 }
 
 impl<const D: usize> Recorder<D> for Energy {
@@ -567,16 +529,14 @@ impl<const D: usize> Recorder<D> for Energy {
         _: &mut Vec<String>,
     ) -> Result<()> {
         let l = sys.ledger;
-        let _ = writeln!(
-            self.csv,
-            "{},{},{},{},{},{}",
-            sys.time,
-            l.kinetic,
-            l.spring,
-            l.repulsion,
-            l.dissipated,
-            l.total()
-        );
+        self.csv.row(&[
+            &sys.time,
+            &l.kinetic,
+            &l.spring,
+            &l.repulsion,
+            &l.dissipated,
+            &l.total(),
+        ]);
         Ok(())
     }
 
@@ -588,7 +548,7 @@ impl<const D: usize> Recorder<D> for Energy {
         _: &mut Findings,
     ) -> Result<()> {
         let p = s.out.join("energy.csv");
-        write_atomic(&p, self.csv.as_bytes())?;
+        self.csv.write(&p)?;
         push(files, &p);
         Ok(())
     }
