@@ -24,12 +24,6 @@ pub struct MeanStd {
 }
 
 impl MeanStd {
-    /// The mean and sample standard deviation of `v` (see [`crate::app::curve::mean_std`]).
-    pub fn of(v: &[f64]) -> Self {
-        let (mean, std) = crate::app::curve::mean_std(v);
-        MeanStd { mean, std }
-    }
-
     /// The coefficient of variation std/mean.
     pub fn cv(&self) -> f64 {
         self.std / self.mean
@@ -76,11 +70,6 @@ impl<T: Copy> PerTarget<T> {
             self.tensile_strength,
             self.compressive_strength,
         ]
-    }
-
-    /// Each value mapped by `f`.
-    pub fn map<U: Copy>(&self, f: impl Fn(T) -> U) -> PerTarget<U> {
-        PerTarget::from_array(self.to_array().map(f))
     }
 }
 

@@ -524,7 +524,6 @@ fn run_dim<const D: usize>(
         speed,
         face,
         rear,
-        depth: rear - face,
         dt,
     };
     let mut recorders = record::recorders(&setting)?;

@@ -32,12 +32,10 @@ pub(super) struct Setting<'a, const D: usize> {
     pub dir: Vector<D>,
     /// Projectile speed (m/s; 0 without one).
     pub speed: f64,
-    /// The target's impact face, rear face (m, along `dir`) and depth (m).
+    /// The target's impact face and rear face (m, along `dir`).
     pub face: f64,
     /// See `face`.
     pub rear: f64,
-    /// See `face`.
-    pub depth: f64,
     /// Time step (s).
     pub dt: f64,
 }
@@ -144,6 +142,21 @@ pub(super) fn recorders<const D: usize>(s: &Setting<D>) -> Result<Vec<Box<dyn Re
     Ok(r)
 }
 
+impl<const D: usize> Setting<'_, D> {
+    /// The target's depth along the impact direction (m).
+    fn depth(&self) -> f64 {
+        self.rear - self.face
+    }
+
+    /// Writes `table` to `name` in the output folder and lists the file.
+    fn save(&self, table: &mut CsvTable, name: &str, files: &mut Vec<String>) -> Result<()> {
+        let p = self.out.join(name);
+        table.write(&p)?;
+        push(files, &p);
+        Ok(())
+    }
+}
+
 fn push(files: &mut Vec<String>, p: &Path) {
     files.push(p.display().to_string());
 }
@@ -165,10 +178,10 @@ impl<const D: usize> Recorder<D> for Profile {
     ) -> Result<()> {
         let end = s.scene.duration_s - 0.5 * s.dt;
         if sys.time > 0.0 && (at.snap.is_some() || sys.time >= end) {
-            let slabs = damage_profile(&sys.network, &sys.x, s.n_t, &s.dir, s.face, s.depth);
+            let slabs = damage_profile(&sys.network, &sys.x, s.n_t, &s.dir, s.face, s.depth());
             let mut pts = Vec::with_capacity(slabs.len());
             for (k, (bonds, frac)) in slabs.iter().enumerate() {
-                let d = (k as f64 + 0.5) * s.depth / slabs.len() as f64;
+                let d = (k as f64 + 0.5) * s.depth() / slabs.len() as f64;
                 self.csv.row(&[&sys.time, &d, bonds, frac]);
                 if *bonds > 0 {
                     pts.push((d * 1e3, frac * 100.0));
@@ -187,9 +200,7 @@ impl<const D: usize> Recorder<D> for Profile {
         files: &mut Vec<String>,
         _: &mut Findings,
     ) -> Result<()> {
-        let p = s.out.join("damage_profile.csv");
-        self.csv.write(&p)?;
-        push(files, &p);
+        s.save(&mut self.csv, "damage_profile.csv", files)?;
         let p = s.out.join("damage_profile.svg");
         crate::plot::xy_svg(
             &p,
@@ -233,9 +244,7 @@ impl<const D: usize> Recorder<D> for Damage {
         files: &mut Vec<String>,
         _: &mut Findings,
     ) -> Result<()> {
-        let p = s.out.join("damage.csv");
-        self.csv.write(&p)?;
-        push(files, &p);
+        s.save(&mut self.csv, "damage.csv", files)?;
         let p = s.out.join("damage.svg");
         crate::plot::xy_svg(
             &p,
@@ -281,16 +290,14 @@ impl<const D: usize> Recorder<D> for Front {
         files: &mut Vec<String>,
         found: &mut Findings,
     ) -> Result<()> {
-        let p = s.out.join("wave_front.csv");
-        self.csv.write(&p)?;
-        push(files, &p);
+        s.save(&mut self.csv, "wave_front.csv", files)?;
         // Least squares over the records where the front is between 10 % and 80 % of
         // the target's depth (after the first contact, before the far face).
         let pts: Vec<(f64, f64)> = self
             .pts
             .iter()
             .copied()
-            .filter(|&(_, f)| f > 0.1 * s.depth && f < 0.8 * s.depth)
+            .filter(|&(_, f)| f > 0.1 * s.depth() && f < 0.8 * s.depth())
             .collect();
         found.wave_speed = least_squares_slope(&pts);
         Ok(())
@@ -339,9 +346,7 @@ impl<const D: usize> Recorder<D> for Edge {
         files: &mut Vec<String>,
         found: &mut Findings,
     ) -> Result<()> {
-        let p = s.out.join("leading_edge.csv");
-        self.csv.write(&p)?;
-        push(files, &p);
+        s.save(&mut self.csv, "leading_edge.csv", files)?;
         // Least squares over the second half of the records in which the edge is past
         // the rear face (the cloud has formed).
         let fit = |col: usize| {
@@ -371,9 +376,7 @@ impl<const D: usize> Recorder<D> for Fragments {
         found: &mut Findings,
     ) -> Result<()> {
         let fr = fragments::fragments(&sys.network, &sys.x, &sys.v, &sys.mass, s.body_of);
-        let p = s.out.join("fragments.csv");
-        fragments::csv::<D>(&fr).write(&p)?;
-        push(files, &p);
+        s.save(&mut fragments::csv::<D>(&fr), "fragments.csv", files)?;
         let p = s.out.join("fragments.svg");
         fragments::svg(&p, &s.scene.name, &fr, s.dir.as_slice())?;
         push(files, &p);
@@ -507,9 +510,7 @@ impl<const D: usize> Recorder<D> for Snapshots {
         files: &mut Vec<String>,
         _: &mut Findings,
     ) -> Result<()> {
-        let p = s.out.join("snapshots.csv");
-        self.csv.write(&p)?;
-        push(files, &p);
+        s.save(&mut self.csv, "snapshots.csv", files)?;
         Ok(())
     }
 }
@@ -547,9 +548,7 @@ impl<const D: usize> Recorder<D> for Energy {
         files: &mut Vec<String>,
         _: &mut Findings,
     ) -> Result<()> {
-        let p = s.out.join("energy.csv");
-        self.csv.write(&p)?;
-        push(files, &p);
+        s.save(&mut self.csv, "energy.csv", files)?;
         Ok(())
     }
 }
