@@ -79,17 +79,22 @@ pub struct CsvTable {
 
 impl CsvTable {
     /// A table with these column names.
-    pub fn new(header: &[&str]) -> Self {
+    pub fn new<S: AsRef<str>>(header: &[S]) -> Self {
         let mut t = CsvTable {
             w: csv::Writer::from_writer(Vec::new()),
         };
-        t.record(header.iter().map(|h| h.to_string()));
+        t.record(header.iter().map(|h| h.as_ref().to_string()));
         t
     }
 
     /// Appends a row; each cell is written with its `Display` form.
     pub fn row(&mut self, cells: &[&dyn std::fmt::Display]) {
         self.record(cells.iter().map(|c| c.to_string()));
+    }
+
+    /// Appends a row of cells of one type, each written with its `Display` form.
+    pub fn cells<T: std::fmt::Display>(&mut self, cells: impl IntoIterator<Item = T>) {
+        self.record(cells.into_iter().map(|c| c.to_string()));
     }
 
     fn record(&mut self, cells: impl Iterator<Item = String>) {

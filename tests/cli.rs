@@ -1,4 +1,7 @@
 //! The `dem-fit` binary: outputs, thread-count independence and clear errors.
+//!
+//! Over 600 lines: one test binary per area (each binary is linked separately, so
+//! splitting it would lengthen the suite's build); the tests in it are independent.
 
 mod common;
 
@@ -539,14 +542,9 @@ fn fig4_moduli_average_the_probe_of_every_seed() {
     ]);
     assert!(ok, "{err}");
     let table = std::fs::read_to_string(out.join("fig4-moduli.csv")).unwrap();
-    let mut lines = table.lines();
-    let head: Vec<&str> = lines.next().unwrap().split(',').collect();
-    let col = |name: &str| head.iter().position(|h| *h == name).unwrap();
-    let row: Vec<&str> = lines
-        .find(|l| l.starts_with("1600,"))
-        .unwrap()
-        .split(',')
-        .collect();
+    let t = common::Table::parse(&table);
+    let col = |name: &str| t.col(name);
+    let row = t.find("n", "1600");
     let seeds: usize = row[col("seeds")].parse().unwrap();
     let skipped: usize = row[col("skipped")].parse().unwrap();
     assert_eq!(seeds + skipped, 3, "{table}");
@@ -601,15 +599,14 @@ fn reach_chart_points_are_the_mean_of_their_curves_with_standard_errors() {
     assert!(ok, "{err}");
     assert!(out.join("reach.svg").is_file());
     let table = std::fs::read_to_string(out.join("reach.csv")).unwrap();
-    let mut lines = table.lines();
-    let head: Vec<&str> = lines.next().unwrap().split(',').collect();
-    let col = |name: &str| head.iter().position(|h| *h == name).unwrap();
+    let t = common::Table::parse(&table);
+    let col = |name: &str| t.col(name);
     // The quick grid's point Θ = 0.93, α/β = 1 (γ = 0.9).
-    let row: Vec<&str> = lines
-        .find(|l| l.starts_with("0.93,1,"))
-        .unwrap_or_else(|| panic!("{table}"))
-        .split(',')
-        .collect();
+    let row = t
+        .rows
+        .iter()
+        .find(|r| r[col("theta")] == "0.93" && r[col("alpha_over_beta")] == "1")
+        .unwrap_or_else(|| panic!("{table}"));
     let num = |name: &str| row[col(name)].parse::<f64>().unwrap();
     assert_eq!(row[col("rigid")], "true");
     assert_eq!(num("seeds"), 3.0);
@@ -662,7 +659,7 @@ fn reach_chart_points_are_the_mean_of_their_curves_with_standard_errors() {
             col("tensile_strain"),
             col("angle_stiffness")
         ]
-        .map(|c| row[c]),
+        .map(|c| row[c].as_str()),
         ["1", "eq3", "0"]
     );
     let (ok, _, err) = run(&[
@@ -685,15 +682,15 @@ fn reach_chart_points_are_the_mean_of_their_curves_with_standard_errors() {
         out.to_str().unwrap(),
     ]);
     assert!(ok, "{err}");
-    let table = std::fs::read_to_string(out.join("reach.csv")).unwrap();
-    let row: Vec<&str> = table.lines().nth(1).unwrap().split(',').collect();
+    let t2 = common::Table::read(&out.join("reach.csv"));
+    let row = &t2.rows[0];
     assert_eq!(
         [
             col("repulsion_onset"),
             col("tensile_strain"),
             col("angle_stiffness")
         ]
-        .map(|c| row[c]),
+        .map(|c| row[c].as_str()),
         ["0.97", "0.002", "0"]
     );
 }

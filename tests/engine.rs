@@ -1,4 +1,7 @@
-//! Physics invariants of the engine, each in 2D and 3D (issue: "Engine").
+//! Physics invariants of the engine, each in 2D and 3D.
+//!
+//! Over 600 lines: one test binary per area (each binary is linked separately, so
+//! splitting it would lengthen the suite's build); the tests in it are independent.
 #![allow(clippy::needless_range_loop)]
 
 use dem_fit::dim::{self, Vector};

@@ -1,5 +1,8 @@
 //! The calibration: the card it writes, its reproducibility, its predictions on fresh
 //! seeds and at 4× N, the homogeneity it relies on, and its outputs and errors.
+//!
+//! Over 600 lines: one test binary per area (each binary is linked separately, so
+//! splitting it would lengthen the suite's build); the tests in it are independent.
 
 mod common;
 
@@ -164,11 +167,9 @@ fn fit_card_and_checks(material: MaterialTargets, n: usize) {
     // is simulated; every row has the start's Θ.
     assert!(fr.fix_theta);
     assert_eq!(fr.evaluations, 1, "{fr:?}");
-    let head: Vec<&str> = h.lines().next().unwrap().split(',').collect();
-    let col = head.iter().position(|c| *c == "theta").unwrap();
-    for row in h.lines().skip(1) {
-        let theta: f64 = row.split(',').nth(col).unwrap().parse().unwrap();
-        assert_eq!(theta, card.packing.theta, "{row}");
+    let t = common::Table::parse(&h);
+    for row in &t.rows {
+        assert_eq!(t.num(row, "theta"), card.packing.theta, "{row:?}");
     }
     assert!(h.lines().any(|l| l.starts_with("start,")));
     assert!(!h.lines().any(|l| l.starts_with("simplex,")));
@@ -538,10 +539,9 @@ fn a_fit_of_the_model_options_moves_the_bond_strain_and_gamma_and_its_card_repro
     // The simplex moved ε_t and γ: its rows carry several values of each, and the card's
     // are those of the history's last row.
     let h = std::fs::read_to_string(out.join("sic-history.csv")).unwrap();
-    let head: Vec<&str> = h.lines().next().unwrap().split(',').collect();
-    let col = |name: &str| head.iter().position(|c| *c == name).unwrap();
-    let (ce, cg) = (col("tensile_strain"), col("gamma"));
-    let rows: Vec<Vec<&str>> = h.lines().skip(1).map(|l| l.split(',').collect()).collect();
+    let t = common::Table::parse(&h);
+    let (ce, cg) = (t.col("tensile_strain"), t.col("gamma"));
+    let rows = &t.rows;
     assert!(rows.iter().all(|r| r[ce].parse::<f64>().is_ok()), "{h}");
     assert!(rows.iter().any(|r| r[0] == "simplex"), "{h}");
     let last = rows.last().unwrap();

@@ -1,5 +1,8 @@
-//! Quasi-static tests (issue: "Quasi-static tension and compression tests"): the paper's
-//! Fig. 4 at small N, bimodularity, and hard cases that must stay numerically stable.
+//! Quasi-static tests: the paper's Fig. 4 at small N, bimodularity, and hard cases that
+//! must stay numerically stable.
+//!
+//! Over 600 lines: one test binary per area (each binary is linked separately, so
+//! splitting it would lengthen the suite's build); the tests in it are independent.
 
 use dem_fit::app::curve::{CurveOptions, curve_csv, run_one};
 use dem_fit::dim::Vector;

@@ -4,7 +4,7 @@
 use crate::dim::Vector;
 use crate::error::{DemError, Result};
 use crate::io::{write_atomic, write_json};
-use crate::loading::{self, Curve, CurveSummary, LoadSpec, TestKind};
+use crate::loading::{self, Curve, CurveSummary, LoadSpec};
 use crate::model::ModelOptions;
 use crate::packing::{Packing, PackingSpec, Shape};
 use crate::plot;
@@ -288,13 +288,4 @@ pub fn curve_csv(c: &Curve) -> String {
         ]);
     }
     t.text()
-}
-
-/// Parses a test name.
-pub fn test_kind(s: &str) -> Result<TestKind> {
-    match s {
-        "tension" => Ok(TestKind::Tension),
-        "compression" => Ok(TestKind::Compression),
-        _ => Err(DemError::invalid("--test", s, "tension or compression")),
-    }
 }

@@ -11,8 +11,7 @@ use crate::card::MaterialCard;
 use crate::error::{DemError, Result};
 use crate::fit::objective::{TARGET_NAMES, target_values};
 use crate::fit::{self, Accuracy, FitOptions};
-use crate::io::write_atomic;
-use std::fmt::Write as _;
+use crate::io::{CsvTable, write_atomic};
 use std::path::{Path, PathBuf};
 
 /// The quantities a level is judged on: E_c, σt and σc (indices into [`TARGET_NAMES`]);
@@ -153,44 +152,51 @@ fn measure(
 
 /// The rows as CSV (one line per level; errors are relative, times in s).
 pub fn levels_csv(rows: &[LevelRow]) -> String {
-    let mut s = String::from(
-        "level,n,realizations,max_iters,evaluations,simulations,fit_s,fresh_check_s,size_check_s,level_s",
-    );
+    let mut header: Vec<String> = [
+        "level",
+        "n",
+        "realizations",
+        "max_iters",
+        "evaluations",
+        "simulations",
+        "fit_s",
+        "fresh_check_s",
+        "size_check_s",
+        "level_s",
+    ]
+    .map(String::from)
+    .to_vec();
     for what in ["card_err", "fresh_err", "fresh_se", "4n_err"] {
-        for name in TARGET_NAMES {
-            let _ = write!(s, ",{what}_{name}");
-        }
+        header.extend(TARGET_NAMES.iter().map(|name| format!("{what}_{name}")));
     }
-    s.push_str(",cv_compressive_strength_fresh,seed_dependent,size_dependent\n");
+    header.extend(
+        [
+            "cv_compressive_strength_fresh",
+            "seed_dependent",
+            "size_dependent",
+        ]
+        .map(String::from),
+    );
+    let mut t = CsvTable::new(&header);
     for r in rows {
-        let _ = write!(
-            s,
-            "{},{},{},{},{},{},{:.1},{:.1},{:.1},{:.1}",
-            r.level.name(),
-            r.n,
-            r.realizations,
-            r.max_iters,
-            r.evaluations,
-            r.simulations,
-            r.fit_s,
-            r.fresh_s,
-            r.size_s,
-            r.level_s
-        );
+        let mut row = vec![
+            r.level.name().to_string(),
+            r.n.to_string(),
+            r.realizations.to_string(),
+            r.max_iters.to_string(),
+            r.evaluations.to_string(),
+            r.simulations.to_string(),
+        ];
+        row.extend([r.fit_s, r.fresh_s, r.size_s, r.level_s].map(|v| format!("{v:.1}")));
         for e in [&r.err_card, &r.err_fresh, &r.se_fresh, &r.err_4n] {
-            for v in e {
-                let _ = write!(s, ",{v:.5}");
-            }
+            row.extend(e.iter().map(|v| format!("{v:.5}")));
         }
-        let _ = writeln!(
-            s,
-            ",{:.5},{},{}",
-            r.cv_sc_fresh,
-            r.seed_dependent.join(" "),
-            r.size_dependent.join(" ")
-        );
+        row.push(format!("{:.5}", r.cv_sc_fresh));
+        row.push(r.seed_dependent.join(" "));
+        row.push(r.size_dependent.join(" "));
+        t.cells(row);
     }
-    s
+    t.text()
 }
 
 /// Writes DIR/levels.csv and DIR/levels.svg (the worst error over E_c, σt, σc on the
@@ -215,4 +221,27 @@ pub fn write_levels(dir: &Path, rows: &[LevelRow]) -> Result<()> {
             series("fresh packings at 4 N (max(8, K))", |r| &r.err_4n),
         ],
     )
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The committed docs/levels/levels.csv is what the writer makes of the committed
+    /// level cards, byte for byte.
+    #[test]
+    fn the_committed_levels_table_is_rewritten_from_its_cards() {
+        let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("docs/levels");
+        let targets = target_values(&crate::material::MaterialTargets::bundled("sic").unwrap());
+        let rows: Vec<LevelRow> = [Accuracy::Quick, Accuracy::Standard, Accuracy::Precise]
+            .iter()
+            .map(|&level| {
+                let path = root.join(format!("sic-{}.json", level.name()));
+                let card = MaterialCard::read(&path).unwrap();
+                measure(&card, &path, level, level.settings(), &targets).unwrap()
+            })
+            .collect();
+        let committed = std::fs::read_to_string(root.join("levels.csv")).unwrap();
+        assert_eq!(levels_csv(&rows), committed);
+    }
 }

@@ -2,13 +2,12 @@
 
 use crate::dim::Vector;
 use crate::error::{DemError, Result};
-use crate::io::{write_atomic, write_json};
+use crate::io::{CsvTable, write_json};
 use crate::packing::{
     HexaticOrder, Packing, PackingSpec, PackingStats, Protocol, Shape, SteinhardtOrder,
 };
 use crate::plot;
 use serde::Serialize;
-use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 
 /// Options of `dem-fit pack`.
@@ -86,19 +85,19 @@ pub fn run<const D: usize>(opt: &PackOptions) -> Result<PackingStats> {
 fn write_outputs<const D: usize>(out: &Path, p: &Packing<D>, file: &PackingFile) -> Result<()> {
     write_json(&out.join("packing.json"), file)?;
     let z: Vec<usize> = (0..p.len()).map(|i| p.network.row(i).len()).collect();
-    let mut csv = String::from(if D == 2 {
-        "id,x_m,y_m,z_bonds\n"
+    let header: &[&str] = if D == 2 {
+        &["id", "x_m", "y_m", "z_bonds"]
     } else {
-        "id,x_m,y_m,z_m,z_bonds\n"
-    });
+        &["id", "x_m", "y_m", "z_m", "z_bonds"]
+    };
+    let mut csv = CsvTable::new(header);
     for (i, x) in p.x.iter().enumerate() {
-        let _ = write!(csv, "{i}");
-        for k in 0..D {
-            let _ = write!(csv, ",{:e}", x[k]);
-        }
-        let _ = writeln!(csv, ",{}", z[i]);
+        let mut row = vec![i.to_string()];
+        row.extend((0..D).map(|k| format!("{:e}", x[k])));
+        row.push(z[i].to_string());
+        csv.cells(row);
     }
-    write_atomic(&out.join("particles.csv"), csv.as_bytes())?;
+    csv.write(&out.join("particles.csv"))?;
     let s = &file.stats;
     let title = format!(
         "{}D {} packing: N = {}, Θ = {}, mean z = {:.2}{}",

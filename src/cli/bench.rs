@@ -29,8 +29,8 @@ pub(crate) struct BenchArgs {
     pub(crate) no_cache: bool,
     /// Time one quasi-static test (`tension` or `compression`) at the default accuracy
     /// instead of dynamic steps (use with e.g. `--n 2500`).
-    #[arg(long)]
-    pub(crate) curve: Option<String>,
+    #[arg(long, value_enum)]
+    pub(crate) curve: Option<TestArg>,
     /// Model options beyond the paper, to time what each term costs (default: the
     /// paper's model).
     #[command(flatten)]
@@ -101,10 +101,8 @@ pub(crate) fn bench_cmd(a: &BenchArgs) -> Result<()> {
         );
         return Ok(());
     }
-    if let Some(kind) = &a.curve {
-        let kind = dem_fit::app::curve::test_kind(kind).map_err(|_| {
-            anyhow::anyhow!("invalid --curve {kind:?}: expected tension or compression")
-        })?;
+    if let Some(kind) = a.curve {
+        let kind = dem_fit::loading::TestKind::from(kind);
         let mut load = dem_fit::loading::LoadSpec::new(kind);
         if let Some(v) = a.peak_strain_factor {
             load.peak_strain_factor = v;

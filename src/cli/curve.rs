@@ -6,8 +6,8 @@ use anyhow::Context;
 #[derive(Args, Debug)]
 pub(crate) struct CurveArgs {
     /// Test: tension or compression.
-    #[arg(long, default_value = "tension")]
-    pub(crate) test: String,
+    #[arg(long, value_enum, default_value = "tension")]
+    pub(crate) test: TestArg,
     /// Take α, β, γ, the packing, the density and the dimension from a material card;
     /// the other options still override.
     #[arg(long)]
@@ -93,7 +93,7 @@ pub(crate) fn curve_cmd(a: &CurveArgs) -> Result<()> {
     };
     let dim = a.dim.or(card.as_ref().map(|c| c.dim)).unwrap_or(2);
     check_dim(dim)?;
-    let kind = curve::test_kind(&a.test)?;
+    let kind = dem_fit::loading::TestKind::from(a.test);
     let card_protocol = card.as_ref().map(|c| c.protocol()).transpose()?;
     let protocol = a.pk.protocol(ProtocolArg::Relaxed, card_protocol)?;
     let theta = a
@@ -175,11 +175,17 @@ pub(crate) fn curve_cmd(a: &CurveArgs) -> Result<()> {
         progress: std::io::stderr().is_terminal(),
     };
     let t = std::time::Instant::now();
-    let s = dem_fit::by_dim!(dim, curve::run(&opt))
-        .with_context(|| format!("dem-fit curve --test {} --dim {} --n {}", a.test, dim, a.n))?;
+    let s = dem_fit::by_dim!(dim, curve::run(&opt)).with_context(|| {
+        format!(
+            "dem-fit curve --test {} --dim {} --n {}",
+            kind.name(),
+            dim,
+            a.n
+        )
+    })?;
     eprintln!(
         "{} {}D N = {}: E = {:.4} GPa, ν = {:.4}, strength = {:.4} MPa at strain {:.4} %, {} realisation(s) in {:.2} s; wrote {}",
-        a.test,
+        kind.name(),
         dim,
         a.n,
         s.youngs_modulus_pa / 1e9,

@@ -11,8 +11,13 @@ pub(crate) struct FitArgs {
     /// Accuracy: quick (N = 800, 2 realisations, the charted start alone, no checks),
     /// standard (N = 800, 8 realisations, 8 iterations) or precise (N = 800, 16
     /// realisations, 15 iterations); both with 8-realisation checks at N and 4 N.
-    #[arg(long, default_value = "standard")]
-    pub(crate) accuracy: String,
+    #[arg(
+        long,
+        value_enum,
+        default_value = "standard",
+        hide_possible_values = true
+    )]
+    pub(crate) accuracy: AccuracyArg,
     /// Dimension: 2 or 3.
     #[arg(long, default_value_t = 2)]
     pub(crate) dim: usize,
@@ -89,7 +94,7 @@ pub(crate) fn fit_cmd(a: &FitArgs) -> Result<()> {
         bail!("missing --material: name a target file of materials/ (e.g. --material sic)");
     };
     check_dim(a.dim)?;
-    let accuracy = Accuracy::parse(&a.accuracy)?;
+    let accuracy = Accuracy::from(a.accuracy);
     let model = a.options.over(match a.model {
         ModelArg::Paper => ModelOptions::PAPER,
         ModelArg::Extended => ModelOptions::EXTENDED,

@@ -176,7 +176,6 @@ pub(crate) fn impact_cmd(a: &ImpactArgs) -> Result<()> {
 }
 
 pub(crate) fn sweep_cmd(a: &ImpactArgs) -> Result<()> {
-    use std::fmt::Write as _;
     if a.velocities.iter().any(|v| !(v.is_finite() && *v > 0.0)) {
         bail!("invalid --velocities: expected positive speeds in m/s");
     }
@@ -209,15 +208,23 @@ pub(crate) fn sweep_cmd(a: &ImpactArgs) -> Result<()> {
         true,
     )
     .context("dem-fit impact --sweep")?;
-    let mut csv = String::from("scene,n,velocity_m_s,broken_fraction_3us,seconds\n");
+    let mut csv = dem_fit::io::CsvTable::new(&[
+        "scene",
+        "n",
+        "velocity_m_s",
+        "broken_fraction_3us",
+        "seconds",
+    ]);
     for p in &pts {
-        let _ = writeln!(
-            csv,
-            "{},{},{},{},{:.3}",
-            p.scene, p.n, p.velocity_m_s, p.broken_fraction, p.seconds
-        );
+        csv.row(&[
+            &p.scene,
+            &p.n,
+            &p.velocity_m_s,
+            &p.broken_fraction,
+            &format!("{:.3}", p.seconds),
+        ]);
     }
-    dem_fit::io::write_atomic(&a.out.join("sweep.csv"), csv.as_bytes())?;
+    csv.write(&a.out.join("sweep.csv"))?;
     let mut series: Vec<(String, Vec<(f64, f64)>)> = Vec::new();
     for p in &pts {
         let label = format!("{} N = {}", p.scene, p.n);
@@ -233,7 +240,7 @@ pub(crate) fn sweep_cmd(a: &ImpactArgs) -> Result<()> {
         "broken bonds (%)",
         &series,
     )?;
-    print!("{csv}");
+    print!("{}", csv.text());
     eprintln!(
         "sweep: {} runs in {:.1} s; wrote {}",
         pts.len(),

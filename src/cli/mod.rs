@@ -16,6 +16,45 @@ use dem_fit::model::{ModelOptions, TensileCriterion};
 use dem_fit::packing::{Protocol, default_theta};
 use std::path::PathBuf;
 
+/// A fit's accuracy level (see `dem_fit::fit::Accuracy`).
+#[derive(Clone, Copy, Debug, PartialEq, ValueEnum)]
+pub(crate) enum AccuracyArg {
+    /// N = 800, 2 realisations, the charted start alone, no checks.
+    Quick,
+    /// N = 800, 8 realisations, 8 iterations, checks at N and 4 N.
+    Standard,
+    /// N = 800, 16 realisations, 15 iterations, checks at N and 4 N.
+    Precise,
+}
+
+impl From<AccuracyArg> for dem_fit::fit::Accuracy {
+    fn from(a: AccuracyArg) -> Self {
+        match a {
+            AccuracyArg::Quick => Self::Quick,
+            AccuracyArg::Standard => Self::Standard,
+            AccuracyArg::Precise => Self::Precise,
+        }
+    }
+}
+
+/// A quasi-static test.
+#[derive(Clone, Copy, Debug, PartialEq, ValueEnum)]
+pub(crate) enum TestArg {
+    /// Uniaxial tension.
+    Tension,
+    /// Uniaxial compression.
+    Compression,
+}
+
+impl From<TestArg> for dem_fit::loading::TestKind {
+    fn from(t: TestArg) -> Self {
+        match t {
+            TestArg::Tension => Self::Tension,
+            TestArg::Compression => Self::Compression,
+        }
+    }
+}
+
 #[derive(Clone, Copy, Debug, PartialEq, ValueEnum)]
 pub(crate) enum PlatensArg {
     Frictionless,

@@ -95,8 +95,13 @@ pub(crate) struct AccuracyArgs {
     #[arg(long)]
     pub(crate) materials: Option<PathBuf>,
     /// With `--material`: the levels to compare.
-    #[arg(long, value_delimiter = ',', default_value = "quick,standard,precise")]
-    pub(crate) levels: Vec<String>,
+    #[arg(
+        long,
+        value_enum,
+        value_delimiter = ',',
+        default_value = "quick,standard,precise"
+    )]
+    pub(crate) levels: Vec<AccuracyArg>,
     /// With `--material`: particles per sample of every level (default: the levels').
     #[arg(long)]
     pub(crate) n: Option<usize>,
@@ -393,13 +398,25 @@ fn accuracy_cmd(a: &AccuracyArgs) -> Result<()> {
     let t = std::time::Instant::now();
     let rows = study::accuracy(a.quick, a.common.seeds).context("dem-fit study accuracy")?;
     study::write_accuracy(&a.common.out, &rows)?;
-    println!("knob,value,seconds,err_E,err_sigma_t,err_sigma_c");
+    let mut table = dem_fit::io::CsvTable::new(&[
+        "knob",
+        "value",
+        "seconds",
+        "err_E",
+        "err_sigma_t",
+        "err_sigma_c",
+    ]);
     for r in &rows {
-        println!(
-            "{},{},{:.2},{:.4},{:.4},{:.4}",
-            r.knob, r.value, r.seconds, r.err[0], r.err[1], r.err[2]
-        );
+        table.row(&[
+            &r.knob,
+            &r.value,
+            &format!("{:.2}", r.seconds),
+            &format!("{:.4}", r.err[0]),
+            &format!("{:.4}", r.err[1]),
+            &format!("{:.4}", r.err[2]),
+        ]);
     }
+    print!("{}", table.text());
     eprintln!(
         "study accuracy: {} settings in {:.1} s; wrote {}",
         rows.len(),
@@ -413,15 +430,7 @@ fn accuracy_cmd(a: &AccuracyArgs) -> Result<()> {
 fn levels_cmd(a: &AccuracyArgs, m: &str) -> Result<()> {
     use dem_fit::app::levels::{self, LevelRow};
     use dem_fit::fit::{Accuracy, FitOptions, objective::Weights};
-    let levels_list = a
-        .levels
-        .iter()
-        .map(|l| {
-            Accuracy::parse(l).map_err(|_| {
-                anyhow::anyhow!("invalid --levels {l:?}: expected quick, standard or precise")
-            })
-        })
-        .collect::<Result<Vec<_>>>()?;
+    let levels_list: Vec<Accuracy> = a.levels.iter().map(|&l| l.into()).collect();
     let t = std::time::Instant::now();
     // With --tensile-strain the levels fit the model options, as `dem-fit fit` does.
     let model = a.model.over(ModelOptions::PAPER)?;
@@ -450,21 +459,27 @@ fn levels_cmd(a: &AccuracyArgs, m: &str) -> Result<()> {
     let rows =
         levels::levels(&base, &levels_list, &a.common.out).context("dem-fit study accuracy")?;
     levels::write_levels(&a.common.out, &rows)?;
-    println!(
-        "level,level_s,worst_err_card,worst_err_fresh,worst_err_4n,seed_dependent,size_dependent"
-    );
+    let mut table = dem_fit::io::CsvTable::new(&[
+        "level",
+        "level_s",
+        "worst_err_card",
+        "worst_err_fresh",
+        "worst_err_4n",
+        "seed_dependent",
+        "size_dependent",
+    ]);
     for r in &rows {
-        println!(
-            "{},{:.1},{:.4},{:.4},{:.4},{},{}",
-            r.level.name(),
-            r.level_s,
-            LevelRow::worst(&r.err_card),
-            LevelRow::worst(&r.err_fresh),
-            LevelRow::worst(&r.err_4n),
-            r.seed_dependent.join(" "),
-            r.size_dependent.join(" ")
-        );
+        table.row(&[
+            &r.level.name(),
+            &format!("{:.1}", r.level_s),
+            &format!("{:.4}", LevelRow::worst(&r.err_card)),
+            &format!("{:.4}", LevelRow::worst(&r.err_fresh)),
+            &format!("{:.4}", LevelRow::worst(&r.err_4n)),
+            &r.seed_dependent.join(" "),
+            &r.size_dependent.join(" "),
+        ]);
     }
+    print!("{}", table.text());
     eprintln!(
         "study accuracy --material {m}: {} levels in {:.1} s; wrote {}",
         rows.len(),

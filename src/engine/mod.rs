@@ -6,24 +6,27 @@ mod cells;
 mod contacts;
 mod crew;
 pub mod fire;
+mod kernel;
 mod ledger;
 mod network;
 pub mod par;
 mod relax;
 mod simd;
+mod sleep;
 mod system;
+mod timestep;
 pub mod verlet;
+mod workspace;
 
 pub use cells::{Boundary, CellList};
 pub use contacts::ContactList;
 pub use fire::{FireParams, FireReport, Relax};
+pub use kernel::simd_avx2_available;
 pub use ledger::EnergyLedger;
 pub use network::{Bond, BondEntry, BondNetwork, BreakEvent, FailureMode, pairs_within};
+pub use sleep::Sleep;
 pub use system::AxisLock;
-pub use system::{
-    DEFAULT_DT_FACTOR, DEFAULT_SKIN_R0, Interactions, Sleep, StageTimes, System,
-    simd_avx2_available,
-};
+pub use system::{DEFAULT_DT_FACTOR, DEFAULT_SKIN_R0, Interactions, StageTimes, System};
 
 impl<const D: usize> Relax<D> for System<D> {
     /// Forces without breaking: a relaxation never breaks bonds (the caller breaks at the

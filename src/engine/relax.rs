@@ -8,10 +8,12 @@
 use super::angles::AngleList;
 use super::contacts::ContactList;
 use super::crew::with_crew;
+use super::fire::fire_chunk_stats;
 use super::fire::{self, FireControl, FireParams, FireReport, kick_chunk, move_chunk};
+use super::kernel::{bond_forces_any, gather_any};
 use super::network::{BOND_PADDING, BondNetwork};
 use super::par::{SharedMut, chunk_range, n_chunks};
-use super::system::{System, bond_forces_any, fire_chunk_stats, gather_any};
+use super::system::System;
 use crate::dim::Vector;
 use crate::model::PairKernel;
 use std::slice::{from_raw_parts, from_raw_parts_mut};
@@ -196,8 +198,8 @@ impl<const D: usize> System<D> {
                 && net.code.len() >= net.row_start[n] as usize + BOND_PADDING,
             "bond arrays lost their padding"
         );
-        self.bond_force.resize(D * stride, 0.0);
-        self.angle_force.resize(2 * D * self.angles.len(), 0.0);
+        self.ws.bond_force.resize(D * stride, 0.0);
+        self.ws.angle_force.resize(2 * D * self.angles.len(), 0.0);
         self.v.iter_mut().for_each(|v| *v = Vector::<D>::zeros());
         // The first evaluation's neighbour update, as `compute_forces` does it.
         self.update_neighbours();
@@ -215,9 +217,9 @@ impl<const D: usize> System<D> {
             con: SharedMut(&mut self.contacts),
             kernel: self.kernel,
             avx2: self.avx2,
-            bond_force: SharedMut(self.bond_force.as_mut_ptr()),
+            bond_force: SharedMut(self.ws.bond_force.as_mut_ptr()),
             stride,
-            n_fail: SharedMut(self.n_fail.as_mut_ptr()),
+            n_fail: SharedMut(self.ws.n_fail.as_mut_ptr()),
             stats: SharedMut(stats.as_mut_ptr()),
             norms: SharedMut(scratch.as_mut_ptr()),
             moved: SharedMut(moved.as_mut_ptr()),
@@ -225,7 +227,7 @@ impl<const D: usize> System<D> {
             check: REP,
             lock: self.axis_lock.as_mut().map(|l| SharedMut(l as *mut _)),
             angles: SharedMut(&mut self.angles),
-            angle_force: SharedMut(self.angle_force.as_mut_ptr()),
+            angle_force: SharedMut(self.ws.angle_force.as_mut_ptr()),
         };
         // SAFETY: `w` points into `self` and the local buffers, which outlive the crew and
         // are not resized during it; outside the phases only the leader touches them.

@@ -72,36 +72,56 @@ pub fn parse(csv: &str, name: &str) -> Result<Vec<ChartPoint>> {
         path: name.to_string(),
         message: format!("line {line}: {msg}"),
     };
-    let mut lines = csv.lines().enumerate();
-    let (_, header) = lines.next().ok_or_else(|| bad(1, "empty chart"))?;
-    if !header.starts_with(
-        "theta,alpha_over_beta,gamma,rigid,e_t_over_beta,e_c_over_beta,st_over_ec,sc_over_ec",
-    ) {
+    const COLUMNS: [&str; 8] = [
+        "theta",
+        "alpha_over_beta",
+        "gamma",
+        "rigid",
+        "e_t_over_beta",
+        "e_c_over_beta",
+        "st_over_ec",
+        "sc_over_ec",
+    ];
+    // Flexible: a short row is reported with its line below, not as the reader's error.
+    let mut reader = csv::ReaderBuilder::new()
+        .flexible(true)
+        .from_reader(csv.as_bytes());
+    let header = reader
+        .headers()
+        .map_err(|e| bad(1, &format!("unreadable header: {e}")))?;
+    if header.is_empty() {
+        return Err(bad(1, "empty chart"));
+    }
+    if header.len() < COLUMNS.len() || header.iter().zip(COLUMNS).any(|(h, c)| h != c) {
         return Err(bad(1, "unexpected header"));
     }
     let mut out = Vec::new();
-    for (i, line) in lines {
-        let f: Vec<&str> = line.split(',').collect();
+    for record in reader.records() {
+        let f = record.map_err(|e| {
+            let line = e.position().map_or(0, |p| p.line() as usize);
+            bad(line, &format!("unreadable record: {e}"))
+        })?;
+        let line = f.position().map_or(0, |p| p.line() as usize);
         if f.len() < 8 {
-            return Err(bad(i + 1, "expected at least 8 fields"));
+            return Err(bad(line, "expected at least 8 fields"));
         }
         // A chart that records its model options (columns 14-16, as `dem-fit reach`
         // writes them) must be of the paper's model: the fit calibrates that one.
-        if f.len() >= 16 && (f[13] != "1" || f[14] != "eq3" || f[15] != "0") {
+        if f.len() >= 16 && (&f[13] != "1" || &f[14] != "eq3" || &f[15] != "0") {
             return Err(bad(
-                i + 1,
+                line,
                 &format!(
                     "charted with model options (repulsion_onset {}, tensile_strain {}, angle_stiffness {}): the fit calibrates the paper's model (1, eq3, 0)",
-                    f[13], f[14], f[15]
+                    &f[13], &f[14], &f[15]
                 ),
             ));
         }
-        if f[3] != "true" {
+        if &f[3] != "true" {
             continue;
         }
         let num = |k: usize| -> Result<f64> {
             f[k].parse::<f64>()
-                .map_err(|_| bad(i + 1, &format!("field {} is not a number", k + 1)))
+                .map_err(|_| bad(line, &format!("field {} is not a number", k + 1)))
         };
         let (theta, ratio, gamma) = (num(0)?, num(1)?, num(2)?);
         let (et, ec, st, sc) = (num(4)?, num(5)?, num(6)?, num(7)?);

@@ -36,3 +36,54 @@ pub fn write_light(dir: &Path, st_over_e: f64, sc_over_e: f64) -> PathBuf {
     std::fs::write(&path, text).unwrap();
     path
 }
+
+/// A CSV table read with the `csv` crate: its header and its records, cells by column
+/// name.
+pub struct Table {
+    /// Column names.
+    pub header: Vec<String>,
+    /// Records, as text.
+    pub rows: Vec<Vec<String>>,
+}
+
+// Each test file uses a part of it.
+#[allow(dead_code)]
+impl Table {
+    /// Parses `text` (a header row, then records of its width).
+    pub fn parse(text: &str) -> Self {
+        let mut r = csv::Reader::from_reader(text.as_bytes());
+        let header = r.headers().unwrap().iter().map(String::from).collect();
+        let rows = r
+            .records()
+            .map(|rec| rec.unwrap().iter().map(String::from).collect())
+            .collect();
+        Table { header, rows }
+    }
+
+    /// Reads the file at `path`.
+    pub fn read(path: &Path) -> Self {
+        Self::parse(&std::fs::read_to_string(path).unwrap())
+    }
+
+    /// The index of column `name`.
+    pub fn col(&self, name: &str) -> usize {
+        self.header
+            .iter()
+            .position(|c| c == name)
+            .unwrap_or_else(|| panic!("no column {name} in {:?}", self.header))
+    }
+
+    /// The first record whose column `name` is `value`.
+    pub fn find(&self, name: &str, value: &str) -> &[String] {
+        let c = self.col(name);
+        self.rows
+            .iter()
+            .find(|r| r[c] == value)
+            .unwrap_or_else(|| panic!("no record with {name} = {value}"))
+    }
+
+    /// The number in column `name` of `row`.
+    pub fn num(&self, row: &[String], name: &str) -> f64 {
+        row[self.col(name)].parse().unwrap()
+    }
+}

@@ -3,6 +3,11 @@
 //! so no run-time detection is needed) or plain arrays elsewhere, and `F4`, four lanes
 //! in an AVX register for the AVX2 path chosen at run time. Every operation is an IEEE
 //! operation per lane, so the F2 variants give identical results.
+//!
+//! [`fire`] holds FIRE's 2D passes with one particle per SSE2 register.
+
+#[cfg(target_arch = "x86_64")]
+pub(crate) mod fire;
 
 #[cfg(target_arch = "x86_64")]
 mod imp {

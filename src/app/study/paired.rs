@@ -1,0 +1,173 @@
+//! `dem-fit study paired`: one knob of the tests on the same packings, its effect on the
+//! strengths with a paired standard error.
+
+use crate::app::curve::{CurveOptions, mean_std};
+use crate::error::Result;
+use crate::io::CsvTable;
+use crate::loading::{LoadSpec, TestKind};
+use crate::packing::PackingSpec;
+use rayon::prelude::*;
+use std::path::Path;
+
+/// One (knob value, test) of the paired study.
+#[derive(Clone, Debug)]
+pub struct PairedRow {
+    /// Knob name (a [`LoadSpec`] field).
+    pub knob: String,
+    /// Knob value.
+    pub value: f64,
+    /// Test.
+    pub test: TestKind,
+    /// Strength of every seed (Pa), in seed order.
+    pub strengths: Vec<f64>,
+    /// FIRE iterations, summed over the seeds.
+    pub fire_iterations: usize,
+    /// Wall time of the tests (not the packings), summed over the seeds (s).
+    pub seconds: f64,
+    /// Mean over the seeds of the relative strength change against the reference (the
+    /// first value) on the same packing, and its standard error.
+    pub diff_mean: f64,
+    /// See `diff_mean`.
+    pub diff_se: f64,
+    /// Seeds whose strength differs from the reference's at all.
+    pub changed: usize,
+}
+
+/// Sets `knob` of `load` to `v`, or says which knobs exist.
+pub fn set_knob(load: &mut LoadSpec, knob: &str, v: f64) -> Result<()> {
+    match knob {
+        "f_tol_rel" => load.f_tol_rel = v,
+        "strain_increment" => load.strain_increment = v,
+        "peak_strain_factor" => load.peak_strain_factor = v,
+        "stop_fraction" => load.stop_fraction = v,
+        _ => {
+            return Err(crate::error::DemError::invalid(
+                "--knob",
+                knob,
+                "f_tol_rel, strain_increment, peak_strain_factor or stop_fraction",
+            ));
+        }
+    }
+    Ok(())
+}
+
+/// The paired study of one test knob: every value of `knob` runs the tension and the
+/// compression test on the same `seeds` packings (seeds 1…, made once each), so that the
+/// change of a strength against the reference value (`values[0]`) is measured seed by
+/// seed, free of the seed scatter. `base` gives the sample, the model and the other
+/// test settings. Seeds run in parallel; the result does not depend on the thread count.
+pub fn paired<const D: usize>(
+    base: &CurveOptions,
+    knob: &str,
+    values: &[f64],
+    seeds: usize,
+) -> Result<Vec<PairedRow>> {
+    use crate::dim::Vector;
+    use crate::packing::{Packing, Shape};
+    let kinds = [TestKind::Tension, TestKind::Compression];
+    let mut specs = Vec::new();
+    for &kind in &kinds {
+        for &v in values {
+            let mut load = LoadSpec {
+                kind,
+                max_strain: LoadSpec::new(kind).max_strain,
+                ..base.load
+            };
+            set_knob(&mut load, knob, v)?;
+            load.validate()?;
+            specs.push((kind, v, load));
+        }
+    }
+    let size = crate::app::pack::size_vector::<D>(&base.size)?;
+    // Per seed: (strength, iterations, seconds) of every spec.
+    let per_seed: Vec<Result<Vec<(f64, usize, f64)>>> = (1..=seeds as u64)
+        .into_par_iter()
+        .map(|seed| {
+            let spec = PackingSpec {
+                seed,
+                ..base.packing
+            };
+            let packing = Packing::<D>::generate(&Shape::sized_box(size), base.n, &spec)?;
+            packing.check_rigid()?;
+            specs
+                .iter()
+                .map(|(_, _, load)| {
+                    let t = std::time::Instant::now();
+                    let mut sys = packing.to_system_with(
+                        base.alpha,
+                        base.beta,
+                        base.gamma,
+                        base.density,
+                        base.model,
+                    )?;
+                    let c = crate::loading::run(&mut sys, Vector::<D>::zeros(), size, load)?;
+                    let s = crate::loading::analyse(&c);
+                    Ok((s.strength_pa, c.fire_iterations, t.elapsed().as_secs_f64()))
+                })
+                .collect()
+        })
+        .collect();
+    let per_seed: Vec<Vec<(f64, usize, f64)>> = per_seed.into_iter().collect::<Result<_>>()?;
+    let mut rows = Vec::new();
+    for (k, (kind, v, _)) in specs.iter().enumerate() {
+        let reference = k - k % values.len();
+        let strengths: Vec<f64> = per_seed.iter().map(|r| r[k].0).collect();
+        let diffs: Vec<f64> = per_seed
+            .iter()
+            .map(|r| r[k].0 / r[reference].0 - 1.0)
+            .collect();
+        let (diff_mean, diff_std) = mean_std(&diffs);
+        rows.push(PairedRow {
+            knob: knob.to_string(),
+            value: *v,
+            test: *kind,
+            fire_iterations: per_seed.iter().map(|r| r[k].1).sum(),
+            seconds: per_seed.iter().map(|r| r[k].2).sum(),
+            changed: per_seed.iter().filter(|r| r[k].0 != r[reference].0).count(),
+            strengths,
+            diff_mean,
+            diff_se: diff_std / (seeds as f64).sqrt(),
+        });
+    }
+    Ok(rows)
+}
+
+/// Writes DIR/paired.csv (one row per value and test) and DIR/paired-seeds.csv (every
+/// seed's strength).
+pub fn write_paired(dir: &Path, rows: &[PairedRow]) -> Result<()> {
+    let mut csv = CsvTable::new(&[
+        "knob",
+        "value",
+        "test",
+        "seeds",
+        "strength_mean_pa",
+        "strength_std_pa",
+        "diff_mean",
+        "diff_se",
+        "changed",
+        "fire_iterations",
+        "seconds",
+    ]);
+    let mut seeds = CsvTable::new(&["knob", "value", "test", "seed", "strength_pa"]);
+    for r in rows {
+        let (m, s) = mean_std(&r.strengths);
+        csv.row(&[
+            &r.knob,
+            &r.value,
+            &r.test.name(),
+            &r.strengths.len(),
+            &m,
+            &s,
+            &r.diff_mean,
+            &r.diff_se,
+            &r.changed,
+            &r.fire_iterations,
+            &r.seconds,
+        ]);
+        for (i, x) in r.strengths.iter().enumerate() {
+            seeds.row(&[&r.knob, &r.value, &r.test.name(), &(i + 1), x]);
+        }
+    }
+    csv.write(&dir.join("paired.csv"))?;
+    seeds.write(&dir.join("paired-seeds.csv"))
+}

@@ -1,0 +1,154 @@
+//! Sleeping chunks: a chunk of particles at rest at its force-free initial positions is
+//! not computed until a moving particle reaches it (impacts on large targets).
+
+use super::par::{CHUNK, chunk_range, n_chunks};
+use super::system::System;
+use crate::dim::Vector;
+
+/// Which chunks (of [`CHUNK`] particles) are awake. A chunk sleeps while all its
+/// particles are at rest at their initial, force-free positions, and so do all the
+/// particles its bonds reach: its forces are then zero (to round-off) and are not
+/// computed. Chunks wake, and stay awake, when a moving particle reaches one of their
+/// particles through a bond or a contact ([`System::wake_reached`]).
+#[derive(Clone, Debug)]
+pub struct Sleep {
+    /// Chunk awake: its particles' forces are gathered.
+    pub awake: Vec<bool>,
+    /// Chunk computes its bonds (stage 1): awake, or owning a bond into an awake chunk.
+    pub bonds: Vec<bool>,
+    /// For each chunk, the chunks that own bonds into it.
+    pub(super) owners: Vec<Vec<u32>>,
+    /// Awake chunks, in the order they woke.
+    pub woken: Vec<u32>,
+    /// Awake chunks whose every bond and contact partner is awake: no need to scan them
+    /// until the contact list is rebuilt.
+    pub(super) interior: Vec<bool>,
+    /// Contact-list builds when `interior` was last valid.
+    pub(super) builds_seen: u64,
+}
+
+impl<const D: usize> System<D> {
+    /// Lets chunks at rest sleep: only the chunks holding a moving particle start awake.
+    /// Exact (to round-off) for a force-free state at rest, which is what a packing is.
+    /// With bond-angle springs every chunk stays awake (an angle reaches two bonds away).
+    pub fn enable_sleep(&mut self) {
+        if !self.angles.is_empty() {
+            return;
+        }
+        let n = self.x.len();
+        let nc = n_chunks(n);
+        let mut owners: Vec<Vec<u32>> = vec![Vec::new(); nc];
+        for (b, bond) in self.network.bonds.iter().enumerate() {
+            let _ = b;
+            let (ci, cj) = (bond.i as usize / CHUNK, bond.j as usize / CHUNK);
+            if ci != cj && owners[cj].last() != Some(&(ci as u32)) {
+                owners[cj].push(ci as u32);
+            }
+        }
+        for o in &mut owners {
+            o.sort_unstable();
+            o.dedup();
+        }
+        self.sleep = Some(Sleep {
+            awake: vec![false; nc],
+            bonds: vec![false; nc],
+            owners,
+            woken: Vec::new(),
+            interior: vec![false; nc],
+            builds_seen: self.contacts.builds(),
+        });
+        for i in 0..n {
+            if self.v[i] != Vector::<D>::zeros() {
+                self.wake_chunk(i / CHUNK);
+            }
+        }
+        // A sleeping chunk is exactly at rest: clear the round-off forces of the last
+        // evaluation, so that the integrator leaves it where it is.
+        let s = self
+            .sleep
+            .as_ref()
+            .map(|s| s.awake.clone())
+            .unwrap_or_default();
+        for (c, awake) in s.iter().enumerate() {
+            if !awake {
+                for i in chunk_range(c, n) {
+                    self.f[i] = Vector::<D>::zeros();
+                    self.v[i] = Vector::<D>::zeros();
+                }
+            }
+        }
+    }
+
+    fn wake_chunk(&mut self, c: usize) {
+        if let Some(s) = &mut self.sleep
+            && !s.awake[c]
+        {
+            s.awake[c] = true;
+            s.bonds[c] = true;
+            for &o in &s.owners[c] {
+                s.bonds[o as usize] = true;
+            }
+            s.woken.push(c as u32);
+        }
+    }
+
+    /// Wakes every chunk that a moving particle (speed above `threshold_m_s`) of an awake
+    /// chunk reaches through a bond or a contact (call after each drift, before the
+    /// forces). With a threshold of 0 this is exact, but a disturbance then spreads one
+    /// bond per step, far faster than any physical wave, so everything wakes within
+    /// about as many steps as the sample is particles across; a small positive threshold
+    /// follows the physical front at the cost of an error of that order. Returns the
+    /// number of awake chunks.
+    pub fn wake_reached(&mut self, threshold_m_s: f64) -> usize {
+        let thr2 = threshold_m_s * threshold_m_s;
+        let n = self.x.len();
+        let builds = self.contacts.builds();
+        let Some(s) = &mut self.sleep else {
+            return n_chunks(n);
+        };
+        if s.woken.len() == s.awake.len() {
+            return s.woken.len();
+        }
+        // Contact rows change only when the list is rebuilt.
+        if builds != s.builds_seen {
+            s.interior.iter_mut().for_each(|b| *b = false);
+            s.builds_seen = builds;
+        }
+        let mut wake: Vec<usize> = Vec::new();
+        let mut settled: Vec<usize> = Vec::new();
+        for &c in &s.woken {
+            let c = c as usize;
+            if s.interior[c] {
+                continue;
+            }
+            let mut asleep_partner = false;
+            for i in chunk_range(c, n) {
+                let moving = self.v[i].norm_squared() > thr2 && self.v[i] != Vector::<D>::zeros();
+                let net = &self.network;
+                let bonds =
+                    net.nbr[net.row_start[i] as usize..net.row_start[i + 1] as usize].iter();
+                let contacts = self.contacts.neighbours[self.contacts.row(i)].iter();
+                for &j in bonds.chain(contacts) {
+                    let cj = j as usize / CHUNK;
+                    if !s.awake[cj] {
+                        if moving {
+                            wake.push(cj);
+                        } else {
+                            asleep_partner = true;
+                        }
+                    }
+                }
+            }
+            if !asleep_partner {
+                settled.push(c);
+            }
+        }
+        for c in settled {
+            s.interior[c] = true;
+        }
+        for c in wake {
+            self.wake_chunk(c);
+        }
+        self.sleep.as_ref().map_or(0, |s| s.woken.len())
+    }
+}

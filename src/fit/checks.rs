@@ -1,0 +1,192 @@
+//! Stage 4: the card on fresh seeds, at the fitted N (how much of the fit is the fitted
+//! seeds' luck) and at `factor` × N (the size check), each with at least
+//! [`CHECK_MIN_REALIZATIONS`] realisations.
+//!
+//! A prediction holds when it passes the bar: [`CHECK_TOLERANCE`] at N; at factor × N,
+//! E_t, E_c and σt within the tolerance and σc no weaker than a Weibull modulus of
+//! [`WEIBULL_MIN`] allows. The spread rule (the means differ by at most
+//! 2·sqrt(std² + std²)) is reported beside it: a wide spread never passes a check by
+//! itself.
+
+use super::evaluator::{Evaluator, Samples};
+use super::objective::{TARGET_NAMES, Weights};
+use super::shape::ShapeParams;
+use super::verify::Verified;
+use super::{
+    CHECK_MAX_CV, CHECK_MIN_REALIZATIONS, CHECK_SEED_OFFSET, CHECK_TOLERANCE, WEIBULL_MIN,
+};
+use crate::card::{CardCheck, CheckCv, CheckPredicted, Checked, MeanStd, PerTarget, Strengths};
+use crate::error::{DemError, Result};
+use std::time::Instant;
+
+/// The checks' findings.
+pub(super) struct Checks {
+    /// The size check, holding the fresh-seed check (None: not run).
+    pub(super) check: Option<CardCheck>,
+    /// Predictions that failed the fresh-seed check.
+    pub(super) seed_dependent: Vec<String>,
+    /// Predictions that failed the size check.
+    pub(super) size_dependent: Vec<String>,
+    /// Realisations of each check.
+    pub(super) realizations: usize,
+}
+
+/// Runs the fresh-seed check at N and the size check at `factor` × N (none when
+/// `factor` is 0), counting their tests as the fit's.
+pub(super) fn check<const D: usize>(
+    fit: &Evaluator<D>,
+    best: ShapeParams,
+    verified: &Verified,
+    factor: usize,
+    progress: bool,
+) -> Result<Checks> {
+    let realizations = fit.samples.realizations.max(CHECK_MIN_REALIZATIONS);
+    let mut seed_dependent = Vec::new();
+    let mut size_dependent = Vec::new();
+    let check = if factor > 0 {
+        let run = |factor, reference, failed: &mut Vec<String>| {
+            let samples = Samples {
+                n: fit.samples.n * factor,
+                realizations,
+                seed: fit.samples.seed + CHECK_SEED_OFFSET,
+                ..fit.samples
+            };
+            let c = recheck::<D>(samples, best, verified, factor, reference, failed, progress)?;
+            fit.add_simulations(c.2);
+            Ok::<_, DemError>((c.0, c.1))
+        };
+        let (fresh, fresh_mean) = run(1, None, &mut seed_dependent)?;
+        let (mut c, _) = run(factor, Some(&fresh_mean), &mut size_dependent)?;
+        c.fresh_seeds = Some(Box::new(fresh));
+        Some(c)
+    } else {
+        None
+    };
+    Ok(Checks {
+        check,
+        seed_dependent,
+        size_dependent,
+        realizations,
+    })
+}
+
+/// One check: the card (`best` at the verified β) on `samples`, with `reference` the
+/// fresh-seed means at N for the size check. Returns the check, its means (Pa) and the
+/// tests it ran; the names of the failed predictions go to `failed`.
+fn recheck<const D: usize>(
+    samples: Samples,
+    best: ShapeParams,
+    verified: &Verified,
+    factor: usize,
+    reference: Option<&[f64; 4]>,
+    failed: &mut Vec<String>,
+    progress: bool,
+) -> Result<(CardCheck, [f64; 4], usize)> {
+    let t = Instant::now();
+    // The objective is not used: a check only evaluates.
+    let big = Evaluator::<D>::new(samples, [1.0; 4], Weights::default());
+    let n = samples.n;
+    if progress {
+        eprintln!(
+            "{}: the card at N = {n} on seeds {}..{} ...",
+            if factor == 1 {
+                "fresh-seed check"
+            } else {
+                "size check"
+            },
+            samples.seed,
+            samples.seed + samples.realizations as u64 - 1
+        );
+    }
+    let ev_big = big.evaluate(best, verified.beta)?.ok_or_else(|| {
+        DemError::Packing(format!(
+            "the fitted shape {best:?} is not a rigid solid at N = {n}"
+        ))
+    })?;
+    let (mean, std) = (&verified.mean, &verified.std);
+    let (m2, s2) = ev_big.mean_std();
+    let mut holds = [false; 4];
+    let mut bar = [false; 4];
+    let mut spread = [false; 4];
+    let mut predicted = [Checked {
+        value: MeanStd {
+            mean: 0.0,
+            std: 0.0,
+        },
+        change: 0.0,
+    }; 4];
+    let sc_floor = (factor as f64).powf(-1.0 / WEIBULL_MIN) - 1.0;
+    for k in 0..4 {
+        let band = 2.0 * (std[k] * std[k] + s2[k] * s2[k]).sqrt();
+        let in_spread = (m2[k] - mean[k]).abs() <= band;
+        let change = m2[k] / mean[k] - 1.0;
+        // σc's fall with N is weakest-link scaling, so it is measured like with like:
+        // this check's fresh seeds against the fresh seeds at N (both with
+        // CHECK_MIN_REALIZATIONS), not against the fit's own few packings.
+        let in_bar = match (k, factor, reference) {
+            (3, f, Some(r)) if f > 1 => m2[k] / r[k] - 1.0 >= sc_floor,
+            _ => change.abs() <= CHECK_TOLERANCE,
+        };
+        // The bar decides; the spread rule is reported beside it (with the tight spreads
+        // of an unordered packing it flags changes of a few per cent, and with the wide
+        // ones of a polycrystal it passes anything).
+        if !in_bar {
+            failed.push(TARGET_NAMES[k].to_string());
+        }
+        holds[k] = in_bar;
+        bar[k] = in_bar;
+        spread[k] = in_spread;
+        predicted[k] = Checked {
+            value: MeanStd {
+                mean: m2[k],
+                std: s2[k],
+            },
+            change,
+        };
+    }
+    let cv_sc = s2[3] / m2[3];
+    if factor == 1 && cv_sc > CHECK_MAX_CV {
+        failed.push("compressive_strength_cv".to_string());
+    }
+    // σ ∝ N^x at a fixed specimen size, from the fresh-seed means at N.
+    let size_exponent = reference.map(|r| {
+        let x = |k: usize| (m2[k] / r[k]).ln() / (factor as f64).ln();
+        Strengths {
+            tensile_strength: x(2),
+            compressive_strength: x(3),
+        }
+    });
+    let c = CardCheck {
+        n: ev_big.curves.first().map_or(n, |c| c.0.n),
+        factor,
+        seeds: (0..samples.realizations as u64)
+            .map(|k| samples.seed + k)
+            .collect(),
+        predicted: CheckPredicted(PerTarget::from_array(predicted)),
+        cv: Some(CheckCv {
+            youngs_modulus_compression: s2[1] / m2[1],
+            tensile_strength: s2[2] / m2[2],
+            compressive_strength: cv_sc,
+        }),
+        holds: PerTarget::from_array(holds),
+        within_bar: Some(PerTarget::from_array(bar)),
+        within_spread: Some(PerTarget::from_array(spread)),
+        rule: if factor == 1 {
+            format!(
+                "holds when the mean is within {:.0} % of the card (E_t, E_c, σt, σc); the per-realisation CV of σc must be ≤ {:.0} %; within_spread reports |mean − card| ≤ 2·sqrt(std² + std²) beside it",
+                CHECK_TOLERANCE * 100.0,
+                CHECK_MAX_CV * 100.0
+            )
+        } else {
+            format!(
+                "holds when E_t, E_c and σt are within {:.0} % of the card and σc no more than {:.1} % below its fresh-seed mean at N (Weibull modulus ≥ {WEIBULL_MIN} over {factor}× N); within_spread reports |mean − card| ≤ 2·sqrt(std² + std²) beside it",
+                CHECK_TOLERANCE * 100.0,
+                -sc_floor * 100.0
+            )
+        },
+        seconds: t.elapsed().as_secs_f64(),
+        size_exponent,
+        fresh_seeds: None,
+    };
+    Ok((c, m2, big.simulations()))
+}

@@ -1,0 +1,291 @@
+//! Evaluations of a shape: both quasi-static tests on every realisation, the packings
+//! made once per (Θ, seed), and the objective memoised per shape. The cost of a shape is
+//! a deterministic function of it (common random numbers); progress and history are the
+//! observer's (see [`super::search`]).
+
+use super::BETA_REF;
+use super::history::Row;
+use super::objective::{Scaled, Weights, scale};
+use super::shape::ShapeParams;
+use crate::dim::Vector;
+use crate::error::{DemError, Result};
+use crate::loading::{self, Curve, LoadSpec, TestKind};
+use crate::model::ModelOptions;
+use crate::packing::{Packing, PackingSpec, Protocol, Shape};
+use rayon::prelude::*;
+use std::collections::HashMap;
+use std::sync::atomic::{AtomicUsize, Ordering};
+use std::sync::{Arc, Mutex};
+use std::time::Instant;
+
+/// The results of one shape at one β: per realisation, E_t, E_c, σt, σc (Pa) and the
+/// two curves.
+#[derive(Clone, Debug)]
+pub struct Evaluation {
+    /// The shape.
+    pub shape: ShapeParams,
+    /// β (Pa) it ran at.
+    pub beta: f64,
+    /// E_t, E_c, σt, σc (Pa) of each realisation.
+    pub samples: Vec<[f64; 4]>,
+    /// Tension and compression curve of each realisation.
+    pub curves: Vec<(Curve, Curve)>,
+}
+
+impl Evaluation {
+    /// Means and sample standard deviations over realisations (Pa).
+    pub fn mean_std(&self) -> ([f64; 4], [f64; 4]) {
+        let mut m = [0.0; 4];
+        let mut s = [0.0; 4];
+        for k in 0..4 {
+            let v: Vec<f64> = self.samples.iter().map(|x| x[k]).collect();
+            (m[k], s[k]) = crate::app::curve::mean_std(&v);
+        }
+        (m, s)
+    }
+}
+
+/// What an evaluation runs: the samples and the tests' settings.
+#[derive(Clone, Copy, Debug)]
+pub(super) struct Samples {
+    /// Particles per sample.
+    pub(super) n: usize,
+    /// Realisations (packing seeds seed, seed + 1, …).
+    pub(super) realizations: usize,
+    /// Seed of the first realisation.
+    pub(super) seed: u64,
+    /// Packing protocol.
+    pub(super) protocol: Protocol,
+    /// Edge length of the square or cubic sample (m).
+    pub(super) size: f64,
+    /// Mass density (kg/m³).
+    pub(super) density: f64,
+    /// The tension and compression test settings.
+    pub(super) load: [LoadSpec; 2],
+    /// The model options (a shape's ε_t replaces their tensile criterion).
+    pub(super) model: ModelOptions,
+}
+
+/// Runs and scores shapes on one set of [`Samples`], with the caches and counters of a
+/// fit.
+pub(super) struct Evaluator<const D: usize> {
+    /// What every evaluation runs.
+    pub(super) samples: Samples,
+    targets: [f64; 4],
+    weights: Weights,
+    packings: Mutex<HashMap<(u64, u64), Arc<Packing<D>>>>,
+    memo: Mutex<HashMap<[u64; 4], Option<Scaled>>>,
+    simulations: AtomicUsize,
+    evaluations: AtomicUsize,
+    start: Instant,
+    /// Shapes the search refused because a test of theirs failed numerically (see
+    /// [`refusal`]), in plain words, in the order they were met.
+    refused: Mutex<Vec<String>>,
+}
+
+/// Whether an evaluation's error only refuses its shape: a numerical failure of one
+/// quasi-static test (a relaxation that diverged, or the blow-up guard) marks that shape
+/// infeasible for the search, as a packing that is not rigid does, and the fit goes on;
+/// every other error (files, settings) stops the fit. The fitted shape itself is rerun
+/// in stage 3, where any error stops the fit, so a card never rests on a failed test.
+pub(super) fn refusal(e: DemError) -> std::result::Result<String, DemError> {
+    match e {
+        DemError::Numerical(msg) => Ok(msg),
+        e => Err(e),
+    }
+}
+
+impl<const D: usize> Evaluator<D> {
+    /// An evaluator of `samples` against `targets` (Pa) with `weights`; its clock starts now.
+    pub(super) fn new(samples: Samples, targets: [f64; 4], weights: Weights) -> Self {
+        Evaluator {
+            samples,
+            targets,
+            weights,
+            packings: Mutex::new(HashMap::new()),
+            memo: Mutex::new(HashMap::new()),
+            simulations: AtomicUsize::new(0),
+            evaluations: AtomicUsize::new(0),
+            start: Instant::now(),
+            refused: Mutex::new(Vec::new()),
+        }
+    }
+
+    /// The packing of (Θ, seed), made once.
+    fn packing(&self, theta: f64, seed: u64) -> Result<Arc<Packing<D>>> {
+        let key = (theta.to_bits(), seed);
+        if let Some(p) = self
+            .packings
+            .lock()
+            .unwrap_or_else(|e| e.into_inner())
+            .get(&key)
+        {
+            return Ok(p.clone());
+        }
+        let size = Vector::<D>::repeat(self.samples.size);
+        let spec = PackingSpec {
+            theta,
+            protocol: self.samples.protocol,
+            seed,
+        };
+        let p = Arc::new(Packing::<D>::generate(
+            &Shape::sized_box(size),
+            self.samples.n,
+            &spec,
+        )?);
+        p.check_rigid()?;
+        self.packings
+            .lock()
+            .unwrap_or_else(|e| e.into_inner())
+            .insert(key, p.clone());
+        Ok(p)
+    }
+
+    /// Runs both tests on every realisation at (shape, β). None when the packing is not
+    /// a rigid solid or cannot be made.
+    pub(super) fn evaluate(&self, shape: ShapeParams, beta: f64) -> Result<Option<Evaluation>> {
+        let tasks: Vec<(usize, TestKind)> = (0..self.samples.realizations)
+            .flat_map(|k| [TestKind::Tension, TestKind::Compression].map(|t| (k, t)))
+            .collect();
+        let size = Vector::<D>::repeat(self.samples.size);
+        let runs: Vec<Result<Option<Curve>>> = tasks
+            .par_iter()
+            .map(|&(k, kind)| {
+                let p = match self.packing(shape.theta, self.samples.seed + k as u64) {
+                    Ok(p) => p,
+                    Err(DemError::NotRigid { .. } | DemError::Packing(_)) => return Ok(None),
+                    Err(e) => return Err(e),
+                };
+                let mut sys = p.to_system_with(
+                    shape.alpha_over_beta * beta,
+                    beta,
+                    shape.gamma,
+                    self.samples.density,
+                    shape.options(self.samples.model),
+                )?;
+                let load = &self.samples.load[usize::from(kind == TestKind::Compression)];
+                let c = loading::run(&mut sys, Vector::<D>::zeros(), size, load)?;
+                self.simulations.fetch_add(1, Ordering::Relaxed);
+                Ok(Some(c))
+            })
+            .collect();
+        let mut curves: Vec<Option<Curve>> = Vec::new();
+        for r in runs {
+            curves.push(r?);
+        }
+        if curves.iter().any(|c| c.is_none()) {
+            return Ok(None);
+        }
+        // Tasks come in (tension, compression) pairs per realisation: move them, no copy.
+        let mut it = curves.into_iter().flatten();
+        let mut samples = Vec::new();
+        let mut pairs = Vec::new();
+        while let (Some(t), Some(c)) = (it.next(), it.next()) {
+            let (st, sc) = (loading::analyse(&t), loading::analyse(&c));
+            samples.push([
+                st.youngs_modulus_pa,
+                sc.youngs_modulus_pa,
+                st.strength_pa,
+                sc.strength_pa,
+            ]);
+            pairs.push((t, c));
+        }
+        Ok(Some(Evaluation {
+            shape,
+            beta,
+            samples,
+            curves: pairs,
+        }))
+    }
+
+    /// The objective of a shape (memoised): the closed-form scale and its cost.
+    pub(super) fn score(&self, shape: ShapeParams) -> Result<Option<Scaled>> {
+        if let Some(s) = self
+            .memo
+            .lock()
+            .unwrap_or_else(|e| e.into_inner())
+            .get(&shape.key())
+        {
+            return Ok(*s);
+        }
+        let s = match self.evaluate(shape, BETA_REF) {
+            Ok(ev) => ev.and_then(|ev| {
+                let (m, _) = ev.mean_std();
+                scale(&m.map(|v| v / BETA_REF), &self.targets, &self.weights)
+            }),
+            Err(e) => {
+                let msg = refusal(e)?;
+                self.refused
+                    .lock()
+                    .unwrap_or_else(|e| e.into_inner())
+                    .push(format!(
+                        "Θ = {:.5}, α/β = {:.4}, γ = {:.5}{}: {msg}",
+                        shape.theta,
+                        shape.alpha_over_beta,
+                        shape.gamma,
+                        shape
+                            .tensile_strain
+                            .map_or(String::new(), |e| format!(", ε_t = {e:.4e}"))
+                    ));
+                None
+            }
+        };
+        self.memo
+            .lock()
+            .unwrap_or_else(|e| e.into_inner())
+            .insert(shape.key(), s);
+        self.evaluations.fetch_add(1, Ordering::Relaxed);
+        Ok(s)
+    }
+
+    pub(super) fn row(&self, stage: &str, iter: u64, shape: ShapeParams, s: Option<Scaled>) -> Row {
+        Row {
+            stage: stage.to_string(),
+            iteration: iter,
+            evaluations: self.evaluations.load(Ordering::Relaxed),
+            simulations: self.simulations.load(Ordering::Relaxed),
+            seconds: self.start.elapsed().as_secs_f64(),
+            shape,
+            scaled: s,
+        }
+    }
+
+    /// The memoised objective of a shape already scored (None: not scored, or not a
+    /// rigid solid).
+    pub(super) fn scored(&self, shape: ShapeParams) -> Option<Scaled> {
+        self.memo
+            .lock()
+            .unwrap_or_else(|e| e.into_inner())
+            .get(&shape.key())
+            .copied()
+            .flatten()
+    }
+
+    /// Quasi-static tests run so far.
+    pub(super) fn simulations(&self) -> usize {
+        self.simulations.load(Ordering::Relaxed)
+    }
+
+    /// Counts `n` tests run by another evaluator (the checks) as this one's.
+    pub(super) fn add_simulations(&self, n: usize) {
+        self.simulations.fetch_add(n, Ordering::Relaxed);
+    }
+
+    /// Shapes scored so far.
+    pub(super) fn evaluations(&self) -> usize {
+        self.evaluations.load(Ordering::Relaxed)
+    }
+
+    /// Wall time since the evaluator was made (s).
+    pub(super) fn seconds(&self) -> f64 {
+        self.start.elapsed().as_secs_f64()
+    }
+
+    /// The shapes refused so far, in the order they were met.
+    pub(super) fn refused(&self) -> Vec<String> {
+        self.refused
+            .lock()
+            .unwrap_or_else(|e| e.into_inner())
+            .clone()
+    }
+}
