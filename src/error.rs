@@ -38,6 +38,9 @@ pub enum DemError {
     /// A file could not be parsed.
     #[error("{path}: {message}")]
     Parse { path: String, message: String },
+    /// A stop was requested (SIGINT or SIGTERM): where the run stopped.
+    #[error("interrupted {0}")]
+    Interrupted(String),
 }
 
 impl DemError {

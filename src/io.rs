@@ -63,7 +63,9 @@ pub fn read_json<T: serde::de::DeserializeOwned>(path: &Path) -> Result<T> {
 
 /// Parses JSON text into `T`; the error names the field's path (`packing.theta: invalid
 /// type ...`), or only serde's message when the error is at the top level.
-fn parse_json<T: serde::de::DeserializeOwned>(text: &str) -> std::result::Result<T, String> {
+pub(crate) fn parse_json<T: serde::de::DeserializeOwned>(
+    text: &str,
+) -> std::result::Result<T, String> {
     let de = &mut serde_json::Deserializer::from_str(text);
     let value = serde_path_to_error::deserialize(&mut *de).map_err(|e| e.to_string())?;
     de.end().map_err(|e| e.to_string())?;

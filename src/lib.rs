@@ -37,5 +37,6 @@ pub mod model;
 pub mod packing;
 pub mod plot;
 pub mod schema;
+pub mod stop;
 
 pub use error::{DemError, Result};

@@ -120,7 +120,18 @@ fn main() -> std::process::ExitCode {
         Ok(()) => std::process::ExitCode::SUCCESS,
         Err(e) => {
             eprintln!("error: {e:#}");
-            std::process::ExitCode::FAILURE
+            // A run stopped by SIGINT or SIGTERM exits as an interrupted process does.
+            let interrupted = e.chain().any(|c| {
+                matches!(
+                    c.downcast_ref::<dem_fit::DemError>(),
+                    Some(dem_fit::DemError::Interrupted(_))
+                )
+            });
+            if interrupted {
+                std::process::ExitCode::from(130)
+            } else {
+                std::process::ExitCode::FAILURE
+            }
         }
     }
 }

@@ -152,10 +152,11 @@ impl MaterialTargets {
     /// Parses and checks the text of a target file; errors name `label` (the file).
     pub fn parse(text: &str, label: &str) -> Result<Self> {
         let p = label.to_string();
-        let t: MaterialTargets = serde_json::from_str(text).map_err(|e| DemError::Parse {
-            path: p.clone(),
-            message: e.to_string(),
-        })?;
+        let t: MaterialTargets =
+            crate::io::parse_json(text).map_err(|message| DemError::Parse {
+                path: p.clone(),
+                message,
+            })?;
         let bad = |field: &str, msg: String| DemError::Parse {
             path: p.clone(),
             message: format!("field `{field}`: {msg}"),

@@ -943,3 +943,126 @@ fn a_scene_finds_its_card_from_any_current_folder() {
     assert_eq!(s["scene"], "eoi-sic-extended");
     assert_eq!(s["n_target"], 300);
 }
+
+/// Waits (at most `limit_s`) until `path` exists.
+fn wait_for(path: &Path, limit_s: f64) -> bool {
+    let t = std::time::Instant::now();
+    while !path.exists() {
+        if t.elapsed().as_secs_f64() > limit_s {
+            return false;
+        }
+        std::thread::sleep(std::time::Duration::from_millis(50));
+    }
+    true
+}
+
+/// Sends `signal` (`INT`, `TERM`) to `child` and returns its exit code and how long it
+/// took to exit (s).
+fn signal_and_wait(child: &mut std::process::Child, signal: &str) -> (Option<i32>, f64) {
+    let t = std::time::Instant::now();
+    let ok = Command::new("kill")
+        .args([&format!("-{signal}"), &child.id().to_string()])
+        .status()
+        .unwrap()
+        .success();
+    assert!(ok, "kill -{signal}");
+    let status = child.wait().unwrap();
+    (status.code(), t.elapsed().as_secs_f64())
+}
+
+/// SIGINT stops a running impact within a second or so: exit status 130, every output so
+/// far complete (the damage history reads as CSV), and a summary flagged incomplete.
+#[test]
+fn sigint_stops_an_impact_with_complete_flagged_outputs() {
+    let out = tmp("sigint-impact");
+    // The bundled edge-on impact at N = 4000, run for 200 μs instead of 10 (about a
+    // minute on 2 cores): long enough to be stopped part-way.
+    let dir = tmp("sigint-scene");
+    std::fs::create_dir_all(&dir).unwrap();
+    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+    let text = std::fs::read_to_string(root.join("scenes/eoi-sic.json"))
+        .unwrap()
+        .replace("\"duration_s\": 1e-5", "\"duration_s\": 2e-4")
+        .replace(
+            "\"fits/sic.json\"",
+            &format!("{:?}", root.join("fits/sic.json")),
+        );
+    assert!(text.contains("2e-4"));
+    let scene = dir.join("long.json");
+    std::fs::write(&scene, text).unwrap();
+    let mut child = bin()
+        .args([
+            "impact",
+            scene.to_str().unwrap(),
+            "--n",
+            "4000",
+            "--out",
+            out.to_str().unwrap(),
+            "--cache",
+            tmp("sigint-cache").to_str().unwrap(),
+        ])
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    // The first snapshot is written at t = 0, once the run is stepping.
+    assert!(
+        wait_for(&out.join("snapshot-000-damage.svg"), 120.0),
+        "no first snapshot"
+    );
+    let (code, seconds) = signal_and_wait(&mut child, "INT");
+    let mut err = String::new();
+    std::io::Read::read_to_string(&mut child.stderr.take().unwrap(), &mut err).unwrap();
+    assert_eq!(code, Some(130), "{err}");
+    assert!(seconds < 5.0, "took {seconds} s to stop: {err}");
+    assert!(err.contains("interrupted at step "), "{err}");
+    let s = json(&out.join("summary.json"));
+    assert_eq!(s["complete"], false, "{s}");
+    assert!(s["time_s"].as_f64().unwrap() < 2e-4, "{s}");
+    let t = common::Table::read(&out.join("damage.csv"));
+    assert!(!t.rows.is_empty() && t.header[0] == "time_s");
+}
+
+/// SIGTERM stops a running fit: exit status 130, the history ends with an `interrupted`
+/// row, and no card is written.
+#[test]
+fn sigterm_stops_a_fit_with_a_flagged_history_and_no_card() {
+    let dir = tmp("sigterm-fit");
+    let (st, sc) = common::LIGHT_2D;
+    common::write_light(&dir.join("mats"), st, sc);
+    let out = dir.join("out");
+    let mut child = bin()
+        .args([
+            "--material",
+            "light",
+            "--materials",
+            dir.join("mats").to_str().unwrap(),
+            "--n",
+            "300",
+            "--realizations",
+            "2",
+            "--max-iters",
+            "8",
+            "--out",
+            out.to_str().unwrap(),
+        ])
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    // The history is written at the chart's row, before the first simulation.
+    assert!(wait_for(&out.join("light-history.csv"), 60.0), "no history");
+    std::thread::sleep(std::time::Duration::from_millis(500));
+    let (code, seconds) = signal_and_wait(&mut child, "TERM");
+    let mut err = String::new();
+    std::io::Read::read_to_string(&mut child.stderr.take().unwrap(), &mut err).unwrap();
+    assert_eq!(code, Some(130), "{err}");
+    assert!(seconds < 5.0, "took {seconds} s to stop: {err}");
+    let h = common::Table::read(&out.join("light-history.csv"));
+    assert_eq!(h.rows.last().unwrap()[0], "interrupted", "{:?}", h.rows);
+    assert_eq!(h.rows[0][0], "chart");
+    assert!(!out.join("light.json").exists());
+    // No temporary file is left behind either.
+    for e in std::fs::read_dir(&out).unwrap() {
+        let name = e.unwrap().file_name().into_string().unwrap();
+        assert!(!name.contains(".tmp"), "{name}");
+    }
+}

@@ -50,6 +50,7 @@ fn options(out: PathBuf, n: usize) -> FitOptions {
         fix_theta: true,
         f_tol_rel: None,
         model: ModelOptions::PAPER,
+        stop: dem_fit::stop::StopFlag::new(),
     }
 }
 
@@ -78,6 +79,7 @@ fn curve_options(
         realizations: k,
         out: PathBuf::new(),
         progress: false,
+        stop: dem_fit::stop::StopFlag::new(),
     }
 }
 

@@ -64,6 +64,7 @@ fn run(path: &Path, out: &Path) -> dem_fit::error::Result<impact::ImpactSummary>
         n: None,
         progress: false,
         cache: None,
+        stop: dem_fit::stop::StopFlag::new(),
     })
 }
 
@@ -534,4 +535,84 @@ fn the_debris_cloud_is_the_same_for_one_and_two_threads() {
         let y = std::fs::read(outs[1].1.join(f)).unwrap();
         assert!(x == y, "{f} differs between 1 and 2 threads");
     }
+}
+
+/// A time step far above the stability limit trips the numerical guard: the run stops
+/// with an error naming the step, the particle and the time step, before any position is
+/// non-finite, and its outputs so far are written with a summary flagged incomplete.
+#[test]
+fn a_too_large_time_step_stops_with_an_error_naming_step_particle_and_cause() {
+    let d = tmp("guard");
+    // The default step of this scene is about 4 ns; 25× it is unstable, while the
+    // projectile at 100 m/s moves only 0.05 R0 per step: the guard sees the blow-up.
+    let p = scene(
+        &d,
+        "big-dt",
+        100.0,
+        &["cohesion", "repulsion", "failure", "projectile"],
+        r#", "dt_s": 1e-7"#,
+    );
+    let out = d.join("out");
+    let e = run(&p, &out).unwrap_err().to_string();
+    assert!(e.contains("numerical failure: step "), "{e}");
+    assert!(e.contains("particle "), "{e}");
+    assert!(e.contains("time step dt = 1.000e-7 s is too large"), "{e}");
+    // Not at the first step: the projectile alone is within the guard.
+    assert!(!e.contains("step 1 "), "{e}");
+    let s: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
+    assert_eq!(s["complete"], false, "{s}");
+    assert!(
+        s["stop_reason"].as_str().unwrap().contains("particle "),
+        "{s}"
+    );
+    // The outputs so far: the damage history is complete CSV up to the stop, and every
+    // energy and position in the summary is finite.
+    let damage = std::fs::read_to_string(out.join("damage.csv")).unwrap();
+    assert!(damage.lines().count() >= 2, "{damage}");
+    assert!(
+        s["energy_end"]["kinetic"].as_f64().unwrap().is_finite(),
+        "{s}"
+    );
+    assert!(s["time_s"].as_f64().unwrap() < 2e-6, "{s}");
+}
+
+/// A stop request (what SIGINT sets in the binary) ends the run at the next step with
+/// `DemError::Interrupted`; the outputs so far are written, flagged incomplete.
+#[test]
+fn a_stop_request_ends_the_run_with_complete_flagged_outputs() {
+    let d = tmp("stop");
+    let p = scene(
+        &d,
+        "stop",
+        1000.0,
+        &["cohesion", "repulsion", "failure", "projectile"],
+        "",
+    );
+    let out = d.join("out");
+    let stop = dem_fit::stop::StopFlag::new();
+    stop.request();
+    let e = impact::run(&ImpactOptions {
+        scene: p,
+        out: out.clone(),
+        n: None,
+        progress: false,
+        cache: None,
+        stop,
+    })
+    .unwrap_err();
+    assert!(matches!(e, dem_fit::DemError::Interrupted(_)), "{e}");
+    assert!(e.to_string().contains("at step 1 of "), "{e}");
+    let s: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
+    assert_eq!(s["complete"], false, "{s}");
+    assert_eq!(s["time_s"], 0.0, "{s}");
+    assert!(out.join("damage.csv").is_file());
+    // A complete run says so.
+    let s = run(
+        &scene(&d, "full", 1000.0, &["cohesion"], ""),
+        &d.join("full"),
+    )
+    .unwrap();
+    assert!(s.complete && s.stop_reason.is_none());
 }

@@ -353,6 +353,7 @@ fn curve_csv_is_identical_for_one_and_two_threads() {
         realizations: 1,
         out: std::env::temp_dir(),
         progress: false,
+        stop: dem_fit::stop::StopFlag::new(),
     };
     let csv = |threads: usize| {
         let pool = rayon::ThreadPoolBuilder::new()

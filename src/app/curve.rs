@@ -39,6 +39,8 @@ pub struct CurveOptions {
     pub out: PathBuf,
     /// Show a progress bar on stderr.
     pub progress: bool,
+    /// The stop request the tests poll at every strain increment.
+    pub stop: crate::stop::StopFlag,
 }
 
 /// One realisation's result.
@@ -64,6 +66,7 @@ pub fn run_one<const D: usize>(opt: &CurveOptions, seed: u64) -> Result<Realizat
     let packing = Packing::<D>::generate(&shape, opt.n, &spec)?;
     packing.check_rigid()?;
     let mut sys = packing.to_system_with(opt.alpha, opt.beta, opt.gamma, opt.density, opt.model)?;
+    sys.stop = opt.stop.clone();
     let curve = loading::run(&mut sys, Vector::<D>::zeros(), size, &opt.load)?;
     let summary = loading::analyse(&curve);
     Ok(Realization {

@@ -80,6 +80,7 @@ pub(crate) fn bench_cmd(a: &BenchArgs) -> Result<()> {
                 n: None,
                 progress: false,
                 cache: (!a.no_cache).then(|| a.cache.clone()),
+                stop: dem_fit::stop::StopFlag::new(),
             },
         )
         .with_context(|| format!("dem-fit bench --scene {}", path.display()))?;

@@ -173,6 +173,7 @@ pub(crate) fn curve_cmd(a: &CurveArgs) -> Result<()> {
         realizations: a.realizations,
         out: a.out.clone(),
         progress: std::io::stderr().is_terminal(),
+        stop: stop_on_signals(),
     };
     let t = std::time::Instant::now();
     let s = dem_fit::by_dim!(dim, curve::run(&opt)).with_context(|| {

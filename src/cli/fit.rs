@@ -127,6 +127,7 @@ pub(crate) fn fit_cmd(a: &FitArgs) -> Result<()> {
         fix_theta: !a.free_theta,
         f_tol_rel: a.f_tol,
         model,
+        stop: stop_on_signals(),
     };
     let set = accuracy.settings();
     eprintln!(

@@ -122,6 +122,7 @@ pub(crate) fn impact_cmd(a: &ImpactArgs) -> Result<()> {
         n: a.n,
         progress: std::io::stderr().is_terminal(),
         cache: Some(a.cache.clone()),
+        stop: stop_on_signals(),
     };
     let s =
         impact::run(&opt).with_context(|| format!("dem-fit impact {}", scene_path.display()))?;

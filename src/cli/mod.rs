@@ -290,6 +290,27 @@ pub(crate) fn default_theta_for(protocol: Protocol, dim: usize) -> f64 {
     }
 }
 
+/// A stop flag that SIGINT and SIGTERM set, for the commands that poll one (fit, curve,
+/// impact, study accuracy): the first signal asks the run to stop at its next step or
+/// strain increment and to leave its outputs complete and flagged; a second one ends the
+/// process at once (exit status 130). Commands that do not poll keep the default
+/// handling (the signal ends them).
+pub(crate) fn stop_on_signals() -> dem_fit::stop::StopFlag {
+    let stop = dem_fit::stop::StopFlag::new();
+    let flag = stop.clone();
+    // Only the first call in a process installs the handler; a later one keeps it.
+    let _ = ctrlc::set_handler(move || {
+        if flag.requested() {
+            std::process::exit(130);
+        }
+        eprintln!(
+            "\nstop requested: finishing the current step and writing the outputs so far (again to quit at once)"
+        );
+        flag.request();
+    });
+    stop
+}
+
 pub(crate) fn check_dim(dim: usize) -> Result<()> {
     if dim != 2 && dim != 3 {
         bail!("invalid --dim {dim}: expected 2 (discs) or 3 (spheres)");

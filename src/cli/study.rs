@@ -455,6 +455,7 @@ fn levels_cmd(a: &AccuracyArgs, m: &str) -> Result<()> {
         fix_theta: true,
         f_tol_rel: None,
         model,
+        stop: stop_on_signals(),
     };
     let rows =
         levels::levels(&base, &levels_list, &a.common.out).context("dem-fit study accuracy")?;

@@ -100,6 +100,9 @@ pub struct System<const D: usize> {
     pub(super) kernel: PairKernel,
     /// The bond-angle springs (empty unless the model option `angle_stiffness` is set).
     pub angles: AngleList,
+    /// The stop request the drivers poll (quasi-static increments, impact steps): see
+    /// [`crate::stop`]. A new system's is never set.
+    pub stop: crate::stop::StopFlag,
     /// The force kernel's scratch buffers, reused across evaluations.
     pub(super) ws: Workspace,
     fire_stats: bool,
@@ -182,6 +185,7 @@ impl<const D: usize> System<D> {
             times: StageTimes::default(),
             sleep: None,
             axis_lock: None,
+            stop: crate::stop::StopFlag::new(),
             fire_stats: false,
             energies_current: false,
             avx2: simd_avx2_available(),

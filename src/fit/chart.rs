@@ -64,6 +64,26 @@ impl ChartPoint {
     }
 }
 
+/// The columns of a chart (`dem-fit reach`'s reach.csv); a chart needs the first eight.
+pub const CHART_COLUMNS: [&str; 16] = [
+    "theta",
+    "alpha_over_beta",
+    "gamma",
+    "rigid",
+    "e_t_over_beta",
+    "e_c_over_beta",
+    "st_over_ec",
+    "sc_over_ec",
+    "sc_over_st",
+    "seeds",
+    "e_c_rsem",
+    "st_rsem",
+    "sc_rsem",
+    "repulsion_onset",
+    "tensile_strain",
+    "angle_stiffness",
+];
+
 /// Parses a chart in the format of `dem-fit reach` (header
 /// `theta,alpha_over_beta,gamma,rigid,e_t_over_beta,e_c_over_beta,st_over_ec,sc_over_ec,...`);
 /// points that were not rigid are dropped.
@@ -72,16 +92,6 @@ pub fn parse(csv: &str, name: &str) -> Result<Vec<ChartPoint>> {
         path: name.to_string(),
         message: format!("line {line}: {msg}"),
     };
-    const COLUMNS: [&str; 8] = [
-        "theta",
-        "alpha_over_beta",
-        "gamma",
-        "rigid",
-        "e_t_over_beta",
-        "e_c_over_beta",
-        "st_over_ec",
-        "sc_over_ec",
-    ];
     // Flexible: a short row is reported with its line below, not as the reader's error.
     let mut reader = csv::ReaderBuilder::new()
         .flexible(true)
@@ -92,7 +102,7 @@ pub fn parse(csv: &str, name: &str) -> Result<Vec<ChartPoint>> {
     if header.is_empty() {
         return Err(bad(1, "empty chart"));
     }
-    if header.len() < COLUMNS.len() || header.iter().zip(COLUMNS).any(|(h, c)| h != c) {
+    if header.len() < 8 || header.iter().zip(&CHART_COLUMNS[..8]).any(|(h, c)| h != *c) {
         return Err(bad(1, "unexpected header"));
     }
     let mut out = Vec::new();

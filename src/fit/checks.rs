@@ -51,7 +51,16 @@ pub(super) fn check<const D: usize>(
                 seed: fit.samples.seed + CHECK_SEED_OFFSET,
                 ..fit.samples
             };
-            let c = recheck::<D>(samples, best, verified, factor, reference, failed, progress)?;
+            let c = recheck::<D>(
+                samples,
+                best,
+                verified,
+                factor,
+                reference,
+                failed,
+                progress,
+                fit.stop.clone(),
+            )?;
             fit.add_simulations(c.2);
             Ok::<_, DemError>((c.0, c.1))
         };
@@ -73,6 +82,7 @@ pub(super) fn check<const D: usize>(
 /// One check: the card (`best` at the verified β) on `samples`, with `reference` the
 /// fresh-seed means at N for the size check. Returns the check, its means (Pa) and the
 /// tests it ran; the names of the failed predictions go to `failed`.
+#[allow(clippy::too_many_arguments)]
 fn recheck<const D: usize>(
     samples: Samples,
     best: ShapeParams,
@@ -81,10 +91,11 @@ fn recheck<const D: usize>(
     reference: Option<&[f64; 4]>,
     failed: &mut Vec<String>,
     progress: bool,
+    stop: crate::stop::StopFlag,
 ) -> Result<(CardCheck, [f64; 4], usize)> {
     let t = Instant::now();
     // The objective is not used: a check only evaluates.
-    let big = Evaluator::<D>::new(samples, [1.0; 4], Weights::default());
+    let big = Evaluator::<D>::new(samples, [1.0; 4], Weights::default(), stop);
     let n = samples.n;
     if progress {
         eprintln!(

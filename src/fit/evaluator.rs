@@ -71,6 +71,8 @@ pub(super) struct Samples {
 pub(super) struct Evaluator<const D: usize> {
     /// What every evaluation runs.
     pub(super) samples: Samples,
+    /// The stop request every test polls.
+    pub(super) stop: crate::stop::StopFlag,
     targets: [f64; 4],
     weights: Weights,
     packings: Mutex<HashMap<(u64, u64), Arc<Packing<D>>>>,
@@ -96,10 +98,17 @@ pub(super) fn refusal(e: DemError) -> std::result::Result<String, DemError> {
 }
 
 impl<const D: usize> Evaluator<D> {
-    /// An evaluator of `samples` against `targets` (Pa) with `weights`; its clock starts now.
-    pub(super) fn new(samples: Samples, targets: [f64; 4], weights: Weights) -> Self {
+    /// An evaluator of `samples` against `targets` (Pa) with `weights`, whose tests stop
+    /// at `stop`; its clock starts now.
+    pub(super) fn new(
+        samples: Samples,
+        targets: [f64; 4],
+        weights: Weights,
+        stop: crate::stop::StopFlag,
+    ) -> Self {
         Evaluator {
             samples,
+            stop,
             targets,
             weights,
             packings: Mutex::new(HashMap::new()),
@@ -163,6 +172,7 @@ impl<const D: usize> Evaluator<D> {
                     self.samples.density,
                     shape.options(self.samples.model),
                 )?;
+                sys.stop = self.stop.clone();
                 let load = &self.samples.load[usize::from(kind == TestKind::Compression)];
                 let c = loading::run(&mut sys, Vector::<D>::zeros(), size, load)?;
                 self.simulations.fetch_add(1, Ordering::Relaxed);

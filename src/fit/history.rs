@@ -1,5 +1,6 @@
 //! The fit's history CSV: one row per stage-1 point, Nelder-Mead iteration and the final
-//! verification, rewritten atomically after every row.
+//! verification (and a last `interrupted` row when a stop request ended the fit),
+//! rewritten atomically after every row.
 
 use super::ShapeParams;
 use super::objective::Scaled;
@@ -10,7 +11,7 @@ use std::path::PathBuf;
 /// One row.
 #[derive(Clone, Debug)]
 pub struct Row {
-    /// `chart`, `grid`, `simplex`, `nelder-mead` or `verify`.
+    /// `chart`, `grid`, `simplex`, `nelder-mead`, `start`, `verify` or `interrupted`.
     pub stage: String,
     /// Nelder-Mead iteration (0 before the simplex).
     pub iteration: u64,
@@ -48,6 +49,32 @@ impl History {
         self.rows.push(r);
     }
 
+    /// Appends the `interrupted` row that flags a history the fit did not finish: the
+    /// last row's counts and shape (or zeros), no objective, `seconds` the fit's wall
+    /// time when it stopped.
+    pub fn mark_interrupted(&mut self, seconds: f64) {
+        let last = self.rows.last().cloned();
+        self.rows.push(Row {
+            stage: "interrupted".into(),
+            seconds,
+            scaled: None,
+            ..last.unwrap_or(Row {
+                stage: String::new(),
+                iteration: 0,
+                evaluations: 0,
+                simulations: 0,
+                seconds,
+                shape: ShapeParams {
+                    theta: f64::NAN,
+                    alpha_over_beta: f64::NAN,
+                    gamma: f64::NAN,
+                    tensile_strain: None,
+                },
+                scaled: None,
+            })
+        });
+    }
+
     /// Writes the file (atomically).
     pub fn write(&self) -> Result<()> {
         let mut t = CsvTable::new(&HEADER);
@@ -78,6 +105,11 @@ impl History {
                         (0..4).map(|k| (self.targets[k] * (1.0 + sc.rel_err[k])).to_string()),
                     );
                     cells.extend(sc.rel_err.iter().map(|e| e.to_string()));
+                }
+                None if r.stage == "interrupted" => {
+                    cells.push(String::new());
+                    cells.extend(shape);
+                    cells.resize(HEADER.len(), String::new());
                 }
                 None => {
                     // Not a rigid solid: no objective, β or predictions.

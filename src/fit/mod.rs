@@ -225,6 +225,9 @@ pub struct FitOptions {
     /// value is ignored) and γ the fit moves at Θ = [`OPTIONS_THETA`] and α/β =
     /// [`OPTIONS_ALPHA_OVER_BETA`], keeping λ and κ. Options under Eq. 3 are refused.
     pub model: ModelOptions,
+    /// The stop request (SIGINT or SIGTERM in the binary): the fit stops at the next
+    /// strain increment of any test, marks its history `interrupted` and writes no card.
+    pub stop: crate::stop::StopFlag,
 }
 
 /// The bidisperse packing fraction Θ of a fit of model options. At Θ = 1.2 with
@@ -320,11 +323,59 @@ fn run_dim<const D: usize>(opt: &FitOptions) -> Result<FitResult> {
         ..LoadSpec::new(kind)
     });
     load[0].validate()?;
-    let m = &opt.material;
-    let targets = target_values(m);
-    let name = &m.material;
-    let history_path = opt.out.join(format!("{name}-history.csv"));
+    let targets = target_values(&opt.material);
+    let history_path = opt
+        .out
+        .join(format!("{}-history.csv", opt.material.material));
     let history = Arc::new(Mutex::new(History::new(history_path.clone(), targets)));
+    let clock = std::time::Instant::now();
+    let plan = Plan {
+        n,
+        realizations,
+        max_iters,
+        check_factor,
+        load,
+        targets,
+    };
+    let result = stages::<D>(opt, &plan, &history, history_path);
+    // A stopped fit flags its history and writes no card.
+    if matches!(result, Err(DemError::Interrupted(_))) {
+        let mut h = history.lock().unwrap_or_else(|e| e.into_inner());
+        h.mark_interrupted(clock.elapsed().as_secs_f64());
+        h.write()?;
+    }
+    result
+}
+
+/// The resolved settings of a fit.
+struct Plan {
+    n: usize,
+    realizations: usize,
+    max_iters: u64,
+    check_factor: usize,
+    /// The tension and compression test settings.
+    load: [LoadSpec; 2],
+    /// E_t, E_c, σt, σc (Pa).
+    targets: [f64; 4],
+}
+
+/// The stages of [`run_dim`], writing the history to `history_path`.
+fn stages<const D: usize>(
+    opt: &FitOptions,
+    plan: &Plan,
+    history: &Arc<Mutex<History>>,
+    history_path: PathBuf,
+) -> Result<FitResult> {
+    let Plan {
+        n,
+        realizations,
+        max_iters,
+        check_factor,
+        load,
+        targets,
+    } = *plan;
+    let m = &opt.material;
+    let name = &m.material;
 
     // Stage 1: the region and the start point.
     let region = start::region::<D>(opt)?;
@@ -343,8 +394,13 @@ fn run_dim<const D: usize>(opt: &FitOptions) -> Result<FitResult> {
         load,
         model: opt.model,
     };
-    let evaluator = Arc::new(Evaluator::<D>::new(samples, targets, opt.weights));
-    let start = start::start(&region, opt, &targets, &evaluator, &history, &progress)?;
+    let evaluator = Arc::new(Evaluator::<D>::new(
+        samples,
+        targets,
+        opt.weights,
+        opt.stop.clone(),
+    ));
+    let start = start::start(&region, opt, &targets, &evaluator, history, &progress)?;
 
     // Stage 2: Nelder-Mead over the shape.
     let found = search::search(
@@ -353,12 +409,12 @@ fn run_dim<const D: usize>(opt: &FitOptions) -> Result<FitResult> {
         region.free,
         start,
         max_iters,
-        &history,
+        history,
         &progress,
     )?;
 
     // Stage 3: verification at the card's own α and β.
-    let verified = verify::verify(&evaluator, &found, &targets, &opt.weights, &history)?;
+    let verified = verify::verify(&evaluator, &found, &targets, &opt.weights, history)?;
     progress.finish();
     let fit_seconds = evaluator.seconds();
 

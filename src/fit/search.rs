@@ -200,7 +200,13 @@ pub(super) fn search<const D: usize>(
             .configure(|s| s.max_iters(max_iters))
             .add_observer(observer, ObserverMode::Always)
             .run()
-            .map_err(|e| DemError::Numerical(format!("the optimiser failed: {e}")))?;
+            .map_err(|e| {
+                if evaluator.stop.requested() {
+                    DemError::Interrupted("during the search".into())
+                } else {
+                    DemError::Numerical(format!("the optimiser failed: {e}"))
+                }
+            })?;
         let best_vec = res
             .state
             .get_best_param()

@@ -277,6 +277,7 @@ pub(super) fn assemble<const D: usize>(
     };
     let steps = (scene.duration_s / dt).ceil().max(1.0) as usize;
     let dt = scene.duration_s / steps as f64;
+    sys.stop = opt.stop.clone();
     sys.evaluate(true);
     sys.ledger.kinetic = sys.kinetic_energy();
     if scene.skip_at_rest {

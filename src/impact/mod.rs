@@ -59,7 +59,16 @@ pub struct ImpactOptions {
     pub progress: bool,
     /// Folder that caches packings between runs (None: no cache).
     pub cache: Option<PathBuf>,
+    /// The stop request (SIGINT or SIGTERM in the binary): the run stops at the next
+    /// step and writes its outputs so far, flagged incomplete.
+    pub stop: crate::stop::StopFlag,
 }
+
+/// The largest displacement of a particle in one step (units of R0) that the run
+/// accepts: ten times what the default time step allows the projectile
+/// ([`MAX_STEP_DISPLACEMENT_R0`]). Beyond it the integration has lost the contacts (the
+/// Verlet skin is 0.3-0.8 R0), and the run stops with an error naming the particle.
+pub const MAX_STEP_MOVE_R0: f64 = 0.1;
 
 /// Runs a scene.
 pub fn run(opt: &ImpactOptions) -> Result<ImpactSummary> {
@@ -137,6 +146,7 @@ pub fn sweep(
                         n: Some(n),
                         progress: false,
                         cache: cache.clone(),
+                        stop: crate::stop::StopFlag::new(),
                     },
                 )?;
                 let _ = std::fs::remove_dir_all(&dir);
@@ -244,7 +254,19 @@ fn run_dim<const D: usize>(
         },
         &mut outputs_s,
     )?;
+    // A stop request or the numerical guard ends the loop early; the outputs so far are
+    // still written, and the summary says the run is not complete.
+    let mut stopped: Option<DemError> = None;
     for step in 1..=steps {
+        if let Err(e) = sys.stop.check(|| {
+            format!(
+                "at step {step} of {steps} (t = {:.3e} s of {:.3e} s)",
+                sys.time, scene.duration_s
+            )
+        }) {
+            stopped = Some(e);
+            break;
+        }
         let t_next = step as f64 * dt;
         let is_snap = t_next >= next_snap - 0.5 * dt || (snap_dt.is_some() && step == steps);
         let is_vtk = t_next >= next_vtk - 0.5 * dt || (vtk_dt.is_some() && step == steps);
@@ -256,6 +278,17 @@ fn run_dim<const D: usize>(
             b.half_kick(&mut sys, dt);
         }
         rigid_s += t.elapsed().as_secs_f64();
+        // The guard sees the velocities the drift is about to use: a tripped step leaves
+        // the positions of the last good one. A non-finite velocity ends the run at once
+        // (the files already written stay as they are); a finite one still writes the
+        // outputs so far.
+        if let Some((e, finite)) = step_guard(&sys, step, dt, r0, speed) {
+            if !finite {
+                return Err(e);
+            }
+            stopped = Some(e);
+            break;
+        }
         drift(&mut sys, dt, None);
         let t = Instant::now();
         sys.wake_reached(wake_threshold);
@@ -270,17 +303,6 @@ fn run_dim<const D: usize>(
         sys.time += dt;
         if energy_now {
             sys.ledger.kinetic = sys.kinetic_energy();
-        }
-        if !sys
-            .v
-            .iter()
-            .take(64)
-            .all(|v| v.iter().all(|c| c.is_finite()))
-        {
-            return Err(DemError::Numerical(format!(
-                "non-finite velocity at step {step} (t = {:.3e} s)",
-                sys.time
-            )));
         }
         if is_rec {
             while next_rec <= t_next + 0.5 * dt {
@@ -312,9 +334,6 @@ fn run_dim<const D: usize>(
         b.finish_and_clear();
     }
     let loop_s = t_loop.elapsed().as_secs_f64();
-    if sys.x.iter().any(|p| !p.iter().all(|c| c.is_finite())) {
-        return Err(DemError::Numerical("non-finite position at the end".into()));
-    }
     let mut found = record::Findings::default();
     for r in recorders.iter_mut() {
         r.finish(&sys, &setting, &mut files, &mut found)?;
@@ -341,8 +360,45 @@ fn run_dim<const D: usize>(
             rigid_s,
             outputs_s,
             files,
+            stop_reason: stopped.as_ref().map(|e| e.to_string()),
         },
     );
     write_json(&opt.out.join("summary.json"), &summary)?;
-    Ok(summary)
+    match stopped {
+        Some(e) => Err(e),
+        None => Ok(summary),
+    }
+}
+
+/// The numerical guard of one step: a non-finite velocity, or a particle about to move
+/// more than [`MAX_STEP_MOVE_R0`]·R0 in the step, stops the run with an error naming the
+/// step, the particle and the likely cause; with whether the velocities are finite.
+fn step_guard<const D: usize>(
+    sys: &System<D>,
+    step: usize,
+    dt: f64,
+    r0: f64,
+    speed: f64,
+) -> Option<(DemError, bool)> {
+    let limit = MAX_STEP_MOVE_R0 * r0 / dt;
+    let limit2 = limit * limit;
+    let i = sys.v.iter().position(|v| {
+        let v2 = v.norm_squared();
+        v2.is_nan() || v2 > limit2
+    })?;
+    let v = sys.v[i].norm();
+    let finite = sys.v.iter().all(|v| v.iter().all(|c| c.is_finite()));
+    let what = if v.is_finite() {
+        format!(
+            "would move {:.3} R0 in one step (speed {v:.3e} m/s; the guard allows {MAX_STEP_MOVE_R0} R0)",
+            v * dt / r0
+        )
+    } else {
+        "has a non-finite velocity".to_string()
+    };
+    let e = DemError::Numerical(format!(
+        "step {step} (t = {:.3e} s): particle {i} {what}. Likely cause: the time step dt = {dt:.3e} s is too large for this scene's stiffness and speed (projectile {speed:.3e} m/s): remove the scene's dt_s to use the default step, or lower it",
+        sys.time
+    ));
+    Some((e, finite))
 }

@@ -32,6 +32,13 @@ pub struct ImpactSummary {
     pub schema: &'static str,
     /// Scene name.
     pub scene: String,
+    /// Whether the run reached the scene's duration. A run stopped early (a stop request,
+    /// the numerical guard) still writes its outputs so far and this summary, with
+    /// `complete: false` and the reason in `stop_reason`, and exits non-zero.
+    pub complete: bool,
+    /// Why the run stopped early (absent for a complete run).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub stop_reason: Option<String>,
     /// The effects assembled (the scene's declaration).
     pub active_effects: Vec<scene::Effect>,
     /// Target particles.
@@ -129,6 +136,8 @@ pub(super) struct LoopRecord<const D: usize> {
     pub(super) outputs_s: f64,
     /// Files written.
     pub(super) files: Vec<String>,
+    /// Why the run stopped before its end (None: it ran to the end).
+    pub(super) stop_reason: Option<String>,
 }
 
 /// The summary of an assembled and stepped run.
@@ -174,6 +183,8 @@ pub(super) fn summarise<const D: usize>(
     ImpactSummary {
         schema: "dem-fit/impact-summary/1",
         scene: scene.name.clone(),
+        complete: rec.stop_reason.is_none(),
+        stop_reason: rec.stop_reason,
         active_effects: scene.effects.clone(),
         n_target: n_t,
         n_projectile: n_p,

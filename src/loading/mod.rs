@@ -470,6 +470,8 @@ pub fn run<const D: usize>(
         if strain > spec.max_strain + 1e-12 {
             break;
         }
+        sys.stop
+            .check(|| format!("at strain {strain:.4} of the {} test", spec.kind.name()))?;
         // Move the top platen to the new strain and the free particles by the predicted
         // elastic response (`response`).
         let prev = (step - 1) as f64 * spec.strain_increment;

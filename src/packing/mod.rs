@@ -417,7 +417,9 @@ impl<const D: usize> Packing<D> {
                 .chunks_exact(8)
                 .map(|c| f64::from_le_bytes(c.try_into().unwrap_or([0; 8])))
                 .collect();
-            if vals.len() >= 2 && (vals.len() - 1).is_multiple_of(per) && vals[0] > 0.0 {
+            // A file that is not a packing of this request (truncated, corrupted, another
+            // layout) is a cache miss: the packing is made again and the file replaced.
+            if cached_is_valid::<D>(&vals, per, n, shape) {
                 let r0 = vals[0];
                 let m = (vals.len() - 1) / per;
                 let x: Vec<Vector<D>> = vals[1..1 + D * m]
@@ -454,5 +456,74 @@ impl<const D: usize> Packing<D> {
         let _ = std::fs::create_dir_all(dir);
         let _ = crate::io::write_atomic(&path, &bytes);
         Ok(p)
+    }
+}
+
+/// Whether the values of a cache file are a packing for `n` particles in `shape`: R0 and
+/// every coordinate and radius finite, R0 and the radii positive, a whole number of
+/// particles (at most 2n), each inside the shape's bounding box grown by 2R0.
+fn cached_is_valid<const D: usize>(vals: &[f64], per: usize, n: usize, shape: &Shape) -> bool {
+    if vals.len() < 2 || !(vals.len() - 1).is_multiple_of(per) {
+        return false;
+    }
+    let r0 = vals[0];
+    let m = (vals.len() - 1) / per;
+    if !(r0.is_finite() && r0 > 0.0) || m > 2 * n.max(1) {
+        return false;
+    }
+    let (lo, hi) = shape.bounds::<D>();
+    let inside = vals[1..1 + D * m].chunks_exact(D).all(|x| {
+        (0..D).all(|k| x[k].is_finite() && x[k] >= lo[k] - 2.0 * r0 && x[k] <= hi[k] + 2.0 * r0)
+    });
+    let radii = vals[1 + D * m..]
+        .iter()
+        .all(|r| r.is_finite() && *r > 0.0 && *r < 10.0 * r0);
+    inside && radii
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A cache file that is not a packing of the request (corrupted values, truncated) is
+    /// a miss: the packing is made again, the same as without a cache, and the file is
+    /// replaced by a good one.
+    #[test]
+    fn a_corrupted_cache_file_is_a_miss_not_a_packing() {
+        let dir = std::env::temp_dir().join(format!("dem-fit-cache-test-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        let shape = Shape::sized_box(Vector::<2>::repeat(0.01));
+        let spec = PackingSpec {
+            theta: 0.9,
+            protocol: Protocol::Relaxed,
+            seed: 3,
+        };
+        let fresh = Packing::<2>::generate(&shape, 300, &spec).unwrap();
+        let first = Packing::<2>::generate_cached(&shape, 300, &spec, &dir).unwrap();
+        assert_eq!(first.x, fresh.x);
+        let file = std::fs::read_dir(&dir)
+            .unwrap()
+            .next()
+            .unwrap()
+            .unwrap()
+            .path();
+        let good = std::fs::read(&file).unwrap();
+        let mut nan = good.clone();
+        nan[8..16].copy_from_slice(&f64::NAN.to_le_bytes());
+        let mut far = good.clone();
+        far[8..16].copy_from_slice(&1e3f64.to_le_bytes());
+        let truncated = good[..good.len() - 5].to_vec();
+        let zero_r0 = [0u8; 8]
+            .iter()
+            .chain(&good[8..])
+            .copied()
+            .collect::<Vec<u8>>();
+        for bad in [nan, far, truncated, zero_r0, Vec::new()] {
+            std::fs::write(&file, &bad).unwrap();
+            let p = Packing::<2>::generate_cached(&shape, 300, &spec, &dir).unwrap();
+            assert_eq!(p.x, fresh.x);
+            assert_eq!(std::fs::read(&file).unwrap(), good);
+        }
+        let _ = std::fs::remove_dir_all(&dir);
     }
 }

@@ -5,6 +5,7 @@ use std::path::{Path, PathBuf};
 /// σt/E_c and σc/E_c of the 2D bidisperse chart's point Θ = 1.2, α/β = 10
 /// (`fits/reach-2d-bidisperse.csv`), whose tests are several times cheaper than those of
 /// the dense packing (Θ ≈ 3) SiC needs.
+#[allow(dead_code)] // used by some of the test files only
 pub const LIGHT_2D: (f64, f64) = (2.383e-3, 1.008e-2);
 
 /// Writes `dir/light.json`: SiC's target file (`materials/sic.json`) renamed `light`, with
@@ -12,6 +13,7 @@ pub const LIGHT_2D: (f64, f64) = (2.383e-3, 1.008e-2);
 /// At the ratios of a charted point of low Θ a fit's tests are several times cheaper
 /// than on the dense packing SiC needs, and the fit's plumbing and rules do not depend on
 /// the targets. Returns the file's path.
+#[allow(dead_code)] // used by some of the test files only
 pub fn write_light(dir: &Path, st_over_e: f64, sc_over_e: f64) -> PathBuf {
     let exact = |v: f64| format!("\"value\": {v:e}, \"unit\": \"Pa\", \"range\": [{v:e}, {v:e}]");
     let text =

@@ -37,5 +37,6 @@ pub fn reference_sample(n: usize) -> CurveOptions {
         realizations: 1,
         out: ".".into(),
         progress: false,
+        stop: crate::stop::StopFlag::new(),
     }
 }

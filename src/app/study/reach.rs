@@ -205,24 +205,7 @@ fn reach_dim<const D: usize>(
 
 /// The reach table as CSV (what `reach.csv` holds and `dem-fit reach` prints).
 pub fn reach_csv(pts: &[ReachPoint]) -> String {
-    let mut csv = CsvTable::new(&[
-        "theta",
-        "alpha_over_beta",
-        "gamma",
-        "rigid",
-        "e_t_over_beta",
-        "e_c_over_beta",
-        "st_over_ec",
-        "sc_over_ec",
-        "sc_over_st",
-        "seeds",
-        "e_c_rsem",
-        "st_rsem",
-        "sc_rsem",
-        "repulsion_onset",
-        "tensile_strain",
-        "angle_stiffness",
-    ]);
+    let mut csv = CsvTable::new(&crate::fit::chart::CHART_COLUMNS);
     for p in pts {
         let strain = match p.model.tension {
             crate::model::TensileCriterion::Contact => "eq3".to_string(),
