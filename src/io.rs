@@ -147,4 +147,33 @@ mod tests {
             );
         }
     }
+
+    /// A full disk (the temporary file is a link to /dev/full, where every write fails
+    /// with ENOSPC): a clear error naming the file, no file at the target and no
+    /// temporary file left; an existing file at the target is kept as it was.
+    #[cfg(target_os = "linux")]
+    #[test]
+    fn a_full_disk_gives_a_clear_error_and_no_partial_file() {
+        let dir = std::env::temp_dir().join(format!("dem-fit-full-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        std::fs::create_dir_all(&dir).unwrap();
+        let card = dir.join("sic.json");
+        let tmp = dir.join(format!(".sic.json.tmp{}", std::process::id()));
+        for existing in [None, Some("the previous card\n")] {
+            if let Some(text) = existing {
+                std::fs::write(&card, text).unwrap();
+            }
+            std::os::unix::fs::symlink("/dev/full", &tmp).unwrap();
+            let e = super::write_atomic(&card, b"{ \"schema\": \"dem-fit/card/1\" }\n")
+                .unwrap_err()
+                .to_string();
+            assert!(e.contains("sic.json") && e.contains("No space left"), "{e}");
+            assert!(!tmp.exists() && std::fs::symlink_metadata(&tmp).is_err());
+            match existing {
+                None => assert!(!card.exists()),
+                Some(text) => assert_eq!(std::fs::read_to_string(&card).unwrap(), text),
+            }
+        }
+        let _ = std::fs::remove_dir_all(&dir);
+    }
 }
