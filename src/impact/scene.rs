@@ -266,13 +266,13 @@ pub struct Scene {
 /// A card path as given (absolute, or found from the current folder), or against the scene
 /// file's folder or the first folder above it that has it.
 fn resolve(c: &Path, scene_path: &Path) -> PathBuf {
-    if c.is_absolute() || c.exists() {
+    if c.is_absolute() || c.is_file() {
         return c.to_path_buf();
     }
     let dir = scene_path.parent().unwrap_or(Path::new("."));
     for base in dir.ancestors() {
         let p = base.join(c);
-        if p.exists() {
+        if p.is_file() {
             return p;
         }
     }
@@ -314,10 +314,10 @@ impl Scene {
                 None => card.clone(),
                 Some(c) => {
                     let cp = resolve(&c, path);
-                    if !cp.exists() {
+                    if !cp.is_file() {
                         return Err(bad(
                             "projectile.card",
-                            format!("no card at {}", cp.display()),
+                            format!("no card file at {:?}", cp.display().to_string()),
                         ));
                     }
                     MaterialCard::read(&cp)?
@@ -371,11 +371,11 @@ impl Scene {
         if self.target.n < 10 {
             return Err(bad("target.n", "expected at least 10 particles".into()));
         }
-        if !card_path.exists() {
+        if !card_path.is_file() {
             return Err(bad(
                 "target.card",
                 format!(
-                    "no card at {} (make it with `dem-fit --material M`)",
+                    "no card file at {:?} (make it with `dem-fit --material M`)",
                     card_path.display()
                 ),
             ));
