@@ -50,7 +50,7 @@ impl History {
     }
 
     /// Appends the `interrupted` row that flags a history the fit did not finish: the
-    /// last row's counts and shape (or zeros), no objective, `seconds` the fit's wall
+    /// last row's counts and shape (or zeros and empty shape cells), no objective, `seconds` the fit's wall
     /// time when it stopped.
     pub fn mark_interrupted(&mut self, seconds: f64) {
         let last = self.rows.last().cloned();
@@ -107,8 +107,11 @@ impl History {
                     cells.extend(sc.rel_err.iter().map(|e| e.to_string()));
                 }
                 None if r.stage == "interrupted" => {
+                    // No objective; the last shape, if the fit had reached one.
                     cells.push(String::new());
-                    cells.extend(shape);
+                    if sh.theta.is_finite() {
+                        cells.extend(shape);
+                    }
                     cells.resize(HEADER.len(), String::new());
                 }
                 None => {

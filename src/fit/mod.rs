@@ -129,20 +129,6 @@ pub struct AccuracySettings {
 }
 
 impl Accuracy {
-    /// Parses `quick`, `standard` or `precise`.
-    pub fn parse(s: &str) -> Result<Self> {
-        match s {
-            "quick" => Ok(Accuracy::Quick),
-            "standard" => Ok(Accuracy::Standard),
-            "precise" => Ok(Accuracy::Precise),
-            _ => Err(DemError::invalid(
-                "--accuracy",
-                s,
-                "quick, standard or precise",
-            )),
-        }
-    }
-
     /// The level's name.
     pub fn name(self) -> &'static str {
         match self {
