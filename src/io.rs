@@ -110,6 +110,19 @@ impl CsvTable {
         String::from_utf8_lossy(self.w.get_ref()).into_owned()
     }
 
+    /// The table's bytes so far (for checkpoints).
+    pub fn bytes(&mut self) -> Vec<u8> {
+        let _ = self.w.flush();
+        self.w.get_ref().clone()
+    }
+
+    /// A table that goes on from `bytes` of [`CsvTable::bytes`].
+    pub fn from_bytes(bytes: Vec<u8>) -> Self {
+        CsvTable {
+            w: csv::Writer::from_writer(bytes),
+        }
+    }
+
     /// Writes the table to `path` atomically.
     pub fn write(&mut self, path: &Path) -> Result<()> {
         let _ = self.w.flush();

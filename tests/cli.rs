@@ -1066,3 +1066,156 @@ fn sigterm_stops_a_fit_with_a_flagged_history_and_no_card() {
         assert!(!name.contains(".tmp"), "{name}");
     }
 }
+
+/// Every file under `dir` (relative paths, sorted).
+fn files_under(dir: &Path) -> Vec<PathBuf> {
+    fn walk(root: &Path, d: &Path, out: &mut Vec<PathBuf>) {
+        for e in std::fs::read_dir(d).unwrap().flatten() {
+            let p = e.path();
+            if p.is_dir() {
+                walk(root, &p, out);
+            } else {
+                out.push(p.strip_prefix(root).unwrap().to_path_buf());
+            }
+        }
+    }
+    let mut v = Vec::new();
+    walk(dir, dir, &mut v);
+    v.sort();
+    v
+}
+
+/// A summary without its wall-clock fields and with the output folder's name replaced.
+fn summary_sans_clock(dir: &Path) -> String {
+    let mut s = json(&dir.join("summary.json"));
+    let o = s.as_object_mut().unwrap();
+    for k in [
+        "seconds",
+        "particle_steps_per_s",
+        "stage_seconds",
+        "checkpoints",
+    ] {
+        o.remove(k);
+    }
+    s.to_string().replace(dir.to_str().unwrap(), "OUT")
+}
+
+/// Asserts that `b` holds the same files as `a`, byte for byte (summary.json apart from
+/// its wall-clock fields).
+fn assert_same_outputs(a: &Path, b: &Path) {
+    let (fa, fb) = (files_under(a), files_under(b));
+    assert_eq!(fa, fb, "different files");
+    assert!(fa.len() > 10, "{fa:?}");
+    for f in &fa {
+        if f == Path::new("summary.json") {
+            assert_eq!(summary_sans_clock(a), summary_sans_clock(b));
+        } else {
+            let (x, y) = (
+                std::fs::read(a.join(f)).unwrap(),
+                std::fs::read(b.join(f)).unwrap(),
+            );
+            assert!(x == y, "{} differs", f.display());
+        }
+    }
+}
+
+/// A killed impact (SIGKILL at an arbitrary step, after its first checkpoint) and one
+/// stopped by SIGINT, each resumed with `--resume`, give the same bytes as an
+/// uninterrupted run; a checkpoint whose scene changed is refused.
+#[test]
+fn a_killed_and_resumed_impact_gives_the_uninterrupted_outputs() {
+    let dir = tmp("resume-scene");
+    std::fs::create_dir_all(&dir).unwrap();
+    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+    // The bundled edge-on impact at N = 2000 for 40 μs, every output on: about 5 s.
+    let mut s = json(&root.join("scenes/eoi-sic.json"));
+    s["duration_s"] = 4e-5.into();
+    s["target"]["card"] = root.join("fits/sic.json").to_str().unwrap().into();
+    s["outputs"]["vtk_every_s"] = 1e-5.into();
+    s["outputs"]["fragments"] = true.into();
+    let scene = dir.join("eoi.json");
+    std::fs::write(&scene, s.to_string()).unwrap();
+    let cache = tmp("resume-cache");
+    let run_args = |out: &Path, every: &str| {
+        let mut c = bin();
+        c.args(["impact", scene.to_str().unwrap(), "--n", "2000", "--out"])
+            .arg(out)
+            .arg("--cache")
+            .arg(&cache)
+            .args(["--checkpoint-every-s", every])
+            .stderr(std::process::Stdio::piped());
+        c
+    };
+    let whole = tmp("resume-whole");
+    let out = run_args(&whole, "0").output().unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(!whole.join("checkpoint.bin").exists());
+    let resume = |out: &Path| {
+        bin()
+            .args(["impact", "--resume"])
+            .arg(out)
+            .output()
+            .unwrap()
+    };
+    // SIGKILL at an arbitrary moment after the first checkpoint.
+    let killed = tmp("resume-killed");
+    let mut child = run_args(&killed, "0.2").spawn().unwrap();
+    assert!(
+        wait_for(&killed.join("checkpoint.bin"), 120.0),
+        "no checkpoint"
+    );
+    let nanos = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .unwrap()
+        .subsec_nanos();
+    std::thread::sleep(std::time::Duration::from_millis(
+        100 + (nanos % 1500) as u64,
+    ));
+    let (code, _) = signal_and_wait(&mut child, "KILL");
+    assert_eq!(code, None, "the run ended before it was killed");
+    assert!(!killed.join("summary.json").exists());
+    // A checkpoint is for its scene: an edited scene is refused.
+    std::fs::write(&scene, s.to_string().replace("eoi-sic", "eoi-sic-edited")).unwrap();
+    let r = resume(&killed);
+    let err = String::from_utf8_lossy(&r.stderr);
+    assert!(!r.status.success());
+    assert!(
+        err.contains("checkpoint.bin") && err.contains("field header.run_id"),
+        "{err}"
+    );
+    std::fs::write(&scene, s.to_string()).unwrap();
+    let r = resume(&killed);
+    assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
+    assert_same_outputs(&whole, &killed);
+    let k = json(&killed.join("summary.json"));
+    assert_eq!(k["complete"], true);
+    assert_eq!(
+        k["checkpoints"]["resumed_at_steps"]
+            .as_array()
+            .unwrap()
+            .len(),
+        1
+    );
+    assert!(
+        !killed.join("checkpoint.bin").exists(),
+        "a completed run removes it"
+    );
+    // SIGINT: the stop writes a checkpoint at the step it stopped.
+    let stopped = tmp("resume-stopped");
+    let mut child = run_args(&stopped, "600").spawn().unwrap();
+    assert!(wait_for(&stopped.join("snapshot-002-damage.svg"), 120.0));
+    let (code, _) = signal_and_wait(&mut child, "INT");
+    assert_eq!(code, Some(130));
+    assert_eq!(json(&stopped.join("summary.json"))["complete"], false);
+    let r = resume(&stopped);
+    assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
+    assert_same_outputs(&whole, &stopped);
+    // Nothing to resume.
+    let r = resume(&stopped);
+    assert!(!r.status.success());
+    assert!(String::from_utf8_lossy(&r.stderr).contains("no checkpoint in"));
+}

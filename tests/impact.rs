@@ -65,6 +65,7 @@ fn run(path: &Path, out: &Path) -> dem_fit::error::Result<impact::ImpactSummary>
         progress: false,
         cache: None,
         stop: dem_fit::stop::StopFlag::new(),
+        checkpoint_every_s: None,
     })
 }
 
@@ -599,6 +600,7 @@ fn a_stop_request_ends_the_run_with_complete_flagged_outputs() {
         progress: false,
         cache: None,
         stop,
+        checkpoint_every_s: None,
     })
     .unwrap_err();
     assert!(matches!(e, dem_fit::DemError::Interrupted(_)), "{e}");

@@ -81,6 +81,7 @@ pub(crate) fn bench_cmd(a: &BenchArgs) -> Result<()> {
                 progress: false,
                 cache: (!a.no_cache).then(|| a.cache.clone()),
                 stop: dem_fit::stop::StopFlag::new(),
+                checkpoint_every_s: None,
             },
         )
         .with_context(|| format!("dem-fit bench --scene {}", path.display()))?;

@@ -30,6 +30,14 @@ pub(crate) struct ImpactArgs {
     /// Output folder.
     #[arg(long, default_value = "out/impact")]
     pub(crate) out: PathBuf,
+    /// Wall time between checkpoints (s): OUT/checkpoint.bin, written atomically, and also
+    /// when SIGINT or SIGTERM stops the run; removed when the run completes. 0: none.
+    #[arg(long, default_value_t = dem_fit::impact::checkpoint::DEFAULT_CHECKPOINT_EVERY_S)]
+    pub(crate) checkpoint_every_s: f64,
+    /// Continue the run whose checkpoint is in DIR, with its scene, N, cache and
+    /// checkpoint interval; the outputs go on in DIR as if the run had not stopped.
+    #[arg(long, value_name = "DIR", conflicts_with_all = ["scene", "sweep", "n", "out"])]
+    pub(crate) resume: Option<PathBuf>,
 }
 
 pub(crate) fn impact_cmd(a: &ImpactArgs) -> Result<()> {
@@ -37,6 +45,29 @@ pub(crate) fn impact_cmd(a: &ImpactArgs) -> Result<()> {
     use std::io::IsTerminal;
     if a.sweep {
         return sweep_cmd(a);
+    }
+    if !(a.checkpoint_every_s.is_finite() && a.checkpoint_every_s >= 0.0) {
+        return Err(dem_fit::DemError::invalid(
+            "--checkpoint-every-s",
+            a.checkpoint_every_s,
+            "a wall time in seconds, at least 0 (0: no checkpoints)",
+        )
+        .into());
+    }
+    if let Some(dir) = &a.resume {
+        let ck = dir.join(impact::checkpoint::CHECKPOINT_FILE);
+        eprintln!("impact: resuming the run of {}", ck.display());
+        let s = impact::resume(dir, std::io::stderr().is_terminal(), stop_on_signals())
+            .with_context(|| format!("dem-fit impact --resume {}", dir.display()))?;
+        if let Some(c) = &s.checkpoints {
+            eprintln!(
+                "resumed at step {} of {}",
+                c.resumed_at_steps.last().copied().unwrap_or(0),
+                s.steps
+            );
+        }
+        report(&s, dir);
+        return Ok(());
     }
     let Some(scene_path) = &a.scene else {
         bail!("missing SCENE: name a scene file (e.g. scenes/eoi-sic.json), or use --sweep");
@@ -123,9 +154,16 @@ pub(crate) fn impact_cmd(a: &ImpactArgs) -> Result<()> {
         progress: std::io::stderr().is_terminal(),
         cache: Some(a.cache.clone()),
         stop: stop_on_signals(),
+        checkpoint_every_s: Some(a.checkpoint_every_s),
     };
     let s =
         impact::run(&opt).with_context(|| format!("dem-fit impact {}", scene_path.display()))?;
+    report(&s, &a.out);
+    Ok(())
+}
+
+/// The end-of-run lines on stderr.
+fn report(s: &dem_fit::impact::ImpactSummary, out: &std::path::Path) {
     let t = &s.stage_seconds;
     eprintln!(
         "{} steps of {:.3e} s, {:.3e} s simulated; broken fraction {:.4}; energy balance {:.2e}, momentum {:.2e} (relative)",
@@ -171,9 +209,14 @@ pub(crate) fn impact_cmd(a: &ImpactArgs) -> Result<()> {
         t.outputs,
         s.seconds,
         s.particle_steps_per_s / 1e6,
-        a.out.display()
+        out.display()
     );
-    Ok(())
+    if let Some(c) = s.checkpoints.as_ref().filter(|c| c.written > 0) {
+        eprintln!(
+            "checkpoints: {} written in {:.2} s (every {} s of wall time)",
+            c.written, c.seconds, c.every_s
+        );
+    }
 }
 
 pub(crate) fn sweep_cmd(a: &ImpactArgs) -> Result<()> {

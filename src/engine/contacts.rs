@@ -187,3 +187,64 @@ impl<const D: usize> ContactList<D> {
         self.built = true;
     }
 }
+
+/// The evolving part of a [`ContactList`], as plain data for checkpoints: the rows, the
+/// positions at the last build and the build count. The cell list and the build buffers
+/// are scratch, remade at every build.
+#[derive(Clone, Debug, Default, serde::Serialize, serde::Deserialize)]
+pub struct ContactState {
+    /// Row starts (length N + 1; `[0]` before the first build).
+    pub row_start: Vec<u32>,
+    /// Neighbour indices.
+    pub neighbours: Vec<u32>,
+    /// Positions at the last build (m), D values per particle.
+    pub x_ref: Vec<f64>,
+    /// Builds so far.
+    pub builds: u64,
+    /// Whether the list was ever built.
+    pub built: bool,
+}
+
+impl<const D: usize> ContactList<D> {
+    /// The list's evolving state.
+    pub fn state(&self) -> ContactState {
+        ContactState {
+            row_start: self.row_start.clone(),
+            neighbours: self.neighbours.clone(),
+            x_ref: self.x_ref.iter().flat_map(|p| p.iter().copied()).collect(),
+            builds: self.builds,
+            built: self.built,
+        }
+    }
+
+    /// Puts back a state of [`ContactList::state`] for `n` particles; an error names
+    /// what does not fit.
+    pub fn restore(&mut self, s: &ContactState, n: usize) -> Result<(), String> {
+        if s.built {
+            if s.row_start.len() != n + 1 || s.x_ref.len() != n * D {
+                return Err(format!(
+                    "contacts: rows for {} particles and {} reference coordinates, for {n} particles in {D}D",
+                    s.row_start.len().saturating_sub(1),
+                    s.x_ref.len()
+                ));
+            }
+            if s.row_start.windows(2).any(|w| w[0] > w[1])
+                || s.row_start[n] as usize != s.neighbours.len()
+                || s.neighbours.iter().any(|&j| j as usize >= n)
+            {
+                return Err("contacts: the rows are not a valid list".into());
+            }
+        }
+        self.row_start.clone_from(&s.row_start);
+        self.neighbours.clone_from(&s.neighbours);
+        self.x_ref.clear();
+        self.x_ref.extend(
+            s.x_ref
+                .chunks_exact(D)
+                .map(|c| Vector::<D>::from_fn(|k, _| c[k])),
+        );
+        self.builds = s.builds;
+        self.built = s.built;
+        Ok(())
+    }
+}

@@ -1,11 +1,11 @@
 //! The energy ledger: where the energy of a run is, so that "energy is conserved" can be
 //! checked even though breaking bonds removes spring energy at once.
 
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 
 /// Energies of a system (J). `total()` is conserved by an isolated run: kinetic plus
 /// potential plus what breaking dissipated, minus the work done on the system from outside.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
 pub struct EnergyLedger {
     /// Kinetic energy Σ ½mv² (J).
     pub kinetic: f64,

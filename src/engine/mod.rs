@@ -13,6 +13,7 @@ pub mod par;
 mod relax;
 mod simd;
 mod sleep;
+mod state;
 mod system;
 mod timestep;
 pub mod verlet;
@@ -20,11 +21,13 @@ mod workspace;
 
 pub use cells::{Boundary, CellList};
 pub use contacts::ContactList;
+pub use contacts::ContactState;
 pub use fire::{FireParams, FireReport, Relax};
 pub use kernel::simd_avx2_available;
 pub use ledger::EnergyLedger;
 pub use network::{Bond, BondEntry, BondNetwork, BreakEvent, FailureMode, pairs_within};
-pub use sleep::Sleep;
+pub use sleep::{Sleep, SleepState};
+pub use state::SystemState;
 pub use system::AxisLock;
 pub use system::{DEFAULT_DT_FACTOR, DEFAULT_SKIN_R0, Interactions, StageTimes, System};
 

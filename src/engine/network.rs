@@ -6,7 +6,7 @@
 //! Eq. 1 ("ever-bonded pairs keep d0").
 
 use crate::dim::Vector;
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 
 /// One bond as seen from one of its particles (a view of the network's arrays).
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -25,7 +25,7 @@ pub struct BondEntry {
 pub const BOND_PADDING: usize = 4;
 
 /// A bond between particles `i < j` with rest length `d0` (m).
-#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Bond {
     /// First particle (the smaller index).
     pub i: u32,
@@ -36,7 +36,7 @@ pub struct Bond {
 }
 
 /// How a bond failed.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
 pub enum FailureMode {
     /// d > R_i + R_j (Eq. 3; 2R0 for one radius).
     Tension,
@@ -45,7 +45,7 @@ pub enum FailureMode {
 }
 
 /// A record of one broken bond, as LAMMPS's BPM package logs them.
-#[derive(Clone, Copy, Debug, Serialize)]
+#[derive(Clone, Copy, Debug, Serialize, Deserialize)]
 pub struct BreakEvent {
     /// Index of the bond in [`BondNetwork::bonds`].
     pub bond: u32,

@@ -152,3 +152,53 @@ impl<const D: usize> System<D> {
         self.sleep.as_ref().map_or(0, |s| s.woken.len())
     }
 }
+
+/// The evolving part of a [`Sleep`], as plain data for checkpoints (the owners are
+/// derived from the bonds).
+#[derive(Clone, Debug, serde::Serialize, serde::Deserialize)]
+pub struct SleepState {
+    /// See [`Sleep::awake`].
+    pub awake: Vec<bool>,
+    /// See [`Sleep::bonds`].
+    pub bonds: Vec<bool>,
+    /// See [`Sleep::woken`].
+    pub woken: Vec<u32>,
+    /// Awake chunks known to have only awake partners.
+    pub interior: Vec<bool>,
+    /// Contact-list builds when `interior` was last valid.
+    pub builds_seen: u64,
+}
+
+impl Sleep {
+    /// The evolving state.
+    pub fn state(&self) -> SleepState {
+        SleepState {
+            awake: self.awake.clone(),
+            bonds: self.bonds.clone(),
+            woken: self.woken.clone(),
+            interior: self.interior.clone(),
+            builds_seen: self.builds_seen,
+        }
+    }
+
+    /// Puts back a state of [`Sleep::state`]; an error names what does not fit.
+    pub fn restore(&mut self, s: &SleepState) -> Result<(), String> {
+        let nc = self.awake.len();
+        if s.awake.len() != nc
+            || s.bonds.len() != nc
+            || s.interior.len() != nc
+            || s.woken.iter().any(|&c| c as usize >= nc)
+        {
+            return Err(format!(
+                "sleep: {} chunks in the checkpoint, {nc} in the system",
+                s.awake.len()
+            ));
+        }
+        self.awake.clone_from(&s.awake);
+        self.bonds.clone_from(&s.bonds);
+        self.woken.clone_from(&s.woken);
+        self.interior.clone_from(&s.interior);
+        self.builds_seen = s.builds_seen;
+        Ok(())
+    }
+}

@@ -17,6 +17,7 @@
 //! files) and summarise ([`summary`], `summary.json`).
 
 mod assemble;
+pub mod checkpoint;
 mod damage;
 pub mod fragments;
 mod record;
@@ -60,8 +61,11 @@ pub struct ImpactOptions {
     /// Folder that caches packings between runs (None: no cache).
     pub cache: Option<PathBuf>,
     /// The stop request (SIGINT or SIGTERM in the binary): the run stops at the next
-    /// step and writes its outputs so far, flagged incomplete.
+    /// step and writes its outputs so far, flagged incomplete (and a checkpoint, when
+    /// checkpoints are on).
     pub stop: crate::stop::StopFlag,
+    /// Wall time between checkpoints (s; [`checkpoint`]); None or 0: no checkpoints.
+    pub checkpoint_every_s: Option<f64>,
 }
 
 /// The largest displacement of a particle in one step (units of R0) that the run
@@ -85,7 +89,35 @@ pub fn run_scene(
     if opt.n == Some(0) {
         return Err(DemError::invalid("--n", 0, "at least 10 particles"));
     }
-    crate::by_dim!(scene.dim, run_dim(scene, card, opt))
+    crate::by_dim!(scene.dim, run_dim(scene, card, opt, None))
+}
+
+/// Continues the run whose checkpoint is in `dir` (`dem-fit impact --resume DIR`): its
+/// scene, card, N, cache and checkpoint interval, writing to `dir`. The checkpoint must
+/// come from this build and the scene and card must be unchanged; the outputs are then
+/// those of the uninterrupted run.
+pub fn resume(
+    dir: &std::path::Path,
+    progress: bool,
+    stop: crate::stop::StopFlag,
+) -> Result<ImpactSummary> {
+    let (header, body) = checkpoint::read(dir)?;
+    let (scene, card, _) = Scene::read(&header.scene_path)?;
+    checkpoint::check_run(dir, &header, &scene, &card)?;
+    let opt = checkpoint::resume_options(dir, &header, progress, stop);
+    if header.step >= header.steps {
+        return Err(DemError::Parse {
+            path: dir.join(checkpoint::CHECKPOINT_FILE).display().to_string(),
+            message: format!(
+                "field header.step: {} of {} steps: nothing left to run",
+                header.step, header.steps
+            ),
+        });
+    }
+    crate::by_dim!(
+        scene.dim,
+        run_dim(&scene, &card, &opt, Some((header.step, body.clone())))
+    )
 }
 
 /// One point of `dem-fit impact --sweep` (the paper's Fig. 6b).
@@ -147,6 +179,7 @@ pub fn sweep(
                         progress: false,
                         cache: cache.clone(),
                         stop: crate::stop::StopFlag::new(),
+                        checkpoint_every_s: None,
                     },
                 )?;
                 let _ = std::fs::remove_dir_all(&dir);
@@ -176,6 +209,7 @@ fn run_dim<const D: usize>(
     scene: &Scene,
     card: &crate::card::MaterialCard,
     opt: &ImpactOptions,
+    resume: Option<(usize, checkpoint::Body)>,
 ) -> Result<ImpactSummary> {
     let t0 = Instant::now();
     // Stage 1: assemble.
@@ -198,31 +232,8 @@ fn run_dim<const D: usize>(
     // next such time (within half a step), so the last snapshot is at the end.
     let rec_dt = scene.outputs.record_every_s;
     let snap_dt = scene.outputs.snapshots_every_s;
-    let mut next_rec = rec_dt;
-    let mut next_snap = snap_dt.unwrap_or(f64::INFINITY);
-    let mut snap_idx = 0usize;
     let vtk_dt = scene.outputs.vtk_every_s;
-    let mut next_vtk = vtk_dt.unwrap_or(f64::INFINITY);
-    let mut vtk_idx = 0usize;
     let wake_threshold = scene.wake_speed_fraction * speed;
-    let e0 = sys.ledger;
-    let p0 = sys.momentum();
-    let p_scale: f64 = (0..sys.len()).map(|i| sys.mass[i] * sys.v[i].norm()).sum();
-    let setup = t0.elapsed().as_secs_f64();
-    let mut outputs_s = 0.0;
-    let mut rigid_s = 0.0;
-    let mut files = Vec::new();
-    let bar = opt.progress.then(|| {
-        let b = indicatif::ProgressBar::new(steps as u64);
-        b.set_style(
-            indicatif::ProgressStyle::with_template(
-                "{prefix} [{bar:30}] {pos}/{len} steps, {elapsed}, ETA {eta}",
-            )
-            .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
-        );
-        b.set_prefix(format!("impact {}", scene.name));
-        b
-    });
     let want_energy = scene.outputs.energy_ledger;
     let setting = record::Setting {
         scene,
@@ -237,40 +248,162 @@ fn run_dim<const D: usize>(
         dt,
     };
     let mut recorders = record::recorders(&setting)?;
+    let ckpt_path = opt.out.join(checkpoint::CHECKPOINT_FILE);
+    let bad_ckpt = |what: String| DemError::Parse {
+        path: ckpt_path.display().to_string(),
+        message: format!("field body.{what}"),
+    };
+    // The loop's state: fresh, or the checkpoint's.
+    let (mut lp, first) = match resume {
+        None => {
+            let p0 = sys.momentum();
+            let lp = checkpoint::LoopState {
+                next_rec: rec_dt,
+                next_snap: snap_dt.unwrap_or(f64::INFINITY),
+                next_vtk: vtk_dt.unwrap_or(f64::INFINITY),
+                e0: sys.ledger,
+                p0: p0.iter().copied().collect(),
+                p_scale: (0..sys.len()).map(|i| sys.mass[i] * sys.v[i].norm()).sum(),
+                setup: t0.elapsed().as_secs_f64(),
+                ..Default::default()
+            };
+            (lp, 1)
+        }
+        Some((step, ck)) => {
+            sys.restore(&ck.state).map_err(bad_ckpt)?;
+            match (&mut body, &ck.body_v) {
+                (Some(b), Some(v)) if v.len() == D => {
+                    b.v = crate::dim::Vector::<D>::from_fn(|k, _| v[k]);
+                }
+                (None, None) => {}
+                _ => {
+                    return Err(bad_ckpt(
+                        "body_v: does not match the scene's projectile".into(),
+                    ));
+                }
+            }
+            if ck.recorders.len() != recorders.len() {
+                return Err(bad_ckpt(format!(
+                    "recorders: {} in the checkpoint, {} outputs declared",
+                    ck.recorders.len(),
+                    recorders.len()
+                )));
+            }
+            for (k, (r, b)) in recorders.iter_mut().zip(&ck.recorders).enumerate() {
+                r.load(b)
+                    .map_err(|e| bad_ckpt(format!("recorders[{k}]: {e}")))?;
+            }
+            let mut lp = ck.lp;
+            lp.resumed_at_steps.push(step);
+            lp.setup += t0.elapsed().as_secs_f64();
+            (lp, step + 1)
+        }
+    };
+    let e0 = lp.e0;
+    let p0 = crate::dim::Vector::<D>::from_fn(|k, _| lp.p0.get(k).copied().unwrap_or(0.0));
+    let p_scale = lp.p_scale;
+    // Wall time of this process's part of the run, added to the checkpoint's.
+    let (out0, rigid0, loop0, seconds0) = (lp.outputs_s, lp.rigid_s, lp.loop_s, lp.seconds);
+    let mut outputs_s = 0.0;
+    let mut rigid_s = 0.0;
+    let bar = opt.progress.then(|| {
+        let b = indicatif::ProgressBar::new(steps as u64);
+        b.set_style(
+            indicatif::ProgressStyle::with_template(
+                "{prefix} [{bar:30}] {pos}/{len} steps, {elapsed}, ETA {eta}",
+            )
+            .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
+        );
+        b.set_prefix(format!("impact {}", scene.name));
+        b.set_position(first as u64 - 1);
+        b
+    });
     let t_loop = Instant::now();
-    let mut record = |sys: &System<D>, at: record::Frame, out_s: &mut f64| -> Result<()> {
+    fn record<const D: usize>(
+        recorders: &mut [Box<dyn record::Recorder<D>>],
+        sys: &System<D>,
+        at: record::Frame,
+        setting: &record::Setting<D>,
+        files: &mut Vec<String>,
+        out_s: &mut f64,
+    ) -> Result<()> {
         let t = Instant::now();
         for r in recorders.iter_mut() {
-            r.record(sys, at, &setting, &mut files)?;
+            r.record(sys, at, setting, files)?;
         }
         *out_s += t.elapsed().as_secs_f64();
         Ok(())
+    }
+    if first == 1 {
+        record(
+            &mut recorders,
+            &sys,
+            record::Frame {
+                snap: snap_dt.map(|_| 0),
+                vtk: vtk_dt.map(|_| 0),
+            },
+            &setting,
+            &mut lp.files,
+            &mut outputs_s,
+        )?;
+    }
+    let every = opt.checkpoint_every_s.filter(|&t| t > 0.0);
+    let mut last_ckpt = Instant::now();
+    // Writes a checkpoint of the state after `step` steps.
+    let save = |step: usize,
+                sys: &System<D>,
+                body: &Option<assemble::RigidBody<D>>,
+                recorders: &mut [Box<dyn record::Recorder<D>>],
+                lp: &mut checkpoint::LoopState,
+                parts: [f64; 4]|
+     -> Result<()> {
+        let Some(every_s) = every else {
+            return Ok(());
+        };
+        let t = Instant::now();
+        let [o, r, l, s] = parts;
+        let mut lp2 = lp.clone();
+        (lp2.outputs_s, lp2.rigid_s, lp2.loop_s, lp2.seconds) =
+            (out0 + o, rigid0 + r, loop0 + l, seconds0 + s);
+        lp2.written += 1;
+        let b = checkpoint::Body {
+            state: sys.state(),
+            body_v: body.as_ref().map(|b| b.v.iter().copied().collect()),
+            lp: lp2,
+            recorders: recorders.iter_mut().map(|r| r.save()).collect(),
+        };
+        let h = checkpoint::header(scene, card, opt, every_s, step, steps, sys.time);
+        checkpoint::write(&opt.out, &h, &b)?;
+        lp.written += 1;
+        lp.write_s += t.elapsed().as_secs_f64();
+        Ok(())
     };
-    record(
-        &sys,
-        record::Frame {
-            snap: snap_dt.map(|_| 0),
-            vtk: vtk_dt.map(|_| 0),
-        },
-        &mut outputs_s,
-    )?;
     // A stop request or the numerical guard ends the loop early; the outputs so far are
     // still written, and the summary says the run is not complete.
     let mut stopped: Option<DemError> = None;
-    for step in 1..=steps {
+    for step in first..=steps {
         if let Err(e) = sys.stop.check(|| {
             format!(
                 "at step {step} of {steps} (t = {:.3e} s of {:.3e} s)",
                 sys.time, scene.duration_s
             )
         }) {
+            let l = t_loop.elapsed().as_secs_f64();
+            save(
+                step - 1,
+                &sys,
+                &body,
+                &mut recorders,
+                &mut lp,
+                [outputs_s, rigid_s, l, t0.elapsed().as_secs_f64()],
+            )?;
             stopped = Some(e);
             break;
         }
         let t_next = step as f64 * dt;
-        let is_snap = t_next >= next_snap - 0.5 * dt || (snap_dt.is_some() && step == steps);
-        let is_vtk = t_next >= next_vtk - 0.5 * dt || (vtk_dt.is_some() && step == steps);
-        let is_rec = t_next >= next_rec - 0.5 * dt || is_snap || is_vtk || step == steps;
+        let is_snap = t_next >= lp.next_snap - 0.5 * dt || (snap_dt.is_some() && step == steps);
+        let is_vtk = t_next >= lp.next_vtk - 0.5 * dt || (vtk_dt.is_some() && step == steps);
+        let is_rec = t_next >= lp.next_rec - 0.5 * dt || is_snap || is_vtk || step == steps;
         let energy_now = (want_energy && is_rec) || step == steps;
         half_kick(&mut sys, dt);
         let t = Instant::now();
@@ -305,24 +438,43 @@ fn run_dim<const D: usize>(
             sys.ledger.kinetic = sys.kinetic_energy();
         }
         if is_rec {
-            while next_rec <= t_next + 0.5 * dt {
-                next_rec += rec_dt;
+            while lp.next_rec <= t_next + 0.5 * dt {
+                lp.next_rec += rec_dt;
             }
             let snap = is_snap.then(|| {
-                snap_idx += 1;
-                while next_snap <= t_next + 0.5 * dt {
-                    next_snap += snap_dt.unwrap_or(f64::INFINITY);
+                lp.snap_idx += 1;
+                while lp.next_snap <= t_next + 0.5 * dt {
+                    lp.next_snap += snap_dt.unwrap_or(f64::INFINITY);
                 }
-                snap_idx
+                lp.snap_idx
             });
             let vtk = is_vtk.then(|| {
-                vtk_idx += 1;
-                while next_vtk <= t_next + 0.5 * dt {
-                    next_vtk += vtk_dt.unwrap_or(f64::INFINITY);
+                lp.vtk_idx += 1;
+                while lp.next_vtk <= t_next + 0.5 * dt {
+                    lp.next_vtk += vtk_dt.unwrap_or(f64::INFINITY);
                 }
-                vtk_idx
+                lp.vtk_idx
             });
-            record(&sys, record::Frame { snap, vtk }, &mut outputs_s)?;
+            record(
+                &mut recorders,
+                &sys,
+                record::Frame { snap, vtk },
+                &setting,
+                &mut lp.files,
+                &mut outputs_s,
+            )?;
+        }
+        if every.is_some_and(|e| last_ckpt.elapsed().as_secs_f64() >= e) && step < steps {
+            let l = t_loop.elapsed().as_secs_f64();
+            save(
+                step,
+                &sys,
+                &body,
+                &mut recorders,
+                &mut lp,
+                [outputs_s, rigid_s, l, t0.elapsed().as_secs_f64()],
+            )?;
+            last_ckpt = Instant::now();
         }
         if let Some(b) = &bar
             && step % 256 == 0
@@ -333,8 +485,9 @@ fn run_dim<const D: usize>(
     if let Some(b) = bar {
         b.finish_and_clear();
     }
-    let loop_s = t_loop.elapsed().as_secs_f64();
+    let loop_s = loop0 + t_loop.elapsed().as_secs_f64();
     let mut found = record::Findings::default();
+    let mut files = std::mem::take(&mut lp.files);
     for r in recorders.iter_mut() {
         r.finish(&sys, &setting, &mut files, &mut found)?;
     }
@@ -345,6 +498,7 @@ fn run_dim<const D: usize>(
         body,
         ..assembly
     };
+    let complete = stopped.is_none();
     let summary = summary::summarise(
         scene,
         card,
@@ -354,16 +508,25 @@ fn run_dim<const D: usize>(
             e0,
             p0,
             p_scale,
-            seconds: t0.elapsed().as_secs_f64(),
-            setup,
+            seconds: seconds0 + t0.elapsed().as_secs_f64(),
+            setup: lp.setup,
             loop_s,
-            rigid_s,
-            outputs_s,
+            rigid_s: rigid0 + rigid_s,
+            outputs_s: out0 + outputs_s,
             files,
             stop_reason: stopped.as_ref().map(|e| e.to_string()),
+            checkpoints: every.map(|every_s| summary::CheckpointRecord {
+                every_s,
+                written: lp.written,
+                seconds: lp.write_s,
+                resumed_at_steps: lp.resumed_at_steps.clone(),
+            }),
         },
     );
     write_json(&opt.out.join("summary.json"), &summary)?;
+    if complete {
+        checkpoint::remove(&opt.out);
+    }
     match stopped {
         Some(e) => Err(e),
         None => Ok(summary),

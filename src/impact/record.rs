@@ -6,6 +6,7 @@
 //! Adding an output: a field in `scene::Outputs`, a recorder here, and one line in
 //! [`recorders`].
 
+use super::checkpoint::{decode, encode};
 use super::damage::{damage_profile, particle_damage};
 use super::fragments::{self, Fragment};
 use super::scene::Scene;
@@ -70,6 +71,14 @@ pub(super) trait Recorder<const D: usize> {
         _s: &Setting<D>,
         _files: &mut Vec<String>,
     ) -> Result<()> {
+        Ok(())
+    }
+    /// The recorder's buffers, for a checkpoint.
+    fn save(&mut self) -> Vec<u8> {
+        Vec::new()
+    }
+    /// Puts back buffers of [`Recorder::save`].
+    fn load(&mut self, _bytes: &[u8]) -> std::result::Result<(), String> {
         Ok(())
     }
     /// Writes the output's files after the last step and puts what it measured into
@@ -169,6 +178,16 @@ struct Profile {
 }
 
 impl<const D: usize> Recorder<D> for Profile {
+    fn save(&mut self) -> Vec<u8> {
+        encode(&(self.csv.bytes(), &self.curves))
+    }
+
+    fn load(&mut self, b: &[u8]) -> std::result::Result<(), String> {
+        let (csv, curves) = decode(b)?;
+        (self.csv, self.curves) = (CsvTable::from_bytes(csv), curves);
+        Ok(())
+    }
+
     fn record(
         &mut self,
         sys: &System<D>,
@@ -224,6 +243,16 @@ struct Damage {
 }
 
 impl<const D: usize> Recorder<D> for Damage {
+    fn save(&mut self) -> Vec<u8> {
+        encode(&(self.csv.bytes(), &self.pts))
+    }
+
+    fn load(&mut self, b: &[u8]) -> std::result::Result<(), String> {
+        let (csv, pts) = decode(b)?;
+        (self.csv, self.pts) = (CsvTable::from_bytes(csv), pts);
+        Ok(())
+    }
+
     fn record(
         &mut self,
         sys: &System<D>,
@@ -266,6 +295,16 @@ struct Front {
 }
 
 impl<const D: usize> Recorder<D> for Front {
+    fn save(&mut self) -> Vec<u8> {
+        encode(&(self.csv.bytes(), &self.pts))
+    }
+
+    fn load(&mut self, b: &[u8]) -> std::result::Result<(), String> {
+        let (csv, pts) = decode(b)?;
+        (self.csv, self.pts) = (CsvTable::from_bytes(csv), pts);
+        Ok(())
+    }
+
     fn record(
         &mut self,
         sys: &System<D>,
@@ -313,6 +352,16 @@ struct Edge {
 }
 
 impl<const D: usize> Recorder<D> for Edge {
+    fn save(&mut self) -> Vec<u8> {
+        encode(&(self.csv.bytes(), &self.pts))
+    }
+
+    fn load(&mut self, b: &[u8]) -> std::result::Result<(), String> {
+        let (csv, pts) = decode(b)?;
+        (self.csv, self.pts) = (CsvTable::from_bytes(csv), pts);
+        Ok(())
+    }
+
     fn record(
         &mut self,
         sys: &System<D>,
@@ -438,6 +487,15 @@ struct Snapshots {
 }
 
 impl<const D: usize> Recorder<D> for Snapshots {
+    fn save(&mut self) -> Vec<u8> {
+        encode(&self.csv.bytes())
+    }
+
+    fn load(&mut self, b: &[u8]) -> std::result::Result<(), String> {
+        self.csv = CsvTable::from_bytes(decode(b)?);
+        Ok(())
+    }
+
     fn record(
         &mut self,
         sys: &System<D>,
@@ -522,6 +580,15 @@ struct Energy {
 }
 
 impl<const D: usize> Recorder<D> for Energy {
+    fn save(&mut self) -> Vec<u8> {
+        encode(&self.csv.bytes())
+    }
+
+    fn load(&mut self, b: &[u8]) -> std::result::Result<(), String> {
+        self.csv = CsvTable::from_bytes(decode(b)?);
+        Ok(())
+    }
+
     fn record(
         &mut self,
         sys: &System<D>,

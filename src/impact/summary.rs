@@ -25,6 +25,19 @@ pub struct StageSeconds {
     pub outputs: f64,
 }
 
+/// The checkpoints of a run (`summary.json`'s `checkpoints`).
+#[derive(Clone, Debug, Serialize)]
+pub struct CheckpointRecord {
+    /// Wall time between checkpoints (s).
+    pub every_s: f64,
+    /// Checkpoints written, over all parts of a resumed run.
+    pub written: usize,
+    /// Wall time spent writing them (s).
+    pub seconds: f64,
+    /// The steps the run was resumed from (empty: never resumed).
+    pub resumed_at_steps: Vec<usize>,
+}
+
 /// `summary.json` of a run.
 #[derive(Clone, Debug, Serialize)]
 pub struct ImpactSummary {
@@ -111,6 +124,9 @@ pub struct ImpactSummary {
     pub expected_strengths_pa: Option<(f64, f64)>,
     /// Wall time per stage.
     pub stage_seconds: StageSeconds,
+    /// Checkpoints of the run (absent when they were off).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub checkpoints: Option<CheckpointRecord>,
     /// Files written.
     pub files: Vec<String>,
 }
@@ -138,6 +154,8 @@ pub(super) struct LoopRecord<const D: usize> {
     pub(super) files: Vec<String>,
     /// Why the run stopped before its end (None: it ran to the end).
     pub(super) stop_reason: Option<String>,
+    /// The run's checkpoints (None: they were off).
+    pub(super) checkpoints: Option<CheckpointRecord>,
 }
 
 /// The summary of an assembled and stepped run.
@@ -237,5 +255,6 @@ pub(super) fn summarise<const D: usize>(
             outputs: rec.outputs_s,
         },
         files: rec.files,
+        checkpoints: rec.checkpoints,
     }
 }
