@@ -1219,3 +1219,100 @@ fn a_killed_and_resumed_impact_gives_the_uninterrupted_outputs() {
     assert!(!r.status.success());
     assert!(String::from_utf8_lossy(&r.stderr).contains("no checkpoint in"));
 }
+
+/// A card without its wall-clock fields (`seconds`, `fit_seconds`, at any depth).
+fn card_sans_clock(path: &Path) -> serde_json::Value {
+    fn strip(v: &mut serde_json::Value) {
+        match v {
+            serde_json::Value::Object(o) => {
+                o.remove("seconds");
+                o.remove("fit_seconds");
+                o.values_mut().for_each(strip);
+            }
+            serde_json::Value::Array(a) => a.iter_mut().for_each(strip),
+            _ => {}
+        }
+    }
+    let mut v = json(path);
+    strip(&mut v);
+    v
+}
+
+/// A fit killed (SIGKILL) after some evaluations and started again with the same
+/// command replays them from its evaluation log and writes the uninterrupted fit's card,
+/// plots and history (wall times apart); the log is removed once the card is written.
+#[test]
+fn a_killed_fit_started_again_replays_its_log_and_writes_the_same_card() {
+    let dir = tmp("resume-fit");
+    let (st, sc) = common::LIGHT_2D;
+    common::write_light(&dir.join("mats"), st, sc);
+    let fit = |out: &Path| {
+        let mut c = bin();
+        c.args(["--material", "light", "--materials"])
+            .arg(dir.join("mats"))
+            .args(["--n", "120", "--realizations", "1", "--max-iters", "2"])
+            .args(["--check", "0", "--out"])
+            .arg(out);
+        c
+    };
+    let whole = dir.join("whole");
+    let out = fit(&whole).output().unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(!whole.join("light-evaluations.log").exists());
+    let killed = dir.join("killed");
+    let mut child = fit(&killed)
+        .stderr(std::process::Stdio::null())
+        .spawn()
+        .unwrap();
+    // Each record holds an evaluation's curves (about 36 kB here): wait for two.
+    let log = killed.join("light-evaluations.log");
+    let t = std::time::Instant::now();
+    while std::fs::metadata(&log).map_or(0, |m| m.len()) < 72_000 {
+        assert!(t.elapsed().as_secs() < 120, "the log did not grow");
+        std::thread::sleep(std::time::Duration::from_millis(5));
+    }
+    let (code, _) = signal_and_wait(&mut child, "KILL");
+    assert_eq!(code, None, "the fit ended before it was killed");
+    assert!(!killed.join("light.json").exists());
+    let out = fit(&killed).output().unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{err}");
+    let replayed: usize = err
+        .split("replaying ")
+        .nth(1)
+        .and_then(|s| s.split(' ').next())
+        .and_then(|s| s.parse().ok())
+        .unwrap_or_else(|| panic!("no replay: {err}"));
+    assert!(replayed >= 2, "{err}");
+    assert_eq!(
+        card_sans_clock(&whole.join("light.json")),
+        card_sans_clock(&killed.join("light.json"))
+    );
+    for f in ["light-tension.svg", "light-compression.svg"] {
+        assert!(
+            std::fs::read(whole.join(f)).unwrap() == std::fs::read(killed.join(f)).unwrap(),
+            "{f} differs"
+        );
+    }
+    let (a, b) = (
+        common::Table::read(&whole.join("light-history.csv")),
+        common::Table::read(&killed.join("light-history.csv")),
+    );
+    let secs = a.header.iter().position(|h| h == "seconds").unwrap();
+    let sans = |t: &common::Table| -> Vec<Vec<String>> {
+        t.rows
+            .iter()
+            .map(|r| {
+                let mut r = r.clone();
+                r.remove(secs);
+                r
+            })
+            .collect()
+    };
+    assert_eq!(sans(&a), sans(&b));
+    assert!(!log.exists(), "a complete fit removes its log");
+}

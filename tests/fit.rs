@@ -51,6 +51,7 @@ fn options(out: PathBuf, n: usize) -> FitOptions {
         f_tol_rel: None,
         model: ModelOptions::PAPER,
         stop: dem_fit::stop::StopFlag::new(),
+        resume: false,
     }
 }
 

@@ -51,6 +51,11 @@ pub(crate) struct FitArgs {
     /// protocol without a bundled chart always has Θ in the simplex).
     #[arg(long)]
     pub(crate) free_theta: bool,
+    /// Start afresh: remove the evaluation log OUT/M-evaluations.log that an unfinished
+    /// run of this fit left (by default a fit started again after a kill or a stop
+    /// replays it, and writes the same card).
+    #[arg(long)]
+    pub(crate) fresh: bool,
     /// FIRE force tolerance of the tests, relative to β·R0² (default: 1e-3 on the
     /// bidisperse packing, 2e-4 on the others); the card records it.
     #[arg(long)]
@@ -128,7 +133,17 @@ pub(crate) fn fit_cmd(a: &FitArgs) -> Result<()> {
         f_tol_rel: a.f_tol,
         model,
         stop: stop_on_signals(),
+        resume: true,
     };
+    if a.fresh {
+        let log = opt
+            .out
+            .join(format!("{}-evaluations.log", opt.material.material));
+        if log.exists() {
+            std::fs::remove_file(&log)
+                .with_context(|| format!("--fresh: removing {}", log.display()))?;
+        }
+    }
     let set = accuracy.settings();
     eprintln!(
         "fit {m} ({}D, {} accuracy: N = {}, {} realisations, <= {} iterations; weights E_t {}, E_c {}, σt {}, σc {})",

@@ -456,6 +456,7 @@ fn levels_cmd(a: &AccuracyArgs, m: &str) -> Result<()> {
         f_tol_rel: None,
         model,
         stop: stop_on_signals(),
+        resume: true,
     };
     let rows =
         levels::levels(&base, &levels_list, &a.common.out).context("dem-fit study accuracy")?;

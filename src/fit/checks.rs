@@ -60,6 +60,7 @@ pub(super) fn check<const D: usize>(
                 failed,
                 progress,
                 fit.stop.clone(),
+                fit.log.clone(),
             )?;
             fit.add_simulations(c.2);
             Ok::<_, DemError>((c.0, c.1))
@@ -92,10 +93,11 @@ fn recheck<const D: usize>(
     failed: &mut Vec<String>,
     progress: bool,
     stop: crate::stop::StopFlag,
+    log: Option<std::sync::Arc<super::log::EvalLog>>,
 ) -> Result<(CardCheck, [f64; 4], usize)> {
     let t = Instant::now();
     // The objective is not used: a check only evaluates.
-    let big = Evaluator::<D>::new(samples, [1.0; 4], Weights::default(), stop);
+    let big = Evaluator::<D>::new(samples, [1.0; 4], Weights::default(), stop, log);
     let n = samples.n;
     if progress {
         eprintln!(

@@ -5,6 +5,7 @@
 
 use super::BETA_REF;
 use super::history::Row;
+use super::log::{EvalLog, Outcome, Record};
 use super::objective::{Scaled, Weights, scale};
 use super::shape::ShapeParams;
 use crate::dim::Vector;
@@ -80,6 +81,9 @@ pub(super) struct Evaluator<const D: usize> {
     simulations: AtomicUsize,
     evaluations: AtomicUsize,
     start: Instant,
+    /// The evaluation log the evaluations are replayed from and appended to (None: no
+    /// log).
+    pub(super) log: Option<Arc<EvalLog>>,
     /// Shapes the search refused because a test of theirs failed numerically (see
     /// [`refusal`]), in plain words, in the order they were met.
     refused: Mutex<Vec<String>>,
@@ -99,16 +103,18 @@ pub(super) fn refusal(e: DemError) -> std::result::Result<String, DemError> {
 
 impl<const D: usize> Evaluator<D> {
     /// An evaluator of `samples` against `targets` (Pa) with `weights`, whose tests stop
-    /// at `stop`; its clock starts now.
+    /// at `stop`, replaying and logging its evaluations in `log`; its clock starts now.
     pub(super) fn new(
         samples: Samples,
         targets: [f64; 4],
         weights: Weights,
         stop: crate::stop::StopFlag,
+        log: Option<Arc<EvalLog>>,
     ) -> Self {
         Evaluator {
             samples,
             stop,
+            log,
             targets,
             weights,
             packings: Mutex::new(HashMap::new()),
@@ -150,9 +156,60 @@ impl<const D: usize> Evaluator<D> {
         Ok(p)
     }
 
-    /// Runs both tests on every realisation at (shape, β). None when the packing is not
-    /// a rigid solid or cannot be made.
+    /// Runs both tests on every realisation at (shape, β), or replays them from the
+    /// evaluation log. None when the packing is not a rigid solid or cannot be made.
     pub(super) fn evaluate(&self, shape: ShapeParams, beta: f64) -> Result<Option<Evaluation>> {
+        let Some(log) = &self.log else {
+            let sims = AtomicUsize::new(0);
+            let r = self.run_tests(shape, beta, &sims);
+            self.simulations
+                .fetch_add(sims.into_inner(), Ordering::Relaxed);
+            return r;
+        };
+        let key = super::log::key(&format!("{:?} {:?}", self.samples, shape), beta);
+        if let Some(rec) = log.get(key) {
+            self.simulations
+                .fetch_add(rec.simulations, Ordering::Relaxed);
+            return match rec.outcome {
+                Outcome::Done { samples, curves } => Ok(Some(Evaluation {
+                    shape,
+                    beta,
+                    samples,
+                    curves,
+                })),
+                Outcome::NotSolid => Ok(None),
+                Outcome::Refused(m) => Err(DemError::Numerical(m)),
+            };
+        }
+        let sims = AtomicUsize::new(0);
+        let r = self.run_tests(shape, beta, &sims);
+        let simulations = sims.into_inner();
+        self.simulations.fetch_add(simulations, Ordering::Relaxed);
+        let outcome = match &r {
+            Ok(Some(ev)) => Outcome::Done {
+                samples: ev.samples.clone(),
+                curves: ev.curves.clone(),
+            },
+            Ok(None) => Outcome::NotSolid,
+            Err(DemError::Numerical(m)) => Outcome::Refused(m.clone()),
+            // A stop request, files, settings: nothing to reuse.
+            Err(_) => return r,
+        };
+        log.append(Record {
+            key,
+            simulations,
+            outcome,
+        })?;
+        r
+    }
+
+    /// Runs both tests on every realisation at (shape, β), counting them in `sims`.
+    fn run_tests(
+        &self,
+        shape: ShapeParams,
+        beta: f64,
+        sims: &AtomicUsize,
+    ) -> Result<Option<Evaluation>> {
         let tasks: Vec<(usize, TestKind)> = (0..self.samples.realizations)
             .flat_map(|k| [TestKind::Tension, TestKind::Compression].map(|t| (k, t)))
             .collect();
@@ -175,7 +232,7 @@ impl<const D: usize> Evaluator<D> {
                 sys.stop = self.stop.clone();
                 let load = &self.samples.load[usize::from(kind == TestKind::Compression)];
                 let c = loading::run(&mut sys, Vector::<D>::zeros(), size, load)?;
-                self.simulations.fetch_add(1, Ordering::Relaxed);
+                sims.fetch_add(1, Ordering::Relaxed);
                 Ok(Some(c))
             })
             .collect();

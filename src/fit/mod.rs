@@ -30,6 +30,7 @@ pub mod chart;
 mod checks;
 mod evaluator;
 mod history;
+pub mod log;
 mod notes;
 pub mod objective;
 mod report;
@@ -214,6 +215,11 @@ pub struct FitOptions {
     /// The stop request (SIGINT or SIGTERM in the binary): the fit stops at the next
     /// strain increment of any test, marks its history `interrupted` and writes no card.
     pub stop: crate::stop::StopFlag,
+    /// Keep the evaluation log `OUT/<m>-evaluations.log` beside the history ([`log`]):
+    /// a fit started again after a kill or a stop replays the evaluations it holds and
+    /// writes the same card (wall times apart). The log is removed once the card is
+    /// written. False: no log is read or written.
+    pub resume: bool,
 }
 
 /// The bidisperse packing fraction Θ of a fit of model options. At Θ = 1.2 with
@@ -314,6 +320,23 @@ fn run_dim<const D: usize>(opt: &FitOptions) -> Result<FitResult> {
         .out
         .join(format!("{}-history.csv", opt.material.material));
     let history = Arc::new(Mutex::new(History::new(history_path.clone(), targets)));
+    let log = if opt.resume {
+        let path = opt
+            .out
+            .join(format!("{}-evaluations.log", opt.material.material));
+        let log = log::EvalLog::open(&path, |w| eprintln!("warning: {w}"))?;
+        if log.reused > 0 {
+            eprintln!(
+                "fit {}: replaying {} evaluations from {}",
+                opt.material.material,
+                log.reused,
+                path.display()
+            );
+        }
+        Some(Arc::new(log))
+    } else {
+        None
+    };
     let clock = std::time::Instant::now();
     let plan = Plan {
         n,
@@ -323,7 +346,12 @@ fn run_dim<const D: usize>(opt: &FitOptions) -> Result<FitResult> {
         load,
         targets,
     };
-    let result = stages::<D>(opt, &plan, &history, history_path);
+    let result = stages::<D>(opt, &plan, &history, history_path, log.clone());
+    if result.is_ok()
+        && let Some(l) = &log
+    {
+        l.remove();
+    }
     // A stopped fit flags its history and writes no card.
     if matches!(result, Err(DemError::Interrupted(_))) {
         let mut h = history.lock().unwrap_or_else(|e| e.into_inner());
@@ -351,6 +379,7 @@ fn stages<const D: usize>(
     plan: &Plan,
     history: &Arc<Mutex<History>>,
     history_path: PathBuf,
+    log: Option<Arc<log::EvalLog>>,
 ) -> Result<FitResult> {
     let Plan {
         n,
@@ -385,6 +414,7 @@ fn stages<const D: usize>(
         targets,
         opt.weights,
         opt.stop.clone(),
+        log,
     ));
     let start = start::start(&region, opt, &targets, &evaluator, history, &progress)?;
 

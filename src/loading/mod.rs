@@ -187,7 +187,7 @@ impl LoadSpec {
 }
 
 /// One recorded point of a stress-strain curve.
-#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 pub struct CurvePoint {
     /// Strain (magnitude).
     pub strain: f64,
@@ -208,7 +208,7 @@ pub struct CurvePoint {
 }
 
 /// A stress-strain curve with what is needed to analyse it.
-#[derive(Clone, Debug, Serialize)]
+#[derive(Clone, Debug, Serialize, Deserialize)]
 pub struct Curve {
     /// The test.
     pub spec: LoadSpec,
