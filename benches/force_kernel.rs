@@ -12,6 +12,7 @@ fn kernel<const D: usize>(c: &mut Criterion) {
         n: 20_000,
         steps: 0,
         theta: default_theta::<D>(),
+        protocol: dem_fit::packing::Protocol::Relaxed,
         seed: 1,
         model: dem_fit::model::ModelOptions::PAPER,
     };

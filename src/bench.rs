@@ -18,8 +18,10 @@ pub struct BenchSpec {
     pub n: usize,
     /// Number of timed steps.
     pub steps: usize,
-    /// Packing fraction Θ (relaxed protocol).
+    /// Packing fraction Θ.
     pub theta: f64,
+    /// Packing protocol (the default: relaxed).
+    pub protocol: Protocol,
     /// Random seed.
     pub seed: u64,
     /// Model options beyond the paper (the benchmark of each term's cost).
@@ -62,6 +64,14 @@ pub struct BenchResult {
     pub contacts_per_particle: f64,
     /// Seconds per stage during the timed steps: force, neighbour, breaking, integrate.
     pub stage_seconds: [f64; 4],
+    /// Peak resident size of the process (bytes), making the packing included (None
+    /// where the system does not report it).
+    pub peak_rss_bytes: Option<u64>,
+    /// `peak_rss_bytes` per particle.
+    pub peak_bytes_per_particle: Option<f64>,
+    /// [`crate::memory::estimate_bytes`] of this N and bond count (bytes), without the
+    /// check's margin.
+    pub estimated_bytes: f64,
 }
 
 /// α of the benchmark (Pa): the reference material, SiC-like density and a card of the
@@ -80,7 +90,7 @@ fn bench_system<const D: usize>(spec: &BenchSpec) -> Result<System<D>> {
     let shape = Shape::sized_box(Vector::<D>::repeat(BENCH_SIZE));
     let pspec = PackingSpec {
         theta: spec.theta,
-        protocol: Protocol::Relaxed,
+        protocol: spec.protocol,
         seed: spec.seed,
     };
     let packing = match &spec.cache {
@@ -149,6 +159,14 @@ pub fn run<const D: usize>(spec: &BenchSpec) -> Result<BenchResult> {
             st.breaking.as_secs_f64(),
             st.integrate.as_secs_f64(),
         ],
+        peak_rss_bytes: crate::memory::peak_rss_bytes(),
+        peak_bytes_per_particle: crate::memory::peak_rss_bytes()
+            .map(|b| b as f64 / sys.len() as f64),
+        estimated_bytes: crate::memory::estimate_bytes(
+            D,
+            sys.len(),
+            sys.network.bonds.len() as f64,
+        ),
     })
 }
 
@@ -159,6 +177,7 @@ pub fn default_spec<const D: usize>() -> BenchSpec {
         n: 100_000,
         steps: 200,
         theta: default_theta::<D>(),
+        protocol: Protocol::Relaxed,
         seed: 1,
         model: crate::model::ModelOptions::PAPER,
     }

@@ -17,7 +17,8 @@
 //! - [`bench`](mod@bench): the throughput benchmark;
 //! - [`material`], [`card`] (typed report sections), [`impact::scene`]: the input files,
 //!   and [`schema`]: their JSON Schemas;
-//! - [`plot`], [`io`]: SVG figures and atomic file output.
+//! - [`plot`], [`io`]: SVG figures and atomic file output;
+//! - [`memory`]: the memory estimate and the check that refuses a run that would not fit.
 
 // Loops over the D axes index several vectors at once; an iterator chain would hide that.
 #![allow(clippy::needless_range_loop)]
@@ -33,6 +34,7 @@ pub mod impact;
 pub mod io;
 pub mod loading;
 pub mod material;
+pub mod memory;
 pub mod model;
 pub mod packing;
 pub mod plot;

@@ -1316,3 +1316,49 @@ fn a_killed_fit_started_again_replays_its_log_and_writes_the_same_card() {
     assert_eq!(sans(&a), sans(&b));
     assert!(!log.exists(), "a complete fit removes its log");
 }
+
+/// A run that would not fit in memory is refused before anything is allocated, with the
+/// estimate and where the available figure comes from; nothing is written.
+#[test]
+fn a_run_too_large_for_memory_is_refused_before_allocating() {
+    let out = tmp("memory-refused");
+    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+    let t = std::time::Instant::now();
+    let r = bin()
+        .env("DEM_FIT_MEMORY_LIMIT", "64M")
+        .arg("impact")
+        .arg(root.join("scenes/eoi-sic.json"))
+        .args(["--n", "1000000", "--cache"])
+        .arg(tmp("memory-cache"))
+        .arg("--out")
+        .arg(&out)
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&r.stderr);
+    assert_eq!(r.status.code(), Some(1), "{err}");
+    assert!(
+        err.contains("invalid N = 1000000: expected a run that fits in memory")
+            && err.contains("GiB are available (DEM_FIT_MEMORY_LIMIT=64M)"),
+        "{err}"
+    );
+    // 10⁶ particles at Θ = 2.95: about 6 bonds each, 1.3 kB per particle with them.
+    let need: f64 = err
+        .split("needs about ")
+        .nth(1)
+        .and_then(|s| s.split(' ').next())
+        .and_then(|s| s.parse().ok())
+        .unwrap();
+    assert!((1.3..1.8).contains(&need), "{need} GiB");
+    assert!(
+        t.elapsed().as_secs_f64() < 10.0,
+        "it made the packing first"
+    );
+    assert!(!out.exists(), "it wrote {}", out.display());
+    let r = bin()
+        .env("DEM_FIT_MEMORY_LIMIT", "lots")
+        .args(["bench", "--n", "100"])
+        .output()
+        .unwrap();
+    assert!(!r.status.success());
+    assert!(String::from_utf8_lossy(&r.stderr).contains("invalid DEM_FIT_MEMORY_LIMIT = \"lots\""));
+}

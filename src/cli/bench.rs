@@ -47,13 +47,16 @@ pub(crate) struct BenchArgs {
     /// the summary switched off; prints steps, seconds, particle-steps/s and the stages.
     #[arg(long)]
     pub(crate) scene: Option<PathBuf>,
+    /// The benchmark's packing (default: relaxed; `random` makes N = 10⁶ in seconds, for
+    /// the memory figures).
+    #[command(flatten)]
+    pub(crate) pk: PackingArgs,
 }
 
 pub(crate) fn bench_cmd(a: &BenchArgs) -> Result<()> {
     check_dim(a.dim)?;
-    let theta = a
-        .theta
-        .unwrap_or(default_theta_for(Protocol::Relaxed, a.dim));
+    let protocol = a.pk.protocol(ProtocolArg::Relaxed, None)?;
+    let theta = a.theta.unwrap_or(default_theta_for(protocol, a.dim));
     let spec = BenchSpec {
         cache: if a.no_cache {
             None
@@ -63,6 +66,7 @@ pub(crate) fn bench_cmd(a: &BenchArgs) -> Result<()> {
         n: a.n,
         steps: a.steps,
         theta,
+        protocol,
         seed: a.seed,
         model: a.model.options(None)?,
     };

@@ -58,6 +58,8 @@ pub struct ImpactSummary {
     pub n_target: usize,
     /// Projectile particles.
     pub n_projectile: usize,
+    /// Bonds of the assembly (the target's, and a `particles` projectile's).
+    pub bonds: usize,
     /// Particle radius R0 (m).
     pub r0_m: f64,
     /// Time step (s).
@@ -124,6 +126,10 @@ pub struct ImpactSummary {
     pub expected_strengths_pa: Option<(f64, f64)>,
     /// Wall time per stage.
     pub stage_seconds: StageSeconds,
+    /// Peak resident size of the process (bytes; None where the system does not report
+    /// it): with `n_target`, `n_projectile` and `bonds`, what a run of this size needs
+    /// (docs/performance.md, "Memory").
+    pub peak_rss_bytes: Option<u64>,
     /// Checkpoints of the run (absent when they were off).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub checkpoints: Option<CheckpointRecord>,
@@ -206,6 +212,7 @@ pub(super) fn summarise<const D: usize>(
         active_effects: scene.effects.clone(),
         n_target: n_t,
         n_projectile: n_p,
+        bonds: sys.network.bonds.len(),
         r0_m: r0,
         dt_s: a.dt,
         steps,
@@ -255,6 +262,7 @@ pub(super) fn summarise<const D: usize>(
             outputs: rec.outputs_s,
         },
         files: rec.files,
+        peak_rss_bytes: crate::memory::peak_rss_bytes(),
         checkpoints: rec.checkpoints,
     }
 }

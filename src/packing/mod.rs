@@ -182,6 +182,7 @@ impl<const D: usize> Packing<D> {
             ));
         }
         spec.protocol.validate()?;
+        crate::memory::check("a packing and its system", "N", D, n, spec.theta, 1)?;
         let measure = shape.measure::<D>();
         let r0 = dim::radius_for_theta::<D>(n, spec.theta, measure);
         let box_measure: f64 = size.iter().product();
@@ -400,6 +401,9 @@ impl<const D: usize> Packing<D> {
         spec: &PackingSpec,
         dir: &std::path::Path,
     ) -> Result<Self> {
+        if spec.theta.is_finite() && spec.theta > 0.0 {
+            crate::memory::check("a packing and its system", "N", D, n, spec.theta, 1)?;
+        }
         let key = format!(
             "{D}d-n{n}-v{PACKING_ALGORITHM_VERSION}-{:?}-{:?}",
             spec, shape
