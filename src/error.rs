@@ -50,9 +50,16 @@ impl DemError {
         value: impl std::fmt::Display,
         expected: impl Into<String>,
     ) -> Self {
+        // A number of many digits (1e-320, 1e308 in full) in scientific notation.
+        let mut value = value.to_string();
+        if value.len() > 24
+            && let Ok(x) = value.parse::<f64>()
+        {
+            value = format!("{x:e}");
+        }
         DemError::InvalidParameter {
             name: name.into(),
-            value: value.to_string(),
+            value,
             expected: expected.into(),
         }
     }
@@ -60,3 +67,22 @@ impl DemError {
 
 /// Result type of the library.
 pub type Result<T> = std::result::Result<T, DemError>;
+
+/// Accepted ranges of the physical inputs, wide enough for any material and sample of
+/// this model and narrow enough that no computation overflows or underflows: what
+/// every reader and option checks.
+pub mod limits {
+    /// α, β (Pa).
+    pub const STRESS_PA: (f64, f64) = (1.0, 1e15);
+    /// Mass density (kg/m³).
+    pub const DENSITY_KG_M3: (f64, f64) = (1e-3, 1e6);
+    /// Sample and body lengths (m).
+    pub const LENGTH_M: (f64, f64) = (1e-9, 1e3);
+    /// Packing fraction Θ (overlapping particles: above 1 is usual).
+    pub const THETA: (f64, f64) = (0.0, 20.0);
+
+    /// Whether `x` is in `[lo, hi]` (for Θ: in `(0, hi]`).
+    pub fn within(x: f64, (lo, hi): (f64, f64)) -> bool {
+        x.is_finite() && x > 0.0 && x >= lo && x <= hi
+    }
+}

@@ -162,18 +162,18 @@ impl ModelParams {
     /// Checks that α > 0, β > 0, 0 < γ < 1, R0 > 0 and the options, naming the offending
     /// parameter.
     pub fn validate(&self) -> Result<()> {
-        if !(self.alpha.is_finite() && self.alpha > 0.0) {
+        if !crate::error::limits::within(self.alpha, crate::error::limits::STRESS_PA) {
             return Err(DemError::invalid(
                 "alpha",
                 self.alpha,
-                "a positive stress in Pa",
+                "a stress in Pa from 1 Pa to 1e15 Pa",
             ));
         }
-        if !(self.beta.is_finite() && self.beta > 0.0) {
+        if !crate::error::limits::within(self.beta, crate::error::limits::STRESS_PA) {
             return Err(DemError::invalid(
                 "beta",
                 self.beta,
-                "a positive stress in Pa",
+                "a stress in Pa from 1 Pa to 1e15 Pa",
             ));
         }
         if !(self.gamma > 0.0 && self.gamma < 1.0) {

@@ -298,13 +298,29 @@ impl MaterialCard {
         if card.dim != 2 && card.dim != 3 {
             return Err(bad("dim", "2 or 3"));
         }
-        for (name, v) in [
-            ("alpha_pa", card.alpha_pa),
-            ("beta_pa", card.beta_pa),
-            ("density_kg_m3", card.density_kg_m3),
+        use crate::error::limits::{DENSITY_KG_M3, STRESS_PA, within};
+        for (name, v, range, what) in [
+            (
+                "alpha_pa",
+                card.alpha_pa,
+                STRESS_PA,
+                "a stress in Pa from 1 Pa to 1e15 Pa",
+            ),
+            (
+                "beta_pa",
+                card.beta_pa,
+                STRESS_PA,
+                "a stress in Pa from 1 Pa to 1e15 Pa",
+            ),
+            (
+                "density_kg_m3",
+                card.density_kg_m3,
+                DENSITY_KG_M3,
+                "a density in kg/m³ from 1e-3 to 1e6",
+            ),
         ] {
-            if !(v.is_finite() && v > 0.0) {
-                return Err(bad(name, "a positive number"));
+            if !within(v, range) {
+                return Err(bad(name, what));
             }
         }
         if !(card.gamma > 0.0 && card.gamma < 1.0) {
@@ -318,8 +334,8 @@ impl MaterialCard {
             path: p.clone(),
             message: e.to_string(),
         })?;
-        if !(card.packing.theta.is_finite() && card.packing.theta > 0.0) {
-            return Err(bad("packing.theta", "a positive packing fraction"));
+        if !crate::error::limits::within(card.packing.theta, crate::error::limits::THETA) {
+            return Err(bad("packing.theta", "a packing fraction Θ with 0 < Θ ≤ 20"));
         }
         for kind in [
             crate::loading::TestKind::Tension,

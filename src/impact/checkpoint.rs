@@ -243,6 +243,12 @@ pub(super) fn read(dir: &Path) -> Result<(Header, Body)> {
     Ok((h, body))
 }
 
+/// Reads and decodes `DIR/checkpoint.bin` as `--resume` does, without running it: its
+/// header, or the error that refuses it (naming the file and the field).
+pub fn inspect(dir: &Path) -> Result<Header> {
+    read(dir).map(|(h, _)| h)
+}
+
 /// Checks that `header` was written for this scene, card and N.
 pub(super) fn check_run(
     dir: &Path,

@@ -168,6 +168,39 @@ impl LoadSpec {
         pos("f_tol_rel", self.f_tol_rel)?;
         pos("max_strain", self.max_strain)?;
         pos("platen_r0", self.platen_r0)?;
+        // Bounds that keep a test finite: at most MAX_INCREMENTS increments, and
+        // tolerances a relaxation can meet in f64.
+        if !(1e-7..=0.05).contains(&self.strain_increment) {
+            return Err(DemError::invalid(
+                "strain_increment",
+                self.strain_increment,
+                "a strain from 1e-7 to 0.05",
+            ));
+        }
+        if self.max_strain > 1.0 || self.max_strain / self.strain_increment > MAX_INCREMENTS {
+            return Err(DemError::invalid(
+                "max_strain",
+                self.max_strain,
+                format!(
+                    "a strain of at most 1 and at most {MAX_INCREMENTS:e} strain increments ({:e} here)",
+                    self.strain_increment
+                ),
+            ));
+        }
+        if !(1e-10..=1.0).contains(&self.f_tol_rel) {
+            return Err(DemError::invalid(
+                "f_tol_rel",
+                self.f_tol_rel,
+                "a relative force tolerance from 1e-10 to 1",
+            ));
+        }
+        if self.platen_r0 > 100.0 {
+            return Err(DemError::invalid(
+                "platen_r0",
+                self.platen_r0,
+                "a platen thickness of at most 100 R0",
+            ));
+        }
         if !(self.peak_strain_factor == 0.0 || self.peak_strain_factor > 1.0) {
             return Err(DemError::invalid(
                 "peak_strain_factor",
@@ -185,6 +218,9 @@ impl LoadSpec {
         Ok(())
     }
 }
+
+/// The most strain increments a test may take (`max_strain / strain_increment`).
+pub const MAX_INCREMENTS: f64 = 1e6;
 
 /// One recorded point of a stress-strain curve.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]

@@ -163,22 +163,22 @@ impl<const D: usize> Packing<D> {
         let (lo, hi) = shape.bounds::<D>();
         let size = hi - lo;
         for k in 0..D {
-            if !(size[k].is_finite() && size[k] > 0.0) {
+            if !crate::error::limits::within(size[k], crate::error::limits::LENGTH_M) {
                 return Err(DemError::invalid(
                     "size",
                     size[k],
-                    "a positive length in m on every axis",
+                    "a length in m from 1e-9 m to 1e3 m on every axis",
                 ));
             }
         }
         if n == 0 {
             return Err(DemError::invalid("n", 0, "at least 1 particle"));
         }
-        if !(spec.theta.is_finite() && spec.theta > 0.0) {
+        if !crate::error::limits::within(spec.theta, crate::error::limits::THETA) {
             return Err(DemError::invalid(
                 "theta",
                 spec.theta,
-                "a positive packing fraction",
+                "a packing fraction Θ with 0 < Θ ≤ 20",
             ));
         }
         spec.protocol.validate()?;
@@ -332,11 +332,11 @@ impl<const D: usize> Packing<D> {
             options,
         };
         params.validate()?;
-        if !(density.is_finite() && density > 0.0) {
+        if !crate::error::limits::within(density, crate::error::limits::DENSITY_KG_M3) {
             return Err(DemError::invalid(
                 "density",
                 density,
-                "a positive density in kg/m³",
+                "a density in kg/m³ from 1e-3 to 1e6",
             ));
         }
         let m = self.particle_mass(density);
@@ -401,7 +401,7 @@ impl<const D: usize> Packing<D> {
         spec: &PackingSpec,
         dir: &std::path::Path,
     ) -> Result<Self> {
-        if spec.theta.is_finite() && spec.theta > 0.0 {
+        if crate::error::limits::within(spec.theta, crate::error::limits::THETA) {
             crate::memory::check("a packing and its system", "N", D, n, spec.theta, 1)?;
         }
         let key = format!(
@@ -416,33 +416,11 @@ impl<const D: usize> Packing<D> {
         // Layout: R0, then D coordinates per particle (m), then for a protocol with
         // per-particle radii one radius per particle (m).
         let per = D + usize::from(matches!(spec.protocol, Protocol::Polydisperse { .. }));
-        if let Ok(bytes) = std::fs::read(&path) {
-            let vals: Vec<f64> = bytes
-                .chunks_exact(8)
-                .map(|c| f64::from_le_bytes(c.try_into().unwrap_or([0; 8])))
-                .collect();
-            // A file that is not a packing of this request (truncated, corrupted, another
-            // layout) is a cache miss: the packing is made again and the file replaced.
-            if cached_is_valid::<D>(&vals, per, n, shape) {
-                let r0 = vals[0];
-                let m = (vals.len() - 1) / per;
-                let x: Vec<Vector<D>> = vals[1..1 + D * m]
-                    .chunks_exact(D)
-                    .map(Vector::<D>::from_column_slice)
-                    .collect();
-                let network = if per > D {
-                    BondNetwork::from_positions_radii(&x, vals[1 + D * m..].to_vec())
-                } else {
-                    BondNetwork::from_positions(&x, 2.0 * r0)
-                };
-                return Ok(Packing {
-                    x,
-                    r0,
-                    shape: shape.clone(),
-                    spec: *spec,
-                    network,
-                });
-            }
+        if let Some(p) = std::fs::read(&path)
+            .ok()
+            .and_then(|b| Self::from_cache_bytes(&b, shape, n, spec))
+        {
+            return Ok(p);
         }
         let p = Self::generate(shape, n, spec)?;
         let mut bytes = Vec::with_capacity(8 * (1 + D * p.len()));
@@ -460,6 +438,53 @@ impl<const D: usize> Packing<D> {
         let _ = std::fs::create_dir_all(dir);
         let _ = crate::io::write_atomic(&path, &bytes);
         Ok(p)
+    }
+
+    /// The packing a cache file holds (R0, then D coordinates per particle, then a
+    /// polydisperse protocol's radii; f64, little-endian), if it is a packing of this
+    /// request: R0 that of `n` particles at the spec's Θ in `shape`, every value finite,
+    /// a whole number of particles, at most 2n, each inside the shape's bounding box
+    /// grown by 2R0, radii positive and below 10 R0. Anything else is None: a cache
+    /// miss.
+    pub fn from_cache_bytes(
+        bytes: &[u8],
+        shape: &Shape,
+        n: usize,
+        spec: &PackingSpec,
+    ) -> Option<Self> {
+        if !shape.has_dim(D) || n == 0 || !(spec.theta.is_finite() && spec.theta > 0.0) {
+            return None;
+        }
+        let per = D + usize::from(matches!(spec.protocol, Protocol::Polydisperse { .. }));
+        let vals: Vec<f64> = bytes
+            .chunks_exact(8)
+            .map(|c| f64::from_le_bytes(c.try_into().unwrap_or([0; 8])))
+            .collect();
+        let expected_r0 = dim::radius_for_theta::<D>(n, spec.theta, shape.measure::<D>());
+        if !bytes.len().is_multiple_of(8)
+            || !cached_is_valid::<D>(&vals, per, n, shape)
+            || (vals[0] - expected_r0).abs() > 1e-9 * expected_r0
+        {
+            return None;
+        }
+        let r0 = vals[0];
+        let m = (vals.len() - 1) / per;
+        let x: Vec<Vector<D>> = vals[1..1 + D * m]
+            .chunks_exact(D)
+            .map(Vector::<D>::from_column_slice)
+            .collect();
+        let network = if per > D {
+            BondNetwork::from_positions_radii(&x, vals[1 + D * m..].to_vec())
+        } else {
+            BondNetwork::from_positions(&x, 2.0 * r0)
+        };
+        Some(Packing {
+            x,
+            r0,
+            shape: shape.clone(),
+            spec: *spec,
+            network,
+        })
     }
 }
 
