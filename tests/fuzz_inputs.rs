@@ -3,8 +3,11 @@
 //! values replaced by extremes, wrong types or nothing; fields removed or added), go
 //! through the same readers as the command line. The property: no reader panics; every
 //! rejection is an error naming the file; everything accepted is valid (finite, in range,
-//! of the right shape). `DEM_FIT_FUZZ_CASES` sets the cases per reader (default 2000);
-//! docs/formats.md gives the longer campaign.
+//! of the right shape). The packing cache reader and the checkpoint reader get mutated
+//! binary files, and `dem-fit curve` numeric options at extremes (through the binary).
+//! `DEM_FIT_FUZZ_CASES` sets the cases per reader (default 2000),
+//! `DEM_FIT_CLI_FUZZ_CASES` the command lines (default 60); docs/formats.md gives the
+//! longer campaigns and what they found.
 
 use dem_fit::card::MaterialCard;
 use dem_fit::impact::scene::Scene;
