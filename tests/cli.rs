@@ -1094,6 +1094,7 @@ fn summary_sans_clock(dir: &Path) -> String {
         "particle_steps_per_s",
         "stage_seconds",
         "checkpoints",
+        "peak_rss_bytes",
     ] {
         o.remove(k);
     }
