@@ -116,7 +116,7 @@ pub fn resume(
     }
     crate::by_dim!(
         scene.dim,
-        run_dim(&scene, &card, &opt, Some((header.step, body.clone())))
+        run_dim(&scene, &card, &opt, Some((header.step, body)))
     )
 }
 
