@@ -65,6 +65,97 @@ impl DemError {
     }
 }
 
+/// The form in which an error travels between ranks ([`crate::cluster::map`]): the
+/// same variants, with the operating system's error kept as its message.
+#[derive(serde::Serialize, serde::Deserialize)]
+enum WireError {
+    InvalidParameter {
+        name: String,
+        value: String,
+        expected: String,
+    },
+    Packing(String),
+    NotRigid {
+        z: f64,
+        threshold: f64,
+        hint: String,
+    },
+    Numerical(String),
+    Io {
+        path: String,
+        error: String,
+    },
+    Parse {
+        path: String,
+        message: String,
+    },
+    Interrupted(String),
+}
+
+impl serde::Serialize for DemError {
+    fn serialize<S: serde::Serializer>(&self, s: S) -> std::result::Result<S::Ok, S::Error> {
+        self.wire().serialize(s)
+    }
+}
+
+impl<'de> serde::Deserialize<'de> for DemError {
+    fn deserialize<De: serde::Deserializer<'de>>(d: De) -> std::result::Result<Self, De::Error> {
+        Ok(match WireError::deserialize(d)? {
+            WireError::InvalidParameter {
+                name,
+                value,
+                expected,
+            } => DemError::InvalidParameter {
+                name,
+                value,
+                expected,
+            },
+            WireError::Packing(m) => DemError::Packing(m),
+            WireError::NotRigid { z, threshold, hint } => DemError::NotRigid { z, threshold, hint },
+            WireError::Numerical(m) => DemError::Numerical(m),
+            WireError::Io { path, error } => DemError::Io {
+                path,
+                error: std::io::Error::other(error),
+            },
+            WireError::Parse { path, message } => DemError::Parse { path, message },
+            WireError::Interrupted(m) => DemError::Interrupted(m),
+        })
+    }
+}
+
+impl DemError {
+    /// The wire form.
+    fn wire(&self) -> WireError {
+        match self {
+            DemError::InvalidParameter {
+                name,
+                value,
+                expected,
+            } => WireError::InvalidParameter {
+                name: name.clone(),
+                value: value.clone(),
+                expected: expected.clone(),
+            },
+            DemError::Packing(m) => WireError::Packing(m.clone()),
+            DemError::NotRigid { z, threshold, hint } => WireError::NotRigid {
+                z: *z,
+                threshold: *threshold,
+                hint: hint.clone(),
+            },
+            DemError::Numerical(m) => WireError::Numerical(m.clone()),
+            DemError::Io { path, error } => WireError::Io {
+                path: path.clone(),
+                error: error.to_string(),
+            },
+            DemError::Parse { path, message } => WireError::Parse {
+                path: path.clone(),
+                message: message.clone(),
+            },
+            DemError::Interrupted(m) => WireError::Interrupted(m.clone()),
+        }
+    }
+}
+
 /// Result type of the library.
 pub type Result<T> = std::result::Result<T, DemError>;
 

@@ -5,8 +5,13 @@ use crate::error::{DemError, Result};
 use std::io::Write;
 use std::path::Path;
 
-/// Writes `bytes` to `path` atomically (temporary file + rename).
+/// Writes `bytes` to `path` atomically (temporary file + rename). In an MPI job only
+/// rank 0 writes ([`crate::cluster::writes_files`]); on the other ranks this does
+/// nothing.
 pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
+    if !crate::cluster::writes_files() {
+        return Ok(());
+    }
     let io_err = |error| DemError::Io {
         path: path.display().to_string(),
         error,

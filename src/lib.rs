@@ -18,7 +18,8 @@
 //! - [`material`], [`card`] (typed report sections), [`impact::scene`]: the input files,
 //!   and [`schema`]: their JSON Schemas;
 //! - [`plot`], [`io`]: SVG figures and atomic file output;
-//! - [`memory`]: the memory estimate and the check that refuses a run that would not fit.
+//! - [`memory`]: the memory estimate and the check that refuses a run that would not fit;
+//! - [`cluster`]: ensembles spread over the ranks of an MPI job (feature `mpi`).
 
 // Loops over the D axes index several vectors at once; an iterator chain would hide that.
 #![allow(clippy::needless_range_loop)]
@@ -26,6 +27,7 @@
 pub mod app;
 pub mod bench;
 pub mod card;
+pub mod cluster;
 pub mod dim;
 pub mod engine;
 pub mod error;

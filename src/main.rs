@@ -80,11 +80,20 @@ enum Command {
 }
 
 fn main() -> std::process::ExitCode {
-    let matches = Cli::command().get_matches();
-    let cli = match Cli::from_arg_matches(&matches) {
-        Ok(c) => c,
-        Err(e) => e.exit(),
+    // Under `mpirun`, MPI starts first: ranks other than 0 are silent from here on.
+    #[cfg(feature = "mpi")]
+    let session = dem_fit::cluster::start();
+    let parsed = Cli::command()
+        .try_get_matches()
+        .and_then(|m| Cli::from_arg_matches(&m).map(|c| (m, c)));
+    let (matches, cli) = match parsed {
+        Ok(p) => p,
+        Err(e) => {
+            let _ = e.print();
+            return std::process::ExitCode::from(e.exit_code().clamp(0, 255) as u8);
+        }
     };
+    let ranks = dem_fit::cluster::ranks();
     let result = (|| -> Result<()> {
         let mut builder = rayon::ThreadPoolBuilder::new();
         if let Some(t) = cli.threads {
@@ -92,6 +101,21 @@ fn main() -> std::process::ExitCode {
                 bail!("invalid --threads 0: expected at least 1");
             }
             builder = builder.num_threads(t);
+        } else if ranks.size > 1 && std::env::var_os("RAYON_NUM_THREADS").is_none() {
+            // One thread per rank unless asked: `mpirun -np K` on K cores.
+            builder = builder.num_threads(1);
+        }
+        if ranks.size > 1
+            && let Some(name) = match &cli.command {
+                Some(Command::Impact(_)) => Some("impact"),
+                Some(Command::Pack(_)) => Some("pack"),
+                Some(Command::Bench(_)) => Some("bench"),
+                _ => None,
+            }
+        {
+            bail!(
+                "`dem-fit {name}` runs one simulation on one rank; under mpirun it needs -np 1 (the ensembles of `dem-fit --material`, `curve --realizations`, `reach` and `study` spread over the ranks)"
+            );
         }
         let pool = builder.build().context("cannot start the thread pool")?;
         if let Some(flag) = cli.command.as_ref().and(fit_option_given(&matches)) {
@@ -119,7 +143,6 @@ fn main() -> std::process::ExitCode {
     match result {
         Ok(()) => std::process::ExitCode::SUCCESS,
         Err(e) => {
-            eprintln!("error: {e:#}");
             // A run stopped by SIGINT or SIGTERM exits as an interrupted process does.
             let interrupted = e.chain().any(|c| {
                 matches!(
@@ -127,11 +150,17 @@ fn main() -> std::process::ExitCode {
                     Some(dem_fit::DemError::Interrupted(_))
                 )
             });
-            if interrupted {
-                std::process::ExitCode::from(130)
-            } else {
-                std::process::ExitCode::FAILURE
+            let code = if interrupted { 130 } else { 1 };
+            // In a job of several ranks an error ends every rank (MPI_Abort): none is
+            // left waiting in a collective for one that stopped.
+            #[cfg(feature = "mpi")]
+            if let Some(s) = &session
+                && ranks.size > 1
+            {
+                s.fail(&format!("{e:#}"), code);
             }
+            eprintln!("error: {e:#}");
+            std::process::ExitCode::from(code as u8)
         }
     }
 }

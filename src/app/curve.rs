@@ -8,7 +8,6 @@ use crate::loading::{self, Curve, CurveSummary, LoadSpec};
 use crate::model::ModelOptions;
 use crate::packing::{Packing, PackingSpec, Shape};
 use crate::plot;
-use rayon::prelude::*;
 use serde::Serialize;
 use std::path::PathBuf;
 
@@ -44,7 +43,7 @@ pub struct CurveOptions {
 }
 
 /// One realisation's result.
-#[derive(Clone, Debug)]
+#[derive(Clone, Debug, serde::Serialize, serde::Deserialize)]
 pub struct Realization {
     /// The curve.
     pub curve: Curve,
@@ -92,16 +91,17 @@ pub fn run_all<const D: usize>(opt: &CurveOptions) -> Result<Vec<Realization>> {
         b.set_prefix(format!("{} N={}", opt.load.kind.name(), opt.n));
         b
     });
-    let results: Vec<Result<Realization>> = (0..opt.realizations as u64)
-        .into_par_iter()
-        .map(|k| {
-            let r = run_one::<D>(opt, opt.packing.seed + k);
-            if let Some(b) = &bar {
-                b.inc(1);
-            }
-            r
-        })
+    let seeds: Vec<u64> = (0..opt.realizations as u64)
+        .map(|k| opt.packing.seed + k)
         .collect();
+    // Spread over the ranks of an MPI job and this rank's threads.
+    let results: Vec<Result<Realization>> = crate::cluster::map(&seeds, |_, &seed| {
+        let r = run_one::<D>(opt, seed);
+        if let Some(b) = &bar {
+            b.inc(1);
+        }
+        r
+    })?;
     if let Some(b) = bar {
         b.finish_and_clear();
     }

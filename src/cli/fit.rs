@@ -135,7 +135,7 @@ pub(crate) fn fit_cmd(a: &FitArgs) -> Result<()> {
         stop: stop_on_signals(),
         resume: true,
     };
-    if a.fresh {
+    if a.fresh && dem_fit::cluster::writes_files() {
         let log = opt
             .out
             .join(format!("{}-evaluations.log", opt.material.material));

@@ -13,7 +13,6 @@ use crate::error::{DemError, Result};
 use crate::loading::{self, Curve, LoadSpec, TestKind};
 use crate::model::ModelOptions;
 use crate::packing::{Packing, PackingSpec, Protocol, Shape};
-use rayon::prelude::*;
 use std::collections::HashMap;
 use std::sync::atomic::{AtomicUsize, Ordering};
 use std::sync::{Arc, Mutex};
@@ -214,28 +213,28 @@ impl<const D: usize> Evaluator<D> {
             .flat_map(|k| [TestKind::Tension, TestKind::Compression].map(|t| (k, t)))
             .collect();
         let size = Vector::<D>::repeat(self.samples.size);
-        let runs: Vec<Result<Option<Curve>>> = tasks
-            .par_iter()
-            .map(|&(k, kind)| {
-                let p = match self.packing(shape.theta, self.samples.seed + k as u64) {
-                    Ok(p) => p,
-                    Err(DemError::NotRigid { .. } | DemError::Packing(_)) => return Ok(None),
-                    Err(e) => return Err(e),
-                };
-                let mut sys = p.to_system_with(
-                    shape.alpha_over_beta * beta,
-                    beta,
-                    shape.gamma,
-                    self.samples.density,
-                    shape.options(self.samples.model),
-                )?;
-                sys.stop = self.stop.clone();
-                let load = &self.samples.load[usize::from(kind == TestKind::Compression)];
-                let c = loading::run(&mut sys, Vector::<D>::zeros(), size, load)?;
-                sims.fetch_add(1, Ordering::Relaxed);
-                Ok(Some(c))
-            })
-            .collect();
+        // Spread over the ranks of an MPI job and this rank's threads.
+        let runs: Vec<Result<Option<Curve>>> = crate::cluster::map(&tasks, |_, &(k, kind)| {
+            let p = match self.packing(shape.theta, self.samples.seed + k as u64) {
+                Ok(p) => p,
+                Err(DemError::NotRigid { .. } | DemError::Packing(_)) => return Ok(None),
+                Err(e) => return Err(e),
+            };
+            let mut sys = p.to_system_with(
+                shape.alpha_over_beta * beta,
+                beta,
+                shape.gamma,
+                self.samples.density,
+                shape.options(self.samples.model),
+            )?;
+            sys.stop = self.stop.clone();
+            let load = &self.samples.load[usize::from(kind == TestKind::Compression)];
+            let c = loading::run(&mut sys, Vector::<D>::zeros(), size, load)?;
+            Ok(Some(c))
+        })?;
+        // The tests that ran to the end, counted from the results, which every rank holds.
+        let ran = runs.iter().filter(|r| matches!(r, Ok(Some(_)))).count();
+        sims.fetch_add(ran, Ordering::Relaxed);
         let mut curves: Vec<Option<Curve>> = Vec::new();
         for r in runs {
             curves.push(r?);

@@ -61,10 +61,11 @@ pub(super) fn key(what: &str, beta: f64) -> u64 {
     )
 }
 
-/// The log: the records read at the start, and the file appended to.
+/// The log: the records read at the start, and the file appended to (rank 0 of an MPI
+/// job; the other ranks get rank 0's records and append nothing).
 pub(super) struct EvalLog {
     path: PathBuf,
-    file: Mutex<std::fs::File>,
+    file: Option<Mutex<std::fs::File>>,
     done: Mutex<HashMap<u64, Record>>,
     /// Records read from an earlier run.
     pub(super) reused: usize,
@@ -112,7 +113,7 @@ impl EvalLog {
         };
         let mut done = HashMap::new();
         let mut keep = 0usize;
-        if let Ok(data) = std::fs::read(path) {
+        if let Some(data) = crate::cluster::read_on_root(path)? {
             let header = data.get(..MAGIC.len()) == Some(MAGIC.as_slice());
             let (fr, end) = if header {
                 frames(&data[MAGIC.len()..])
@@ -141,6 +142,15 @@ impl EvalLog {
                 ));
             }
         }
+        let reused = done.len();
+        if !crate::cluster::writes_files() {
+            return Ok(EvalLog {
+                path: path.to_path_buf(),
+                file: None,
+                done: Mutex::new(done),
+                reused,
+            });
+        }
         if let Some(dir) = path.parent().filter(|p| !p.as_os_str().is_empty()) {
             std::fs::create_dir_all(dir).map_err(io_err)?;
         }
@@ -159,10 +169,9 @@ impl EvalLog {
             head.extend(frame(&postcard::to_stdvec(BUILD_ID).unwrap_or_default()));
             file.write_all(&head).map_err(io_err)?;
         }
-        let reused = done.len();
         Ok(EvalLog {
             path: path.to_path_buf(),
-            file: Mutex::new(file),
+            file: Some(Mutex::new(file)),
             done: Mutex::new(done),
             reused,
         })
@@ -183,14 +192,16 @@ impl EvalLog {
             path: self.path.display().to_string(),
             message: format!("cannot encode an evaluation: {e}"),
         })?;
-        let f = frame(&bytes);
-        let mut file = self.file.lock().unwrap_or_else(|e| e.into_inner());
-        file.write_all(&f)
-            .and_then(|_| file.sync_data())
-            .map_err(|error| DemError::Io {
-                path: self.path.display().to_string(),
-                error,
-            })?;
+        if let Some(file) = &self.file {
+            let f = frame(&bytes);
+            let mut file = file.lock().unwrap_or_else(|e| e.into_inner());
+            file.write_all(&f)
+                .and_then(|_| file.sync_data())
+                .map_err(|error| DemError::Io {
+                    path: self.path.display().to_string(),
+                    error,
+                })?;
+        }
         self.done
             .lock()
             .unwrap_or_else(|e| e.into_inner())
@@ -200,7 +211,9 @@ impl EvalLog {
 
     /// Removes the log (the fit it served is complete).
     pub(super) fn remove(&self) {
-        let _ = std::fs::remove_file(&self.path);
+        if self.file.is_some() {
+            let _ = std::fs::remove_file(&self.path);
+        }
     }
 }
 

@@ -1,10 +1,10 @@
 //! Reading Young's modulus, strength and damage from a stress-strain curve.
 
 use super::Curve;
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 
 /// What a curve says about the material.
-#[derive(Clone, Copy, Debug, Serialize)]
+#[derive(Clone, Copy, Debug, Serialize, Deserialize)]
 pub struct CurveSummary {
     /// Young's modulus E (Pa): the elastic probe's stress over the strain of the gauge
     /// section, the central half of the free length (an extensometer; see

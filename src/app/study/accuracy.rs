@@ -11,7 +11,6 @@ use crate::app::curve::{CurveOptions, mean_std, run_one};
 use crate::error::Result;
 use crate::io::CsvTable;
 use crate::loading::{LoadSpec, TestKind};
-use rayon::prelude::*;
 use std::path::Path;
 
 /// One row of the accuracy table.
@@ -84,25 +83,23 @@ pub fn accuracy(quick: bool, seeds: usize) -> Result<Vec<AccuracyRow>> {
             }
         }
     }
-    let results: Vec<Result<TaskResult>> = tasks
-        .par_iter()
-        .map(|&(j, s, kind)| {
-            let mut o = jobs[j].2.clone();
-            o.load = LoadSpec {
-                kind,
-                max_strain: LoadSpec::new(kind).max_strain,
-                ..o.load
-            };
-            let r = run_one::<2>(&o, 1 + s)?;
-            Ok((
-                j,
-                kind,
-                r.seconds,
-                r.summary.youngs_modulus_pa,
-                r.summary.strength_pa,
-            ))
-        })
-        .collect();
+    // Spread over the ranks of an MPI job and this rank's threads.
+    let results: Vec<Result<TaskResult>> = crate::cluster::map(&tasks, |_, &(j, s, kind)| {
+        let mut o = jobs[j].2.clone();
+        o.load = LoadSpec {
+            kind,
+            max_strain: LoadSpec::new(kind).max_strain,
+            ..o.load
+        };
+        let r = run_one::<2>(&o, 1 + s)?;
+        Ok((
+            j,
+            kind,
+            r.seconds,
+            r.summary.youngs_modulus_pa,
+            r.summary.strength_pa,
+        ))
+    })?;
     let results: Vec<(usize, TestKind, f64, f64, f64)> =
         results.into_iter().collect::<Result<_>>()?;
     let mut rows = Vec::new();

@@ -3,7 +3,6 @@
 use crate::app::curve::{CurveOptions, mean_std, run_one};
 use crate::error::Result;
 use crate::io::CsvTable;
-use rayon::prelude::*;
 use std::path::Path;
 
 /// One N of Fig. 4b.
@@ -51,9 +50,9 @@ pub fn fig4(
         .iter()
         .flat_map(|&n| (1..=all).map(move |s| (n, s)))
         .collect();
-    let runs: Vec<Result<Option<(usize, crate::app::curve::Realization)>>> = tasks
-        .par_iter()
-        .map(|&(n, s)| {
+    // Spread over the ranks of an MPI job and this rank's threads.
+    let runs: Vec<Result<Option<(usize, crate::app::curve::Realization)>>> =
+        crate::cluster::map(&tasks, |_, &(n, s)| {
             let mut o = base.clone();
             o.n = n;
             o.load.max_strain = if s <= seeds as u64 {
@@ -69,8 +68,7 @@ pub fn fig4(
                 Err(crate::error::DemError::NotRigid { .. }) => Ok(None),
                 Err(e) => Err(e),
             }
-        })
-        .collect();
+        })?;
     let runs: Vec<Option<(usize, crate::app::curve::Realization)>> =
         runs.into_iter().collect::<Result<_>>()?;
     let failed: Vec<usize> = tasks

@@ -6,7 +6,6 @@ use crate::error::Result;
 use crate::io::CsvTable;
 use crate::loading::{LoadSpec, TestKind};
 use crate::packing::PackingSpec;
-use rayon::prelude::*;
 use std::path::Path;
 
 /// One (knob value, test) of the paired study.
@@ -80,9 +79,10 @@ pub fn paired<const D: usize>(
     }
     let size = crate::app::pack::size_vector::<D>(&base.size)?;
     // Per seed: (strength, iterations, seconds) of every spec.
-    let per_seed: Vec<Result<Vec<(f64, usize, f64)>>> = (1..=seeds as u64)
-        .into_par_iter()
-        .map(|seed| {
+    let seed_list: Vec<u64> = (1..=seeds as u64).collect();
+    // Spread over the ranks of an MPI job and this rank's threads.
+    let per_seed: Vec<Result<Vec<(f64, usize, f64)>>> =
+        crate::cluster::map(&seed_list, |_, &seed| {
             let spec = PackingSpec {
                 seed,
                 ..base.packing
@@ -105,8 +105,7 @@ pub fn paired<const D: usize>(
                     Ok((s.strength_pa, c.fire_iterations, t.elapsed().as_secs_f64()))
                 })
                 .collect()
-        })
-        .collect();
+        })?;
     let per_seed: Vec<Vec<(f64, usize, f64)>> = per_seed.into_iter().collect::<Result<_>>()?;
     let mut rows = Vec::new();
     for (k, (kind, v, _)) in specs.iter().enumerate() {

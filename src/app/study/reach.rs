@@ -7,7 +7,6 @@ use crate::io::{CsvTable, write_atomic};
 use crate::loading::{LoadSpec, TestKind};
 use crate::model::ModelOptions;
 use crate::packing::Protocol;
-use rayon::prelude::*;
 use std::path::Path;
 
 /// One point of the reachable region: the shape parameters and the scale-free ratios
@@ -129,9 +128,9 @@ fn reach_dim<const D: usize>(
         })
         .collect();
     let beta = crate::model::REFERENCE_BETA_PA;
-    let results: Vec<Option<(usize, TestKind, f64, f64)>> = tasks
-        .par_iter()
-        .map(|&(g, s, kind)| {
+    // Spread over the ranks of an MPI job and this rank's threads.
+    let results: Vec<Option<(usize, TestKind, f64, f64)>> =
+        crate::cluster::map(&tasks, |_, &(g, s, kind)| {
             let (theta, ratio, gamma) = grid[g];
             let mut o = reference_sample(n);
             o.packing.theta = theta;
@@ -148,8 +147,7 @@ fn reach_dim<const D: usize>(
             run_one::<D>(&o, s)
                 .ok()
                 .map(|r| (g, kind, r.summary.youngs_modulus_pa, r.summary.strength_pa))
-        })
-        .collect();
+        })?;
     let mut out = Vec::new();
     for (g, &(theta, ratio, gamma)) in grid.iter().enumerate() {
         let pick = |kind: TestKind, i: usize| -> Vec<f64> {

@@ -4,7 +4,6 @@ use crate::app::curve::{CurveOptions, mean_std, run_one};
 use crate::error::Result;
 use crate::io::CsvTable;
 use crate::loading::TestKind;
-use rayon::prelude::*;
 
 /// One N of `dem-fit study size`: the four properties over fresh packings.
 #[derive(Clone, Debug)]
@@ -51,23 +50,23 @@ pub fn size<const D: usize>(
                 .flat_map(move |s| [TestKind::Tension, TestKind::Compression].map(|k| (n, s, k)))
         })
         .collect();
-    let runs: Vec<Option<(f64, f64, f64)>> = tasks
-        .par_iter()
-        .map(|&(n, s, kind)| {
-            let mut o = base.clone();
-            o.n = n;
-            o.load = o.load.with_kind(kind);
-            match run_one::<D>(&o, s) {
-                Ok(r) => Ok(Some((
-                    r.summary.youngs_modulus_pa,
-                    r.summary.strength_pa,
-                    r.seconds,
-                ))),
-                Err(crate::error::DemError::NotRigid { .. }) => Ok(None),
-                Err(e) => Err(e),
-            }
-        })
-        .collect::<Result<_>>()?;
+    // Spread over the ranks of an MPI job and this rank's threads.
+    let runs: Vec<Option<(f64, f64, f64)>> = crate::cluster::map(&tasks, |_, &(n, s, kind)| {
+        let mut o = base.clone();
+        o.n = n;
+        o.load = o.load.with_kind(kind);
+        match run_one::<D>(&o, s) {
+            Ok(r) => Ok(Some((
+                r.summary.youngs_modulus_pa,
+                r.summary.strength_pa,
+                r.seconds,
+            ))),
+            Err(crate::error::DemError::NotRigid { .. }) => Ok(None),
+            Err(e) => Err(e),
+        }
+    })?
+    .into_iter()
+    .collect::<Result<_>>()?;
     let mut out = Vec::new();
     for &n in ns {
         let mut vals: [Vec<f64>; 4] = Default::default();

@@ -1,0 +1,272 @@
+//! Ensembles across MPI ranks (cargo feature `mpi`): `mpirun -np K dem-fit ...` writes
+//! byte for byte what one process writes (wall-clock fields apart), for K = 2 and 3.
+//!
+//! These tests need OpenMPI (`mpirun`, `mpicc`; README, "Running on a cluster"). Where
+//! it is missing they print why and pass; where it is present they build the binary
+//! with `--features mpi` into `target/mpi` (about 3 minutes on 2 cores the first time)
+//! and compare its outputs under mpirun with those of the default binary.
+
+mod common;
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+use std::sync::OnceLock;
+
+/// The `mpi` build of dem-fit, or None (and why) when OpenMPI is not installed.
+fn mpi_bin() -> Option<&'static Path> {
+    static BIN: OnceLock<Option<PathBuf>> = OnceLock::new();
+    BIN.get_or_init(|| {
+        let has = |c: &str, a: &str| {
+            Command::new(c)
+                .arg(a)
+                .output()
+                .is_ok_and(|o| o.status.success())
+        };
+        if !has("mpirun", "--version") || !has("mpicc", "--showme:version") {
+            eprintln!(
+                "skipped: OpenMPI is not installed (apt-get install openmpi-bin libopenmpi-dev libclang-dev)"
+            );
+            return None;
+        }
+        let target = std::env::var_os("CARGO_TARGET_DIR")
+            .map(PathBuf::from)
+            .unwrap_or_else(|| Path::new(env!("CARGO_MANIFEST_DIR")).join("target"))
+            .join("mpi");
+        let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".into());
+        let out = Command::new(cargo)
+            .current_dir(env!("CARGO_MANIFEST_DIR"))
+            .args(["build", "--release", "--features", "mpi", "--bin", "dem-fit"])
+            .arg("--target-dir")
+            .arg(&target)
+            .output()
+            .expect("run cargo");
+        assert!(
+            out.status.success(),
+            "OpenMPI is installed but the mpi feature does not build:\n{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        Some(target.join("release/dem-fit"))
+    })
+    .as_deref()
+}
+
+/// `mpirun -np k BIN args` (oversubscribed, unbound: the tests share two cores).
+fn mpirun(bin: &Path, k: usize) -> Command {
+    let mut c = Command::new("mpirun");
+    c.env("OMPI_ALLOW_RUN_AS_ROOT", "1")
+        .env("OMPI_ALLOW_RUN_AS_ROOT_CONFIRM", "1")
+        .args(["--oversubscribe", "--bind-to", "none", "-np"])
+        .arg(k.to_string())
+        .arg(bin);
+    c
+}
+
+fn tmp(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("dem-fit-mpi-{}-{name}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    d
+}
+
+fn ok(mut c: Command) -> String {
+    let out = c.output().expect("start dem-fit");
+    let err = String::from_utf8_lossy(&out.stderr).into_owned();
+    assert!(out.status.success(), "{c:?} failed:\n{err}");
+    err
+}
+
+/// `v` without the wall-clock fields (`seconds`, `fit_seconds`) at any depth.
+fn sans_clock(mut v: serde_json::Value) -> serde_json::Value {
+    fn strip(v: &mut serde_json::Value) {
+        match v {
+            serde_json::Value::Object(o) => {
+                o.remove("seconds");
+                o.remove("fit_seconds");
+                o.values_mut().for_each(strip);
+            }
+            serde_json::Value::Array(a) => a.iter_mut().for_each(strip),
+            _ => {}
+        }
+    }
+    strip(&mut v);
+    v
+}
+
+/// A CSV text without its `seconds` column.
+fn csv_sans_clock(text: &str) -> Vec<Vec<String>> {
+    let mut lines = text
+        .lines()
+        .map(|l| l.split(',').map(String::from).collect::<Vec<_>>());
+    let head = lines.next().unwrap_or_default();
+    let col = head.iter().position(|h| h == "seconds");
+    std::iter::once(head.clone())
+        .chain(lines)
+        .map(|mut row| {
+            if let Some(c) = col.filter(|&c| c < row.len()) {
+                row.remove(c);
+            }
+            row
+        })
+        .collect()
+}
+
+/// Every file of `a` is in `b` with the same content: bytes, or for JSON and CSV files
+/// the same values apart from wall-clock fields. Returns how many files were compared.
+fn same_outputs(a: &Path, b: &Path) -> usize {
+    let mut names: Vec<_> = std::fs::read_dir(a)
+        .unwrap()
+        .map(|e| e.unwrap().file_name())
+        .collect();
+    names.sort();
+    let theirs = std::fs::read_dir(b).unwrap().count();
+    assert_eq!(names.len(), theirs, "{} and {}", a.display(), b.display());
+    for n in &names {
+        let (x, y) = (a.join(n), b.join(n));
+        let (bx, by) = (std::fs::read(&x).unwrap(), std::fs::read(&y).unwrap());
+        let name = n.to_string_lossy();
+        if name.ends_with(".json") {
+            let j = |b: &[u8]| sans_clock(serde_json::from_slice(b).unwrap());
+            assert_eq!(j(&bx), j(&by), "{}", y.display());
+        } else if name.ends_with(".csv") {
+            let c = |b: &[u8]| csv_sans_clock(&String::from_utf8_lossy(b));
+            assert_eq!(c(&bx), c(&by), "{}", y.display());
+        } else {
+            assert!(bx == by, "{} differs from {}", y.display(), x.display());
+        }
+    }
+    names.len()
+}
+
+/// `curve --realizations` in 2D and 3D: the curves, plots and summaries of 2 and 3 ranks
+/// are those of one process.
+#[test]
+fn curve_realizations_on_2_and_3_ranks_are_those_of_one_process() {
+    let Some(mb) = mpi_bin() else { return };
+    let dir = tmp("curve");
+    for (dim, n, k) in [("2", "300", "5"), ("3", "250", "3")] {
+        let args = [
+            "curve",
+            "--dim",
+            dim,
+            "--n",
+            n,
+            "--realizations",
+            k,
+            "--test",
+        ];
+        let one = dir.join(format!("{dim}d-1"));
+        let mut c = Command::new(env!("CARGO_BIN_EXE_dem-fit"));
+        c.args(args).arg("compression").arg("--out").arg(&one);
+        ok(c);
+        for ranks in [2, 3] {
+            let many = dir.join(format!("{dim}d-{ranks}"));
+            let mut c = mpirun(mb, ranks);
+            c.args(args).arg("compression").arg("--out").arg(&many);
+            ok(c);
+            assert_eq!(same_outputs(&one, &many), 3);
+        }
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// A fit on 2 and 3 ranks writes the card, plots and history of the single-process fit
+/// (wall times apart), and its evaluation log is written by rank 0 alone and removed.
+#[test]
+fn a_fit_on_2_and_3_ranks_writes_the_single_process_card() {
+    let Some(mb) = mpi_bin() else { return };
+    let dir = tmp("fit");
+    let (st, sc) = common::LIGHT_2D;
+    common::write_light(&dir.join("mats"), st, sc);
+    let fit = |mut c: Command, out: &Path| {
+        c.args(["--material", "light", "--materials"])
+            .arg(dir.join("mats"))
+            .args(["--n", "120", "--realizations", "3", "--max-iters", "2"])
+            .args(["--check", "0", "--out"])
+            .arg(out);
+        c
+    };
+    let one = dir.join("one");
+    ok(fit(Command::new(env!("CARGO_BIN_EXE_dem-fit")), &one));
+    for ranks in [2, 3] {
+        let many = dir.join(format!("np{ranks}"));
+        let err = ok(fit(mpirun(mb, ranks), &many));
+        // Rank 0 speaks for the job: its report once, not once per rank.
+        assert_eq!(err.matches("simulations in").count(), 1, "{err}");
+        assert_eq!(same_outputs(&one, &many), 4);
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// `reach` and `study paired` spread their grids and seeds over 2 ranks and write what
+/// one process writes.
+#[test]
+fn reach_and_a_study_on_2_ranks_write_what_one_process_writes() {
+    let Some(mb) = mpi_bin() else { return };
+    let dir = tmp("studies");
+    let cases: [&[&str]; 2] = [
+        &[
+            "reach", "--n", "200", "--seeds", "2", "--thetas", "0.9,1.2", "--ratios", "10",
+            "--gammas", "0.5",
+        ],
+        &[
+            "study",
+            "paired",
+            "--knob",
+            "f_tol_rel",
+            "--values",
+            "1e-3,2e-4",
+            "--seeds",
+            "3",
+            "--n",
+            "200",
+        ],
+    ];
+    for (i, args) in cases.iter().enumerate() {
+        let (one, two) = (dir.join(format!("{i}-1")), dir.join(format!("{i}-2")));
+        let mut c = Command::new(env!("CARGO_BIN_EXE_dem-fit"));
+        c.args(*args).arg("--out").arg(&one);
+        ok(c);
+        let mut c = mpirun(mb, 2);
+        c.args(*args).arg("--out").arg(&two);
+        ok(c);
+        assert!(same_outputs(&one, &two) >= 2);
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// A single simulation (`impact`, `pack`, `bench`) on several ranks is refused with a
+/// message that says what to do; an error ends every rank with a non-zero status and
+/// is reported by rank 0; one rank under mpirun runs as one process does.
+#[test]
+fn single_runs_are_refused_on_several_ranks_and_an_error_ends_the_job() {
+    let Some(mb) = mpi_bin() else { return };
+    let out = mpirun(mb, 2)
+        .args(["pack", "--n", "100", "--out"])
+        .arg(tmp("pack"))
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success());
+    assert!(
+        err.contains("`dem-fit pack` runs one simulation on one rank"),
+        "{err}"
+    );
+    assert!(!tmp("pack").exists());
+
+    let t = std::time::Instant::now();
+    let out = mpirun(mb, 2)
+        .args(["curve", "--realizations", "0"])
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success());
+    assert!(err.contains("invalid --realizations = 0"), "{err}");
+    assert_eq!(err.matches("invalid --realizations").count(), 1, "{err}");
+    assert!(t.elapsed().as_secs() < 60, "the job did not end: {err}");
+
+    let dir = tmp("pack-1");
+    let mut c = mpirun(mb, 1);
+    c.args(["pack", "--n", "100", "--out"]).arg(&dir);
+    ok(c);
+    assert!(dir.join("packing.json").exists());
+    let _ = std::fs::remove_dir_all(&dir);
+}
