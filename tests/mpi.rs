@@ -196,6 +196,59 @@ fn a_fit_on_2_and_3_ranks_writes_the_single_process_card() {
     let _ = std::fs::remove_dir_all(&dir);
 }
 
+/// A fit on 2 ranks stopped by SIGTERM (mpirun passes it to every rank) leaves its
+/// evaluation log, written by rank 0; the same fit started again on 3 ranks replays the
+/// log (rank 0 reads it and sends its records to the others) and writes the card of the
+/// uninterrupted single-process fit.
+#[test]
+fn a_fit_stopped_on_2_ranks_resumes_on_3_from_its_log() {
+    let Some(mb) = mpi_bin() else { return };
+    let dir = tmp("fit-resume");
+    let (st, sc) = common::LIGHT_2D;
+    common::write_light(&dir.join("mats"), st, sc);
+    let fit = |mut c: Command, out: &Path| {
+        c.args(["--material", "light", "--materials"])
+            .arg(dir.join("mats"))
+            .args(["--n", "120", "--realizations", "2", "--max-iters", "3"])
+            .args(["--check", "0", "--out"])
+            .arg(out);
+        c
+    };
+    let one = dir.join("one");
+    ok(fit(Command::new(env!("CARGO_BIN_EXE_dem-fit")), &one));
+    let many = dir.join("many");
+    let mut child = fit(mpirun(mb, 2), &many)
+        .stderr(std::process::Stdio::null())
+        .spawn()
+        .unwrap();
+    // Each record holds an evaluation's curves (about 24 kB here): wait for two.
+    let log = many.join("light-evaluations.log");
+    let t = std::time::Instant::now();
+    while std::fs::metadata(&log).map_or(0, |m| m.len()) < 48_000 {
+        assert!(t.elapsed().as_secs() < 120, "the log did not grow");
+        std::thread::sleep(std::time::Duration::from_millis(5));
+    }
+    let killed = Command::new("kill")
+        .args(["-TERM", &child.id().to_string()])
+        .status()
+        .unwrap();
+    assert!(killed.success());
+    let status = child.wait().unwrap();
+    assert!(!status.success(), "the fit ended before it was stopped");
+    assert!(!many.join("light.json").exists());
+    let err = ok(fit(mpirun(mb, 3), &many));
+    let replayed: usize = err
+        .split("replaying ")
+        .nth(1)
+        .and_then(|s| s.split(' ').next())
+        .and_then(|s| s.parse().ok())
+        .unwrap_or_else(|| panic!("no replay: {err}"));
+    assert!(replayed >= 2, "{err}");
+    assert!(!log.exists());
+    assert_eq!(same_outputs(&one, &many), 4);
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
 /// `reach` and `study paired` spread their grids and seeds over 2 ranks and write what
 /// one process writes.
 #[test]
