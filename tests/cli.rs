@@ -1223,20 +1223,7 @@ fn a_killed_and_resumed_impact_gives_the_uninterrupted_outputs() {
 
 /// A card without its wall-clock fields (`seconds`, `fit_seconds`, at any depth).
 fn card_sans_clock(path: &Path) -> serde_json::Value {
-    fn strip(v: &mut serde_json::Value) {
-        match v {
-            serde_json::Value::Object(o) => {
-                o.remove("seconds");
-                o.remove("fit_seconds");
-                o.values_mut().for_each(strip);
-            }
-            serde_json::Value::Array(a) => a.iter_mut().for_each(strip),
-            _ => {}
-        }
-    }
-    let mut v = json(path);
-    strip(&mut v);
-    v
+    common::sans_clock(json(path))
 }
 
 /// A fit killed (SIGKILL) after some evaluations and started again with the same
@@ -1271,24 +1258,14 @@ fn a_killed_fit_started_again_replays_its_log_and_writes_the_same_card() {
         .unwrap();
     // Each record holds an evaluation's curves (about 36 kB here): wait for two.
     let log = killed.join("light-evaluations.log");
-    let t = std::time::Instant::now();
-    while std::fs::metadata(&log).map_or(0, |m| m.len()) < 72_000 {
-        assert!(t.elapsed().as_secs() < 120, "the log did not grow");
-        std::thread::sleep(std::time::Duration::from_millis(5));
-    }
+    common::wait_for_size(&log, 72_000);
     let (code, _) = signal_and_wait(&mut child, "KILL");
     assert_eq!(code, None, "the fit ended before it was killed");
     assert!(!killed.join("light.json").exists());
     let out = fit(&killed).output().unwrap();
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(out.status.success(), "{err}");
-    let replayed: usize = err
-        .split("replaying ")
-        .nth(1)
-        .and_then(|s| s.split(' ').next())
-        .and_then(|s| s.parse().ok())
-        .unwrap_or_else(|| panic!("no replay: {err}"));
-    assert!(replayed >= 2, "{err}");
+    assert!(common::replayed(&err) >= 2, "{err}");
     assert_eq!(
         card_sans_clock(&whole.join("light.json")),
         card_sans_clock(&killed.join("light.json"))

@@ -74,23 +74,6 @@ fn ok(mut c: Command) -> String {
     err
 }
 
-/// `v` without the wall-clock fields (`seconds`, `fit_seconds`) at any depth.
-fn sans_clock(mut v: serde_json::Value) -> serde_json::Value {
-    fn strip(v: &mut serde_json::Value) {
-        match v {
-            serde_json::Value::Object(o) => {
-                o.remove("seconds");
-                o.remove("fit_seconds");
-                o.values_mut().for_each(strip);
-            }
-            serde_json::Value::Array(a) => a.iter_mut().for_each(strip),
-            _ => {}
-        }
-    }
-    strip(&mut v);
-    v
-}
-
 /// A CSV text without its `seconds` column.
 fn csv_sans_clock(text: &str) -> Vec<Vec<String>> {
     let mut lines = text
@@ -124,7 +107,7 @@ fn same_outputs(a: &Path, b: &Path) -> usize {
         let (bx, by) = (std::fs::read(&x).unwrap(), std::fs::read(&y).unwrap());
         let name = n.to_string_lossy();
         if name.ends_with(".json") {
-            let j = |b: &[u8]| sans_clock(serde_json::from_slice(b).unwrap());
+            let j = |b: &[u8]| common::sans_clock(serde_json::from_slice(b).unwrap());
             assert_eq!(j(&bx), j(&by), "{}", y.display());
         } else if name.ends_with(".csv") {
             let c = |b: &[u8]| csv_sans_clock(&String::from_utf8_lossy(b));
@@ -154,7 +137,7 @@ fn curve_realizations_on_2_and_3_ranks_are_those_of_one_process() {
             "--test",
         ];
         let one = dir.join(format!("{dim}d-1"));
-        let mut c = Command::new(env!("CARGO_BIN_EXE_dem-fit"));
+        let mut c = single();
         c.args(args).arg("compression").arg("--out").arg(&one);
         ok(c);
         for ranks in [2, 3] {
@@ -168,27 +151,35 @@ fn curve_realizations_on_2_and_3_ranks_are_those_of_one_process() {
     let _ = std::fs::remove_dir_all(&dir);
 }
 
+/// `c` (a dem-fit command) as a short fit of the `light` material (written into
+/// `dir/mats`) at N = 120 with `k` realisations and at most `iters` iterations, no
+/// checks, into `out`.
+fn light_fit(mut c: Command, dir: &Path, k: usize, iters: usize, out: &Path) -> Command {
+    let (st, sc) = common::LIGHT_2D;
+    common::write_light(&dir.join("mats"), st, sc);
+    c.args(["--material", "light", "--materials"])
+        .arg(dir.join("mats"))
+        .args(["--n", "120", "--realizations", &k.to_string()])
+        .args(["--max-iters", &iters.to_string(), "--check", "0", "--out"])
+        .arg(out);
+    c
+}
+
+fn single() -> Command {
+    Command::new(env!("CARGO_BIN_EXE_dem-fit"))
+}
+
 /// A fit on 2 and 3 ranks writes the card, plots and history of the single-process fit
 /// (wall times apart), and its evaluation log is written by rank 0 alone and removed.
 #[test]
 fn a_fit_on_2_and_3_ranks_writes_the_single_process_card() {
     let Some(mb) = mpi_bin() else { return };
     let dir = tmp("fit");
-    let (st, sc) = common::LIGHT_2D;
-    common::write_light(&dir.join("mats"), st, sc);
-    let fit = |mut c: Command, out: &Path| {
-        c.args(["--material", "light", "--materials"])
-            .arg(dir.join("mats"))
-            .args(["--n", "120", "--realizations", "3", "--max-iters", "2"])
-            .args(["--check", "0", "--out"])
-            .arg(out);
-        c
-    };
     let one = dir.join("one");
-    ok(fit(Command::new(env!("CARGO_BIN_EXE_dem-fit")), &one));
+    ok(light_fit(single(), &dir, 3, 2, &one));
     for ranks in [2, 3] {
         let many = dir.join(format!("np{ranks}"));
-        let err = ok(fit(mpirun(mb, ranks), &many));
+        let err = ok(light_fit(mpirun(mb, ranks), &dir, 3, 2, &many));
         // Rank 0 speaks for the job: its report once, not once per rank.
         assert_eq!(err.matches("simulations in").count(), 1, "{err}");
         assert_eq!(same_outputs(&one, &many), 4);
@@ -204,30 +195,16 @@ fn a_fit_on_2_and_3_ranks_writes_the_single_process_card() {
 fn a_fit_stopped_on_2_ranks_resumes_on_3_from_its_log() {
     let Some(mb) = mpi_bin() else { return };
     let dir = tmp("fit-resume");
-    let (st, sc) = common::LIGHT_2D;
-    common::write_light(&dir.join("mats"), st, sc);
-    let fit = |mut c: Command, out: &Path| {
-        c.args(["--material", "light", "--materials"])
-            .arg(dir.join("mats"))
-            .args(["--n", "120", "--realizations", "2", "--max-iters", "3"])
-            .args(["--check", "0", "--out"])
-            .arg(out);
-        c
-    };
     let one = dir.join("one");
-    ok(fit(Command::new(env!("CARGO_BIN_EXE_dem-fit")), &one));
+    ok(light_fit(single(), &dir, 2, 3, &one));
     let many = dir.join("many");
-    let mut child = fit(mpirun(mb, 2), &many)
+    let mut child = light_fit(mpirun(mb, 2), &dir, 2, 3, &many)
         .stderr(std::process::Stdio::null())
         .spawn()
         .unwrap();
     // Each record holds an evaluation's curves (about 24 kB here): wait for two.
     let log = many.join("light-evaluations.log");
-    let t = std::time::Instant::now();
-    while std::fs::metadata(&log).map_or(0, |m| m.len()) < 48_000 {
-        assert!(t.elapsed().as_secs() < 120, "the log did not grow");
-        std::thread::sleep(std::time::Duration::from_millis(5));
-    }
+    common::wait_for_size(&log, 48_000);
     let killed = Command::new("kill")
         .args(["-TERM", &child.id().to_string()])
         .status()
@@ -236,14 +213,8 @@ fn a_fit_stopped_on_2_ranks_resumes_on_3_from_its_log() {
     let status = child.wait().unwrap();
     assert!(!status.success(), "the fit ended before it was stopped");
     assert!(!many.join("light.json").exists());
-    let err = ok(fit(mpirun(mb, 3), &many));
-    let replayed: usize = err
-        .split("replaying ")
-        .nth(1)
-        .and_then(|s| s.split(' ').next())
-        .and_then(|s| s.parse().ok())
-        .unwrap_or_else(|| panic!("no replay: {err}"));
-    assert!(replayed >= 2, "{err}");
+    let err = ok(light_fit(mpirun(mb, 3), &dir, 2, 3, &many));
+    assert!(common::replayed(&err) >= 2, "{err}");
     assert!(!log.exists());
     assert_eq!(same_outputs(&one, &many), 4);
     let _ = std::fs::remove_dir_all(&dir);
@@ -275,7 +246,7 @@ fn reach_and_a_study_on_2_ranks_write_what_one_process_writes() {
     ];
     for (i, args) in cases.iter().enumerate() {
         let (one, two) = (dir.join(format!("{i}-1")), dir.join(format!("{i}-2")));
-        let mut c = Command::new(env!("CARGO_BIN_EXE_dem-fit"));
+        let mut c = single();
         c.args(*args).arg("--out").arg(&one);
         ok(c);
         let mut c = mpirun(mb, 2);

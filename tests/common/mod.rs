@@ -89,3 +89,49 @@ impl Table {
         row[self.col(name)].parse().unwrap()
     }
 }
+
+/// `v` without its wall-clock fields (`seconds`, `fit_seconds`) at any depth: what two
+/// runs of the same command share.
+#[allow(dead_code)] // used by some of the test files only
+pub fn sans_clock(mut v: serde_json::Value) -> serde_json::Value {
+    fn strip(v: &mut serde_json::Value) {
+        match v {
+            serde_json::Value::Object(o) => {
+                o.remove("seconds");
+                o.remove("fit_seconds");
+                o.values_mut().for_each(strip);
+            }
+            serde_json::Value::Array(a) => a.iter_mut().for_each(strip),
+            _ => {}
+        }
+    }
+    strip(&mut v);
+    v
+}
+
+/// Waits until the file at `path` holds at least `bytes` (a growing log), for at most
+/// two minutes.
+#[allow(dead_code)] // used by some of the test files only
+pub fn wait_for_size(path: &Path, bytes: u64) {
+    let t = std::time::Instant::now();
+    while std::fs::metadata(path).map_or(0, |m| m.len()) < bytes {
+        assert!(
+            t.elapsed().as_secs() < 120,
+            "{} did not grow",
+            path.display()
+        );
+        std::thread::sleep(std::time::Duration::from_millis(5));
+    }
+}
+
+/// How many evaluations a fit's stderr says it replayed from its log ("fit M:
+/// replaying k evaluations from ..."); panics when it replayed none.
+#[allow(dead_code)] // used by some of the test files only
+pub fn replayed(stderr: &str) -> usize {
+    stderr
+        .split("replaying ")
+        .nth(1)
+        .and_then(|s| s.split(' ').next())
+        .and_then(|s| s.parse().ok())
+        .unwrap_or_else(|| panic!("no replay: {stderr}"))
+}
