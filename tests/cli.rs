@@ -1162,22 +1162,30 @@ fn a_killed_and_resumed_impact_gives_the_uninterrupted_outputs() {
             .output()
             .unwrap()
     };
-    // SIGKILL at an arbitrary moment after the first checkpoint.
+    // SIGKILL at an arbitrary moment after the first checkpoint (the run takes about a
+    // second here after it: a run that ended first is started again with a shorter
+    // delay, down to a kill right after the first checkpoint).
     let killed = tmp("resume-killed");
-    let mut child = run_args(&killed, "0.2").spawn().unwrap();
-    assert!(
-        wait_for(&killed.join("checkpoint.bin"), 120.0),
-        "no checkpoint"
-    );
     let nanos = std::time::SystemTime::now()
         .duration_since(std::time::UNIX_EPOCH)
         .unwrap()
         .subsec_nanos();
-    std::thread::sleep(std::time::Duration::from_millis(
-        100 + (nanos % 1500) as u64,
-    ));
-    let (code, _) = signal_and_wait(&mut child, "KILL");
-    assert_eq!(code, None, "the run ended before it was killed");
+    let mut delay_ms = u64::from(nanos % 600);
+    loop {
+        let _ = std::fs::remove_dir_all(&killed);
+        let mut child = run_args(&killed, "0.2").spawn().unwrap();
+        assert!(
+            wait_for(&killed.join("checkpoint.bin"), 120.0),
+            "no checkpoint"
+        );
+        std::thread::sleep(std::time::Duration::from_millis(delay_ms));
+        let (code, _) = signal_and_wait(&mut child, "KILL");
+        if code.is_none() {
+            break;
+        }
+        assert!(delay_ms > 0, "the run ended before it was killed");
+        delay_ms /= 4;
+    }
     assert!(!killed.join("summary.json").exists());
     // A checkpoint is for its scene: an edited scene is refused.
     std::fs::write(&scene, s.to_string().replace("eoi-sic", "eoi-sic-edited")).unwrap();
