@@ -22,7 +22,8 @@ use cli::study::{StudyArgs, study_cmd};
     about = "Steinhauser's discrete particle model of brittle ceramics: packings, engine benchmark, quasi-static tests and calibration"
 )]
 struct Cli {
-    /// Worker threads (default: all cores). Results are identical for any count.
+    /// Worker threads (default: all cores; one per rank under mpirun with several ranks).
+    /// Results are identical for any count.
     #[arg(long, global = true, value_name = "T")]
     threads: Option<usize>,
     /// The default action (`dem-fit --material M ...`, same as `dem-fit fit`).
