@@ -39,6 +39,37 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
     Ok(())
 }
 
+/// Removes the temporary files [`write_atomic`] left in `dir` and its sub-folders
+/// (`.<name>.tmp<pid>`) when a kill stopped a process between writing and renaming:
+/// those of processes that no longer run (Linux: no `/proc/<pid>`). Returns how many it
+/// removed.
+pub fn remove_stale_temp_files(dir: &Path) -> usize {
+    let mut removed = 0;
+    let Ok(entries) = std::fs::read_dir(dir) else {
+        return 0;
+    };
+    for e in entries.flatten() {
+        let path = e.path();
+        if e.file_type().is_ok_and(|t| t.is_dir()) {
+            removed += remove_stale_temp_files(&path);
+            continue;
+        }
+        let name = e.file_name().to_string_lossy().into_owned();
+        let pid = name
+            .strip_prefix('.')
+            .and_then(|n| n.rsplit_once(".tmp"))
+            .map(|(_, pid)| pid)
+            .filter(|pid| !pid.is_empty() && pid.bytes().all(|b| b.is_ascii_digit()));
+        if let Some(pid) = pid
+            && !Path::new("/proc").join(pid).exists()
+            && std::fs::remove_file(&path).is_ok()
+        {
+            removed += 1;
+        }
+    }
+    removed
+}
+
 /// Serialises `value` as pretty JSON and writes it atomically to `path`.
 pub fn write_json<T: serde::Serialize>(path: &Path, value: &T) -> Result<()> {
     let s = json_text(value).map_err(|e| DemError::Parse {
@@ -138,6 +169,39 @@ impl CsvTable {
 #[cfg(test)]
 mod tests {
     use super::CsvTable;
+
+    /// Temporary files of dead processes go, in sub-folders too; those of a live process
+    /// (this one) and other dot-files stay.
+    #[test]
+    fn stale_temporary_files_of_dead_processes_are_removed() {
+        let dir = std::env::temp_dir().join(format!("dem-fit-stale-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        std::fs::create_dir_all(dir.join("vtk")).unwrap();
+        // Above Linux's largest pid (2^22): no such process.
+        let dead = [
+            ".snapshot-014-speed.svg.tmp4194305",
+            "vtk/.p_000.vtk.tmp4194306",
+        ];
+        let live = format!(".card.json.tmp{}", std::process::id());
+        let keep = [
+            live.as_str(),
+            ".hidden",
+            ".x.tmp",
+            "a.tmp12",
+            "summary.json",
+        ];
+        for f in dead.iter().chain(&keep) {
+            std::fs::write(dir.join(f), b"x").unwrap();
+        }
+        assert_eq!(super::remove_stale_temp_files(&dir), 2);
+        for f in dead {
+            assert!(!dir.join(f).exists(), "{f}");
+        }
+        for f in keep {
+            assert!(dir.join(f).exists(), "{f}");
+        }
+        let _ = std::fs::remove_dir_all(&dir);
+    }
 
     #[test]
     fn a_csv_table_round_trips_through_the_csv_reader() {

@@ -291,18 +291,11 @@ pub(super) fn resume_options(
 }
 
 /// Removes the checkpoint of a completed run (absent: nothing to do), and the temporary
-/// file of a checkpoint whose writing a kill cut short (`.checkpoint.bin.tmp<pid>`, of
-/// this or an earlier process).
+/// files of outputs whose writing a kill cut short (a killed run's `.<file>.tmp<pid>`,
+/// see [`crate::io::remove_stale_temp_files`]).
 pub(super) fn remove(dir: &Path) {
     let _ = std::fs::remove_file(dir.join(CHECKPOINT_FILE));
-    let prefix = format!(".{CHECKPOINT_FILE}.tmp");
-    if let Ok(entries) = std::fs::read_dir(dir) {
-        for e in entries.flatten() {
-            if e.file_name().to_string_lossy().starts_with(&prefix) {
-                let _ = std::fs::remove_file(e.path());
-            }
-        }
-    }
+    crate::io::remove_stale_temp_files(dir);
 }
 
 /// Encodes a recorder's buffers.
