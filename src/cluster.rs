@@ -59,7 +59,7 @@ pub fn owner(i: usize, size: usize) -> usize {
     if round % 2 == 0 { pos } else { size - 1 - pos }
 }
 
-/// Runs `f(i, &items[i])` for every item and returns the results in item order, on
+/// Runs `f(&item)` for every item and returns the results in item order, on
 /// every rank. Items are spread over the ranks ([`owner`]) and over this rank's rayon
 /// threads; each item must be a deterministic function of its input (it is: every
 /// simulation seeds its own generator), so the result does not depend on the number of
@@ -72,16 +72,16 @@ pub fn map<T, R, F>(items: &[T], f: F) -> Result<Vec<R>>
 where
     T: Sync,
     R: Send + Serialize + DeserializeOwned,
-    F: Fn(usize, &T) -> R + Sync + Send,
+    F: Fn(&T) -> R + Sync + Send,
 {
     let Ranks { rank, size } = ranks();
     if size == 1 {
-        return Ok(items.par_iter().enumerate().map(|(i, t)| f(i, t)).collect());
+        return Ok(items.par_iter().map(f).collect());
     }
     let mine: Vec<usize> = (0..items.len())
         .filter(|&i| owner(i, size) == rank)
         .collect();
-    let local: Vec<R> = mine.par_iter().map(|&i| f(i, &items[i])).collect();
+    let local: Vec<R> = mine.par_iter().map(|&i| f(&items[i])).collect();
     let bytes = postcard::to_stdvec(&local)
         .map_err(|e| DemError::Numerical(format!("cannot encode an ensemble's results: {e}")))?;
     let chunks = all_gather_bytes(&bytes)?;
@@ -90,16 +90,16 @@ where
         let got: Vec<R> = postcard::from_bytes(chunk).map_err(|e| {
             DemError::Numerical(format!("cannot decode the results of rank {r}: {e}"))
         })?;
-        let ids = (0..items.len()).filter(|&i| owner(i, size) == r);
-        let mut n = 0;
-        for (i, v) in ids.zip(got) {
-            slots[i] = Some(v);
-            n += 1;
-        }
-        if n != (0..items.len()).filter(|&i| owner(i, size) == r).count() {
+        let ids: Vec<usize> = (0..items.len()).filter(|&i| owner(i, size) == r).collect();
+        if got.len() != ids.len() {
             return Err(DemError::Numerical(format!(
-                "rank {r} returned {n} results, fewer than it was given"
+                "rank {r} returned {} results for its {} items",
+                got.len(),
+                ids.len()
             )));
+        }
+        for (i, v) in ids.into_iter().zip(got) {
+            slots[i] = Some(v);
         }
     }
     Ok(slots.into_iter().flatten().collect())
@@ -295,10 +295,7 @@ mod tests {
     #[test]
     fn map_returns_every_result_in_item_order() {
         let items: Vec<u64> = (0..25).collect();
-        let out = map(&items, |i, &x| (i, x * x)).unwrap();
-        assert_eq!(
-            out,
-            (0..25).map(|x| (x as usize, x * x)).collect::<Vec<_>>()
-        );
+        let out = map(&items, |&x| (x, x * x)).unwrap();
+        assert_eq!(out, (0..25).map(|x| (x, x * x)).collect::<Vec<_>>());
     }
 }

@@ -95,7 +95,7 @@ pub fn run_all<const D: usize>(opt: &CurveOptions) -> Result<Vec<Realization>> {
         .map(|k| opt.packing.seed + k)
         .collect();
     // Spread over the ranks of an MPI job and this rank's threads.
-    let results: Vec<Result<Realization>> = crate::cluster::map(&seeds, |_, &seed| {
+    let results: Vec<Result<Realization>> = crate::cluster::map(&seeds, |&seed| {
         let r = run_one::<D>(opt, seed);
         if let Some(b) = &bar {
             b.inc(1);

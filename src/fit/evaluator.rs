@@ -214,7 +214,7 @@ impl<const D: usize> Evaluator<D> {
             .collect();
         let size = Vector::<D>::repeat(self.samples.size);
         // Spread over the ranks of an MPI job and this rank's threads.
-        let runs: Vec<Result<Option<Curve>>> = crate::cluster::map(&tasks, |_, &(k, kind)| {
+        let runs: Vec<Result<Option<Curve>>> = crate::cluster::map(&tasks, |&(k, kind)| {
             let p = match self.packing(shape.theta, self.samples.seed + k as u64) {
                 Ok(p) => p,
                 Err(DemError::NotRigid { .. } | DemError::Packing(_)) => return Ok(None),

@@ -84,7 +84,7 @@ pub fn accuracy(quick: bool, seeds: usize) -> Result<Vec<AccuracyRow>> {
         }
     }
     // Spread over the ranks of an MPI job and this rank's threads.
-    let results: Vec<Result<TaskResult>> = crate::cluster::map(&tasks, |_, &(j, s, kind)| {
+    let results: Vec<Result<TaskResult>> = crate::cluster::map(&tasks, |&(j, s, kind)| {
         let mut o = jobs[j].2.clone();
         o.load = LoadSpec {
             kind,

@@ -52,7 +52,7 @@ pub fn fig4(
         .collect();
     // Spread over the ranks of an MPI job and this rank's threads.
     let runs: Vec<Result<Option<(usize, crate::app::curve::Realization)>>> =
-        crate::cluster::map(&tasks, |_, &(n, s)| {
+        crate::cluster::map(&tasks, |&(n, s)| {
             let mut o = base.clone();
             o.n = n;
             o.load.max_strain = if s <= seeds as u64 {

@@ -81,31 +81,30 @@ pub fn paired<const D: usize>(
     // Per seed: (strength, iterations, seconds) of every spec.
     let seed_list: Vec<u64> = (1..=seeds as u64).collect();
     // Spread over the ranks of an MPI job and this rank's threads.
-    let per_seed: Vec<Result<Vec<(f64, usize, f64)>>> =
-        crate::cluster::map(&seed_list, |_, &seed| {
-            let spec = PackingSpec {
-                seed,
-                ..base.packing
-            };
-            let packing = Packing::<D>::generate(&Shape::sized_box(size), base.n, &spec)?;
-            packing.check_rigid()?;
-            specs
-                .iter()
-                .map(|(_, _, load)| {
-                    let t = std::time::Instant::now();
-                    let mut sys = packing.to_system_with(
-                        base.alpha,
-                        base.beta,
-                        base.gamma,
-                        base.density,
-                        base.model,
-                    )?;
-                    let c = crate::loading::run(&mut sys, Vector::<D>::zeros(), size, load)?;
-                    let s = crate::loading::analyse(&c);
-                    Ok((s.strength_pa, c.fire_iterations, t.elapsed().as_secs_f64()))
-                })
-                .collect()
-        })?;
+    let per_seed: Vec<Result<Vec<(f64, usize, f64)>>> = crate::cluster::map(&seed_list, |&seed| {
+        let spec = PackingSpec {
+            seed,
+            ..base.packing
+        };
+        let packing = Packing::<D>::generate(&Shape::sized_box(size), base.n, &spec)?;
+        packing.check_rigid()?;
+        specs
+            .iter()
+            .map(|(_, _, load)| {
+                let t = std::time::Instant::now();
+                let mut sys = packing.to_system_with(
+                    base.alpha,
+                    base.beta,
+                    base.gamma,
+                    base.density,
+                    base.model,
+                )?;
+                let c = crate::loading::run(&mut sys, Vector::<D>::zeros(), size, load)?;
+                let s = crate::loading::analyse(&c);
+                Ok((s.strength_pa, c.fire_iterations, t.elapsed().as_secs_f64()))
+            })
+            .collect()
+    })?;
     let per_seed: Vec<Vec<(f64, usize, f64)>> = per_seed.into_iter().collect::<Result<_>>()?;
     let mut rows = Vec::new();
     for (k, (kind, v, _)) in specs.iter().enumerate() {

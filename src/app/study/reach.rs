@@ -130,7 +130,7 @@ fn reach_dim<const D: usize>(
     let beta = crate::model::REFERENCE_BETA_PA;
     // Spread over the ranks of an MPI job and this rank's threads.
     let results: Vec<Option<(usize, TestKind, f64, f64)>> =
-        crate::cluster::map(&tasks, |_, &(g, s, kind)| {
+        crate::cluster::map(&tasks, |&(g, s, kind)| {
             let (theta, ratio, gamma) = grid[g];
             let mut o = reference_sample(n);
             o.packing.theta = theta;

@@ -51,7 +51,7 @@ pub fn size<const D: usize>(
         })
         .collect();
     // Spread over the ranks of an MPI job and this rank's threads.
-    let runs: Vec<Option<(f64, f64, f64)>> = crate::cluster::map(&tasks, |_, &(n, s, kind)| {
+    let runs: Vec<Option<(f64, f64, f64)>> = crate::cluster::map(&tasks, |&(n, s, kind)| {
         let mut o = base.clone();
         o.n = n;
         o.load = o.load.with_kind(kind);
