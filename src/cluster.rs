@@ -137,6 +137,77 @@ fn all_gather_bytes(bytes: &[u8]) -> Result<Vec<Vec<u8>>> {
     }
 }
 
+/// A plain value the collectives of a domain decomposition send (f64, u32, u64).
+#[cfg(feature = "mpi")]
+pub trait Wire: Copy + Default + Send + Sync + mpi::traits::Equivalence {}
+/// A plain value the collectives of a domain decomposition send (f64, u32, u64).
+#[cfg(not(feature = "mpi"))]
+pub trait Wire: Copy + Default + Send + Sync {}
+impl Wire for f64 {}
+impl Wire for u32 {}
+impl Wire for u64 {}
+
+/// Element-wise minimum of `v` over the ranks, in place (collective; one rank: as is).
+pub fn all_min(v: &mut [u64]) {
+    #[cfg(feature = "mpi")]
+    if ranks().size > 1 {
+        mpi_on::all_min(v);
+    }
+    let _ = v;
+}
+
+/// Every rank's `local`, concatenated in rank order into `out`, with each rank's count
+/// in `counts` (collective).
+pub fn all_gather_v<T: Wire>(local: &[T], out: &mut Vec<T>, counts: &mut Vec<usize>) {
+    #[cfg(feature = "mpi")]
+    if ranks().size > 1 {
+        mpi_on::all_gather_v(local, out, counts);
+        return;
+    }
+    out.clear();
+    out.extend_from_slice(local);
+    counts.clear();
+    counts.push(local.len());
+}
+
+/// The counts each rank will receive in [`all_to_all_v`] from each rank, given the
+/// counts this rank sends to each (collective).
+pub fn all_to_all_counts(send: &[usize]) -> Vec<usize> {
+    #[cfg(feature = "mpi")]
+    if ranks().size > 1 {
+        return mpi_on::all_to_all_counts(send);
+    }
+    send.to_vec()
+}
+
+/// Personalised exchange: rank r receives, in rank order, the part of every rank's
+/// `send` meant for it (`send_counts[r]` values per destination, in destination order);
+/// `recv` is resized to the sum of `recv_counts` (collective).
+pub fn all_to_all_v<T: Wire>(
+    send: &[T],
+    send_counts: &[usize],
+    recv: &mut Vec<T>,
+    recv_counts: &[usize],
+) {
+    recv.resize(recv_counts.iter().sum(), T::default());
+    #[cfg(feature = "mpi")]
+    if ranks().size > 1 {
+        mpi_on::all_to_all_v(send, send_counts, recv, recv_counts);
+        return;
+    }
+    let m = recv.len();
+    recv.copy_from_slice(&send[..m]);
+}
+
+/// `v` as rank `from` has it, on every rank (collective).
+pub fn broadcast<T: Wire>(v: &mut [T], from: usize) {
+    #[cfg(feature = "mpi")]
+    if ranks().size > 1 {
+        mpi_on::broadcast(v, from);
+    }
+    let _ = (v, from);
+}
+
 #[cfg(feature = "mpi")]
 pub use mpi_on::{Session, start};
 
@@ -232,6 +303,73 @@ mod mpi_on {
             let _ = std::io::stderr().flush();
             SimpleCommunicator::world().abort(code)
         }
+    }
+
+    fn displs(counts: &[usize]) -> (Vec<i32>, Vec<i32>) {
+        let c: Vec<i32> = counts
+            .iter()
+            .map(|&n| i32::try_from(n).expect("more than 2^31 values in one message"))
+            .collect();
+        let mut d = Vec::with_capacity(c.len());
+        let mut t = 0i32;
+        for &n in &c {
+            d.push(t);
+            t = t
+                .checked_add(n)
+                .expect("more than 2^31 values in one collective");
+        }
+        (c, d)
+    }
+
+    pub(super) fn all_min(v: &mut [u64]) {
+        let w = SimpleCommunicator::world();
+        let send = v.to_vec();
+        w.all_reduce_into(&send[..], v, mpi::collective::SystemOperation::min());
+    }
+
+    pub(super) fn all_gather_v<T: super::Wire>(
+        local: &[T],
+        out: &mut Vec<T>,
+        counts: &mut Vec<usize>,
+    ) {
+        let w = SimpleCommunicator::world();
+        let size = w.size() as usize;
+        let n = local.len() as u64;
+        let mut all = vec![0u64; size];
+        w.all_gather_into(&n, &mut all[..]);
+        counts.clear();
+        counts.extend(all.iter().map(|&c| c as usize));
+        out.resize(counts.iter().sum(), T::default());
+        let (c, d) = displs(counts);
+        let mut part = PartitionMut::new(&mut out[..], &c[..], &d[..]);
+        w.all_gather_varcount_into(local, &mut part);
+    }
+
+    pub(super) fn all_to_all_counts(send: &[usize]) -> Vec<usize> {
+        let w = SimpleCommunicator::world();
+        let s: Vec<u64> = send.iter().map(|&c| c as u64).collect();
+        let mut r = vec![0u64; s.len()];
+        w.all_to_all_into(&s[..], &mut r[..]);
+        r.into_iter().map(|c| c as usize).collect()
+    }
+
+    pub(super) fn all_to_all_v<T: super::Wire>(
+        send: &[T],
+        send_counts: &[usize],
+        recv: &mut [T],
+        recv_counts: &[usize],
+    ) {
+        let w = SimpleCommunicator::world();
+        let (sc, sd) = displs(send_counts);
+        let (rc, rd) = displs(recv_counts);
+        let part = mpi::datatype::Partition::new(send, &sc[..], &sd[..]);
+        let mut rpart = PartitionMut::new(recv, &rc[..], &rd[..]);
+        w.all_to_all_varcount_into(&part, &mut rpart);
+    }
+
+    pub(super) fn broadcast<T: super::Wire>(v: &mut [T], from: usize) {
+        let w = SimpleCommunicator::world();
+        w.process_at_rank(from as i32).broadcast_into(v);
     }
 
     pub(super) fn all_gather_bytes(bytes: &[u8]) -> Result<Vec<Vec<u8>>> {

@@ -108,14 +108,13 @@ fn main() -> std::process::ExitCode {
         }
         if ranks.size > 1
             && let Some(name) = match &cli.command {
-                Some(Command::Impact(_)) => Some("impact"),
                 Some(Command::Pack(_)) => Some("pack"),
                 Some(Command::Bench(_)) => Some("bench"),
                 _ => None,
             }
         {
             bail!(
-                "`dem-fit {name}` runs one simulation on one rank; under mpirun it needs -np 1 (the ensembles of `dem-fit --material`, `curve --realizations`, `reach` and `study` spread over the ranks)"
+                "`dem-fit {name}` runs on one rank; under mpirun it needs -np 1 (`impact` is split into domains over the ranks; the ensembles of `dem-fit --material`, `curve --realizations`, `reach` and `study` are spread over them)"
             );
         }
         let pool = builder.build().context("cannot start the thread pool")?;

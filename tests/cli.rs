@@ -1067,59 +1067,6 @@ fn sigterm_stops_a_fit_with_a_flagged_history_and_no_card() {
     }
 }
 
-/// Every file under `dir` (relative paths, sorted).
-fn files_under(dir: &Path) -> Vec<PathBuf> {
-    fn walk(root: &Path, d: &Path, out: &mut Vec<PathBuf>) {
-        for e in std::fs::read_dir(d).unwrap().flatten() {
-            let p = e.path();
-            if p.is_dir() {
-                walk(root, &p, out);
-            } else {
-                out.push(p.strip_prefix(root).unwrap().to_path_buf());
-            }
-        }
-    }
-    let mut v = Vec::new();
-    walk(dir, dir, &mut v);
-    v.sort();
-    v
-}
-
-/// A summary without its wall-clock fields and with the output folder's name replaced.
-fn summary_sans_clock(dir: &Path) -> String {
-    let mut s = json(&dir.join("summary.json"));
-    let o = s.as_object_mut().unwrap();
-    for k in [
-        "seconds",
-        "particle_steps_per_s",
-        "stage_seconds",
-        "checkpoints",
-        "peak_rss_bytes",
-    ] {
-        o.remove(k);
-    }
-    s.to_string().replace(dir.to_str().unwrap(), "OUT")
-}
-
-/// Asserts that `b` holds the same files as `a`, byte for byte (summary.json apart from
-/// its wall-clock fields).
-fn assert_same_outputs(a: &Path, b: &Path) {
-    let (fa, fb) = (files_under(a), files_under(b));
-    assert_eq!(fa, fb, "different files");
-    assert!(fa.len() > 10, "{fa:?}");
-    for f in &fa {
-        if f == Path::new("summary.json") {
-            assert_eq!(summary_sans_clock(a), summary_sans_clock(b));
-        } else {
-            let (x, y) = (
-                std::fs::read(a.join(f)).unwrap(),
-                std::fs::read(b.join(f)).unwrap(),
-            );
-            assert!(x == y, "{} differs", f.display());
-        }
-    }
-}
-
 /// A killed impact (SIGKILL at an arbitrary step, after its first checkpoint) and one
 /// stopped by SIGINT, each resumed with `--resume`, give the same bytes as an
 /// uninterrupted run; a checkpoint whose scene changed is refused.
@@ -1199,7 +1146,7 @@ fn a_killed_and_resumed_impact_gives_the_uninterrupted_outputs() {
     std::fs::write(&scene, s.to_string()).unwrap();
     let r = resume(&killed);
     assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
-    assert_same_outputs(&whole, &killed);
+    common::assert_same_outputs(&whole, &killed);
     let k = json(&killed.join("summary.json"));
     assert_eq!(k["complete"], true);
     assert_eq!(
@@ -1222,7 +1169,7 @@ fn a_killed_and_resumed_impact_gives_the_uninterrupted_outputs() {
     assert_eq!(json(&stopped.join("summary.json"))["complete"], false);
     let r = resume(&stopped);
     assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
-    assert_same_outputs(&whole, &stopped);
+    common::assert_same_outputs(&whole, &stopped);
     // Nothing to resume.
     let r = resume(&stopped);
     assert!(!r.status.success());
@@ -1347,4 +1294,43 @@ fn a_run_too_large_for_memory_is_refused_before_allocating() {
         .unwrap();
     assert!(!r.status.success());
     assert!(String::from_utf8_lossy(&r.stderr).contains("invalid DEM_FIT_MEMORY_LIMIT = \"lots\""));
+}
+
+/// The domain decomposition's path on one process (`DEM_FIT_DECOMPOSE=1`: one domain,
+/// its gathers, its break accounting and its guard) writes the undecomposed run's
+/// outputs, byte for byte, for the 2D edge-on impact and the 3D debris cloud (which
+/// breaks most of its bonds). tests/mpi.rs runs the same scenes on 2 and 4 ranks.
+#[test]
+fn the_decomposed_path_on_one_process_writes_the_undecomposed_outputs() {
+    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+    let cache = tmp("decompose-cache");
+    for (scene, n) in [
+        ("scenes/eoi-sic.json", "2000"),
+        ("scenes/debris-al-6.7kms.json", "3000"),
+    ] {
+        let run = |out: &Path, decompose: bool| {
+            let mut c = bin();
+            c.current_dir(root)
+                .args(["impact", scene, "--n", n, "--threads", "2", "--out"])
+                .arg(out)
+                .arg("--cache")
+                .arg(&cache);
+            if decompose {
+                c.env("DEM_FIT_DECOMPOSE", "1");
+            }
+            let o = c.output().unwrap();
+            let err = String::from_utf8_lossy(&o.stderr).into_owned();
+            assert!(o.status.success(), "{err}");
+            err
+        };
+        let (a, b) = (tmp("decompose-whole"), tmp("decompose-one"));
+        assert!(!run(&a, false).contains("domains:"));
+        assert!(run(&b, true).contains("domains: 1 ranks"));
+        common::assert_same_outputs(&a, &b);
+        let s = json(&b.join("summary.json"));
+        assert!(
+            s["broken_fraction"].as_f64().unwrap() > 0.0,
+            "{scene}: nothing broke"
+        );
+    }
 }

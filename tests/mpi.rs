@@ -257,7 +257,7 @@ fn reach_and_a_study_on_2_ranks_write_what_one_process_writes() {
     let _ = std::fs::remove_dir_all(&dir);
 }
 
-/// A single simulation (`impact`, `pack`, `bench`) on several ranks is refused with a
+/// A single simulation that is not split (`pack`, `bench`) on several ranks is refused with a
 /// message that says what to do; an error ends every rank with a non-zero status and
 /// is reported by rank 0; one rank under mpirun runs as one process does.
 #[test]
@@ -270,10 +270,7 @@ fn single_runs_are_refused_on_several_ranks_and_an_error_ends_the_job() {
         .unwrap();
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(!out.status.success());
-    assert!(
-        err.contains("`dem-fit pack` runs one simulation on one rank"),
-        "{err}"
-    );
+    assert!(err.contains("`dem-fit pack` runs on one rank"), "{err}");
     assert!(!tmp("pack").exists());
 
     let t = std::time::Instant::now();
@@ -293,4 +290,106 @@ fn single_runs_are_refused_on_several_ranks_and_an_error_ends_the_job() {
     ok(c);
     assert!(dir.join("packing.json").exists());
     let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// `dem-fit impact` split into 2 and 4 domains writes the single-process outputs byte
+/// for byte (summary.json apart from wall-clock fields): the 2D edge-on impact, and the
+/// 3D debris cloud, whose fragments fly across the domains' faces (its ghost lists are
+/// remade at every rebuild of the contact list).
+#[test]
+fn an_impact_on_2_and_4_ranks_writes_the_single_process_outputs() {
+    let Some(mb) = mpi_bin() else { return };
+    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+    let cache = tmp("impact-cache");
+    for (scene, n) in [
+        ("scenes/eoi-sic.json", "5000"),
+        ("scenes/debris-al-6.7kms.json", "6000"),
+    ] {
+        let args = |c: &mut Command, out: &Path| {
+            c.current_dir(root)
+                .args(["impact", scene, "--n", n, "--out"])
+                .arg(out)
+                .arg("--cache")
+                .arg(&cache);
+        };
+        let one = tmp("impact-one");
+        let mut c = single();
+        args(&mut c, &one);
+        ok(c);
+        for k in [2, 4] {
+            let many = tmp(&format!("impact-{k}"));
+            let mut c = mpirun(mb, k);
+            args(&mut c, &many);
+            let err = ok(c);
+            assert!(err.contains(&format!("domains: {k} ranks")), "{err}");
+            let lists: usize = err
+                .split("ghost lists made ")
+                .nth(1)
+                .and_then(|t| t.split(' ').next())
+                .and_then(|t| t.parse().ok())
+                .unwrap_or(0);
+            assert!(lists > 1, "{err}");
+            common::assert_same_outputs(&one, &many);
+            let _ = std::fs::remove_dir_all(&many);
+        }
+        if scene.contains("debris") {
+            let s: serde_json::Value =
+                serde_json::from_slice(&std::fs::read(one.join("summary.json")).unwrap()).unwrap();
+            assert!(s["broken_fraction"].as_f64().unwrap() > 0.5, "{s}");
+        }
+    }
+}
+
+/// An impact stopped (SIGTERM to mpirun) on 2 ranks writes a checkpoint (rank 0, the
+/// single-process format), and resumed on 3 ranks writes the uninterrupted
+/// single-process outputs.
+#[test]
+fn an_impact_stopped_on_2_ranks_resumes_on_3_with_the_single_process_outputs() {
+    let Some(mb) = mpi_bin() else { return };
+    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+    let cache = tmp("stop-cache");
+    let args = |c: &mut Command, out: &Path, every: &str| {
+        c.current_dir(root)
+            .args([
+                "impact",
+                "scenes/debris-al-6.7kms.json",
+                "--n",
+                "6000",
+                "--out",
+            ])
+            .arg(out)
+            .arg("--cache")
+            .arg(&cache)
+            .args(["--checkpoint-every-s", every]);
+    };
+    let one = tmp("stop-one");
+    let mut c = single();
+    args(&mut c, &one, "0");
+    ok(c);
+    let many = tmp("stop-many");
+    let mut c = mpirun(mb, 2);
+    args(&mut c, &many, "0.3");
+    let mut child = c
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::null())
+        .spawn()
+        .unwrap();
+    let ck = many.join("checkpoint.bin");
+    let t = std::time::Instant::now();
+    while !ck.exists() && t.elapsed().as_secs() < 120 {
+        std::thread::sleep(std::time::Duration::from_millis(20));
+    }
+    assert!(ck.exists(), "no checkpoint");
+    std::thread::sleep(std::time::Duration::from_millis(300));
+    let _ = Command::new("kill")
+        .args(["-TERM", &child.id().to_string()])
+        .status();
+    let status = child.wait().unwrap();
+    assert!(!status.success(), "the run ended before it was stopped");
+    assert!(ck.exists());
+    let mut c = mpirun(mb, 3);
+    c.current_dir(root).args(["impact", "--resume"]).arg(&many);
+    ok(c);
+    common::assert_same_outputs(&one, &many);
+    assert!(!ck.exists(), "a completed run removes its checkpoint");
 }

@@ -52,6 +52,16 @@ impl<const D: usize> ContactList<D> {
         }
     }
 
+    /// The interaction range (m) the list was made for.
+    pub fn cutoff(&self) -> f64 {
+        self.cutoff
+    }
+
+    /// The Verlet skin (m).
+    pub fn skin(&self) -> f64 {
+        self.skin
+    }
+
     /// How many times the list was built.
     pub fn builds(&self) -> u64 {
         self.builds
@@ -130,6 +140,18 @@ impl<const D: usize> ContactList<D> {
         x: &[Vector<D>],
         exclude: impl Fn(usize, usize) -> bool + Sync,
     ) {
+        self.build_rows(x, 0..usize::MAX, exclude)
+    }
+
+    /// Builds the rows of the particles of chunks `chunks` (the others' rows are left
+    /// empty; a domain of a decomposition builds its own), leaving out the pairs for which
+    /// `exclude(i, j)` holds. The positions at the build are kept for every particle.
+    pub fn build_rows(
+        &mut self,
+        x: &[Vector<D>],
+        chunks: std::ops::Range<usize>,
+        exclude: impl Fn(usize, usize) -> bool + Sync,
+    ) {
         let n = x.len();
         self.cells.build(x);
         let range = self.cutoff + self.skin;
@@ -147,6 +169,10 @@ impl<const D: usize> ContactList<D> {
             .enumerate()
             .for_each(|(c, (buf, cnt))| {
                 buf.clear();
+                if !chunks.contains(&c) {
+                    cnt.iter_mut().for_each(|k| *k = 0);
+                    return;
+                }
                 let mut cur = CellCursor::new();
                 for (k, i) in chunk_range(c, n).enumerate() {
                     let start = buf.len();
@@ -185,6 +211,32 @@ impl<const D: usize> ContactList<D> {
         self.x_ref.extend_from_slice(x);
         self.builds += 1;
         self.built = true;
+    }
+}
+
+impl<const D: usize> ContactList<D> {
+    /// Whether the list was ever built.
+    pub fn is_built(&self) -> bool {
+        self.built
+    }
+
+    /// Whether a particle of chunks `chunks` moved more than half the skin since the
+    /// last build (true when never built).
+    pub(crate) fn chunks_moved(&self, x: &[Vector<D>], chunks: std::ops::Range<usize>) -> bool {
+        if !self.built || x.len() != self.x_ref.len() {
+            return true;
+        }
+        let n = x.len();
+        chunks.into_par_iter().with_min_len(MIN_TASK).any(|c| {
+            let r = chunk_range(c, n);
+            let s = r.start;
+            self.chunk_moved(&x[r], s)
+        })
+    }
+
+    /// The positions at the last build (m).
+    pub(crate) fn x_ref_mut(&mut self) -> &mut Vec<Vector<D>> {
+        &mut self.x_ref
     }
 }
 

@@ -100,6 +100,19 @@ impl<const D: usize> System<D> {
     /// follows the physical front at the cost of an error of that order. Returns the
     /// number of awake chunks.
     pub fn wake_reached(&mut self, threshold_m_s: f64) -> usize {
+        self.wake_reached_with(threshold_m_s, &mut |_, _| {})
+    }
+
+    /// [`System::wake_reached`] over this process's own chunks; `merge` turns this
+    /// process's (chunk, chunk to wake) pairs, in the order of `woken`, into every
+    /// domain's, in that order (a domain decomposition gathers them; it is called on
+    /// every process or on none, as the early exits depend on global state only).
+    pub(super) fn wake_reached_with(
+        &mut self,
+        threshold_m_s: f64,
+        merge: &mut dyn FnMut(&mut Vec<(u32, u32)>, &[u32]),
+    ) -> usize {
+        let own = self.own.clone().unwrap_or(0..usize::MAX);
         let thr2 = threshold_m_s * threshold_m_s;
         let n = self.x.len();
         let builds = self.contacts.builds();
@@ -114,11 +127,11 @@ impl<const D: usize> System<D> {
             s.interior.iter_mut().for_each(|b| *b = false);
             s.builds_seen = builds;
         }
-        let mut wake: Vec<usize> = Vec::new();
+        let mut wake: Vec<(u32, u32)> = Vec::new();
         let mut settled: Vec<usize> = Vec::new();
         for &c in &s.woken {
             let c = c as usize;
-            if s.interior[c] {
+            if s.interior[c] || !own.contains(&c) {
                 continue;
             }
             let mut asleep_partner = false;
@@ -132,7 +145,7 @@ impl<const D: usize> System<D> {
                     let cj = j as usize / CHUNK;
                     if !s.awake[cj] {
                         if moving {
-                            wake.push(cj);
+                            wake.push((c as u32, cj as u32));
                         } else {
                             asleep_partner = true;
                         }
@@ -146,8 +159,9 @@ impl<const D: usize> System<D> {
         for c in settled {
             s.interior[c] = true;
         }
-        for c in wake {
-            self.wake_chunk(c);
+        merge(&mut wake, &s.woken);
+        for (_, c) in wake {
+            self.wake_chunk(c as usize);
         }
         self.sleep.as_ref().map_or(0, |s| s.woken.len())
     }

@@ -105,6 +105,12 @@ pub struct System<const D: usize> {
     pub stop: crate::stop::StopFlag,
     /// The force kernel's scratch buffers, reused across evaluations.
     pub(super) ws: Workspace,
+    /// The chunks this process computes under a domain decomposition
+    /// ([`super::domain`]); None: every chunk.
+    pub(super) own: Option<std::ops::Range<usize>>,
+    /// Bonds broken in this process's chunks since the last gather of a domain
+    /// decomposition (empty otherwise).
+    pub(super) pending: Vec<super::domain::PendingBreak>,
     fire_stats: bool,
     pub(super) energies_current: bool,
     pub(super) avx2: bool,
@@ -186,9 +192,20 @@ impl<const D: usize> System<D> {
             sleep: None,
             axis_lock: None,
             stop: crate::stop::StopFlag::new(),
+            own: None,
+            pending: Vec::new(),
             fire_stats: false,
             energies_current: false,
             avx2: simd_avx2_available(),
+        }
+    }
+
+    /// The particles this process computes: all, or a domain's (whole chunks).
+    pub fn own_particles(&self) -> std::ops::Range<usize> {
+        let n = self.x.len();
+        match &self.own {
+            None => 0..n,
+            Some(c) => (c.start * CHUNK).min(n)..(c.end * CHUNK).min(n),
         }
     }
 
@@ -247,21 +264,34 @@ impl<const D: usize> System<D> {
     /// Returns the number of bonds flagged for breaking.
     pub fn compute_forces(&mut self, energy: bool) -> usize {
         self.update_neighbours();
+        self.compute_forces_with(energy, &mut |_, _| {})
+    }
+
+    /// The force evaluation of [`System::compute_forces`] without the neighbour update,
+    /// calling `between` with the bond forces (D arrays of the given stride) and the
+    /// per-particle failure counts after stage 1, before the gather (a domain
+    /// decomposition exchanges the bonds that cross its faces there).
+    pub(super) fn compute_forces_with(
+        &mut self,
+        energy: bool,
+        between: &mut dyn FnMut((&mut [f64], usize), &[u32]),
+    ) -> usize {
         let t = Instant::now();
         let it = self.interactions;
         let flagged = match (it.cohesion, it.repulsion, it.failure && it.cohesion, energy) {
-            (true, true, true, false) => self.gather::<true, true, true, false>(),
-            (true, true, true, true) => self.gather::<true, true, true, true>(),
-            (true, true, false, false) => self.gather::<true, true, false, false>(),
-            (true, true, false, true) => self.gather::<true, true, false, true>(),
-            (true, false, true, false) => self.gather::<true, false, true, false>(),
-            (true, false, true, true) => self.gather::<true, false, true, true>(),
-            (true, false, false, false) => self.gather::<true, false, false, false>(),
-            (true, false, false, true) => self.gather::<true, false, false, true>(),
-            (false, true, _, false) => self.gather::<false, true, false, false>(),
-            (false, true, _, true) => self.gather::<false, true, false, true>(),
+            (true, true, true, false) => self.gather::<true, true, true, false>(between),
+            (true, true, true, true) => self.gather::<true, true, true, true>(between),
+            (true, true, false, false) => self.gather::<true, true, false, false>(between),
+            (true, true, false, true) => self.gather::<true, true, false, true>(between),
+            (true, false, true, false) => self.gather::<true, false, true, false>(between),
+            (true, false, true, true) => self.gather::<true, false, true, true>(between),
+            (true, false, false, false) => self.gather::<true, false, false, false>(between),
+            (true, false, false, true) => self.gather::<true, false, false, true>(between),
+            (false, true, _, false) => self.gather::<false, true, false, false>(between),
+            (false, true, _, true) => self.gather::<false, true, false, true>(between),
             (false, false, _, e) => {
-                self.f.iter_mut().for_each(|f| *f = Vector::<D>::zeros());
+                let r = self.own_particles();
+                self.f[r].iter_mut().for_each(|f| *f = Vector::<D>::zeros());
                 if e {
                     self.ledger.spring = 0.0;
                     self.ledger.repulsion = 0.0;
@@ -276,6 +306,7 @@ impl<const D: usize> System<D> {
 
     fn gather<const COH: bool, const REP: bool, const FAIL: bool, const EN: bool>(
         &mut self,
+        between: &mut dyn FnMut((&mut [f64], usize), &[u32]),
     ) -> usize {
         let n = self.x.len();
         let nb = self.network.bonds.len();
@@ -283,6 +314,7 @@ impl<const D: usize> System<D> {
         let net = &self.network;
         let con = &self.contacts;
         let sleep = self.sleep.as_ref();
+        let own = self.own.clone().unwrap_or(0..usize::MAX);
         let k = self.kernel;
         let avx2 = self.avx2;
         // The SIMD block loads read up to 4 bonds past a chunk's last bond: the per-bond
@@ -316,7 +348,7 @@ impl<const D: usize> System<D> {
             .zip(self.ws.partials[..nc].par_iter_mut().with_min_len(MIN_TASK))
             .enumerate()
             .map(|(c, (nf, part))| {
-                if sleep.is_some_and(|s| !s.bonds[c]) {
+                if !own.contains(&c) || sleep.is_some_and(|s| !s.bonds[c]) {
                     *part = [0.0; 2];
                     return 0;
                 }
@@ -344,6 +376,7 @@ impl<const D: usize> System<D> {
                 flagged
             })
             .sum();
+        between((&mut self.ws.bond_force[..], stride), &self.ws.n_fail);
         // Stage 2: every particle sums its bonds' forces (with the sign of its side) and
         // its contacts, in a fixed order.
         let fbr = (&self.ws.bond_force[..], stride);
@@ -371,6 +404,10 @@ impl<const D: usize> System<D> {
             .enumerate()
             .for_each(|(c, ((fs, part), fire))| {
                 let range = chunk_range(c, n);
+                if !own.contains(&c) {
+                    *part = 0.0;
+                    return;
+                }
                 if sleep.is_some_and(|s| !s.awake[c]) {
                     *part = 0.0;
                 } else {
@@ -449,66 +486,88 @@ impl<const D: usize> System<D> {
             return 0;
         }
         let t = Instant::now();
-        let k = self.kernel;
         let mut broken = 0;
-        for i in 0..self.x.len() {
+        for i in self.own_particles() {
             if self.ws.n_fail[i] == 0 {
                 continue;
             }
             self.ws.n_fail[i] = 0;
             for b in self.network.owned_bonds(i) {
-                if self.network.bspring[b] == 0.0 {
-                    continue;
-                }
-                let j = self.network.bj[b] as usize;
-                let d0 = self.network.bd0[b];
-                let d = self.x[j] - self.x[i];
-                let r2 = d.norm_squared();
-                let cut2 = self.network.bcut2[b];
-                if !k.fails(d0 * d0, r2, cut2) {
-                    continue;
-                }
-                let r = r2.sqrt();
-                let coef = k.spring_coef(d0, 1.0 / r);
-                let energy = k.spring_energy(d0, r);
-                self.f[i] -= d * coef;
-                self.f[j] += d * coef;
-                if self.energies_current {
-                    self.ledger.spring -= energy;
-                }
-                self.ledger.dissipated += energy;
-                // The bond's angles (with their other bond still intact) go with it.
-                for &a in self.angles.of_bond(b) {
-                    let a = a as usize;
-                    let (e, fj, fk) = self.angles.eval(a, &self.x, &self.network, k.k_angle);
-                    let c = self.angles.centre[a] as usize;
-                    let [aj, ak] = self.angles.ends[a];
-                    self.f[aj as usize] -= fj;
-                    self.f[ak as usize] -= fk;
-                    self.f[c] += fj + fk;
-                    if self.energies_current {
-                        self.ledger.spring -= e;
-                    }
-                    self.ledger.dissipated += e;
-                }
-                self.network.break_bond(b);
-                if self.log_breaks {
-                    let mode = if r2 > cut2 {
-                        FailureMode::Tension
-                    } else {
-                        FailureMode::Compression
-                    };
-                    self.break_log.push(BreakEvent {
-                        bond: b as u32,
-                        time: self.time,
-                        mode,
-                    });
-                }
-                broken += 1;
+                broken += usize::from(self.try_break(b, true));
             }
         }
         self.times.breaking += t.elapsed();
         broken
+    }
+
+    /// Breaks bond `b` if it is intact and meets a failure criterion: its spring force
+    /// leaves `f`, its energy (and its angles') is dissipated. `owner`: this process
+    /// accounts for the break (ledger and log; under a domain decomposition the pending
+    /// list of the next gather), else it only applies it to its copy. Returns whether
+    /// the bond broke.
+    pub(super) fn try_break(&mut self, b: usize, owner: bool) -> bool {
+        if self.network.bspring[b] == 0.0 {
+            return false;
+        }
+        let k = self.kernel;
+        let i = self.network.bi[b] as usize;
+        let j = self.network.bj[b] as usize;
+        let d0 = self.network.bd0[b];
+        let d = self.x[j] - self.x[i];
+        let r2 = d.norm_squared();
+        let cut2 = self.network.bcut2[b];
+        if !k.fails(d0 * d0, r2, cut2) {
+            return false;
+        }
+        let r = r2.sqrt();
+        let coef = k.spring_coef(d0, 1.0 / r);
+        let energy = k.spring_energy(d0, r);
+        self.f[i] -= d * coef;
+        self.f[j] += d * coef;
+        let local = self.own.is_none();
+        if local {
+            if self.energies_current {
+                self.ledger.spring -= energy;
+            }
+            self.ledger.dissipated += energy;
+        }
+        // The bond's angles (with their other bond still intact) go with it.
+        for &a in self.angles.of_bond(b) {
+            let a = a as usize;
+            let (e, fj, fk) = self.angles.eval(a, &self.x, &self.network, k.k_angle);
+            let c = self.angles.centre[a] as usize;
+            let [aj, ak] = self.angles.ends[a];
+            self.f[aj as usize] -= fj;
+            self.f[ak as usize] -= fk;
+            self.f[c] += fj + fk;
+            if self.energies_current {
+                self.ledger.spring -= e;
+            }
+            self.ledger.dissipated += e;
+        }
+        self.network.break_bond(b);
+        let mode = if r2 > cut2 {
+            FailureMode::Tension
+        } else {
+            FailureMode::Compression
+        };
+        if !local {
+            if owner {
+                self.pending.push(super::domain::PendingBreak {
+                    bond: b as u32,
+                    time: self.time,
+                    energy,
+                    mode,
+                });
+            }
+        } else if self.log_breaks {
+            self.break_log.push(BreakEvent {
+                bond: b as u32,
+                time: self.time,
+                mode,
+            });
+        }
+        true
     }
 
     /// Forces, then breaks: one complete force evaluation of the model. Returns the

@@ -1,5 +1,6 @@
 //! Velocity Verlet, split into its halves so that platens, damping, walls and projectiles
-//! can hook in between: `half_kick → drift → evaluate → half_kick`.
+//! can hook in between: `half_kick → drift → evaluate → half_kick`. Under a domain
+//! decomposition each moves the particles of its own chunks only.
 
 use super::par::{CHUNK, MIN_TASK};
 use super::system::System;
@@ -10,13 +11,14 @@ use std::time::Instant;
 pub fn half_kick<const D: usize>(sys: &mut System<D>, dt: f64) {
     let t = Instant::now();
     let h = 0.5 * dt;
+    let own = sys.own_particles();
     let (f, im) = (&sys.f, &sys.inv_mass);
-    sys.v
+    sys.v[own.clone()]
         .par_chunks_mut(CHUNK)
         .with_min_len(MIN_TASK)
         .enumerate()
         .for_each(|(c, vs)| {
-            let base = c * CHUNK;
+            let base = own.start + c * CHUNK;
             for (k, v) in vs.iter_mut().enumerate() {
                 let i = base + k;
                 *v += f[i] * (h * im[i]);
@@ -30,14 +32,14 @@ pub fn half_kick<const D: usize>(sys: &mut System<D>, dt: f64) {
 /// conservation). Returns the number of capped particles.
 pub fn drift<const D: usize>(sys: &mut System<D>, dt: f64, max_disp: Option<f64>) -> usize {
     let t = Instant::now();
+    let own = sys.own_particles();
     let v = &sys.v;
-    let capped: usize = sys
-        .x
+    let capped: usize = sys.x[own.clone()]
         .par_chunks_mut(CHUNK)
         .with_min_len(MIN_TASK)
         .enumerate()
         .map(|(c, xs)| {
-            let base = c * CHUNK;
+            let base = own.start + c * CHUNK;
             let mut capped = 0;
             for (k, x) in xs.iter_mut().enumerate() {
                 let mut dx = v[base + k] * dt;
@@ -76,14 +78,19 @@ pub fn step<const D: usize>(sys: &mut System<D>, dt: f64, energy: bool) -> usize
 /// of one velocity-Verlet step fused with the first half-kick and drift of the next.
 pub fn kick_drift<const D: usize>(sys: &mut System<D>, kick: f64, dt: f64) {
     let t = Instant::now();
+    let own = sys.own_particles();
     let (f, im) = (&sys.f, &sys.inv_mass);
-    sys.x
+    sys.x[own.clone()]
         .par_chunks_mut(CHUNK)
         .with_min_len(MIN_TASK)
-        .zip(sys.v.par_chunks_mut(CHUNK).with_min_len(MIN_TASK))
+        .zip(
+            sys.v[own.clone()]
+                .par_chunks_mut(CHUNK)
+                .with_min_len(MIN_TASK),
+        )
         .enumerate()
         .for_each(|(c, (xs, vs))| {
-            let base = c * CHUNK;
+            let base = own.start + c * CHUNK;
             for (k, (x, v)) in xs.iter_mut().zip(vs.iter_mut()).enumerate() {
                 let i = base + k;
                 *v += f[i] * (kick * im[i]);

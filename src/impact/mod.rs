@@ -22,6 +22,7 @@ mod damage;
 pub mod fragments;
 mod record;
 pub mod scene;
+pub mod split;
 mod summary;
 pub mod vtk;
 
@@ -299,6 +300,11 @@ fn run_dim<const D: usize>(
             (lp, step + 1)
         }
     };
+    // The decomposition over MPI ranks (one process: the whole system).
+    let mut split = split::Split::<D>::new(&mut sys)?;
+    let root = split.root();
+    let mut shared: Vec<usize> = body.as_ref().map(|b| b.ids.clone()).unwrap_or_default();
+    shared.sort_unstable();
     let e0 = lp.e0;
     let p0 = crate::dim::Vector::<D>::from_fn(|k, _| lp.p0.get(k).copied().unwrap_or(0.0));
     let p_scale = lp.p_scale;
@@ -334,7 +340,7 @@ fn run_dim<const D: usize>(
         *out_s += t.elapsed().as_secs_f64();
         Ok(())
     }
-    if first == 1 {
+    if first == 1 && root {
         record(
             &mut recorders,
             &sys,
@@ -351,7 +357,8 @@ fn run_dim<const D: usize>(
     let mut last_ckpt = Instant::now();
     // Writes a checkpoint of the state after `step` steps.
     let save = |step: usize,
-                sys: &System<D>,
+                split: &mut split::Split<D>,
+                sys: &mut System<D>,
                 body: &Option<assemble::RigidBody<D>>,
                 recorders: &mut [Box<dyn record::Recorder<D>>],
                 lp: &mut checkpoint::LoopState,
@@ -361,6 +368,7 @@ fn run_dim<const D: usize>(
             return Ok(());
         };
         let t = Instant::now();
+        split.gather(sys, true);
         let [o, r, l, s] = parts;
         let mut lp2 = lp.clone();
         (lp2.outputs_s, lp2.rigid_s, lp2.loop_s, lp2.seconds) =
@@ -382,6 +390,25 @@ fn run_dim<const D: usize>(
     // still written, and the summary says the run is not complete.
     let mut stopped: Option<DemError> = None;
     for step in first..=steps {
+        let due = every.is_some_and(|e| last_ckpt.elapsed().as_secs_f64() >= e) && step > first;
+        let (stop, due) = split.agree(sys.stop.requested(), due);
+        if stop {
+            // A stop requested on another rank stops this one at the same step.
+            sys.stop.request();
+        }
+        if due {
+            let l = t_loop.elapsed().as_secs_f64();
+            save(
+                step - 1,
+                &mut split,
+                &mut sys,
+                &body,
+                &mut recorders,
+                &mut lp,
+                [outputs_s, rigid_s, l, t0.elapsed().as_secs_f64()],
+            )?;
+            last_ckpt = Instant::now();
+        }
         if let Err(e) = sys.stop.check(|| {
             format!(
                 "at step {step} of {steps} (t = {:.3e} s of {:.3e} s)",
@@ -391,7 +418,8 @@ fn run_dim<const D: usize>(
             let l = t_loop.elapsed().as_secs_f64();
             save(
                 step - 1,
-                &sys,
+                &mut split,
+                &mut sys,
                 &body,
                 &mut recorders,
                 &mut lp,
@@ -415,7 +443,7 @@ fn run_dim<const D: usize>(
         // the positions of the last good one. A non-finite velocity ends the run at once
         // (the files already written stay as they are); a finite one still writes the
         // outputs so far.
-        if let Some((e, finite)) = step_guard(&sys, step, dt, r0, speed) {
+        if let Some((e, finite)) = split.guard(&sys, step, dt, r0, speed) {
             if !finite {
                 return Err(e);
             }
@@ -424,9 +452,9 @@ fn run_dim<const D: usize>(
         }
         drift(&mut sys, dt, None);
         let t = Instant::now();
-        sys.wake_reached(wake_threshold);
+        split.wake(&mut sys, wake_threshold);
         rigid_s += t.elapsed().as_secs_f64();
-        sys.evaluate(energy_now);
+        split.evaluate(&mut sys, energy_now, &shared);
         half_kick(&mut sys, dt);
         let t = Instant::now();
         if let Some(b) = &mut body {
@@ -435,9 +463,10 @@ fn run_dim<const D: usize>(
         rigid_s += t.elapsed().as_secs_f64();
         sys.time += dt;
         if energy_now {
-            sys.ledger.kinetic = sys.kinetic_energy();
+            split.kinetic(&mut sys);
         }
         if is_rec {
+            split.gather(&mut sys, false);
             while lp.next_rec <= t_next + 0.5 * dt {
                 lp.next_rec += rec_dt;
             }
@@ -455,26 +484,17 @@ fn run_dim<const D: usize>(
                 }
                 lp.vtk_idx
             });
-            record(
-                &mut recorders,
-                &sys,
-                record::Frame { snap, vtk },
-                &setting,
-                &mut lp.files,
-                &mut outputs_s,
-            )?;
-        }
-        if every.is_some_and(|e| last_ckpt.elapsed().as_secs_f64() >= e) && step < steps {
-            let l = t_loop.elapsed().as_secs_f64();
-            save(
-                step,
-                &sys,
-                &body,
-                &mut recorders,
-                &mut lp,
-                [outputs_s, rigid_s, l, t0.elapsed().as_secs_f64()],
-            )?;
-            last_ckpt = Instant::now();
+            if root {
+                record(
+                    &mut recorders,
+                    &sys,
+                    record::Frame { snap, vtk },
+                    &setting,
+                    &mut lp.files,
+                    &mut outputs_s,
+                )?;
+            }
+            split.rebalance(&mut sys);
         }
         if let Some(b) = &bar
             && step % 256 == 0
@@ -485,11 +505,27 @@ fn run_dim<const D: usize>(
     if let Some(b) = bar {
         b.finish_and_clear();
     }
+    split.gather(&mut sys, false);
     let loop_s = loop0 + t_loop.elapsed().as_secs_f64();
     let mut found = record::Findings::default();
     let mut files = std::mem::take(&mut lp.files);
-    for r in recorders.iter_mut() {
-        r.finish(&sys, &setting, &mut files, &mut found)?;
+    if root {
+        for r in recorders.iter_mut() {
+            r.finish(&sys, &setting, &mut files, &mut found)?;
+        }
+    }
+    if let Some((k, bounds, h)) = split.stats() {
+        eprintln!(
+            "domains: {k} ranks (first chunks {bounds:?}, re-dealt {} times); rank 0: {} ghosts now, {} at most, ghost lists made {} times, {:.3e} values sent, halo and reductions {:.3} s, gathers {:.3} s, of a {:.3} s loop",
+            h.rebalances,
+            h.ghosts,
+            h.ghosts_max,
+            h.list_builds,
+            h.values_sent as f64,
+            h.halo_s,
+            h.gather_s,
+            loop_s
+        );
     }
     drop(recorders);
     // Stage 4: summarise.
@@ -533,24 +569,18 @@ fn run_dim<const D: usize>(
     }
 }
 
-/// The numerical guard of one step: a non-finite velocity, or a particle about to move
-/// more than [`MAX_STEP_MOVE_R0`]·R0 in the step, stops the run with an error naming the
-/// step, the particle and the likely cause; with whether the velocities are finite.
-fn step_guard<const D: usize>(
+/// The error of the numerical guard ([`split::Split::guard`]): particle `i` at speed
+/// `v` (m/s) would move more than [`MAX_STEP_MOVE_R0`]·R0 in the step, or its velocity is
+/// not finite; the error names the step, the particle and the likely cause.
+fn guard_error<const D: usize>(
     sys: &System<D>,
     step: usize,
     dt: f64,
     r0: f64,
     speed: f64,
-) -> Option<(DemError, bool)> {
-    let limit = MAX_STEP_MOVE_R0 * r0 / dt;
-    let limit2 = limit * limit;
-    let i = sys.v.iter().position(|v| {
-        let v2 = v.norm_squared();
-        v2.is_nan() || v2 > limit2
-    })?;
-    let v = sys.v[i].norm();
-    let finite = sys.v.iter().all(|v| v.iter().all(|c| c.is_finite()));
+    i: usize,
+    v: f64,
+) -> DemError {
     let what = if v.is_finite() {
         format!(
             "would move {:.3} R0 in one step (speed {v:.3e} m/s; the guard allows {MAX_STEP_MOVE_R0} R0)",
@@ -559,9 +589,8 @@ fn step_guard<const D: usize>(
     } else {
         "has a non-finite velocity".to_string()
     };
-    let e = DemError::Numerical(format!(
+    DemError::Numerical(format!(
         "step {step} (t = {:.3e} s): particle {i} {what}. Likely cause: the time step dt = {dt:.3e} s is too large for this scene's stiffness and speed (projectile {speed:.3e} m/s): remove the scene's dt_s to use the default step, or lower it",
         sys.time
-    ));
-    Some((e, finite))
+    ))
 }

@@ -135,3 +135,60 @@ pub fn replayed(stderr: &str) -> usize {
         .and_then(|s| s.parse().ok())
         .unwrap_or_else(|| panic!("no replay: {stderr}"))
 }
+
+/// Every file under `dir` (relative paths, sorted).
+#[allow(dead_code)]
+pub fn files_under(dir: &Path) -> Vec<PathBuf> {
+    fn walk(root: &Path, d: &Path, out: &mut Vec<PathBuf>) {
+        for e in std::fs::read_dir(d).unwrap().flatten() {
+            let p = e.path();
+            if p.is_dir() {
+                walk(root, &p, out);
+            } else {
+                out.push(p.strip_prefix(root).unwrap().to_path_buf());
+            }
+        }
+    }
+    let mut v = Vec::new();
+    walk(dir, dir, &mut v);
+    v.sort();
+    v
+}
+
+/// A summary without its wall-clock fields and with the output folder's name replaced.
+#[allow(dead_code)]
+pub fn summary_sans_clock(dir: &Path) -> String {
+    let mut s: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("summary.json")).unwrap()).unwrap();
+    let o = s.as_object_mut().unwrap();
+    for k in [
+        "seconds",
+        "particle_steps_per_s",
+        "stage_seconds",
+        "checkpoints",
+        "peak_rss_bytes",
+    ] {
+        o.remove(k);
+    }
+    s.to_string().replace(dir.to_str().unwrap(), "OUT")
+}
+
+/// Asserts that `b` holds the same files as `a`, byte for byte (summary.json apart from
+/// its wall-clock fields).
+#[allow(dead_code)]
+pub fn assert_same_outputs(a: &Path, b: &Path) {
+    let (fa, fb) = (files_under(a), files_under(b));
+    assert_eq!(fa, fb, "different files");
+    assert!(fa.len() > 10, "{fa:?}");
+    for f in &fa {
+        if f == Path::new("summary.json") {
+            assert_eq!(summary_sans_clock(a), summary_sans_clock(b));
+        } else {
+            let (x, y) = (
+                std::fs::read(a.join(f)).unwrap(),
+                std::fs::read(b.join(f)).unwrap(),
+            );
+            assert!(x == y, "{} differs", f.display());
+        }
+    }
+}
