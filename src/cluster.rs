@@ -195,6 +195,7 @@ pub fn all_to_all_v<T: Wire>(
         mpi_on::all_to_all_v(send, send_counts, recv, recv_counts);
         return;
     }
+    let _ = send_counts;
     let m = recv.len();
     recv.copy_from_slice(&send[..m]);
 }

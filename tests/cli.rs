@@ -1306,7 +1306,7 @@ fn the_decomposed_path_on_one_process_writes_the_undecomposed_outputs() {
     let cache = tmp("decompose-cache");
     for (scene, n) in [
         ("scenes/eoi-sic.json", "2000"),
-        ("scenes/debris-al-6.7kms.json", "3000"),
+        ("scenes/debris-al-6.7kms.json", "4000"),
     ] {
         let run = |out: &Path, decompose: bool| {
             let mut c = bin();
