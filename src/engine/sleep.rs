@@ -5,6 +5,10 @@ use super::par::{CHUNK, chunk_range, n_chunks};
 use super::system::System;
 use crate::dim::Vector;
 
+/// The merge of [`System::wake_reached_with`]: this process's (chunk, chunk to wake)
+/// pairs become every process's, given the order `woken`.
+pub(super) type WakeMerge<'a> = dyn FnMut(&mut Vec<(u32, u32)>, &[u32]) + 'a;
+
 /// Which chunks (of [`CHUNK`] particles) are awake. A chunk sleeps while all its
 /// particles are at rest at their initial, force-free positions, and so do all the
 /// particles its bonds reach: its forces are then zero (to round-off) and are not
@@ -110,7 +114,7 @@ impl<const D: usize> System<D> {
     pub(super) fn wake_reached_with(
         &mut self,
         threshold_m_s: f64,
-        merge: &mut dyn FnMut(&mut Vec<(u32, u32)>, &[u32]),
+        merge: &mut WakeMerge<'_>,
     ) -> usize {
         let own = self.own.clone().unwrap_or(0..usize::MAX);
         let thr2 = threshold_m_s * threshold_m_s;

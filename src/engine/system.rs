@@ -24,6 +24,10 @@ use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 use std::time::{Duration, Instant};
 
+/// The hook between the kernel's two stages ([`System::compute_forces_with`]): it gets
+/// the bond forces (D arrays of the given stride) and the per-particle failure counts.
+pub(super) type BetweenStages<'a> = dyn FnMut((&mut [f64], usize), &[u32]) + 'a;
+
 /// Which interactions a simulation computes. A scene enables only what it declares;
 /// a disabled interaction costs nothing in the kernel.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
@@ -274,7 +278,7 @@ impl<const D: usize> System<D> {
     pub(super) fn compute_forces_with(
         &mut self,
         energy: bool,
-        between: &mut dyn FnMut((&mut [f64], usize), &[u32]),
+        between: &mut BetweenStages<'_>,
     ) -> usize {
         let t = Instant::now();
         let it = self.interactions;
@@ -306,7 +310,7 @@ impl<const D: usize> System<D> {
 
     fn gather<const COH: bool, const REP: bool, const FAIL: bool, const EN: bool>(
         &mut self,
-        between: &mut dyn FnMut((&mut [f64], usize), &[u32]),
+        between: &mut BetweenStages<'_>,
     ) -> usize {
         let n = self.x.len();
         let nb = self.network.bonds.len();
