@@ -135,19 +135,30 @@ impl<const D: usize> CellList<D> {
 
     /// Sorts the points `x` into cells (counting sort; allocation-free once sized).
     pub fn build(&mut self, x: &[Vector<D>]) {
+        self.build_masked(x, None)
+    }
+
+    /// Sorts the points `x` for which `mask` holds (all without a mask) into cells; the
+    /// others are in no cell.
+    pub fn build_masked(&mut self, x: &[Vector<D>], mask: Option<&[bool]>) {
         let n = x.len();
+        let keep = |i: usize| mask.is_none_or(|m| m[i]);
         self.builds += 1;
         match self.boundary {
             Boundary::Open => {
                 self.n_buckets = (2 * n).next_power_of_two().max(16);
                 self.mask = self.n_buckets - 1;
                 let mut lo = Vector::<D>::repeat(f64::INFINITY);
-                for p in x {
+                for (_, p) in x.iter().enumerate().filter(|&(i, _)| keep(i)) {
                     for k in 0..D {
                         lo[k] = lo[k].min(p[k]);
                     }
                 }
-                self.origin = if n > 0 { lo } else { Vector::<D>::zeros() };
+                self.origin = if lo[0].is_finite() {
+                    lo
+                } else {
+                    Vector::<D>::zeros()
+                };
             }
             Boundary::Periodic(_) => {
                 self.n_buckets = self.dims.iter().product::<i64>() as usize;
@@ -157,6 +168,10 @@ impl<const D: usize> CellList<D> {
         self.bucket_start.resize(self.n_buckets + 1, 0);
         self.bucket_of.resize(n, 0);
         for (i, p) in x.iter().enumerate() {
+            if !keep(i) {
+                self.bucket_of[i] = u32::MAX;
+                continue;
+            }
             let b = self.bucket(&self.cell_of(p));
             self.bucket_of[i] = b as u32;
             self.bucket_start[b + 1] += 1;
@@ -168,7 +183,11 @@ impl<const D: usize> CellList<D> {
         // Fill in increasing particle order, so that each bucket lists its particles sorted.
         let mut cursor = std::mem::take(&mut self.bucket_start);
         for i in 0..n {
-            let b = self.bucket_of[i] as usize;
+            let b = self.bucket_of[i];
+            if b == u32::MAX {
+                continue;
+            }
+            let b = b as usize;
             self.items[cursor[b] as usize] = i as u32;
             cursor[b] += 1;
         }

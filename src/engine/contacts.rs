@@ -140,20 +140,22 @@ impl<const D: usize> ContactList<D> {
         x: &[Vector<D>],
         exclude: impl Fn(usize, usize) -> bool + Sync,
     ) {
-        self.build_rows(x, 0..usize::MAX, exclude)
+        self.build_rows(x, 0..usize::MAX, None, exclude)
     }
 
     /// Builds the rows of the particles of chunks `chunks` (the others' rows are left
-    /// empty; a domain of a decomposition builds its own), leaving out the pairs for which
-    /// `exclude(i, j)` holds. The positions at the build are kept for every particle.
+    /// empty; a domain of a decomposition builds its own) over the particles `present`
+    /// marks (all without it), leaving out the pairs for which `exclude(i, j)` holds.
+    /// The positions at the build are kept for every particle.
     pub fn build_rows(
         &mut self,
         x: &[Vector<D>],
         chunks: std::ops::Range<usize>,
+        present: Option<&[bool]>,
         exclude: impl Fn(usize, usize) -> bool + Sync,
     ) {
         let n = x.len();
-        self.cells.build(x);
+        self.cells.build_masked(x, present);
         let range = self.cutoff + self.skin;
         let r2max = range * range;
         let (cells, b) = (&self.cells, self.boundary);

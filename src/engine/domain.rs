@@ -69,6 +69,12 @@ pub struct HaloStats {
     pub values_sent: u64,
     /// Wall time in halo exchanges, the bond exchange and the per-step reductions (s).
     pub halo_s: f64,
+    /// Of `halo_s`: making the ghost lists (s).
+    pub lists_s: f64,
+    /// Of `halo_s`: the ghosts' positions (s).
+    pub positions_s: f64,
+    /// Of `halo_s`: the bonds across faces (s).
+    pub bonds_s: f64,
     /// Wall time in the gathers of recording steps (s).
     pub gather_s: f64,
     /// Times the ghost lists were remade.
@@ -113,6 +119,8 @@ pub struct Domain<const D: usize> {
     lists_valid: bool,
     /// Whether the state was gathered since the last evaluation.
     gathered: bool,
+    /// Compute time of the evaluations since the last [`Domain::rebalance`] (s).
+    busy_s: f64,
     /// Communication counters.
     pub stats: HaloStats,
 }
@@ -166,6 +174,7 @@ impl<const D: usize> Domain<D> {
             counts: Vec::new(),
             lists_valid: false,
             gathered: true,
+            busy_s: 0.0,
             stats: HaloStats::default(),
         };
         d.deal(sys);
@@ -220,19 +229,43 @@ impl<const D: usize> Domain<D> {
     pub fn rebalance(&mut self, sys: &mut System<D>, tolerance: f64) -> bool {
         let t = Instant::now();
         let own = self.bounds[self.rank]..self.bounds[self.rank + 1];
-        let mine = chunk_work(sys, own);
-        let (mut w, mut counts) = (Vec::new(), Vec::new());
-        cluster::all_gather_v(&mine, &mut w, &mut counts);
+        let mut mine = chunk_work(sys, own);
+        // The rank's measured compute time since the last check, last.
+        mine.push(self.busy_s);
+        self.busy_s = 0.0;
+        let (mut all, mut counts) = (Vec::new(), Vec::new());
+        cluster::all_gather_v(&mine, &mut all, &mut counts);
+        // Each rank's chunks, weighted by its measured time per unit of counted work:
+        // the count misses what differs between regions (contacts of a rigid body that
+        // cost little, compressed zones that cost more).
+        let mut w = Vec::with_capacity(all.len());
+        let mut busy = Vec::with_capacity(self.size);
+        let mut off = 0;
+        for &c in &counts {
+            let part = &all[off..off + c];
+            off += c;
+            let (work, secs) = part.split_at(c - 1);
+            let total: f64 = work.iter().sum();
+            let rate = if total > 0.0 && secs[0] > 0.0 {
+                secs[0] / total
+            } else {
+                1.0
+            };
+            w.extend(work.iter().map(|x| x * rate));
+            busy.push(secs[0]);
+        }
+        let mean = busy.iter().sum::<f64>() / self.size as f64;
+        let now = busy.iter().fold(0.0, |m: f64, &b| m.max(b)) / mean.max(1e-300);
         let share = |b: &[usize]| -> f64 {
             let total: f64 = w.iter().sum();
             let max = (0..self.size)
                 .map(|r| w[b[r]..b[r + 1]].iter().sum::<f64>())
                 .fold(0.0, f64::max);
-            max * self.size as f64 / total.max(1.0)
+            max * self.size as f64 / total.max(1e-300)
         };
         let new = split_work(&w, self.size);
-        let (now, then) = (share(&self.bounds), share(&new));
-        if now <= 1.0 + tolerance || then >= now || new == self.bounds {
+        let then = share(&new);
+        if mean <= 0.0 || now <= 1.0 + tolerance || then >= now || new == self.bounds {
             self.stats.halo_s += t.elapsed().as_secs_f64();
             return false;
         }
@@ -360,6 +393,7 @@ impl<const D: usize> Domain<D> {
     /// process (collective). Returns the number of bonds this rank broke.
     pub fn evaluate(&mut self, sys: &mut System<D>, energy: bool) -> usize {
         let t = Instant::now();
+        let comm0 = self.stats.halo_s;
         self.eval_time = sys.time;
         self.gathered = false;
         let chunks = self.bounds[self.rank]..self.bounds[self.rank + 1];
@@ -373,17 +407,22 @@ impl<const D: usize> Domain<D> {
             sys.times.neighbour += t.elapsed();
         }
         if rebuild || !self.lists_valid {
+            let t = Instant::now();
             self.make_lists(sys);
+            self.stats.lists_s += t.elapsed().as_secs_f64();
         }
+        let tp = Instant::now();
         self.refresh_ghosts(sys);
+        self.stats.positions_s += tp.elapsed().as_secs_f64();
         self.stats.halo_s += t.elapsed().as_secs_f64();
         if rebuild {
             let t = Instant::now();
             let present = &self.present;
             let net = &sys.network;
-            sys.contacts.build_rows(&sys.x, chunks.clone(), |i, j| {
-                !present[j] || net.ever_bonded(i, j)
-            });
+            sys.contacts
+                .build_rows(&sys.x, chunks.clone(), Some(present), |i, j| {
+                    net.ever_bonded(i, j)
+                });
             sys.times.neighbour += t.elapsed();
         }
         // Stage 1, the bonds across faces, stage 2.
@@ -420,17 +459,19 @@ impl<const D: usize> Domain<D> {
             halo_s += t.elapsed().as_secs_f64();
         });
         self.stats.halo_s += halo_s;
+        self.stats.bonds_s += halo_s;
         self.stats.values_sent += sent;
-        if !sys.interactions.failure {
-            return 0;
-        }
-        let t = Instant::now();
         let mut broken = 0;
-        for k in 0..self.incoming.len() {
-            broken += usize::from(sys.try_break(self.incoming[k] as usize, false));
+        if sys.interactions.failure {
+            let tb = Instant::now();
+            for k in 0..self.incoming.len() {
+                broken += usize::from(sys.try_break(self.incoming[k] as usize, false));
+            }
+            sys.times.breaking += tb.elapsed();
+            broken += sys.apply_breaks(flagged);
         }
-        sys.times.breaking += t.elapsed();
-        broken + sys.apply_breaks(flagged)
+        self.busy_s += t.elapsed().as_secs_f64() - (self.stats.halo_s - comm0);
+        broken
     }
 
     /// [`System::wake_reached`] over the ranks (collective).

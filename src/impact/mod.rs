@@ -516,13 +516,16 @@ fn run_dim<const D: usize>(
     }
     if let Some((k, bounds, h)) = split.stats() {
         eprintln!(
-            "domains: {k} ranks (first chunks {bounds:?}, re-dealt {} times); rank 0: {} ghosts now, {} at most, ghost lists made {} times, {:.3e} values sent, halo and reductions {:.3} s, gathers {:.3} s, of a {:.3} s loop",
+            "domains: {k} ranks (first chunks {bounds:?}, re-dealt {} times); rank 0: {} ghosts now, {} at most, ghost lists made {} times, {:.3e} values sent, halo and reductions {:.3} s (ghost lists {:.3} s, positions {:.3} s, bonds across faces {:.3} s), gathers {:.3} s, of a {:.3} s loop",
             h.rebalances,
             h.ghosts,
             h.ghosts_max,
             h.list_builds,
             h.values_sent as f64,
             h.halo_s,
+            h.lists_s,
+            h.positions_s,
+            h.bonds_s,
             h.gather_s,
             loop_s
         );
