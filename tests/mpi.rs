@@ -1,5 +1,6 @@
-//! Ensembles across MPI ranks (cargo feature `mpi`): `mpirun -np K dem-fit ...` writes
-//! byte for byte what one process writes (wall-clock fields apart), for K = 2 and 3.
+//! MPI ranks (cargo feature `mpi`): `mpirun -np K dem-fit ...` writes byte for byte what
+//! one process writes (wall-clock fields apart), for ensembles at K = 2 and 3 and for
+//! impacts split into domains at K = 2, 3 and 4.
 //!
 //! These tests need OpenMPI (`mpirun`, `mpicc`; README, "Running on a cluster"). Where
 //! it is missing they print why and pass; where it is present they build the binary
@@ -55,6 +56,8 @@ fn mpirun(bin: &Path, k: usize) -> Command {
     let mut c = Command::new("mpirun");
     c.env("OMPI_ALLOW_RUN_AS_ROOT", "1")
         .env("OMPI_ALLOW_RUN_AS_ROOT_CONFIRM", "1")
+        // More ranks than cores: a rank waiting in a collective yields its core.
+        .env("OMPI_MCA_mpi_yield_when_idle", "1")
         .args(["--oversubscribe", "--bind-to", "none", "-np"])
         .arg(k.to_string())
         .arg(bin);

@@ -4,11 +4,12 @@
 //! **Ownership.** Rank r owns a contiguous range of whole chunks ([`CHUNK`] particles)
 //! of the global particle order. Packings are Morton-sorted, so a range of chunks is a
 //! compact region of the specimen: the decomposition is a space-filling-curve one (as in
-//! Gadget or ChaNGa) rather than slabs, and its boundaries are chosen so that every rank
-//! has the same share of particles plus bond entries (the work of a step). A particle
-//! keeps its owner for the whole run (Lagrangian ownership): fragments that fly across
-//! another domain stay with theirs, and the ghosts follow them, so no particle migrates
-//! and every sum keeps its order.
+//! Gadget or ChaNGa) rather than slabs. The ranges are first cut by counted work
+//! (particles, bond and contact entries of the awake chunks) and re-dealt by
+//! [`Domain::rebalance`] when the measured compute times drift apart: whole chunks move
+//! between ranks. Between re-deals a particle keeps its owner wherever it flies
+//! (fragments that cross another domain stay with theirs, and the ghosts follow them),
+//! so nothing migrates step by step and every sum keeps its order.
 //!
 //! **Ghosts.** Rank r receives, every step after the drift, the positions of the
 //! particles of other ranks that its own particles can reach: the ever-bonded partners of
@@ -32,9 +33,9 @@
 //! summed in chunk order. The recorders and checkpoints then see one process's state.
 //!
 //! Every rank holds arrays for all N particles (the state of the particles it neither
-//! owns nor sees is stale): memory per rank is that of one process, and the cell list
-//! of a rebuild bins all N positions. Both bound the decomposition to specimens one
-//! node can hold; the compute and the communication of a step are per domain.
+//! owns nor sees is stale): memory per rank is that of one process, which bounds the
+//! decomposition to specimens one node can hold; the compute and the communication of
+//! a step are per domain.
 
 use super::par::{CHUNK, chunk_range, n_chunks};
 use super::system::System;
@@ -221,11 +222,13 @@ impl<const D: usize> Domain<D> {
         sys.own = Some(own);
     }
 
-    /// Re-deals the chunks when the work of a step (particles, bond entries and contact
-    /// entries of the awake chunks) is unbalanced: when the busiest rank has more than
-    /// `1 + tolerance` times the mean, the state is gathered and the chunks are split
-    /// again; chunks (with their particles) then move between ranks, and the results
-    /// stay those of one process (collective). Returns whether it re-dealt.
+    /// Re-deals the chunks when the ranks' compute times since the last call are
+    /// unbalanced: when the busiest rank took more than `1 + tolerance` times the mean,
+    /// the chunks' counted work (particles, bond entries, contact entries of the awake
+    /// chunks) is weighted with its rank's time per unit of it, the state is gathered and
+    /// the chunks are split again by that weight. Chunks (with their particles) then move
+    /// between ranks; the results stay those of one process (collective). Returns whether
+    /// it re-dealt.
     pub fn rebalance(&mut self, sys: &mut System<D>, tolerance: f64) -> bool {
         let t = Instant::now();
         let own = self.bounds[self.rank]..self.bounds[self.rank + 1];
@@ -238,7 +241,7 @@ impl<const D: usize> Domain<D> {
         // Each rank's chunks, weighted by its measured time per unit of counted work:
         // the count misses what differs between regions (contacts of a rigid body that
         // cost little, compressed zones that cost more).
-        let mut w = Vec::with_capacity(all.len());
+        let mut rates = Vec::with_capacity(self.size);
         let mut busy = Vec::with_capacity(self.size);
         let mut off = 0;
         for &c in &counts {
@@ -246,13 +249,21 @@ impl<const D: usize> Domain<D> {
             off += c;
             let (work, secs) = part.split_at(c - 1);
             let total: f64 = work.iter().sum();
-            let rate = if total > 0.0 && secs[0] > 0.0 {
-                secs[0] / total
-            } else {
-                1.0
-            };
-            w.extend(work.iter().map(|x| x * rate));
+            rates.push((total > 0.0 && secs[0] > 0.0).then(|| secs[0] / total));
             busy.push(secs[0]);
+        }
+        // Half-way (geometric) between the rank's rate and the mean rate: the chunks that
+        // move are at a domain's edge, not necessarily those that made it slow, and the
+        // full correction makes the split swing back and forth.
+        let known: Vec<f64> = rates.iter().flatten().copied().collect();
+        let mean_rate = known.iter().sum::<f64>() / known.len().max(1) as f64;
+        let mut w = Vec::with_capacity(all.len());
+        let mut off = 0;
+        for (&c, rate) in counts.iter().zip(&rates) {
+            let work = &all[off..off + c - 1];
+            off += c;
+            let f = rate.map_or(1.0, |r| (r / mean_rate).sqrt());
+            w.extend(work.iter().map(|x| x * f));
         }
         let mean = busy.iter().sum::<f64>() / self.size as f64;
         let now = busy.iter().fold(0.0, |m: f64, &b| m.max(b)) / mean.max(1e-300);

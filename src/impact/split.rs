@@ -10,9 +10,9 @@ use crate::error::DemError;
 /// (one domain): a check that the decomposed path gives the undecomposed results.
 pub const DECOMPOSE_ENV: &str = "DEM_FIT_DECOMPOSE";
 
-/// The imbalance of work (busiest rank over the mean, minus 1) beyond which a recording
-/// step re-deals the chunks.
-pub const REBALANCE_TOLERANCE: f64 = 0.05;
+/// The imbalance of compute time (busiest rank over the mean, minus 1) beyond which a
+/// recording step re-deals the chunks.
+pub const REBALANCE_TOLERANCE: f64 = 0.1;
 
 /// One process, or this rank's domain.
 pub(super) enum Split<const D: usize> {
