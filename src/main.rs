@@ -42,7 +42,7 @@ enum Command {
     Fit(FitArgs),
     /// Run an impact scene (scenes/*.json): DIR/summary.json and the scene's outputs.
     #[command(
-        after_help = "Examples:\n  dem-fit impact scenes/eoi-sic.json --out out/eoi-sic\n  dem-fit impact scenes/eoi-sic.json --n 5000 --out out/eoi-small\n  dem-fit impact scenes/debris-al-6.7kms.json --out out/debris\n  dem-fit impact --sweep --out out/sweep\n  dem-fit impact --sweep --scenes scenes/extended/eoi-sic.json --ns 10000 --out out/sweep-ext"
+        after_help = "Examples:\n  dem-fit impact scenes/eoi-sic.json --out out/eoi-sic\n  dem-fit impact scenes/eoi-sic.json --n 5000 --out out/eoi-small\n  dem-fit impact scenes/debris-al-6.7kms.json --out out/debris\n  dem-fit impact --sweep --out out/sweep\n  dem-fit impact --sweep --scenes scenes/extended/eoi-sic.json --ns 10000 --out out/sweep-ext\n  mpirun -np 2 dem-fit impact scenes/debris-al-6.7kms.json --out out/debris   (build with --features mpi: 2 domains, the same outputs)"
     )]
     Impact(ImpactArgs),
     /// Make a packing: DIR/packing.json, particles.csv, packing.svg, d0-histogram.svg.

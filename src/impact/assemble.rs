@@ -83,7 +83,21 @@ pub(super) fn assemble<const D: usize>(
     };
     let shape = Shape::sized_box(size);
     let packing = match &opt.cache {
-        Some(dir) => Packing::<D>::generate_cached(&shape, n, &spec, dir)?,
+        Some(dir) => {
+            // Under mpirun rank 0 makes (or reads) the packing and writes the cache, and
+            // the other ranks then read it, rather than every rank making it.
+            let ranks = crate::cluster::ranks();
+            if ranks.size > 1 && ranks.rank != 0 {
+                crate::cluster::all_min(&mut [0]);
+                Packing::<D>::generate_cached(&shape, n, &spec, dir)?
+            } else {
+                let p = Packing::<D>::generate_cached(&shape, n, &spec, dir)?;
+                if ranks.size > 1 {
+                    crate::cluster::all_min(&mut [0]);
+                }
+                p
+            }
+        }
         None => Packing::<D>::generate(&shape, n, &spec)?,
     };
     packing.check_rigid()?;
