@@ -391,12 +391,22 @@ fn run_dim<const D: usize>(
     let mut stopped: Option<DemError> = None;
     for step in first..=steps {
         let due = every.is_some_and(|e| last_ckpt.elapsed().as_secs_f64() >= e) && step > first;
-        let (stop, due) = split.agree(sys.stop.requested(), due);
-        if stop {
+        let (stop_any, due) = split.agree(sys.stop.requested(), due);
+        if stop_any {
             // A stop requested on another rank stops this one at the same step.
             sys.stop.request();
         }
-        if due {
+        let stop = sys
+            .stop
+            .check(|| {
+                format!(
+                    "at step {step} of {steps} (t = {:.3e} s of {:.3e} s)",
+                    sys.time, scene.duration_s
+                )
+            })
+            .err();
+        // A checkpoint when one is due, and when a stop ends the run here.
+        if due || stop.is_some() {
             let l = t_loop.elapsed().as_secs_f64();
             save(
                 step - 1,
@@ -409,23 +419,8 @@ fn run_dim<const D: usize>(
             )?;
             last_ckpt = Instant::now();
         }
-        if let Err(e) = sys.stop.check(|| {
-            format!(
-                "at step {step} of {steps} (t = {:.3e} s of {:.3e} s)",
-                sys.time, scene.duration_s
-            )
-        }) {
-            let l = t_loop.elapsed().as_secs_f64();
-            save(
-                step - 1,
-                &mut split,
-                &mut sys,
-                &body,
-                &mut recorders,
-                &mut lp,
-                [outputs_s, rigid_s, l, t0.elapsed().as_secs_f64()],
-            )?;
-            stopped = Some(e);
+        if stop.is_some() {
+            stopped = stop;
             break;
         }
         let t_next = step as f64 * dt;
