@@ -1,4 +1,7 @@
-//! Ensembles across the ranks of an MPI job (cargo feature `mpi`).
+//! The ranks of an MPI job (cargo feature `mpi`): ensembles spread over them, and the
+//! collectives with which an impact split into domains ([`crate::engine::domain`])
+//! exchanges its ghosts and reduces its per-step decisions ([`all_min`],
+//! [`all_gather_v`], [`all_to_all_v`], [`broadcast`]).
 //!
 //! Under `mpirun -np K dem-fit ...` every rank runs the same command with the same
 //! control flow (the search, the studies, the analysis are deterministic), and the

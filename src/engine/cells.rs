@@ -149,7 +149,10 @@ impl<const D: usize> CellList<D> {
                 self.n_buckets = (2 * n).next_power_of_two().max(16);
                 self.mask = self.n_buckets - 1;
                 let mut lo = Vector::<D>::repeat(f64::INFINITY);
-                for (_, p) in x.iter().enumerate().filter(|&(i, _)| keep(i)) {
+                for (i, p) in x.iter().enumerate() {
+                    if !keep(i) {
+                        continue;
+                    }
                     for k in 0..D {
                         lo[k] = lo[k].min(p[k]);
                     }

@@ -217,11 +217,6 @@ impl<const D: usize> ContactList<D> {
 }
 
 impl<const D: usize> ContactList<D> {
-    /// Whether the list was ever built.
-    pub fn is_built(&self) -> bool {
-        self.built
-    }
-
     /// Whether a particle of chunks `chunks` moved more than half the skin since the
     /// last build (true when never built).
     pub(crate) fn chunks_moved(&self, x: &[Vector<D>], chunks: std::ops::Range<usize>) -> bool {

@@ -117,6 +117,9 @@ pub struct Domain<const D: usize> {
     buf_s: Vec<f64>,
     buf_r: Vec<f64>,
     counts: Vec<usize>,
+    /// The wake requests' buffers: this rank's, every rank's, the position of each chunk
+    /// in `woken`.
+    wake_bufs: [Vec<u32>; 3],
     lists_valid: bool,
     /// Whether the state was gathered since the last evaluation.
     gathered: bool,
@@ -173,6 +176,7 @@ impl<const D: usize> Domain<D> {
             buf_s: Vec::new(),
             buf_r: Vec::new(),
             counts: Vec::new(),
+            wake_bufs: Default::default(),
             lists_valid: false,
             gathered: true,
             busy_s: 0.0,
@@ -412,9 +416,7 @@ impl<const D: usize> Domain<D> {
         if sys.interactions.repulsion {
             let t = Instant::now();
             let moved = sys.contacts.chunks_moved(&sys.x, chunks.clone());
-            let mut flag = [u64::from(!moved)];
-            cluster::all_min(&mut flag);
-            rebuild = flag[0] == 0;
+            rebuild = self.any(moved);
             sys.times.neighbour += t.elapsed();
         }
         if rebuild || !self.lists_valid {
@@ -488,13 +490,13 @@ impl<const D: usize> Domain<D> {
     /// [`System::wake_reached`] over the ranks (collective).
     pub fn wake_reached(&mut self, sys: &mut System<D>, threshold_m_s: f64) -> usize {
         let t = Instant::now();
-        let mut mine: Vec<u32> = Vec::new();
-        let (mut all, mut counts) = (Vec::new(), Vec::new());
+        let [mine, all, pos] = &mut self.wake_bufs;
+        let counts = &mut self.counts;
         let woke = sys.wake_reached_with(threshold_m_s, &mut |pairs, woken| {
             mine.clear();
             mine.extend(pairs.iter().flat_map(|&(c, cj)| [c, cj]));
-            cluster::all_gather_v(&mine, &mut all, &mut counts);
-            let mut pos = vec![0u32; woken.iter().map(|&c| c as usize + 1).max().unwrap_or(0)];
+            cluster::all_gather_v(mine, all, counts);
+            pos.resize(woken.iter().map(|&c| c as usize + 1).max().unwrap_or(0), 0);
             for (k, &c) in woken.iter().enumerate() {
                 pos[c as usize] = k as u32;
             }
