@@ -49,6 +49,7 @@ fn options(out: PathBuf, n: usize) -> FitOptions {
         fit_gamma: false,
         fix_theta: true,
         f_tol_rel: None,
+        solver: dem_fit::loading::Solver::default(),
         model: ModelOptions::PAPER,
         stop: dem_fit::stop::StopFlag::new(),
         resume: false,

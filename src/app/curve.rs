@@ -163,6 +163,9 @@ struct SummaryFile {
     broken_fraction_end_std: f64,
     unconverged_relaxations: usize,
     fire_iterations: usize,
+    /// The Newton solver's iterations, factorisations (failed ones included), shifted
+    /// factorisations, symbolic analyses and FIRE fallbacks (zeros under FIRE).
+    newton: crate::loading::NewtonCounts,
     neighbour_builds: u64,
     relaxations: usize,
     predictor_fallbacks: usize,
@@ -224,6 +227,11 @@ pub fn run<const D: usize>(opt: &CurveOptions) -> Result<CurveSummary> {
         broken_fraction_end_std: be_s,
         unconverged_relaxations: rs.iter().map(|r| r.curve.unconverged_relaxations).sum(),
         fire_iterations: rs.iter().map(|r| r.curve.fire_iterations).sum(),
+        newton: rs
+            .iter()
+            .fold(crate::loading::NewtonCounts::default(), |a, r| {
+                a.plus(&r.curve.newton)
+            }),
         neighbour_builds: rs.iter().map(|r| r.curve.neighbour_builds).sum(),
         relaxations: rs.iter().map(|r| r.curve.relaxations).sum(),
         predictor_fallbacks: rs.iter().map(|r| r.curve.predictor_fallbacks).sum(),

@@ -43,6 +43,9 @@ pub(crate) struct BenchArgs {
     /// curve --stop-fraction`).
     #[arg(long, requires = "curve")]
     pub(crate) stop_fraction: Option<f64>,
+    /// With `--curve`: the relaxation, fire or newton (default fire).
+    #[arg(long, value_enum)]
+    pub(crate) solver: Option<dem_fit::loading::Solver>,
     /// Time an impact scene (scenes/*.json) at its own resolution with every output but
     /// the summary switched off; prints steps, seconds, particle-steps/s and the stages.
     #[arg(long)]
@@ -115,6 +118,9 @@ pub(crate) fn bench_cmd(a: &BenchArgs) -> Result<()> {
         }
         if let Some(v) = a.stop_fraction {
             load.stop_fraction = v;
+        }
+        if let Some(v) = a.solver {
+            load.solver = v;
         }
         validate_load(&load)?;
         let r = dem_fit::by_dim!(a.dim, bench::run_curve(&spec, &load))

@@ -56,9 +56,13 @@ pub(crate) struct CurveArgs {
     /// Strain per increment.
     #[arg(long)]
     pub(crate) strain_increment: Option<f64>,
-    /// FIRE force tolerance relative to β·R0².
+    /// Force tolerance of the relaxations relative to β·R0².
     #[arg(long)]
     pub(crate) f_tol: Option<f64>,
+    /// The relaxation: fire (dynamic relaxation) or newton (Newton's method with the exact
+    /// sparse Hessian). Default: the card's, else fire.
+    #[arg(long, value_enum)]
+    pub(crate) solver: Option<dem_fit::loading::Solver>,
     /// Strain at which the test stops at the latest.
     #[arg(long)]
     pub(crate) max_strain: Option<f64>,
@@ -124,6 +128,9 @@ pub(crate) fn curve_cmd(a: &CurveArgs) -> Result<()> {
     }
     if let Some(v) = a.f_tol {
         load.f_tol_rel = v;
+    }
+    if let Some(v) = a.solver {
+        load.solver = v;
     }
     if let Some(v) = a.max_strain {
         load.max_strain = v;

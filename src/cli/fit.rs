@@ -60,6 +60,10 @@ pub(crate) struct FitArgs {
     /// bidisperse packing, 2e-4 on the others); the card records it.
     #[arg(long)]
     pub(crate) f_tol: Option<f64>,
+    /// The relaxation of the tests: fire (dynamic relaxation) or newton (Newton's method
+    /// with the exact sparse Hessian, 4× faster on the SiC card); the card records it.
+    #[arg(long, value_enum, default_value = "fire")]
+    pub(crate) solver: dem_fit::loading::Solver,
     /// Packing protocol of the calibration samples (default: bidisperse in 2D, relaxed in
     /// 3D; 2D needs a protocol with a bundled chart: relaxed or bidisperse).
     #[command(flatten)]
@@ -131,6 +135,7 @@ pub(crate) fn fit_cmd(a: &FitArgs) -> Result<()> {
         fit_gamma: a.fit_gamma,
         fix_theta: !a.free_theta,
         f_tol_rel: a.f_tol,
+        solver: a.solver,
         model,
         stop: stop_on_signals(),
         resume: true,

@@ -454,6 +454,7 @@ fn levels_cmd(a: &AccuracyArgs, m: &str) -> Result<()> {
         fit_gamma: false,
         fix_theta: true,
         f_tol_rel: None,
+        solver: dem_fit::loading::Solver::default(),
         model,
         stop: stop_on_signals(),
         resume: true,

@@ -207,6 +207,8 @@ pub struct FitOptions {
     /// Force tolerance f_tol/(βR0²) of the tests (None: [`default_f_tol_rel`]); the card
     /// records it in `fit.load`, and `dem-fit curve --card` uses it.
     pub f_tol_rel: Option<f64>,
+    /// The relaxation of the tests (FIRE or Newton); the card records it in `fit.load`.
+    pub solver: crate::loading::Solver,
     /// The model: [`ModelOptions::PAPER`] (the paper's Eqs. 1-4: the fit moves α/β from
     /// the bundled chart), or options with a bond strain ε_t, whose ε_t (the start's
     /// value is ignored) and γ the fit moves at Θ = [`OPTIONS_THETA`] and α/β =
@@ -312,6 +314,7 @@ fn run_dim<const D: usize>(opt: &FitOptions) -> Result<FitResult> {
     let f_tol_rel = opt.f_tol_rel.unwrap_or(default_f_tol_rel(opt.protocol));
     let load = [TestKind::Tension, TestKind::Compression].map(|kind| LoadSpec {
         f_tol_rel,
+        solver: opt.solver,
         ..LoadSpec::new(kind)
     });
     load[0].validate()?;

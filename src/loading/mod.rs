@@ -83,6 +83,45 @@ impl Platens {
     }
 }
 
+/// The relaxation that brings each increment (and each round of breaks) to equilibrium.
+#[derive(
+    Clone,
+    Copy,
+    Debug,
+    Default,
+    PartialEq,
+    Eq,
+    Serialize,
+    Deserialize,
+    schemars::JsonSchema,
+    clap::ValueEnum,
+)]
+#[serde(rename_all = "snake_case")]
+pub enum Solver {
+    /// FIRE dynamic relaxation (`engine::fire`): first-order, cheap per iteration, its
+    /// iteration count grows with the network's condition number.
+    #[default]
+    Fire,
+    /// Newton's method on the energy with the exact sparse Hessian (`engine::newton`),
+    /// FIRE finishing where Newton fails to descend.
+    Newton,
+}
+
+impl Solver {
+    /// Whether this is FIRE (the default, left out of files).
+    pub fn is_fire(&self) -> bool {
+        *self == Solver::Fire
+    }
+
+    /// The name, as on the command line and in files.
+    pub fn name(&self) -> &'static str {
+        match self {
+            Solver::Fire => "fire",
+            Solver::Newton => "newton",
+        }
+    }
+}
+
 /// Settings of a quasi-static test. The accuracy knobs are `strain_increment` and
 /// `f_tol_rel` (see `dem-fit study accuracy`).
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
@@ -114,6 +153,10 @@ pub struct LoadSpec {
     /// default) instead of the affine map. It changes the cost, not the minimum.
     #[serde(default = "yes")]
     pub predictor: bool,
+    /// The relaxation. Written only when it is not FIRE, so that a file without the field
+    /// (every card made before the Newton solver) reads as FIRE, as it was made.
+    #[serde(default, skip_serializing_if = "Solver::is_fire")]
+    pub solver: Solver,
 }
 
 fn yes() -> bool {
@@ -142,6 +185,7 @@ impl LoadSpec {
             platens: Platens::default(),
             max_fire_iter: 20_000,
             predictor: true,
+            solver: Solver::Fire,
         }
     }
 
@@ -256,8 +300,11 @@ pub struct Curve {
     pub n: usize,
     /// Whether a relaxation hit its iteration limit (the curve is then less accurate).
     pub unconverged_relaxations: usize,
-    /// Total FIRE iterations.
+    /// Total FIRE iterations (with the Newton solver: those of its FIRE fallbacks).
     pub fire_iterations: usize,
+    /// Newton iterations, numeric factorisations and FIRE fallbacks (0 with FIRE).
+    #[serde(default)]
+    pub newton: NewtonCounts,
     /// Contact-list builds during the test.
     pub neighbour_builds: u64,
     /// FIRE relaxations (one per increment plus one per round of breaks).
@@ -286,6 +333,120 @@ pub struct Curve {
     /// averaged over the lateral axes in 3D), as a biaxial strain gauge reads it. NaN
     /// when the section holds fewer than two mobile particles.
     pub probe_poissons_ratio: f64,
+}
+
+/// What the Newton solver did in a test.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct NewtonCounts {
+    /// Newton iterations (accepted steps).
+    pub iterations: usize,
+    /// Numeric Cholesky factorisations (failed ones included).
+    pub factorizations: usize,
+    /// Factorisations that needed a shift (an indefinite Hessian).
+    pub shifted: usize,
+    /// Symbolic analyses (the pattern changed with the contact list).
+    pub analyses: usize,
+    /// Conjugate-gradient iterations preconditioned with an earlier factorisation.
+    #[serde(default)]
+    pub cg_iterations: usize,
+    /// Newton steps taken from conjugate gradients (the others from a factorisation).
+    #[serde(default)]
+    pub cg_steps: usize,
+    /// Relaxations that FIRE finished.
+    pub fallbacks: usize,
+}
+
+impl NewtonCounts {
+    /// The sums of two tests' counts.
+    pub fn plus(&self, o: &NewtonCounts) -> NewtonCounts {
+        NewtonCounts {
+            iterations: self.iterations + o.iterations,
+            factorizations: self.factorizations + o.factorizations,
+            shifted: self.shifted + o.shifted,
+            analyses: self.analyses + o.analyses,
+            cg_iterations: self.cg_iterations + o.cg_iterations,
+            cg_steps: self.cg_steps + o.cg_steps,
+            fallbacks: self.fallbacks + o.fallbacks,
+        }
+    }
+}
+
+/// The relaxation of one test: FIRE, or Newton with its solver state.
+enum Relaxer<const D: usize> {
+    Fire,
+    Newton(Box<crate::engine::Newton<D>>, NewtonCounts),
+}
+
+/// Outcome of one relaxation: FIRE iterations, converged, largest force (N).
+struct Relaxed {
+    fire_iterations: usize,
+    converged: bool,
+    max_force: f64,
+}
+
+/// The largest step of a Newton iteration, in R0: a tenth of a bond, well inside the
+/// distance at which the r⁻¹² wall stiffens by an order of magnitude.
+pub const NEWTON_MAX_STEP_R0: f64 = 0.1;
+
+/// Newton iterations of one relaxation before FIRE finishes it.
+pub const NEWTON_MAX_ITER: usize = 60;
+
+impl<const D: usize> Relaxer<D> {
+    fn new(sys: &System<D>, solver: Solver) -> Self {
+        match solver {
+            Solver::Fire => Relaxer::Fire,
+            Solver::Newton => Relaxer::Newton(
+                Box::new(crate::engine::Newton::new(sys)),
+                NewtonCounts::default(),
+            ),
+        }
+    }
+
+    /// Relaxes `sys` to `fp.f_tol` with FIRE's settings `fp` (Newton's fallback).
+    fn relax(
+        &mut self,
+        sys: &mut System<D>,
+        fp: &FireParams,
+        scratch: &mut Vec<[f64; 3]>,
+    ) -> Relaxed {
+        match self {
+            Relaxer::Fire => {
+                let r = sys.relax(fp, scratch);
+                Relaxed {
+                    fire_iterations: r.iterations,
+                    converged: r.converged,
+                    max_force: r.max_force,
+                }
+            }
+            Relaxer::Newton(nt, counts) => {
+                let np = crate::engine::NewtonParams {
+                    f_tol: fp.f_tol,
+                    max_iter: NEWTON_MAX_ITER,
+                    max_step: NEWTON_MAX_STEP_R0 * sys.params.r0,
+                };
+                let r = sys.relax_newton(nt, &np, fp, scratch);
+                counts.iterations += r.iterations;
+                counts.factorizations += r.factorizations;
+                counts.shifted += r.shifted;
+                counts.analyses += r.analyses;
+                counts.cg_iterations += r.cg_iterations;
+                counts.cg_steps += r.cg_steps;
+                counts.fallbacks += usize::from(r.fallback.is_some());
+                Relaxed {
+                    fire_iterations: r.fallback.map_or(0, |f| f.iterations),
+                    converged: r.converged,
+                    max_force: r.max_force,
+                }
+            }
+        }
+    }
+
+    fn counts(&self) -> NewtonCounts {
+        match self {
+            Relaxer::Fire => NewtonCounts::default(),
+            Relaxer::Newton(_, c) => *c,
+        }
+    }
 }
 
 /// Relative change of any pair distance for which a relaxation's largest time step stays
@@ -375,6 +536,7 @@ pub fn run<const D: usize>(
             "enough particles for two platens and a free part",
         ));
     }
+    let mut relaxer = Relaxer::new(sys, spec.solver);
     let dt = sys.default_dt(DEFAULT_DT_FACTOR);
     let beta_r0sq = sys.params.beta * r0 * r0;
     let mut fp = FireParams::new(
@@ -415,7 +577,7 @@ pub fn run<const D: usize>(
         let mut pp = relaxation_params(sys, &fp);
         pp.f_tol = 1e-3 * e * beta_r0sq;
         pp.max_disp = 1e-3 * r0;
-        let report = sys.relax(&pp, &mut scratch);
+        let report = relaxer.relax(sys, &pp, &mut scratch);
         if !report.converged {
             unconverged_probe = true;
         }
@@ -547,8 +709,8 @@ pub fn run<const D: usize>(
         let mut first = true;
         loop {
             let fq = relaxation_params(sys, &fp);
-            let report = sys.relax(&fq, &mut scratch);
-            iters += report.iterations;
+            let report = relaxer.relax(sys, &fq, &mut scratch);
+            iters += report.fire_iterations;
             relaxations += 1;
             if first {
                 // The elastic response to this increment: the next increment's predictor.
@@ -630,6 +792,7 @@ pub fn run<const D: usize>(
         n: sys.len(),
         unconverged_relaxations: unconverged,
         fire_iterations: total_iter,
+        newton: relaxer.counts(),
         neighbour_builds: sys.contacts.builds() - builds0,
         relaxations,
         predictor_fallbacks: affine_fallbacks,
