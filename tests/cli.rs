@@ -127,6 +127,11 @@ fn bad_options_are_clear_errors() {
     let out = d.to_str().unwrap();
     for (args, needle) in [
         (vec!["pack", "--dim", "4", "--out", out], "--dim"),
+        // An unknown solver lists the known ones.
+        (
+            vec!["curve", "--solver", "lbfgs", "--out", out],
+            "[possible values: fire, newton]",
+        ),
         (vec!["pack", "--n", "0", "--out", out], "n = 0"),
         (vec!["pack", "--size", "-0.01", "--out", out], "--size"),
         (

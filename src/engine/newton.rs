@@ -16,10 +16,17 @@
 //!   τ₀ = 10⁻¹⁰ of the mean diagonal: along a zero mode the step is then the force's
 //!   component over τ₀, which vanishes with that component, and elsewhere the shift
 //!   changes the step by a relative 10⁻¹⁰/(smallest stiffness/mean).
-//! - **Indefinite Hessians** (compressed springs soften sideways, near failure): where
-//!   the Cholesky factorisation meets a non-positive pivot, τ is raised by decades from
-//!   10⁻⁶ of the mean diagonal until it succeeds; the next iteration starts one decade
-//!   below the last τ that worked.
+//! - **Indefinite Hessians** (compressed springs soften sideways, near failure): the
+//!   factorisation is a modified Cholesky one (faer's dynamic regularisation: a pivot
+//!   below 10⁻⁸ of the mean diagonal becomes the mean diagonal), so its factor is that of
+//!   a positive definite neighbour of H and the step descends. A factor with a
+//!   non-finite entry (a negative pivot inside a dense supernode) is refused, and τ is
+//!   raised by decades from 10⁻⁶ of the mean diagonal until one is accepted.
+//! - **Factorisation reuse.** A step is first sought by conjugate gradients
+//!   preconditioned with the last factor (of an earlier Hessian of the same pattern: a
+//!   few breaks or an increment ago), to a residual of [`PCG_FORCING`]·|f| in at most
+//!   [`PCG_MAX_ITER`] iterations (an inexact Newton step); the Hessian is factorised
+//!   anew only where that fails.
 //! - **Step.** A particle moves at most `max_step` per iteration (the step is scaled as
 //!   a whole), then the line search halves it until the energy falls by Armijo's
 //!   condition (to within the energy's round-off).

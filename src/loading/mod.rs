@@ -10,7 +10,8 @@
 //!    response of the previous increment (the first increment: the elastic probe's,
 //!    scaled; the affine map for a particle whose response departs from it by more than
 //!    [`PREDICTOR_MAX_DEVIATION_R0`]·R0) and relaxes them with FIRE (displacement cap,
-//!    largest step from the current stiffness) to the force tolerance;
+//!    largest step from the current stiffness) or, with [`Solver::Newton`], by Newton's
+//!    method on the energy (`engine::newton`), to the force tolerance;
 //! 3. bonds meeting a failure criterion are broken and the sample relaxed again, until no
 //!    bond breaks: an avalanche is resolved at fixed strain;
 //! 4. strain, platen stress, broken bonds and energies are recorded;
@@ -153,9 +154,8 @@ pub struct LoadSpec {
     /// default) instead of the affine map. It changes the cost, not the minimum.
     #[serde(default = "yes")]
     pub predictor: bool,
-    /// The relaxation. Written only when it is not FIRE, so that a file without the field
-    /// (every card made before the Newton solver) reads as FIRE, as it was made.
-    #[serde(default, skip_serializing_if = "Solver::is_fire")]
+    /// The relaxation (a file without the field reads as FIRE, as it was made).
+    #[serde(default)]
     pub solver: Solver,
 }
 
