@@ -185,6 +185,15 @@ fn fire_params<const D: usize>(sys: &System<D>, f_tol: f64) -> FireParams {
     FireParams::new(dt, 0.02 * sys.params.r0, f_tol, 2_000_000)
 }
 
+/// Newton's settings of these tests: `f_tol` (N), 100 iterations, steps of 0.1 R0.
+fn newton_params<const D: usize>(sys: &System<D>, f_tol: f64) -> NewtonParams {
+    NewtonParams {
+        f_tol,
+        max_iter: 100,
+        max_step: 0.1 * sys.params.r0,
+    }
+}
+
 /// Holds the bottom and top layers (2 R0) of the sample, the top one displaced by
 /// `strain` of the height; `sliding`: only their axial coordinate (frictionless platens).
 fn load<const D: usize>(sys: &mut System<D>, strain: f64, sliding: bool) {
@@ -226,11 +235,7 @@ fn newton_and_fire_reach_the_same_equilibrium<const D: usize>(o: ModelOptions, s
         let fr = fire_sys.relax(&fp, &mut Vec::new());
         assert!(fr.converged, "FIRE converged: {fr:?}");
         let mut nt = Newton::new(&sys);
-        let np = NewtonParams {
-            f_tol,
-            max_iter: 100,
-            max_step: 0.1 * sys.params.r0,
-        };
+        let np = newton_params(&sys, f_tol);
         let nr = sys.relax_newton(&mut nt, &np, &fp, &mut Vec::new());
         assert!(
             nr.converged && nr.fallback.is_none(),
@@ -316,11 +321,7 @@ fn a_loose_particle_does_not_stop_newton() {
     let f_tol = 1e-8 * sys.params.beta * sys.params.r0 * sys.params.r0;
     let fp = fire_params(&sys, f_tol);
     let mut nt = Newton::new(&sys);
-    let np = NewtonParams {
-        f_tol,
-        max_iter: 100,
-        max_step: 0.1 * sys.params.r0,
-    };
+    let np = newton_params(&sys, f_tol);
     let nr = sys.relax_newton(&mut nt, &np, &fp, &mut Vec::new());
     assert!(nr.converged && nr.fallback.is_none(), "{nr:?}");
     assert!(sys.x[loose].iter().all(|c| c.is_finite()));

@@ -207,15 +207,6 @@ impl<const D: usize> Newton<D> {
         self.n_dof
     }
 
-    /// Non-zeros of the lower triangle of the Hessian, and of its Cholesky factor (0
-    /// before the first analysis).
-    pub fn nnz(&self) -> (usize, usize) {
-        (
-            self.row_idx.len(),
-            self.symbolic.as_ref().map_or(0, |s| s.len_val()),
-        )
-    }
-
     /// The degree of freedom of coordinate `k` of particle `i` (None: held).
     pub fn dof_of(&self, i: usize, k: usize) -> Option<usize> {
         let d = self.dof[i][k];
@@ -425,9 +416,7 @@ impl<const D: usize> Newton<D> {
                 }
             };
             off(j, kk, self.angle_pair[a], muw);
-            let (bij, bik) = (self.bond_pair[angles.bonds[a][0] as usize], {
-                self.bond_pair[angles.bonds[a][1] as usize]
-            });
+            let [bij, bik] = angles.bonds[a].map(|b| self.bond_pair[b as usize]);
             off(i, j, bij, -(muu + mwu));
             off(i, kk, bik, -(muw + mww));
             blocks[j] += muu;
@@ -547,13 +536,8 @@ impl<const D: usize> Newton<D> {
         let goal = eta * f_norm;
         let mut ok = false;
         // z = M⁻¹ r through the stored factor.
-        let precondition = |this: &mut Self, r: &[f64], z: &mut Vec<f64>| {
-            this.rhs = std::mem::take(z);
-            this.rhs.copy_from_slice(r);
-            this.solve();
-            *z = std::mem::take(&mut this.rhs);
-        };
-        precondition(self, &r, &mut z);
+        z.copy_from_slice(&r);
+        self.solve(&mut z);
         d.copy_from_slice(&z);
         let mut rz: f64 = r.iter().zip(&z).map(|(a, b)| a * b).sum();
         for _ in 0..max_iter {
@@ -573,7 +557,8 @@ impl<const D: usize> Newton<D> {
                 ok = true;
                 break;
             }
-            precondition(self, &r, &mut z);
+            z.copy_from_slice(&r);
+            self.solve(&mut z);
             let rz_new: f64 = r.iter().zip(&z).map(|(a, b)| a * b).sum();
             let b = rz_new / rz;
             rz = rz_new;
@@ -586,14 +571,14 @@ impl<const D: usize> Newton<D> {
         ok
     }
 
-    /// Solves the factorised system for `rhs` in place.
-    fn solve(&mut self) {
+    /// Solves the factorised system for `v` (one value per degree of freedom) in place.
+    fn solve(&mut self, v: &mut [f64]) {
         let symbolic = self.symbolic.as_ref().expect("analysed pattern");
         let llt = faer::sparse::linalg::cholesky::LltRef::new(symbolic, &self.l_vals);
         let m = self.n_dof;
         llt.solve_in_place_with_conj(
             Conj::No,
-            MatMut::from_column_major_slice_mut(&mut self.rhs, m, 1),
+            MatMut::from_column_major_slice_mut(v, m, 1),
             Par::Seq,
             MemStack::new(&mut self.stack),
         );
@@ -679,8 +664,10 @@ impl<const D: usize> System<D> {
                     failed = true;
                     break;
                 }
-                solver.rhs.clone_from(&solver.force);
-                solver.solve();
+                let mut step = std::mem::take(&mut solver.rhs);
+                step.clone_from(&solver.force);
+                solver.solve(&mut step);
+                solver.rhs = step;
             }
             let slope: f64 = solver
                 .force
@@ -734,17 +721,13 @@ impl<const D: usize> System<D> {
                 a *= 0.5;
             }
             if !accepted {
+                // FIRE goes on from the last accepted state (it evaluates its own forces).
                 self.x.clone_from(&solver.x0);
-                let (e, fm) = evaluate(self, &solver.dof, &mut solver.rhs);
-                rep.evaluations += 1;
-                energy = e;
-                fmax = fm;
                 failed = true;
                 break;
             }
             rep.iterations += 1;
         }
-        let _ = energy;
         if failed {
             let f = self.relax(fire, scratch);
             rep.fallback = Some(f);

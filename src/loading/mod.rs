@@ -109,11 +109,6 @@ pub enum Solver {
 }
 
 impl Solver {
-    /// Whether this is FIRE (the default, left out of files).
-    pub fn is_fire(&self) -> bool {
-        *self == Solver::Fire
-    }
-
     /// The name, as on the command line and in files.
     pub fn name(&self) -> &'static str {
         match self {
