@@ -274,9 +274,11 @@ impl PairKernel {
     #[inline(always)]
     pub fn repulsion_energy(&self, d0sq: f64, r2: f64) -> f64 {
         if r2 < d0sq {
+            // (s³ − 1)² with s − 1 = (d0² − r²)/r², free of cancellation (see the kernel).
             let s = d0sq / r2;
-            let s3 = s * s * s;
-            self.e_rep * (s3 * s3 - 2.0 * s3 + 1.0)
+            let t = (d0sq - r2) / r2;
+            let t3 = t * (s * s + s + 1.0);
+            self.e_rep * t3 * t3
         } else {
             0.0
         }
@@ -335,6 +337,27 @@ mod tests {
         assert_eq!(k.spring_coef(d0, 1.0 / d0), 0.0);
         assert_eq!(k.repulsion_coef(d0 * d0, d0 * d0), 0.0);
         assert_eq!(k.repulsion_energy(d0 * d0, d0 * d0), 0.0);
+    }
+
+    /// Just inside the onset the repulsion energy is e_rep·(s³ − 1)² with s − 1 ≈
+    /// 2·(1 − d/d0) tiny: it must keep its digits there (the expanded polynomial
+    /// s⁶ − 2s³ + 1 cancels to round-off, 10 % wrong at a compression of 10⁻⁸).
+    #[test]
+    fn repulsion_energy_keeps_its_digits_at_the_onset() {
+        let k = params().kernel();
+        let d0 = 1.7e-4;
+        for c in [1e-4, 1e-6, 1e-8] {
+            let r = d0 * (1.0 - c);
+            // s − 1 = (d0/r)² − 1 and s³ − 1 to second order in c.
+            let t = 2.0 * c + 3.0 * c * c;
+            let t3 = 3.0 * t + 3.0 * t * t;
+            let expected = k.e_rep * t3 * t3;
+            let got = k.repulsion_energy(d0 * d0, r * r);
+            assert!(
+                (got / expected - 1.0).abs() < 1e-6 + 20.0 * c,
+                "compression {c}: {got} against {expected}"
+            );
+        }
     }
 
     #[test]

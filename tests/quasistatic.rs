@@ -405,6 +405,8 @@ fn the_predictor_changes_the_cost_not_the_curve() {
             // A tolerance far below the forces of one increment (the default is not).
             spec.f_tol_rel = 1e-10;
             spec.predictor = predictor;
+            // The predictor's saving is counted in FIRE iterations.
+            spec.solver = dem_fit::loading::Solver::Fire;
             run(&mut sys, &spec)
         };
         let (p, a) = (curve(true), curve(false));
@@ -462,7 +464,8 @@ fn paired_study_shares_the_packings_between_values() {
             r[2].changed > 0,
             "{kind:?}: a 10x looser tolerance changed nothing"
         );
-        assert!(r[2].fire_iterations < r[0].fire_iterations, "{kind:?}");
+        let iterations = |r: &study::PairedRow| r.fire_iterations + r.newton_iterations;
+        assert!(iterations(r[2]) < iterations(r[0]), "{kind:?}");
         assert!(r[0].strengths.iter().all(|s| s.is_finite() && *s > 0.0));
     }
     assert!(
@@ -471,6 +474,50 @@ fn paired_study_shares_the_packings_between_values() {
             .to_string()
             .contains("--knob")
     );
+}
+
+/// The paired study's `solver` knob: FIRE (0) and Newton (1) on the same packings (the
+/// SiC card's dense bidisperse network, Θ = 2.95, at N = 300) reach the same equilibria,
+/// so every seed's modulus agrees to 5·10⁻⁴ (measured 7·10⁻⁵) and its strength to 1 %
+/// (a different path through nearly equal avalanches may move a strength; measured
+/// 0.03 %); FIRE counts FIRE iterations and Newton Newton's. A value other than 0 or 1
+/// is refused, naming the knob's values. (On a loose relaxed packing at N = 300 the
+/// gauge modulus is not unique: floppy modes leave the two solvers' displacement fields
+/// 0.4 % apart at the same platen stress.)
+#[test]
+fn paired_study_compares_the_solvers_on_the_same_packings() {
+    use dem_fit::app::study;
+    let mut base = study::reference_sample(300);
+    base.packing.protocol = Protocol::Bidisperse { radius_ratio: 1.4 };
+    base.packing.theta = 2.95;
+    (base.alpha, base.beta) = (2.29e10, 9.34e8);
+    let rows = study::paired::<2>(&base, "solver", &[0.0, 1.0], 2).unwrap();
+    assert_eq!(rows.len(), 4);
+    for kind in [TestKind::Tension, TestKind::Compression] {
+        let r: Vec<_> = rows.iter().filter(|r| r.test == kind).collect();
+        let (fire, newton) = (r[0], r[1]);
+        assert!(
+            fire.fire_iterations > 0 && fire.newton_iterations == 0,
+            "{kind:?}"
+        );
+        assert!(newton.newton_iterations > 0, "{kind:?}");
+        for (a, b) in fire.moduli.iter().zip(&newton.moduli) {
+            assert!(
+                (b / a - 1.0).abs() < 1e-4,
+                "{kind:?}: E {a} (FIRE) against {b}"
+            );
+        }
+        for (a, b) in fire.strengths.iter().zip(&newton.strengths) {
+            assert!(
+                (b / a - 1.0).abs() < 1e-2,
+                "{kind:?}: {a} Pa (FIRE) against {b}"
+            );
+        }
+    }
+    let err = study::paired::<2>(&base, "solver", &[2.0], 1)
+        .unwrap_err()
+        .to_string();
+    assert!(err.contains("0 (fire) or 1 (newton)"), "{err}");
 }
 
 /// A triangular lattice of spacing a (rows along the lateral axis) with α chosen so that
@@ -666,5 +713,37 @@ fn with_the_model_options_the_one_modulus_does_not_depend_on_n() {
     assert!(
         (t1 / t2 - 1.0).abs() < 0.05,
         "N-dependent: {t1:e} vs {t2:e}"
+    );
+}
+
+/// A test whose relaxations cannot reach the tolerance (FIRE held to 5 iterations)
+/// counts them and records the worst residual over the tolerance and its strain, which
+/// `dem-fit curve` prints as a warning; a converged test records none.
+#[test]
+fn unconverged_relaxations_are_counted_with_the_worst_residual() {
+    let mut spec = LoadSpec::new(TestKind::Tension);
+    spec.max_strain = 6e-4;
+    spec.solver = dem_fit::loading::Solver::Fire;
+    spec.max_fire_iter = 5;
+    let mut sys = sample::<2>(300, 0.9, Protocol::Relaxed, 1, 20e9, 0.9);
+    let c = run(&mut sys, &spec);
+    assert!(c.unconverged_relaxations > 0);
+    assert!(
+        c.worst_residual_over_tol > 1.0,
+        "{}",
+        c.worst_residual_over_tol
+    );
+    assert!(
+        (0.0..=spec.max_strain + 1e-12).contains(&c.worst_residual_strain),
+        "{}",
+        c.worst_residual_strain
+    );
+    let mut sys = sample::<2>(300, 0.9, Protocol::Relaxed, 1, 20e9, 0.9);
+    spec.max_fire_iter = 20_000;
+    spec.solver = dem_fit::loading::Solver::Newton;
+    let c = run(&mut sys, &spec);
+    assert_eq!(
+        (c.unconverged_relaxations, c.worst_residual_over_tol),
+        (0, 0.0)
     );
 }

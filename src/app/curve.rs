@@ -162,6 +162,9 @@ struct SummaryFile {
     broken_fraction_end: f64,
     broken_fraction_end_std: f64,
     unconverged_relaxations: usize,
+    /// The largest residual an unconverged relaxation left, over the force tolerance
+    /// (0 when all converged).
+    worst_residual_over_tol: f64,
     fire_iterations: usize,
     /// The Newton solver's iterations, factorisations (failed ones included), shifted
     /// factorisations, symbolic analyses and FIRE fallbacks (zeros under FIRE).
@@ -177,6 +180,23 @@ struct SummaryFile {
 pub fn run<const D: usize>(opt: &CurveOptions) -> Result<CurveSummary> {
     let t = std::time::Instant::now();
     let rs = run_all::<D>(opt)?;
+    // A curve built from relaxations that stopped above the tolerance says so.
+    let unconverged: usize = rs.iter().map(|r| r.curve.unconverged_relaxations).sum();
+    if let Some((k, w)) = rs.iter().enumerate().max_by(|a, b| {
+        a.1.curve
+            .worst_residual_over_tol
+            .total_cmp(&b.1.curve.worst_residual_over_tol)
+    }) && unconverged > 0
+    {
+        eprintln!(
+            "warning: {unconverged} relaxation(s) stopped above the force tolerance (the worst \
+             at {:.3}x the tolerance, strain {:.5}, seed {}): the curve is less accurate \
+             there (summary.json: unconverged_relaxations)",
+            w.curve.worst_residual_over_tol,
+            w.curve.worst_residual_strain,
+            opt.packing.seed + k as u64
+        );
+    }
     let seconds = t.elapsed().as_secs_f64();
     let col = |f: &dyn Fn(&CurveSummary) -> f64| {
         mean_std(&rs.iter().map(|r| f(&r.summary)).collect::<Vec<_>>())
@@ -225,7 +245,11 @@ pub fn run<const D: usize>(opt: &CurveOptions) -> Result<CurveSummary> {
         broken_fraction_at_peak_std: bp_s,
         broken_fraction_end: be,
         broken_fraction_end_std: be_s,
-        unconverged_relaxations: rs.iter().map(|r| r.curve.unconverged_relaxations).sum(),
+        unconverged_relaxations: unconverged,
+        worst_residual_over_tol: rs
+            .iter()
+            .map(|r| r.curve.worst_residual_over_tol)
+            .fold(0.0, f64::max),
         fire_iterations: rs.iter().map(|r| r.curve.fire_iterations).sum(),
         newton: rs
             .iter()

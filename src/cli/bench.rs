@@ -43,7 +43,7 @@ pub(crate) struct BenchArgs {
     /// curve --stop-fraction`).
     #[arg(long, requires = "curve")]
     pub(crate) stop_fraction: Option<f64>,
-    /// With `--curve`: the relaxation, fire or newton (default fire).
+    /// With `--curve`: the relaxation, newton or fire (default newton).
     #[arg(long, value_enum)]
     pub(crate) solver: Option<dem_fit::loading::Solver>,
     /// Time an impact scene (scenes/*.json) at its own resolution with every output but

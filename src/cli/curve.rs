@@ -59,8 +59,8 @@ pub(crate) struct CurveArgs {
     /// Force tolerance of the relaxations relative to β·R0².
     #[arg(long)]
     pub(crate) f_tol: Option<f64>,
-    /// The relaxation: fire (dynamic relaxation) or newton (Newton's method with the exact
-    /// sparse Hessian). Default: the card's, else fire.
+    /// The relaxation: newton (Newton's method with the exact sparse Hessian) or fire
+    /// (dynamic relaxation). Default: the card's, else newton.
     #[arg(long, value_enum)]
     pub(crate) solver: Option<dem_fit::loading::Solver>,
     /// Strain at which the test stops at the latest.

@@ -56,13 +56,14 @@ pub(crate) struct FitArgs {
     /// replays it, and writes the same card).
     #[arg(long)]
     pub(crate) fresh: bool,
-    /// FIRE force tolerance of the tests, relative to β·R0² (default: 1e-3 on the
+    /// Force tolerance of the tests' relaxations, relative to β·R0² (default: 1e-3 on the
     /// bidisperse packing, 2e-4 on the others); the card records it.
     #[arg(long)]
     pub(crate) f_tol: Option<f64>,
-    /// The relaxation of the tests: fire (dynamic relaxation) or newton (Newton's method
-    /// with the exact sparse Hessian, 4× faster on the SiC card); the card records it.
-    #[arg(long, value_enum, default_value = "fire")]
+    /// The relaxation of the tests: newton (Newton's method with the exact sparse
+    /// Hessian, the default) or fire (dynamic relaxation, 3-5× slower on the SiC card at
+    /// the same strengths); the card records it.
+    #[arg(long, value_enum, default_value = "newton")]
     pub(crate) solver: dem_fit::loading::Solver,
     /// Packing protocol of the calibration samples (default: bidisperse in 2D, relaxed in
     /// 3D; 2D needs a protocol with a bundled chart: relaxed or bidisperse).

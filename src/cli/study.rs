@@ -32,7 +32,7 @@ pub(crate) enum Study {
     Size(SizeArgs),
     /// One test knob's values on the same packings: strength changes seed by seed
     #[command(
-        after_help = "Examples:\n  dem-fit study paired --knob f_tol_rel --values 1e-3,2e-4 --seeds 8 --out out/paired\n  dem-fit study paired --card fits/sic.json --knob strain_increment --values 2e-4,1e-4 --out out/paired"
+        after_help = "Examples:\n  dem-fit study paired --knob f_tol_rel --values 1e-3,2e-4 --seeds 8 --out out/paired\n  dem-fit study paired --card fits/sic.json --knob strain_increment --values 2e-4,1e-4 --out out/paired\n  dem-fit study paired --card fits/sic.json --knob solver --values 0,1 --seeds 16 --out out/solver"
     )]
     Paired(PairedArgs),
 }
@@ -149,7 +149,8 @@ pub(crate) struct SizeArgs {
 pub(crate) struct PairedArgs {
     #[command(flatten)]
     pub(crate) common: CommonArgs,
-    /// The test knob: f_tol_rel, strain_increment, peak_strain_factor or stop_fraction.
+    /// The test knob: f_tol_rel, strain_increment, peak_strain_factor, stop_fraction or
+    /// solver (values 0 = fire, 1 = newton).
     #[arg(long, default_value = "f_tol_rel")]
     pub(crate) knob: String,
     /// The knob's values, comma-separated; the first is the reference.
@@ -284,12 +285,13 @@ fn paired_cmd(a: &PairedArgs) -> Result<()> {
         .context("dem-fit study paired")?;
     study::write_paired(out, &rows)?;
     println!(
-        "{:<12} {:>10} {:>12} {:>9} {:>16} {:>8} {:>12} {:>9}",
+        "{:<12} {:>10} {:>12} {:>9} {:>16} {:>16} {:>8} {:>12} {:>9}",
         "test",
         a.knob,
         "strength MPa",
         "sd %",
         "paired change %",
+        "E change %",
         "changed",
         "iterations",
         "seconds"
@@ -297,15 +299,17 @@ fn paired_cmd(a: &PairedArgs) -> Result<()> {
     for r in &rows {
         let (m, s) = dem_fit::app::curve::mean_std(&r.strengths);
         println!(
-            "{:<12} {:>10} {:>12.1} {:>9.1} {:>8.2} ± {:<5.2} {:>8} {:>12} {:>9.1}",
+            "{:<12} {:>10} {:>12.1} {:>9.1} {:>8.2} ± {:<5.2} {:>8.3} ± {:<5.3} {:>8} {:>12} {:>9.1}",
             r.test.name(),
             r.value,
             m / 1e6,
             100.0 * s / m,
             100.0 * r.diff_mean,
             100.0 * r.diff_se,
+            100.0 * r.modulus_diff_mean,
+            100.0 * r.modulus_diff_se,
             format!("{}/{}", r.changed, r.strengths.len()),
-            r.fire_iterations,
+            r.fire_iterations + r.newton_iterations,
             r.seconds
         );
     }
@@ -454,7 +458,7 @@ fn levels_cmd(a: &AccuracyArgs, m: &str) -> Result<()> {
         fit_gamma: false,
         fix_theta: true,
         f_tol_rel: None,
-        solver: dem_fit::loading::Solver::default(),
+        solver: dem_fit::loading::Solver::Newton,
         model,
         stop: stop_on_signals(),
         resume: true,

@@ -123,6 +123,7 @@ unsafe fn bond_forces<
     n_fail: &mut [u32],
 ) -> ([f64; 2], u64) {
     let one = L::splat(1.0);
+    let zero = L::splat(0.0);
     let k_spring = L::splat(k.k_spring);
     let k_rep = L::splat(k.k_rep);
     let gamma_sq = L::splat(k.gamma_sq);
@@ -174,7 +175,13 @@ unsafe fn bond_forces<
             let q3 = q.mul(q).mul(q);
             coef = coef.add(k_rep.mul(q3.sub(q3.mul(q3))).mul(inv_r2));
             if EN {
-                e_r = e_r.add(q3.mul(q3).sub(q3.add(q3)).add(one));
+                // (q³ − 1)², with q − 1 from the difference of the squares: q³² − 2q³ + 1
+                // loses all its digits to cancellation for a pair just inside the onset
+                // (2·10⁻¹⁶ absolute per pair), which swamps the energy changes that
+                // Newton's line search compares.
+                let t = d0sq.mul(onset_sq).sub(r2).mul(inv_r2).max(zero);
+                let t3 = t.mul(q.mul(q).add(q).add(one));
+                e_r = e_r.add(t3.mul(t3));
             }
         }
         for c in 0..D {

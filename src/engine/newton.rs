@@ -21,7 +21,11 @@
 //!   below 10⁻⁸ of the mean diagonal becomes the mean diagonal), so its factor is that of
 //!   a positive definite neighbour of H and the step descends. A factor with a
 //!   non-finite entry (a negative pivot inside a dense supernode) is refused, and τ is
-//!   raised by decades from 10⁻⁶ of the mean diagonal until one is accepted.
+//!   raised by decades from 10⁻⁶ of the mean diagonal until one is accepted. The next
+//!   factorisation starts its ladder a decade below the last accepted shift
+//!   (Levenberg-Marquardt's memory): an avalanche's run of indefinite Hessians does not
+//!   climb the ladder each time (measured on the SiC card's compression test, N = 800:
+//!   1513 factorisations instead of 2415, the same curve).
 //! - **Factorisation reuse.** A step is first sought by conjugate gradients
 //!   preconditioned with the last factor (of an earlier Hessian of the same pattern: a
 //!   few breaks or an increment ago), to a residual of [`PCG_FORCING`]·|f| in at most
@@ -145,6 +149,10 @@ pub struct Newton<const D: usize> {
     /// earlier Hessian), and the mean diagonal it was made with.
     factor_ok: bool,
     mean_diag: f64,
+    /// The decade (log₁₀ of τ over the mean diagonal) at which the next factorisation's
+    /// shift ladder starts: one below the last accepted shifted factorisation, so that a
+    /// run of indefinite Hessians (an avalanche) does not climb the ladder each time.
+    shift_start: Option<f64>,
     cg_r: Vec<f64>,
     cg_z: Vec<f64>,
     cg_d: Vec<f64>,
@@ -195,6 +203,7 @@ impl<const D: usize> Newton<D> {
             step: Vec::new(),
             factor_ok: false,
             mean_diag: 0.0,
+            shift_start: None,
             cg_r: Vec::new(),
             cg_z: Vec::new(),
             cg_d: Vec::new(),
@@ -435,7 +444,8 @@ impl<const D: usize> Newton<D> {
     /// or a direction of negative curvature) is replaced by the mean diagonal, which makes
     /// the factor that of a positive definite neighbour of H (a modified Cholesky
     /// factorisation, as in Gill-Murray). Where that still fails, τ is raised by decades
-    /// from [`FIRST_SHIFT`]. Returns whether a factorisation succeeded; counts into `rep`.
+    /// from [`FIRST_SHIFT`], or from a decade below the last accepted shift. Returns
+    /// whether a factorisation succeeded; counts into `rep`.
     fn factorise(&mut self, rep: &mut NewtonReport) -> bool {
         self.factor_ok = false;
         let mean_diag = self.diag_at.iter().map(|&d| self.vals[d]).sum::<f64>()
@@ -444,7 +454,7 @@ impl<const D: usize> Newton<D> {
             return false;
         }
         self.mean_diag = mean_diag;
-        let mut level: Option<f64> = None;
+        let mut level: Option<f64> = self.shift_start;
         loop {
             let tau = mean_diag * level.map_or(BASE_SHIFT, |l| 10f64.powf(l));
             for &d in &self.diag_at {
@@ -481,6 +491,9 @@ impl<const D: usize> Newton<D> {
                 if level.is_some() {
                     rep.shifted += 1;
                 }
+                // Levenberg-Marquardt's memory: the next ladder starts a decade lower,
+                // back at τ₀ below FIRST_SHIFT.
+                self.shift_start = level.map(|l| l - 1.0).filter(|&l| l >= FIRST_SHIFT.log10());
                 self.factor_ok = true;
                 return true;
             }

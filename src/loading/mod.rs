@@ -9,9 +9,10 @@
 //! 2. each strain increment moves the top platen, moves the free particles by the elastic
 //!    response of the previous increment (the first increment: the elastic probe's,
 //!    scaled; the affine map for a particle whose response departs from it by more than
-//!    [`PREDICTOR_MAX_DEVIATION_R0`]·R0) and relaxes them with FIRE (displacement cap,
-//!    largest step from the current stiffness) or, with [`Solver::Newton`], by Newton's
-//!    method on the energy (`engine::newton`), to the force tolerance;
+//!    [`PREDICTOR_MAX_DEVIATION_R0`]·R0) and relaxes them by Newton's method on the
+//!    energy ([`Solver::Newton`], `engine::newton`, the default of [`LoadSpec::new`]) or
+//!    with FIRE ([`Solver::Fire`]: displacement cap, largest step from the current
+//!    stiffness), to the force tolerance;
 //! 3. bonds meeting a failure criterion are broken and the sample relaxed again, until no
 //!    bond breaks: an avalanche is resolved at fixed strain;
 //! 4. strain, platen stress, broken bonds and energies are recorded;
@@ -100,7 +101,8 @@ impl Platens {
 #[serde(rename_all = "snake_case")]
 pub enum Solver {
     /// FIRE dynamic relaxation (`engine::fire`): first-order, cheap per iteration, its
-    /// iteration count grows with the network's condition number.
+    /// iteration count grows with the network's condition number. `Default` (what a file
+    /// without the field was made with); [`LoadSpec::new`] takes Newton.
     #[default]
     Fire,
     /// Newton's method on the energy with the exact sparse Hessian (`engine::newton`),
@@ -126,7 +128,8 @@ pub struct LoadSpec {
     pub kind: TestKind,
     /// Strain per increment (dimensionless).
     pub strain_increment: f64,
-    /// FIRE force tolerance relative to β·R0² (the force of a bond strained by 1/(2·R0)·R0).
+    /// Force tolerance of the relaxations (Newton's and FIRE's: the largest force on a
+    /// mobile particle) relative to β·R0² (the force of a bond strained by 1/(2·R0)·R0).
     pub f_tol_rel: f64,
     /// Stop when the stress has fallen below this fraction of its peak (after bonds have
     /// broken); 0 runs to `max_strain`.
@@ -164,7 +167,9 @@ impl LoadSpec {
     /// changes no mean strength measurably against 10⁻⁵ (16 paired seeds) and saves
     /// 16-28 % of the iterations. Against a stop fraction of 0.3, 0.6 changes one
     /// strength in 88 paired samples (2D and 3D cards and the default sample) and saves
-    /// 16-35 % of the 2D tension iterations.
+    /// 16-35 % of the 2D tension iterations. The relaxation is Newton's: on 16 paired
+    /// seeds of the SiC card it gives FIRE's strengths and moduli to 0.02 % in 4× less
+    /// time (docs/performance.md).
     pub fn new(kind: TestKind) -> Self {
         LoadSpec {
             kind,
@@ -180,7 +185,7 @@ impl LoadSpec {
             platens: Platens::default(),
             max_fire_iter: 20_000,
             predictor: true,
-            solver: Solver::Fire,
+            solver: Solver::Newton,
         }
     }
 
@@ -295,6 +300,14 @@ pub struct Curve {
     pub n: usize,
     /// Whether a relaxation hit its iteration limit (the curve is then less accurate).
     pub unconverged_relaxations: usize,
+    /// The largest residual force left by an unconverged relaxation, over the force
+    /// tolerance (0 when every relaxation converged), and the strain at which it was left
+    /// (0 for the elastic probe).
+    #[serde(default)]
+    pub worst_residual_over_tol: f64,
+    /// See `worst_residual_over_tol`.
+    #[serde(default)]
+    pub worst_residual_strain: f64,
     /// Total FIRE iterations (with the Newton solver: those of its FIRE fallbacks).
     pub fire_iterations: usize,
     /// Newton iterations, numeric factorisations and FIRE fallbacks (0 with FIRE).
@@ -546,6 +559,7 @@ pub fn run<const D: usize>(
     let x_ref: Vec<Vector<D>> = sys.x.clone();
     let builds0 = sys.contacts.builds();
     let mut unconverged_probe = false;
+    let mut worst_residual = (0.0f64, 0.0f64);
     let mut scratch = Vec::new();
     // The predictor of each increment: the elastic response (displacement field) of the
     // previous increment's first relaxation, before any bond of it broke. In the linear
@@ -575,6 +589,7 @@ pub fn run<const D: usize>(
         let report = relaxer.relax(sys, &pp, &mut scratch);
         if !report.converged {
             unconverged_probe = true;
+            worst_residual = (report.max_force / pp.f_tol, 0.0);
         }
         sys.compute_forces(false);
         let reaction: f64 = top.iter().map(|&i| sys.f[i][axis]).sum();
@@ -722,6 +737,10 @@ pub fn run<const D: usize>(
             }
             if !report.converged {
                 unconverged += 1;
+                let over = report.max_force / fq.f_tol;
+                if over > worst_residual.0 {
+                    worst_residual = (over, strain);
+                }
             }
             let flagged = sys.compute_forces(false);
             let before = sys.ledger.dissipated;
@@ -786,6 +805,8 @@ pub fn run<const D: usize>(
         bonds: sys.network.bonds.len(),
         n: sys.len(),
         unconverged_relaxations: unconverged,
+        worst_residual_over_tol: worst_residual.0,
+        worst_residual_strain: worst_residual.1,
         fire_iterations: total_iter,
         newton: relaxer.counts(),
         neighbour_builds: sys.contacts.builds() - builds0,
