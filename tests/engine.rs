@@ -4,6 +4,8 @@
 //! splitting it would lengthen the suite's build); the tests in it are independent.
 #![allow(clippy::needless_range_loop)]
 
+mod common;
+use common::perturb;
 use dem_fit::dim::{self, Vector};
 use dem_fit::engine::{Interactions, System, verlet};
 use dem_fit::model::{ModelOptions, TensileCriterion};
@@ -44,16 +46,6 @@ const EXTENDED: ModelOptions = ModelOptions {
     tension: TensileCriterion::Strain(2e-4),
     angle_stiffness: 0.3,
 };
-
-/// Displaces every particle randomly by up to `amp`·R0, so that bonds are stretched and
-/// compressed and the repulsion is active.
-fn perturb<const D: usize>(sys: &mut System<D>, amp: f64, seed: u64) {
-    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
-    let a = amp * sys.params.r0;
-    for x in &mut sys.x {
-        *x += Vector::<D>::from_fn(|_, _| rng.random_range(-a..a));
-    }
-}
 
 fn total_potential<const D: usize>(sys: &mut System<D>) -> f64 {
     sys.compute_forces(true);

@@ -5,11 +5,12 @@
 //! exactly the same bonds flagged and broken, on perturbed packings with broken bonds, in
 //! 2D and 3D, for the paper's model and the repulsion-onset and bond-strain options.
 
+mod common;
+use common::perturb;
 use dem_fit::dim::Vector;
 use dem_fit::engine::System;
 use dem_fit::model::{ModelOptions, TensileCriterion};
 use dem_fit::packing::{Packing, PackingSpec, Protocol, Shape, default_theta};
-use rand::{RngExt, SeedableRng};
 
 /// Forces (N), spring and repulsion energies (J) and the bonds that fail, from the
 /// scalar pair functions, pair by pair.
@@ -82,14 +83,6 @@ fn system<const D: usize>(n: usize, seed: u64, options: ModelOptions) -> System<
         .unwrap()
         .to_system_with(20e9, 350e9, 0.9, 3210.0, options)
         .unwrap()
-}
-
-fn perturb<const D: usize>(sys: &mut System<D>, amp: f64, seed: u64) {
-    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
-    let a = amp * sys.params.r0;
-    for x in &mut sys.x {
-        *x += Vector::<D>::from_fn(|_, _| rng.random_range(-a..a));
-    }
 }
 
 fn check<const D: usize>(options: ModelOptions, n: usize) {

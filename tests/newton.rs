@@ -3,6 +3,8 @@
 //! frictionless sample's slide, a particle that came loose) handled.
 #![allow(clippy::needless_range_loop)]
 
+mod common;
+use common::perturb;
 use dem_fit::dim::Vector;
 use dem_fit::engine::fire::FireParams;
 use dem_fit::engine::{AxisLock, DEFAULT_DT_FACTOR, Interactions, Newton, NewtonParams, System};
@@ -34,16 +36,6 @@ fn system<const D: usize>(n: usize, seed: u64, protocol: Protocol, o: ModelOptio
         .unwrap()
         .to_system_with(20e9, 350e9, 0.9, 3210.0, o)
         .unwrap()
-}
-
-/// Moves every particle randomly by up to `amp`·R0: bonds stretch and compress, pairs
-/// enter the repulsion, angles bend.
-fn perturb<const D: usize>(sys: &mut System<D>, amp: f64, seed: u64) {
-    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
-    let a = amp * sys.params.r0;
-    for x in &mut sys.x {
-        *x += Vector::<D>::from_fn(|_, _| rng.random_range(-a..a));
-    }
 }
 
 /// Forces along the degrees of freedom at the current positions (failure checks off).

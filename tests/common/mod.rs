@@ -192,3 +192,15 @@ pub fn assert_same_outputs(a: &Path, b: &Path) {
         }
     }
 }
+
+/// Displaces every particle of `sys` randomly by up to `amp`·R0 per axis (uniform,
+/// seeded): bonds stretch and compress, pairs enter the repulsion, angles bend.
+#[allow(dead_code)] // used by some of the test files only
+pub fn perturb<const D: usize>(sys: &mut dem_fit::engine::System<D>, amp: f64, seed: u64) {
+    use rand::{RngExt, SeedableRng};
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+    let a = amp * sys.params.r0;
+    for x in &mut sys.x {
+        *x += dem_fit::dim::Vector::<D>::from_fn(|_, _| rng.random_range(-a..a));
+    }
+}
