@@ -777,6 +777,26 @@ fn a_card_runs_its_tests_with_its_own_calibration_settings() {
     assert!(ok, "{err}");
     let s = json(&out.join("summary.json"));
     assert_eq!(s["load"]["f_tol_rel"], 2e-4);
+    // `study paired` relaxes with the card's solver (FIRE: its load has none) unless
+    // --solver says otherwise.
+    let newton_iterations = |extra: &[&str]| {
+        let mut args = vec![
+            "study", "paired", "--card", c, "--n", "150", "--seeds", "1", "--values", "1e-3",
+            "--out", o,
+        ];
+        args.extend_from_slice(extra);
+        let (ok, _, err) = run(&args);
+        assert!(ok, "{err}");
+        let t = std::fs::read_to_string(out.join("paired.csv")).unwrap();
+        let head: Vec<&str> = t.lines().next().unwrap().split(',').collect();
+        let col = head.iter().position(|h| *h == "newton_iterations").unwrap();
+        t.lines()
+            .skip(1)
+            .map(|l| l.split(',').nth(col).unwrap().parse::<usize>().unwrap())
+            .sum::<usize>()
+    };
+    assert_eq!(newton_iterations(&[]), 0);
+    assert!(newton_iterations(&["--solver", "newton"]) > 0);
     // A broken fit.load is an error naming the file and the field, not a silent default.
     for bad in [
         r#"{"tension": {"kind": "tension"}}"#.to_string(),

@@ -403,7 +403,8 @@ fn newton_compression_to_thirty_percent_stays_stable() {
         &spec,
     )
     .unwrap();
-    assert!(c.points.len() == 31, "{} points", c.points.len());
+    // The 31 points of the grid and the located first break.
+    assert!(c.points.len() == 32, "{} points", c.points.len());
     assert!(c.points.iter().all(|p| p.stress_pa.is_finite()));
     let end = c.points.last().unwrap().broken_fraction;
     assert!(end > 0.2, "broken fraction at 30 %: {end}");

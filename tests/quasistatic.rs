@@ -747,3 +747,69 @@ fn unconverged_relaxations_are_counted_with_the_worst_residual() {
         (0, 0.0)
     );
 }
+
+/// The test's first break is located between two increments: in the extended model's
+/// brittle tension (bond strain ε_t = 1.08·10⁻³, its peak near 0.07 % strain, a third of
+/// an increment of 2·10⁻⁴) the peak is recorded off the increment grid, unbroken, with
+/// the elastic stress there (E·ε within 3 %), and the next point has broken bonds. The
+/// increment grid alone records a lower peak: the last grid point before the break,
+/// its earlier points the same.
+#[test]
+fn the_first_break_is_located_between_increments() {
+    use dem_fit::model::{ModelOptions, TensileCriterion};
+    let model = ModelOptions {
+        tension: TensileCriterion::Strain(1.0789e-3),
+        ..ModelOptions::EXTENDED
+    };
+    let spec = PackingSpec {
+        theta: dem_fit::fit::OPTIONS_THETA,
+        protocol: dem_fit::fit::DEFAULT_PROTOCOL,
+        seed: 3,
+    };
+    let p =
+        Packing::<2>::generate(&Shape::sized_box(Vector::<2>::repeat(SIZE)), 800, &spec).unwrap();
+    let test = |locate: bool| {
+        let mut sys = p
+            .to_system_with(1.5528e12, 3.8819e11, 0.98788, 3210.0, model)
+            .unwrap();
+        let load = LoadSpec {
+            locate_first_break: locate,
+            f_tol_rel: 1e-4,
+            ..LoadSpec::new(TestKind::Tension)
+        };
+        let c = run(&mut sys, &load);
+        assert_sane(&c, &sys, "tension");
+        c
+    };
+    let peak = |c: &Curve| {
+        let k = (0..c.points.len())
+            .max_by(|&a, &b| c.points[a].stress_pa.total_cmp(&c.points[b].stress_pa))
+            .unwrap();
+        (k, c.points[k])
+    };
+    let (located, grid) = (test(true), test(false));
+    let (k, top) = peak(&located);
+    let steps = top.strain / 2e-4;
+    assert!(
+        (steps - steps.round()).abs() > 1e-6,
+        "peak on the grid at {}",
+        top.strain
+    );
+    assert_eq!(top.broken_bonds, 0);
+    assert!(located.points[k + 1].broken_bonds > 0);
+    let e = top.stress_pa / top.strain;
+    assert!(
+        (e / located.probe_modulus_pa - 1.0).abs() < 0.03,
+        "secant {e:e} against the probe's {:e}",
+        located.probe_modulus_pa
+    );
+    let (_, below) = peak(&grid);
+    assert!(
+        below.stress_pa < top.stress_pa && below.strain < top.strain,
+        "grid {below:?} against located {top:?}"
+    );
+    // Up to the located point the grid's states are the same.
+    for (a, b) in located.points[..k].iter().zip(&grid.points) {
+        assert_eq!((a.strain, a.stress_pa), (b.strain, b.stress_pa));
+    }
+}

@@ -76,6 +76,9 @@ pub(crate) struct SampleArgs {
     /// Platens (default the card's calibration platens, else frictionless).
     #[arg(long, value_enum)]
     pub(crate) platens: Option<PlatensArg>,
+    /// The relaxation of the tests (default: the card's, or newton without a card).
+    #[arg(long, value_enum)]
+    pub(crate) solver: Option<dem_fit::loading::Solver>,
 }
 
 /// Options of `study accuracy`.
@@ -210,6 +213,9 @@ pub(crate) fn study_base(
     }
     if let Some(p) = a.platens {
         base.load.platens = p.platens();
+    }
+    if let Some(v) = a.solver {
+        base.load.solver = v;
     }
     base.model = a.model.options(card.as_ref())?;
     base.out = out.to_path_buf();

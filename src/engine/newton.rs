@@ -26,6 +26,14 @@
 //!   (Levenberg-Marquardt's memory): an avalanche's run of indefinite Hessians does not
 //!   climb the ladder each time (measured on the SiC card's compression test, N = 800:
 //!   1513 factorisations instead of 2415, the same curve).
+//! - **Damping.** Where the line search had to cut a step below [`DAMP_UP`] of its
+//!   length, the next steps are Levenberg-Marquardt steps (H + τI)p = f, τ rising by a
+//!   decade from 10⁻⁶ of the mean diagonal with each such cut and falling by one with each
+//!   full step (back to τ₀ below 10⁻⁶). The Hessians of an avalanche's fragments are
+//!   nearly singular and their Newton steps far too long; damped, they stay where the
+//!   quadratic model holds (the extended SiC card's compression test, 8 seeds at
+//!   N = 800, f_tol 10⁻⁴: 30.2 s instead of 48.1 s, the same strengths; the paper card's
+//!   tests unchanged).
 //! - **Factorisation reuse.** A step is first sought by conjugate gradients
 //!   preconditioned with the last factor (of an earlier Hessian of the same pattern: a
 //!   few breaks or an increment ago), to a residual of [`PCG_FORCING`]·|f| in at most
@@ -107,6 +115,8 @@ pub const PCG_MAX_ITER: usize = 6;
 /// The relative residual |H·p − f|/|f| an iterative step must reach (the forcing term
 /// of an inexact Newton method).
 pub const PCG_FORCING: f64 = 0.05;
+/// A line search that had to cut the step below this fraction raises the damping.
+const DAMP_UP: f64 = 0.1;
 /// Armijo's sufficient-decrease constant.
 const ARMIJO: f64 = 1e-4;
 /// Halvings of the line search before it gives up.
@@ -153,6 +163,11 @@ pub struct Newton<const D: usize> {
     /// shift ladder starts: one below the last accepted shifted factorisation, so that a
     /// run of indefinite Hessians (an avalanche) does not climb the ladder each time.
     shift_start: Option<f64>,
+    /// Levenberg-Marquardt damping (log₁₀ of τ over the mean diagonal): raised by a
+    /// decade when the line search had to cut a step below [`DAMP_UP`], lowered by one
+    /// after each full step. The steps of a nearly singular Hessian (fragments and loose
+    /// particles in an avalanche) then stay where its quadratic model holds.
+    damping: Option<f64>,
     cg_r: Vec<f64>,
     cg_z: Vec<f64>,
     cg_d: Vec<f64>,
@@ -204,6 +219,7 @@ impl<const D: usize> Newton<D> {
             factor_ok: false,
             mean_diag: 0.0,
             shift_start: None,
+            damping: None,
             cg_r: Vec::new(),
             cg_z: Vec::new(),
             cg_d: Vec::new(),
@@ -454,7 +470,10 @@ impl<const D: usize> Newton<D> {
             return false;
         }
         self.mean_diag = mean_diag;
-        let mut level: Option<f64> = self.shift_start;
+        let mut level: Option<f64> = match (self.shift_start, self.damping) {
+            (Some(a), Some(b)) => Some(a.max(b)),
+            (a, b) => a.or(b),
+        };
         loop {
             let tau = mean_diag * level.map_or(BASE_SHIFT, |l| 10f64.powf(l));
             for &d in &self.diag_at {
@@ -507,7 +526,7 @@ impl<const D: usize> Newton<D> {
 
     /// y = (H + τ₀I)·x over the degrees of freedom, from the assembled lower triangle.
     fn hessian_times(&self, x: &[f64], y: &mut [f64]) {
-        let tau = BASE_SHIFT * self.mean_diag;
+        let tau = self.mean_diag * self.damping.map_or(BASE_SHIFT, |l| 10f64.powf(l));
         for (yi, xi) in y.iter_mut().zip(x) {
             *yi = tau * xi;
         }
@@ -706,11 +725,12 @@ impl<const D: usize> System<D> {
                 }
                 longest = longest.max(s.norm());
             }
-            let mut a = if longest > p.max_step {
+            let a_cap = if longest > p.max_step {
                 p.max_step / longest
             } else {
                 1.0
             };
+            let mut a = a_cap;
             let scale = self.ledger.spring.abs() + self.ledger.repulsion.abs();
             let slack = 1e-13 * scale;
             let mut accepted = false;
@@ -740,6 +760,23 @@ impl<const D: usize> System<D> {
                 break;
             }
             rep.iterations += 1;
+            // Levenberg-Marquardt's damping follows the line search.
+            let cut = a / a_cap;
+            solver.damping = if cut < DAMP_UP {
+                Some(
+                    solver
+                        .damping
+                        .map_or(FIRST_SHIFT.log10(), |l| l + 1.0)
+                        .min(MAX_SHIFT.log10()),
+                )
+            } else if cut == 1.0 {
+                solver
+                    .damping
+                    .map(|l| l - 1.0)
+                    .filter(|&l| l >= FIRST_SHIFT.log10())
+            } else {
+                solver.damping
+            };
         }
         if failed {
             let f = self.relax(fire, scratch);

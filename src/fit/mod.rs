@@ -73,20 +73,26 @@ pub fn default_protocol(_dim: usize) -> Protocol {
     DEFAULT_PROTOCOL
 }
 
-/// The force tolerance f_tol/(βR0²) of a fit's tests on the bidisperse packing. Against
-/// the tests' default 2·10⁻⁴ it changes no mean strength of the three ceramic cards by
-/// more than about one standard error (8 paired seeds each: SiC 0.00 / +0.01 %, Al₂O₃
-/// −0.05 / +0.02 %, AlON −0.09 / +0.47 ± 0.42 % in σt / σc) and E not at all (the elastic
-/// probe has its own tolerance), with 33-53 % fewer FIRE iterations
-/// (docs/calibration.md, "`dem-fit study paired`").
+/// The force tolerance f_tol/(βR0²) of a fit's tests of the paper's model on the
+/// bidisperse packing. Converged: on the SiC card's packings (8 paired seeds, N = 800,
+/// Newton) no mean strength moves by more than 0.08 ± 0.08 % between 10⁻³ and 10⁻⁶
+/// (docs/performance.md, "Converged tolerances").
 pub const BIDISPERSE_F_TOL_REL: f64 = 1e-3;
 
-/// The default force tolerance f_tol/(βR0²) of a fit's tests for a protocol:
-/// [`BIDISPERSE_F_TOL_REL`] on the bidisperse packing, where it was measured, and the
-/// tests' default ([`LoadSpec::new`]) on the others.
-pub fn default_f_tol_rel(protocol: Protocol) -> f64 {
+/// The force tolerance f_tol/(βR0²) of a fit's tests of the extended model (λ < 1, a bond
+/// strain, angle springs) on the bidisperse packing: both strengths within 1 % of the
+/// converged (10⁻⁶) values on the mean (σt +0.79 ± 0.80 %, σc −0.52 ± 0.65 %; at 10⁻³ σc
+/// −1.07 ± 0.65 %; extended SiC card, 8 paired seeds, N = 800, Newton;
+/// docs/performance.md, "Converged tolerances").
+pub const EXTENDED_F_TOL_REL: f64 = 1e-4;
+
+/// The default force tolerance f_tol/(βR0²) of a fit's tests for a protocol and model:
+/// [`BIDISPERSE_F_TOL_REL`] or [`EXTENDED_F_TOL_REL`] on the bidisperse packing, where
+/// they were measured, and the tests' default ([`LoadSpec::new`]) on the others.
+pub fn default_f_tol_rel(protocol: Protocol, model: &ModelOptions) -> f64 {
     match protocol {
-        Protocol::Bidisperse { .. } => BIDISPERSE_F_TOL_REL,
+        Protocol::Bidisperse { .. } if model.is_paper() => BIDISPERSE_F_TOL_REL,
+        Protocol::Bidisperse { .. } => EXTENDED_F_TOL_REL,
         _ => LoadSpec::new(TestKind::Tension).f_tol_rel,
     }
 }
@@ -311,7 +317,9 @@ fn run_dim<const D: usize>(opt: &FitOptions) -> Result<FitResult> {
             "a positive length in m",
         ));
     }
-    let f_tol_rel = opt.f_tol_rel.unwrap_or(default_f_tol_rel(opt.protocol));
+    let f_tol_rel = opt
+        .f_tol_rel
+        .unwrap_or(default_f_tol_rel(opt.protocol, &opt.model));
     let load = [TestKind::Tension, TestKind::Compression].map(|kind| LoadSpec {
         f_tol_rel,
         solver: opt.solver,

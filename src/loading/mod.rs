@@ -155,6 +155,12 @@ pub struct LoadSpec {
     /// The relaxation (a file without the field reads as FIRE, as it was made).
     #[serde(default)]
     pub solver: Solver,
+    /// Locate the test's first break between two increments and record the state just
+    /// before it (true for new tests; a file without the field reads as false, as it was
+    /// made). In brittle tension the first break starts the avalanche, so the peak lies
+    /// there and not on the increment grid, which would miss it by up to one increment.
+    #[serde(default)]
+    pub locate_first_break: bool,
 }
 
 fn yes() -> bool {
@@ -186,6 +192,7 @@ impl LoadSpec {
             max_fire_iter: 20_000,
             predictor: true,
             solver: Solver::Newton,
+            locate_first_break: true,
         }
     }
 
@@ -486,6 +493,35 @@ pub const PREDICTOR_MAX_DEVIATION_R0: f64 = 0.05;
 /// Strain of the elastic probe that measures the initial tangent modulus.
 pub const PROBE_STRAIN: f64 = 1e-6;
 
+/// Relaxations tried, each at half the strain fraction of the last, to find a state just
+/// before the test's first break that breaks nothing.
+const FIRST_BREAK_TRIES: usize = 3;
+
+/// The least fraction t ∈ (0, 1] of an increment, from the relaxed state `x_a` to the
+/// system's relaxed state at fixed bonds, at which an intact bond meets its criterion
+/// (its length interpolated linearly: beyond its tensile cutoff, or below γ·d0); 1 where
+/// none crosses.
+fn first_break_fraction<const D: usize>(sys: &System<D>, x_a: &[Vector<D>]) -> f64 {
+    let net = &sys.network;
+    let gamma = sys.kernel().gamma_sq.sqrt();
+    let mut t: f64 = 1.0;
+    for b in 0..net.bonds.len() {
+        if net.bspring[b] == 0.0 {
+            continue;
+        }
+        let (i, j) = (net.bi[b] as usize, net.bj[b] as usize);
+        let ra = (x_a[j] - x_a[i]).norm();
+        let rb = (sys.x[j] - sys.x[i]).norm();
+        let (cut, squeeze) = (net.bcut2[b].sqrt(), gamma * net.bd0[b]);
+        if rb > cut && ra <= cut {
+            t = t.min((cut - ra) / (rb - ra));
+        } else if rb < squeeze && ra >= squeeze {
+            t = t.min((ra - squeeze) / (ra - rb));
+        }
+    }
+    t
+}
+
 /// Runs a quasi-static test on `sys`, a box-shaped sample from `lo` to `hi` (m) loaded
 /// along the last axis. The system's velocities are ignored and its bonds break as the
 /// test goes. Deterministic for any thread count.
@@ -568,6 +604,8 @@ pub fn run<const D: usize>(
     // `dem-fit bench`). `x_start` holds the state at the previous strain.
     let mut response: Vec<Vector<D>> = vec![Vector::<D>::zeros(); sys.len()];
     let mut x_start: Vec<Vector<D>> = x_ref.clone();
+    // The relaxed state at an increment's strain while its first break is located.
+    let mut x_end: Vec<Vector<D>> = Vec::new();
     // The elastic probe: the initial tangent modulus, from one relaxation at a strain far
     // below the first break (linear response), with a tolerance scaled to its forces.
     let probe_bulk_modulus_pa;
@@ -722,6 +760,7 @@ pub fn run<const D: usize>(
             let report = relaxer.relax(sys, &fq, &mut scratch);
             iters += report.fire_iterations;
             relaxations += 1;
+            let fresh = first;
             if first {
                 // The elastic response to this increment: the next increment's predictor.
                 for ((r, x), x0) in response.iter_mut().zip(&sys.x).zip(&x_start) {
@@ -742,7 +781,57 @@ pub fn run<const D: usize>(
                     worst_residual = (over, strain);
                 }
             }
-            let flagged = sys.compute_forces(false);
+            let mut flagged = sys.compute_forces(false);
+            if spec.locate_first_break && fresh && flagged > 0 && sys.network.n_broken == 0 {
+                // The test's first break, located: between the relaxed states at the two
+                // strains (fixed bonds, nearly linear) a bond's length is interpolated to
+                // the fraction t of the increment where it meets its criterion; the state
+                // at the least t is relaxed and recorded (t halved where the relaxed state
+                // already breaks), then the increment goes on from its own state.
+                let t = first_break_fraction(sys, &x_start);
+                x_end.clone_from(&sys.x);
+                let mut tt = t;
+                for _ in 0..FIRST_BREAK_TRIES * usize::from(t > 0.0 && t < 1.0) {
+                    for ((x, a), b) in sys.x.iter_mut().zip(&x_start).zip(&x_end) {
+                        *x = a + (b - a) * tt;
+                    }
+                    let fq = relaxation_params(sys, &fp);
+                    let report = relaxer.relax(sys, &fq, &mut scratch);
+                    iters += report.fire_iterations;
+                    relaxations += 1;
+                    if !report.converged {
+                        unconverged += 1;
+                        let over = report.max_force / fq.f_tol;
+                        if over > worst_residual.0 {
+                            worst_residual = (over, strain);
+                        }
+                    }
+                    if sys.compute_forces(false) == 0 {
+                        sys.refresh_energies();
+                        let reaction: f64 = top.iter().map(|&i| sys.f[i][axis]).sum();
+                        let stress = -spec.kind.sign() * reaction / area;
+                        let at = prev + tt * spec.strain_increment;
+                        if stress.is_finite() && stress > peak {
+                            peak = stress;
+                            peak_strain = at;
+                        }
+                        points.push(CurvePoint {
+                            strain: at,
+                            stress_pa: stress,
+                            broken_bonds: 0,
+                            broken_fraction: 0.0,
+                            spring_j: sys.ledger.spring,
+                            repulsion_j: sys.ledger.repulsion,
+                            dissipated_j: sys.ledger.dissipated,
+                            fire_iterations: 0,
+                        });
+                        break;
+                    }
+                    tt *= 0.5;
+                }
+                sys.x.clone_from(&x_end);
+                flagged = sys.compute_forces(false);
+            }
             let before = sys.ledger.dissipated;
             let broken = sys.apply_breaks(flagged);
             if broken == 0 {
