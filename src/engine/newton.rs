@@ -31,7 +31,7 @@
 //!   decade from 10⁻⁶ of the mean diagonal with each such cut and falling by one with each
 //!   full step (back to τ₀ below 10⁻⁶). The Hessians of an avalanche's fragments are
 //!   nearly singular and their Newton steps far too long; damped, they stay where the
-//!   quadratic model holds (the extended SiC card's compression test, 8 seeds at
+//!   quadratic model holds (an extended SiC card's compression test, 8 seeds at
 //!   N = 800, f_tol 10⁻⁴: 30.2 s instead of 48.1 s, the same strengths; the paper card's
 //!   tests unchanged).
 //! - **Factorisation reuse.** A step is first sought by conjugate gradients
