@@ -229,6 +229,8 @@ fn avalanche_in_one_step_stays_stable() {
     let mut spec = LoadSpec::new(TestKind::Tension);
     spec.strain_increment = 0.03;
     spec.max_strain = 0.06;
+    // The avalanche in one step, not located: its first point is the 3 % increment.
+    spec.locate_first_break = false;
     let c = run(&mut sys, &spec);
     assert_sane(&c, &sys, "avalanche");
     // The elastic response scaled to a 3 % step would carry particles through their
