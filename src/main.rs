@@ -37,7 +37,7 @@ struct Cli {
 enum Command {
     /// Calibrate a material (same as the default action `dem-fit --material M`).
     #[command(
-        after_help = "Examples:\n  dem-fit fit --material sic                      # the standard fit, card in fits/sic.json\n  dem-fit fit --material sic --accuracy quick --out out/quick\n  dem-fit fit --material al2o3 --model extended --out fits/extended"
+        after_help = "Examples:\n  dem-fit fit --material sic                      # the standard fit, card in out/fits/sic.json\n  dem-fit fit --material sic --accuracy quick --out out/quick\n  dem-fit fit --material sic --out fits                   # replace the bundled card\n  dem-fit fit --material al2o3 --model extended --out fits/extended"
     )]
     Fit(FitArgs),
     /// Run an impact scene (scenes/*.json): DIR/summary.json and the scene's outputs.
@@ -208,6 +208,23 @@ mod tests {
                     panic!("{e}: {err}");
                 }
             }
+        }
+    }
+
+    /// The main command writes outside the versioned tree unless told otherwise: a fit
+    /// never replaces a bundled card by default.
+    #[test]
+    fn the_fit_writes_outside_fits_by_default() {
+        for args in [
+            &["dem-fit", "--material", "sic"][..],
+            &["dem-fit", "fit", "--material", "sic"][..],
+        ] {
+            let cli = Cli::try_parse_from(args).unwrap();
+            let out = match &cli.command {
+                Some(Command::Fit(a)) => &a.out,
+                _ => &cli.fit.out,
+            };
+            assert_eq!(out, std::path::Path::new("out/fits"), "{args:?}");
         }
     }
 }

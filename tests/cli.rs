@@ -1359,3 +1359,25 @@ fn the_decomposed_path_on_one_process_writes_the_undecomposed_outputs() {
         );
     }
 }
+
+/// A fit never replaces a card of another model: a paper fit into a folder that holds an
+/// extended card stops before any test, names the card and both models, and leaves the
+/// card as it was.
+#[test]
+fn a_fit_does_not_replace_a_card_of_another_model() {
+    let dir = tmp("mixed-models");
+    std::fs::create_dir_all(&dir).unwrap();
+    let card = dir.join("sic.json");
+    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+    std::fs::copy(root.join("fits/extended/sic.json"), &card).unwrap();
+    let before = std::fs::read(&card).unwrap();
+    let out = dir.to_str().unwrap();
+    let (ok, _, err) = run(&["--material", "sic", "--accuracy", "quick", "--out", out]);
+    assert!(!ok, "{err}");
+    assert!(
+        err.contains("sic.json is a card of the extended model")
+            && err.contains("this fit is of the paper model"),
+        "{err}"
+    );
+    assert_eq!(std::fs::read(&card).unwrap(), before);
+}

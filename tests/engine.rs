@@ -994,3 +994,79 @@ fn angle_springs_act_between_intact_bonds_only() {
         assert!((a - b).norm() <= 1e-9 * scale, "{a:?} vs {b:?}");
     }
 }
+
+/// Sleeping chunks with angle springs: one particle j moves, chosen so that the other
+/// end k of one of its angles lies in a chunk that no bond or contact of j reaches; the
+/// rest start at rest. With a wake threshold of 10⁻⁴ m/s (far below j's 1 m/s and far
+/// above the round-off velocities of particles at rest) the run with sleeping chunks
+/// follows the full computation to round-off while chunks still sleep. An angle's force
+/// on one end depends on the other end, two bonds away: waking only the chunks one bond
+/// away would leave k at rest for a step, an error many orders above round-off.
+#[test]
+fn sleeping_with_angle_springs_follows_the_full_computation() {
+    const CHUNK: usize = 1024;
+    let base = system_with::<2>(20000, 3, EXTENDED);
+    let mut base = base;
+    base.evaluate(false);
+    let rows = |s: &System<2>, i: usize| -> Vec<usize> {
+        let net = &s.network;
+        let mut v: Vec<usize> = net.nbr[net.row(i)].iter().map(|&j| j as usize).collect();
+        v.extend(
+            s.contacts.neighbours[s.contacts.row(i)]
+                .iter()
+                .map(|&j| j as usize),
+        );
+        v
+    };
+    let (j, k) = (0..base.len())
+        .find_map(|j| {
+            let near: Vec<usize> = rows(&base, j).iter().map(|&q| q / CHUNK).collect();
+            let net = &base.network;
+            net.nbr[net.row(j)].iter().find_map(|&i| {
+                net.nbr[net.row(i as usize)]
+                    .iter()
+                    .map(|&k| k as usize)
+                    .find(|&k| k / CHUNK != j / CHUNK && !near.contains(&(k / CHUNK)))
+                    .map(|k| (j, k))
+            })
+        })
+        .expect("an angle whose far end lies in a chunk one bond does not reach");
+    let dt = base.default_dt(dem_fit::engine::DEFAULT_DT_FACTOR);
+    let run = |sleep: bool| {
+        let mut sys = base.clone();
+        sys.v[j] = Vector::<2>::new(1.0, 0.5);
+        if sleep {
+            sys.enable_sleep();
+        }
+        let mut awake = 0;
+        for _ in 0..2 {
+            verlet::half_kick(&mut sys, dt);
+            verlet::drift(&mut sys, dt, None);
+            if sleep {
+                awake = sys.wake_reached(1e-4);
+            }
+            sys.evaluate(false);
+            verlet::half_kick(&mut sys, dt);
+        }
+        (sys, awake)
+    };
+    let ((full, _), (slept, awake)) = (run(false), run(true));
+    let chunks = full.len().div_ceil(CHUNK);
+    assert!(awake < chunks, "every chunk woke: {awake} of {chunks}");
+    let moved = (full.x[j] - base.x[j]).norm();
+    let far = (full.x[k] - base.x[k]).norm();
+    assert!(
+        far > 1e-6 * moved,
+        "the far end moved {far:e} m, j {moved:e} m"
+    );
+    let err = full
+        .x
+        .iter()
+        .zip(&slept.x)
+        .map(|(a, b)| (a - b).norm())
+        .fold(0.0, f64::max);
+    assert!(
+        err <= 1e-9 * far,
+        "positions differ by {err:e} m (far end moved {far:e} m)"
+    );
+}

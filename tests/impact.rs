@@ -319,13 +319,18 @@ fn the_sweep_breaks_more_bonds_at_higher_speed() {
     }
 }
 
-#[test]
-fn skipping_what_is_at_rest_changes_nothing_but_the_work() {
-    // The same impact with and without sleeping chunks: the same damage, the same
-    // projectile speed and energies to 1e-8, and fewer chunks computed while the wave
-    // has not crossed the tile.
-    let d = tmp("skip");
-    let card = Path::new(env!("CARGO_MANIFEST_DIR")).join("fits/sic.json");
+/// The same impact with and without sleeping chunks (card `card`, N = `n`, `duration_s`):
+/// the same damage, the same projectile speed and energies to 1e-8, and fewer chunks
+/// computed while the wave has not crossed the tile.
+fn skipping_changes_nothing_but_the_work(
+    card: &str,
+    n: usize,
+    duration_s: f64,
+    wake: f64,
+    tol: f64,
+) {
+    let d = tmp(&format!("skip-{}", card.replace('/', "-")));
+    let card = Path::new(env!("CARGO_MANIFEST_DIR")).join(card);
     let mut sums = Vec::new();
     for skip in [false, true] {
         let p = d.join(format!("s{skip}.json"));
@@ -333,10 +338,10 @@ fn skipping_what_is_at_rest_changes_nothing_but_the_work() {
             &p,
             format!(
                 r#"{{ "schema": "dem-fit/scene/1", "name": "skip", "dim": 2,
-  "target": {{ "card": "{}", "size_m": [0.1, 0.05], "n": 12000 }},
+  "target": {{ "card": "{}", "size_m": [0.1, 0.05], "n": {n} }},
   "projectile": {{ "kind": "rigid", "size_m": [0.01, 0.01], "center_m": [-0.005, 0.025],
                   "velocity_m_s": [300.0, 0.0], "density_kg_m3": 7850.0 }},
-  "duration_s": 2e-6, "skip_at_rest": {skip},
+  "duration_s": {duration_s:e}, "skip_at_rest": {skip}, "wake_speed_fraction": {wake:e},
   "effects": ["cohesion", "repulsion", "failure", "projectile"],
   "outputs": {{ "record_every_s": 1e-6 }} }}"#,
                 card.display()
@@ -350,13 +355,27 @@ fn skipping_what_is_at_rest_changes_nothing_but_the_work() {
     assert!(skip.awake_fraction < 0.8, "awake {}", skip.awake_fraction);
     assert_eq!(full.broken_fraction, skip.broken_fraction);
     let rel = |a: f64, b: f64| (a - b).abs() / a.abs().max(1e-300);
-    assert!(rel(full.energy_end.kinetic, skip.energy_end.kinetic) < 1e-8);
+    let (ka, kb) = (full.energy_end.kinetic, skip.energy_end.kinetic);
+    assert!(rel(ka, kb) <= tol, "kinetic {ka:e} vs {kb:e}");
     let (va, vb) = (
         full.projectile_velocity_m_s.as_ref().unwrap()[0],
         skip.projectile_velocity_m_s.as_ref().unwrap()[0],
     );
-    assert!(rel(va, vb) < 1e-8, "{va} vs {vb}");
+    assert!(rel(va, vb) <= tol, "{va} vs {vb}");
     assert!(skip.momentum_rel_error < 1e-9);
+}
+
+#[test]
+fn skipping_what_is_at_rest_changes_nothing_but_the_work() {
+    skipping_changes_nothing_but_the_work("fits/sic.json", 12000, 2e-6, 1e-9, 1e-8);
+}
+
+/// With angle springs a chunk's force depends on particles two bonds away: sleeping
+/// chunks wake two bonds ahead (exact to round-off: tests/engine.rs), and the impact is
+/// the full computation's to 10⁻⁸ with the default threshold.
+#[test]
+fn skipping_with_angle_springs_changes_nothing_but_the_work() {
+    skipping_changes_nothing_but_the_work("fits/extended/sic.json", 6000, 1e-6, 1e-9, 1e-8);
 }
 
 /// The bundled debris-cloud scene at small N and a shorter time: sphere of bonded

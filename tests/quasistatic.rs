@@ -815,3 +815,60 @@ fn the_first_break_is_located_between_increments() {
         assert_eq!((a.strain, a.stress_pa), (b.strain, b.stress_pa));
     }
 }
+
+/// The stop rule applied inside an avalanche: a brittle compression test's final
+/// collapse (many rounds of breaks at one strain) ends at the round whose relaxed stress
+/// falls below the stop fraction of the peak. Everything up to that increment is the same
+/// state, the peak is the same, and the last point lies below the bound with fewer bonds
+/// broken and fewer relaxations than the resolved collapse.
+#[test]
+fn the_collapse_ends_at_the_stop_rule_inside_its_avalanche() {
+    use dem_fit::model::{ModelOptions, TensileCriterion};
+    let model = ModelOptions {
+        tension: TensileCriterion::Strain(9.706e-4),
+        ..ModelOptions::EXTENDED
+    };
+    let spec = PackingSpec {
+        theta: dem_fit::fit::OPTIONS_THETA,
+        protocol: dem_fit::fit::DEFAULT_PROTOCOL,
+        seed: 1,
+    };
+    let p =
+        Packing::<2>::generate(&Shape::sized_box(Vector::<2>::repeat(SIZE)), 800, &spec).unwrap();
+    let test = |cut: bool| {
+        let mut sys = p
+            .to_system_with(1.5528e12, 3.8819e11, 0.98788, 3210.0, model)
+            .unwrap();
+        let load = LoadSpec {
+            stop_in_avalanche: cut,
+            f_tol_rel: 1e-4,
+            ..LoadSpec::new(TestKind::Compression)
+        };
+        let c = run(&mut sys, &load);
+        assert_sane(&c, &sys, "compression");
+        c
+    };
+    let (cut, full) = (test(true), test(false));
+    let (a, b) = (cut.points.last().unwrap(), full.points.last().unwrap());
+    // Both end in the same increment, the resolved collapse further down.
+    assert_eq!(cut.points.len(), full.points.len());
+    assert_eq!(a.strain, b.strain);
+    let peak = |c: &Curve| c.points.iter().map(|p| p.stress_pa).fold(0.0, f64::max);
+    assert_eq!(peak(&cut), peak(&full));
+    let peak = peak(&cut);
+    assert!(
+        a.stress_pa < cut.spec.stop_fraction * peak,
+        "{a:?}, peak {peak:e}"
+    );
+    assert!(a.stress_pa > b.stress_pa, "{a:?} against {b:?}");
+    assert!(a.broken_bonds < b.broken_bonds, "{a:?} against {b:?}");
+    assert!(cut.relaxations < full.relaxations);
+    for (x, y) in cut
+        .points
+        .iter()
+        .zip(&full.points)
+        .take(cut.points.len() - 1)
+    {
+        assert_eq!((x.strain, x.stress_pa), (y.strain, y.stress_pa));
+    }
+}

@@ -74,7 +74,9 @@ pub(crate) struct FitArgs {
     #[arg(long)]
     pub(crate) materials: Option<PathBuf>,
     /// Output folder: DIR/M.json (the card), M-tension.svg, M-compression.svg, M-history.csv.
-    #[arg(long, default_value = "fits")]
+    /// The default lies outside the versioned tree, so that a fit never replaces a bundled
+    /// card (`--out fits` does, on purpose).
+    #[arg(long, default_value = "out/fits")]
     pub(crate) out: PathBuf,
     /// The model to calibrate: paper (Eqs. 1-4; the fit moves α/β from the bundled chart)
     /// or extended (λ = 0.97, a bond strain ε_t, angle springs κ = 0.1: the fit moves ε_t

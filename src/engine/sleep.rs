@@ -18,9 +18,10 @@ pub(super) type WakeMerge<'a> = dyn FnMut(&mut Vec<(u32, u32)>, &[u32]) + 'a;
 pub struct Sleep {
     /// Chunk awake: its particles' forces are gathered.
     pub awake: Vec<bool>,
-    /// Chunk computes its bonds (stage 1): awake, or owning a bond into an awake chunk.
+    /// Chunk computes its bonds and angles (stage 1): awake, or owning a bond, or
+    /// centring an angle, that reaches into an awake chunk.
     pub bonds: Vec<bool>,
-    /// For each chunk, the chunks that own bonds into it.
+    /// For each chunk, the chunks that own bonds or centre angles that reach into it.
     pub(super) owners: Vec<Vec<u32>>,
     /// Awake chunks, in the order they woke.
     pub woken: Vec<u32>,
@@ -29,29 +30,59 @@ pub struct Sleep {
     pub(super) interior: Vec<bool>,
     /// Contact-list builds when `interior` was last valid.
     pub(super) builds_seen: u64,
+    /// With angle springs: `far_start[i]..far_start[i + 1]` index `far`, the chunks other
+    /// than particle i's own that particles two bonds from i lie in (empty without).
+    pub(super) far_start: Vec<u32>,
+    /// See `far_start`.
+    pub(super) far: Vec<u32>,
 }
 
 impl<const D: usize> System<D> {
     /// Lets chunks at rest sleep: only the chunks holding a moving particle start awake.
     /// Exact (to round-off) for a force-free state at rest, which is what a packing is.
-    /// With bond-angle springs every chunk stays awake (an angle reaches two bonds away).
+    /// With bond-angle springs a particle's force depends on particles two bonds away (the
+    /// other end of an angle), so a moving particle wakes the chunks two bonds away, and
+    /// a chunk computes the angles it centres while one of their ends is awake.
     pub fn enable_sleep(&mut self) {
-        if !self.angles.is_empty() {
-            return;
-        }
         let n = self.x.len();
         let nc = n_chunks(n);
         let mut owners: Vec<Vec<u32>> = vec![Vec::new(); nc];
-        for (b, bond) in self.network.bonds.iter().enumerate() {
-            let _ = b;
+        for bond in &self.network.bonds {
             let (ci, cj) = (bond.i as usize / CHUNK, bond.j as usize / CHUNK);
             if ci != cj && owners[cj].last() != Some(&(ci as u32)) {
                 owners[cj].push(ci as u32);
             }
         }
+        for (a, ends) in self.angles.ends.iter().enumerate() {
+            let cc = self.angles.centre[a] as usize / CHUNK;
+            for &e in ends {
+                let ce = e as usize / CHUNK;
+                if cc != ce && owners[ce].last() != Some(&(cc as u32)) {
+                    owners[ce].push(cc as u32);
+                }
+            }
+        }
         for o in &mut owners {
             o.sort_unstable();
             o.dedup();
+        }
+        // With angle springs, the chunks two bonds away of each particle, once.
+        let (mut far_start, mut far) = (vec![0u32], Vec::new());
+        if !self.angles.is_empty() {
+            let net = &self.network;
+            let row = |i: usize| &net.nbr[net.row_start[i] as usize..net.row_start[i + 1] as usize];
+            for i in 0..n {
+                let from = far.len();
+                for &j in row(i) {
+                    for &k in row(j as usize) {
+                        let ck = k / CHUNK as u32;
+                        if ck as usize != i / CHUNK && !far[from..].contains(&ck) {
+                            far.push(ck);
+                        }
+                    }
+                }
+                far_start.push(far.len() as u32);
+            }
         }
         self.sleep = Some(Sleep {
             awake: vec![false; nc],
@@ -60,6 +91,8 @@ impl<const D: usize> System<D> {
             woken: Vec::new(),
             interior: vec![false; nc],
             builds_seen: self.contacts.builds(),
+            far_start,
+            far,
         });
         for i in 0..n {
             if self.v[i] != Vector::<D>::zeros() {
@@ -145,8 +178,9 @@ impl<const D: usize> System<D> {
                 let bonds =
                     net.nbr[net.row_start[i] as usize..net.row_start[i + 1] as usize].iter();
                 let contacts = self.contacts.neighbours[self.contacts.row(i)].iter();
-                for &j in bonds.chain(contacts) {
-                    let cj = j as usize / CHUNK;
+                let chunks = bonds.chain(contacts).map(|&j| j as usize / CHUNK);
+                // With angle springs the chunks two bonds away too.
+                for cj in chunks.chain(s.far_of(i).iter().map(|&c| c as usize)) {
                     if !s.awake[cj] {
                         if moving {
                             wake.push((c as u32, cj as u32));
@@ -188,6 +222,14 @@ pub struct SleepState {
 }
 
 impl Sleep {
+    /// The chunks two bonds from particle `i` (empty without angle springs).
+    fn far_of(&self, i: usize) -> &[u32] {
+        match (self.far_start.get(i), self.far_start.get(i + 1)) {
+            (Some(&a), Some(&b)) => &self.far[a as usize..b as usize],
+            _ => &[],
+        }
+    }
+
     /// The evolving state.
     pub fn state(&self) -> SleepState {
         SleepState {

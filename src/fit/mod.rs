@@ -43,7 +43,7 @@ pub use evaluator::Evaluation;
 pub use shape::ShapeParams;
 pub use start::grid_3d_bounds;
 
-use crate::card::MaterialCard;
+use crate::card::{CardModel, MaterialCard};
 use crate::error::{DemError, Result};
 use crate::loading::{LoadSpec, TestKind};
 use crate::material::MaterialTargets;
@@ -298,6 +298,31 @@ pub fn run(opt: &FitOptions) -> Result<FitResult> {
     crate::by_dim!(opt.dim, run_dim(opt))
 }
 
+/// A fit never replaces a card of another model in its folder (a paper card over an
+/// extended one, or the reverse): the error names the card, its model and this fit's.
+fn refuse_another_model(opt: &FitOptions) -> Result<()> {
+    let path = opt.out.join(format!("{}.json", opt.material.material));
+    // No card there, or a file that is not one: nothing to mix.
+    let Ok(card) = MaterialCard::read(&path) else {
+        return Ok(());
+    };
+    let name = |m: Option<&CardModel>| m.map_or("paper", |m| m.name.as_str()).to_string();
+    let held = name(card.model.as_ref());
+    let ours = name(CardModel::of(opt.model).as_ref());
+    if held == ours {
+        return Ok(());
+    }
+    Err(DemError::invalid(
+        "--out",
+        opt.out.display(),
+        format!(
+            "a folder without a card of another model: {} is a card of the {held} model and \
+             this fit is of the {ours} model (give another --out, or remove that card)",
+            path.display()
+        ),
+    ))
+}
+
 /// The stages in order: region and start ([`start`]), search ([`search`]), verification
 /// ([`verify`]), checks ([`checks`]), notes and card ([`notes`], [`card`]), outputs
 /// ([`report`]).
@@ -310,6 +335,7 @@ fn run_dim<const D: usize>(opt: &FitOptions) -> Result<FitResult> {
     if realizations == 0 {
         return Err(DemError::invalid("--realizations", 0, "at least 1"));
     }
+    refuse_another_model(opt)?;
     if !(opt.size.is_finite() && opt.size > 0.0) {
         return Err(DemError::invalid(
             "--size",

@@ -245,7 +245,8 @@ pub struct Scene {
     pub dt_s: Option<f64>,
     /// Skip what is at rest: chunks of particles at rest in the force-free initial state
     /// are not computed until a particle faster than `wake_speed_fraction` × the
-    /// projectile's speed reaches them through a bond or a contact.
+    /// projectile's speed reaches them through a bond or a contact (or two bonds, with
+    /// angle springs).
     #[serde(default = "yes")]
     pub skip_at_rest: bool,
     /// The wake threshold of `skip_at_rest`, relative to the projectile's speed (0: exact,

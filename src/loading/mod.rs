@@ -161,10 +161,23 @@ pub struct LoadSpec {
     /// there and not on the increment grid, which would miss it by up to one increment.
     #[serde(default)]
     pub locate_first_break: bool,
+    /// Apply the stop rule of `stop_fraction` to every relaxed state inside an
+    /// increment's avalanche, not only at its end (true for new tests; a file without the
+    /// field reads as false, as it was made, and a false one is not written). Once a round
+    /// of breaks leaves the stress below `stop_fraction` of the peak, that state is the
+    /// curve's last point (its `broken_bonds` those broken so far) and the rest of the
+    /// collapse is not resolved: it changes no peak, and in a brittle compression test
+    /// the final collapse is the dearest part (docs/performance.md).
+    #[serde(default, skip_serializing_if = "is_false")]
+    pub stop_in_avalanche: bool,
 }
 
 fn yes() -> bool {
     true
+}
+
+fn is_false(b: &bool) -> bool {
+    !*b
 }
 
 impl LoadSpec {
@@ -193,6 +206,7 @@ impl LoadSpec {
             predictor: true,
             solver: Solver::Newton,
             locate_first_break: true,
+            stop_in_avalanche: true,
         }
     }
 
@@ -522,6 +536,69 @@ fn first_break_fraction<const D: usize>(sys: &System<D>, x_a: &[Vector<D>]) -> f
     t
 }
 
+/// The unconverged relaxations of a test and the worst residual left by one.
+struct Residuals {
+    unconverged: usize,
+    /// (residual over the tolerance, strain)
+    worst: (f64, f64),
+}
+
+impl Residuals {
+    /// Counts a relaxation that did not converge, with its residual over its tolerance.
+    fn note(&mut self, converged: bool, over_tol: f64, strain: f64) {
+        if !converged {
+            self.unconverged += 1;
+            if over_tol > self.worst.0 {
+                self.worst = (over_tol, strain);
+            }
+        }
+    }
+}
+
+/// The loaded platen: its particles, the axis, the test's sign and the cross-section.
+struct Gauge<'a> {
+    top: &'a [usize],
+    axis: usize,
+    sign: f64,
+    area: f64,
+}
+
+impl Gauge<'_> {
+    /// The stress (Pa, positive in both tests) from the platen's reaction in the forces
+    /// last computed.
+    fn stress<const D: usize>(&self, sys: &System<D>) -> f64 {
+        let reaction: f64 = self.top.iter().map(|&i| sys.f[i][self.axis]).sum();
+        -self.sign * reaction / self.area
+    }
+
+    /// The curve's point of the present (relaxed) state at `strain`, its energies
+    /// refreshed; a non-finite stress is an error.
+    fn record<const D: usize>(
+        &self,
+        sys: &mut System<D>,
+        strain: f64,
+        fire_iterations: usize,
+    ) -> Result<CurvePoint> {
+        sys.refresh_energies();
+        let stress_pa = self.stress(sys);
+        if !stress_pa.is_finite() {
+            return Err(DemError::Numerical(format!(
+                "non-finite stress at strain {strain:.4}"
+            )));
+        }
+        Ok(CurvePoint {
+            strain,
+            stress_pa,
+            broken_bonds: sys.network.n_broken,
+            broken_fraction: sys.network.broken_fraction(),
+            spring_j: sys.ledger.spring,
+            repulsion_j: sys.ledger.repulsion,
+            dissipated_j: sys.ledger.dissipated,
+            fire_iterations,
+        })
+    }
+}
+
 /// Runs a quasi-static test on `sys`, a box-shaped sample from `lo` to `hi` (m) loaded
 /// along the last axis. The system's velocities are ignored and its bonds break as the
 /// test goes. Deterministic for any thread count.
@@ -594,8 +671,16 @@ pub fn run<const D: usize>(
     let l_free = length - 2.0 * platen;
     let x_ref: Vec<Vector<D>> = sys.x.clone();
     let builds0 = sys.contacts.builds();
-    let mut unconverged_probe = false;
-    let mut worst_residual = (0.0f64, 0.0f64);
+    let gauge = Gauge {
+        top: &top,
+        axis,
+        sign: spec.kind.sign(),
+        area,
+    };
+    let mut residuals = Residuals {
+        unconverged: 0,
+        worst: (0.0, 0.0),
+    };
     let mut scratch = Vec::new();
     // The predictor of each increment: the elastic response (displacement field) of the
     // previous increment's first relaxation, before any bond of it broke. In the linear
@@ -625,12 +710,9 @@ pub fn run<const D: usize>(
         pp.f_tol = 1e-3 * e * beta_r0sq;
         pp.max_disp = 1e-3 * r0;
         let report = relaxer.relax(sys, &pp, &mut scratch);
-        if !report.converged {
-            unconverged_probe = true;
-            worst_residual = (report.max_force / pp.f_tol, 0.0);
-        }
+        residuals.note(report.converged, report.max_force / pp.f_tol, 0.0);
         sys.compute_forces(false);
-        let reaction: f64 = top.iter().map(|&i| sys.f[i][axis]).sum();
+        let probe_stress = gauge.stress(sys);
         // The interior (bulk) modulus: the bonds' virial stress over the central window
         // (half the width on every lateral axis, half the free length) over the strain
         // of that window (least-squares slope of the axial displacement against the
@@ -680,7 +762,7 @@ pub fn run<const D: usize>(
         let eps_window = slope(&inside);
         probe_bulk_modulus_pa = spec.kind.sign() * sigma_window / eps_window;
         let eps_gauge = slope(&|p: &Vector<D>| (p[axis] - y_mid).abs() <= 0.25 * l_free);
-        probe_gauge_modulus_pa = -spec.kind.sign() * reaction / area / eps_gauge;
+        probe_gauge_modulus_pa = probe_stress / eps_gauge;
         let third = |p: &Vector<D>| (p[axis] - y_mid).abs() <= l_free / 6.0;
         let lateral = (0..axis).map(|k| strain_along(k, &third)).sum::<f64>() / axis as f64;
         probe_poissons_ratio = -lateral / strain_along(axis, &third);
@@ -691,7 +773,7 @@ pub fn run<const D: usize>(
             *r = (x - x0) * scale;
         }
         sys.x.copy_from_slice(&x_ref);
-        -spec.kind.sign() * reaction / area / e
+        probe_stress / e
     };
     let mut points = vec![CurvePoint {
         strain: 0.0,
@@ -703,7 +785,6 @@ pub fn run<const D: usize>(
         dissipated_j: 0.0,
         fire_iterations: 0,
     }];
-    let mut unconverged = usize::from(unconverged_probe);
     let mut affine_fallbacks = 0usize;
     let mut total_iter = 0;
     let mut relaxations = 0usize;
@@ -755,6 +836,7 @@ pub fn run<const D: usize>(
         // Relax, break, relax again until no bond breaks.
         let mut iters = 0;
         let mut first = true;
+        let mut collapsed = false;
         loop {
             let fq = relaxation_params(sys, &fp);
             let report = relaxer.relax(sys, &fq, &mut scratch);
@@ -774,13 +856,7 @@ pub fn run<const D: usize>(
                     spec.kind.name()
                 )));
             }
-            if !report.converged {
-                unconverged += 1;
-                let over = report.max_force / fq.f_tol;
-                if over > worst_residual.0 {
-                    worst_residual = (over, strain);
-                }
-            }
+            residuals.note(report.converged, report.max_force / fq.f_tol, strain);
             let mut flagged = sys.compute_forces(false);
             if spec.locate_first_break && fresh && flagged > 0 && sys.network.n_broken == 0 {
                 // The test's first break, located: between the relaxed states at the two
@@ -799,38 +875,33 @@ pub fn run<const D: usize>(
                     let report = relaxer.relax(sys, &fq, &mut scratch);
                     iters += report.fire_iterations;
                     relaxations += 1;
-                    if !report.converged {
-                        unconverged += 1;
-                        let over = report.max_force / fq.f_tol;
-                        if over > worst_residual.0 {
-                            worst_residual = (over, strain);
-                        }
-                    }
+                    residuals.note(report.converged, report.max_force / fq.f_tol, strain);
                     if sys.compute_forces(false) == 0 {
-                        sys.refresh_energies();
-                        let reaction: f64 = top.iter().map(|&i| sys.f[i][axis]).sum();
-                        let stress = -spec.kind.sign() * reaction / area;
                         let at = prev + tt * spec.strain_increment;
-                        if stress.is_finite() && stress > peak {
-                            peak = stress;
+                        let p = gauge.record(sys, at, 0)?;
+                        if p.stress_pa > peak {
+                            peak = p.stress_pa;
                             peak_strain = at;
                         }
-                        points.push(CurvePoint {
-                            strain: at,
-                            stress_pa: stress,
-                            broken_bonds: 0,
-                            broken_fraction: 0.0,
-                            spring_j: sys.ledger.spring,
-                            repulsion_j: sys.ledger.repulsion,
-                            dissipated_j: sys.ledger.dissipated,
-                            fire_iterations: 0,
-                        });
+                        points.push(p);
                         break;
                     }
                     tt *= 0.5;
                 }
                 sys.x.clone_from(&x_end);
                 flagged = sys.compute_forces(false);
+            }
+            if flagged > 0
+                && spec.stop_in_avalanche
+                && report.converged
+                && spec.stop_fraction > 0.0
+                && sys.network.n_broken > 0
+                && gauge.stress(sys) < spec.stop_fraction * peak
+            {
+                // The collapse has taken the stress below the stop rule's bound: this
+                // state is the test's last.
+                collapsed = true;
+                break;
             }
             let before = sys.ledger.dissipated;
             let broken = sys.apply_breaks(flagged);
@@ -852,32 +923,18 @@ pub fn run<const D: usize>(
             }
         }
         total_iter += iters;
-        sys.refresh_energies();
-        let reaction: f64 = top.iter().map(|&i| sys.f[i][axis]).sum();
-        let stress = -spec.kind.sign() * reaction / area;
-        if !stress.is_finite() {
-            return Err(DemError::Numerical(format!(
-                "non-finite stress at strain {strain:.4}"
-            )));
-        }
-        if stress > peak {
-            peak = stress;
+        let p = gauge.record(sys, strain, iters)?;
+        if p.stress_pa > peak {
+            peak = p.stress_pa;
             peak_strain = strain;
         }
-        points.push(CurvePoint {
-            strain,
-            stress_pa: stress,
-            broken_bonds: sys.network.n_broken,
-            broken_fraction: sys.network.broken_fraction(),
-            spring_j: sys.ledger.spring,
-            repulsion_j: sys.ledger.repulsion,
-            dissipated_j: sys.ledger.dissipated,
-            fire_iterations: iters,
-        });
-        if spec.stop_fraction > 0.0
-            && peak > 0.0
-            && stress < spec.stop_fraction * peak
-            && sys.network.n_broken > 0
+        let stress = p.stress_pa;
+        points.push(p);
+        if collapsed
+            || (spec.stop_fraction > 0.0
+                && peak > 0.0
+                && stress < spec.stop_fraction * peak
+                && sys.network.n_broken > 0)
         {
             break;
         }
@@ -893,9 +950,9 @@ pub fn run<const D: usize>(
         points,
         bonds: sys.network.bonds.len(),
         n: sys.len(),
-        unconverged_relaxations: unconverged,
-        worst_residual_over_tol: worst_residual.0,
-        worst_residual_strain: worst_residual.1,
+        unconverged_relaxations: residuals.unconverged,
+        worst_residual_over_tol: residuals.worst.0,
+        worst_residual_strain: residuals.worst.1,
         fire_iterations: total_iter,
         newton: relaxer.counts(),
         neighbour_builds: sys.contacts.builds() - builds0,
