@@ -750,6 +750,32 @@ fn unconverged_relaxations_are_counted_with_the_worst_residual() {
     );
 }
 
+/// The extended SiC card's sample (bidisperse, Θ of the model options, N = 800).
+fn extended_sample(seed: u64) -> Packing<2> {
+    let spec = PackingSpec {
+        theta: dem_fit::fit::OPTIONS_THETA,
+        protocol: dem_fit::fit::DEFAULT_PROTOCOL,
+        seed,
+    };
+    Packing::<2>::generate(&Shape::sized_box(Vector::<2>::repeat(SIZE)), 800, &spec).unwrap()
+}
+
+/// A test of `p` with the extended SiC card's α, β, γ and density and the bond strain
+/// `tensile_strain`, checked sane.
+fn extended_curve(p: &Packing<2>, tensile_strain: f64, load: &LoadSpec) -> Curve {
+    use dem_fit::model::{ModelOptions, TensileCriterion};
+    let model = ModelOptions {
+        tension: TensileCriterion::Strain(tensile_strain),
+        ..ModelOptions::EXTENDED
+    };
+    let mut sys = p
+        .to_system_with(1.5528e12, 3.8819e11, 0.98788, 3210.0, model)
+        .unwrap();
+    let c = run(&mut sys, load);
+    assert_sane(&c, &sys, load.kind.name());
+    c
+}
+
 /// The test's first break is located between two increments: in the extended model's
 /// brittle tension (bond strain ε_t = 1.08·10⁻³, its peak near 0.07 % strain, a third of
 /// an increment of 2·10⁻⁴) the peak is recorded off the increment grid, unbroken, with
@@ -758,30 +784,14 @@ fn unconverged_relaxations_are_counted_with_the_worst_residual() {
 /// its earlier points the same.
 #[test]
 fn the_first_break_is_located_between_increments() {
-    use dem_fit::model::{ModelOptions, TensileCriterion};
-    let model = ModelOptions {
-        tension: TensileCriterion::Strain(1.0789e-3),
-        ..ModelOptions::EXTENDED
-    };
-    let spec = PackingSpec {
-        theta: dem_fit::fit::OPTIONS_THETA,
-        protocol: dem_fit::fit::DEFAULT_PROTOCOL,
-        seed: 3,
-    };
-    let p =
-        Packing::<2>::generate(&Shape::sized_box(Vector::<2>::repeat(SIZE)), 800, &spec).unwrap();
+    let p = extended_sample(3);
     let test = |locate: bool| {
-        let mut sys = p
-            .to_system_with(1.5528e12, 3.8819e11, 0.98788, 3210.0, model)
-            .unwrap();
         let load = LoadSpec {
             locate_first_break: locate,
             f_tol_rel: 1e-4,
             ..LoadSpec::new(TestKind::Tension)
         };
-        let c = run(&mut sys, &load);
-        assert_sane(&c, &sys, "tension");
-        c
+        extended_curve(&p, 1.0789e-3, &load)
     };
     let peak = |c: &Curve| {
         let k = (0..c.points.len())
@@ -823,30 +833,14 @@ fn the_first_break_is_located_between_increments() {
 /// broken and fewer relaxations than the resolved collapse.
 #[test]
 fn the_collapse_ends_at_the_stop_rule_inside_its_avalanche() {
-    use dem_fit::model::{ModelOptions, TensileCriterion};
-    let model = ModelOptions {
-        tension: TensileCriterion::Strain(9.706e-4),
-        ..ModelOptions::EXTENDED
-    };
-    let spec = PackingSpec {
-        theta: dem_fit::fit::OPTIONS_THETA,
-        protocol: dem_fit::fit::DEFAULT_PROTOCOL,
-        seed: 1,
-    };
-    let p =
-        Packing::<2>::generate(&Shape::sized_box(Vector::<2>::repeat(SIZE)), 800, &spec).unwrap();
+    let p = extended_sample(1);
     let test = |cut: bool| {
-        let mut sys = p
-            .to_system_with(1.5528e12, 3.8819e11, 0.98788, 3210.0, model)
-            .unwrap();
         let load = LoadSpec {
             stop_in_avalanche: cut,
             f_tol_rel: 1e-4,
             ..LoadSpec::new(TestKind::Compression)
         };
-        let c = run(&mut sys, &load);
-        assert_sane(&c, &sys, "compression");
-        c
+        extended_curve(&p, 9.706e-4, &load)
     };
     let (cut, full) = (test(true), test(false));
     let (a, b) = (cut.points.last().unwrap(), full.points.last().unwrap());
