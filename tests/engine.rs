@@ -434,22 +434,24 @@ fn breaking_run_imbalance<const D: usize>(options: ModelOptions, refine: usize) 
 }
 
 /// The paper's model balances to 5·10⁻³ at the default step. With the bond-strain
-/// criterion hundreds of bonds break in this run (each removes its spring force within a
-/// step, an error of first order in dt): the imbalance must fall at least 4× when the step
-/// is 8× shorter, and be below 5·10⁻³ there, so it is the integrator's and not a leak.
+/// criterion hundreds of bonds break in this run. A bond breaks after the second
+/// half-kick of the step that takes it past its criterion (`engine::verlet`), so the
+/// imbalance is of second order in dt, as for smooth forces: it must fall at least 10×
+/// when the step is 4× shorter (16× for second order; a break that drops half of its last
+/// step's impulse is of first order, 4×), and be below 10⁻³ at the default step.
 fn breaking_run_balances_the_ledger<const D: usize>() {
     let rel = breaking_run_imbalance::<D>(ModelOptions::PAPER, 1);
     assert!(rel.abs() < 5e-3, "paper: ledger imbalance {rel:e}");
     let coarse = breaking_run_imbalance::<D>(EXTENDED, 1);
-    let fine = breaking_run_imbalance::<D>(EXTENDED, 8);
-    eprintln!("{D}D extended: imbalance {coarse:e} at dt, {fine:e} at dt/8");
+    let fine = breaking_run_imbalance::<D>(EXTENDED, 4);
+    eprintln!("{D}D extended: imbalance {coarse:e} at dt, {fine:e} at dt/4");
     assert!(
-        fine.abs() < 5e-3,
-        "extended: ledger imbalance {fine:e} at dt/8"
+        coarse.abs() < 1e-3,
+        "extended: ledger imbalance {coarse:e} at the default step"
     );
     assert!(
-        fine.abs() < 0.25 * coarse.abs(),
-        "extended: the imbalance does not converge with dt: {coarse:e} → {fine:e}"
+        fine.abs() < 0.1 * coarse.abs(),
+        "extended: the imbalance is not of second order in dt: {coarse:e} → {fine:e}"
     );
 }
 

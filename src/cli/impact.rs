@@ -162,6 +162,9 @@ pub(crate) fn impact_cmd(a: &ImpactArgs) -> Result<()> {
     Ok(())
 }
 
+/// Velocity Verlet's stability limit on dt·ω_max.
+const STABLE_DT_OMEGA: f64 = 2.0;
+
 /// The end-of-run lines on stderr.
 fn report(s: &dem_fit::impact::ImpactSummary, out: &std::path::Path) {
     let t = &s.stage_seconds;
@@ -174,6 +177,12 @@ fn report(s: &dem_fit::impact::ImpactSummary, out: &std::path::Path) {
         s.energy_balance_rel_error,
         s.momentum_rel_error
     );
+    if s.dt_omega_max > STABLE_DT_OMEGA {
+        eprintln!(
+            "warning: at t = {:.3e} s the step times the state's highest frequency bound was dt·ω_max = {:.2}, above velocity Verlet's stability limit {STABLE_DT_OMEGA} (pairs compressed deep into the repulsion): the run may not be stable; set the scene's dt_s lower",
+            s.dt_omega_max_time_s, s.dt_omega_max
+        );
+    }
     if let Some(v) = s.wave_speed_m_s {
         eprintln!(
             "wave front {:.0} m/s (card's √(E_c/ρ) {:.0} m/s)",

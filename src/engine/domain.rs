@@ -407,6 +407,14 @@ impl<const D: usize> Domain<D> {
     /// One force evaluation with bond breaking, as [`System::evaluate`] gives it on one
     /// process (collective). Returns the number of bonds this rank broke.
     pub fn evaluate(&mut self, sys: &mut System<D>, energy: bool) -> usize {
+        let flagged = self.compute_forces(sys, energy);
+        self.break_flagged(sys, flagged)
+    }
+
+    /// The force half of [`Domains::evaluate`], as [`System::compute_forces`] on one
+    /// process (collective): the bonds flagged here and on the neighbouring ranks are
+    /// broken by [`Domains::break_flagged`]. Returns this rank's flagged count.
+    pub fn compute_forces(&mut self, sys: &mut System<D>, energy: bool) -> usize {
         let t = Instant::now();
         let comm0 = self.stats.halo_s;
         self.eval_time = sys.time;
@@ -474,6 +482,14 @@ impl<const D: usize> Domain<D> {
         self.stats.halo_s += halo_s;
         self.stats.bonds_s += halo_s;
         self.stats.values_sent += sent;
+        self.busy_s += t.elapsed().as_secs_f64() - (self.stats.halo_s - comm0);
+        flagged
+    }
+
+    /// The breaking half of [`Domains::evaluate`], as [`System::break_flagged`]: the
+    /// bonds across faces flagged on the neighbouring rank, then this rank's (local, no
+    /// communication). Returns the number of bonds this rank broke.
+    pub fn break_flagged(&mut self, sys: &mut System<D>, flagged: usize) -> usize {
         let mut broken = 0;
         if sys.interactions.failure {
             let tb = Instant::now();
@@ -482,8 +498,8 @@ impl<const D: usize> Domain<D> {
             }
             sys.times.breaking += tb.elapsed();
             broken += sys.apply_breaks(flagged);
+            self.busy_s += tb.elapsed().as_secs_f64();
         }
-        self.busy_s += t.elapsed().as_secs_f64() - (self.stats.halo_s - comm0);
         broken
     }
 

@@ -578,6 +578,16 @@ impl<const D: usize> System<D> {
     /// number of bonds broken.
     pub fn evaluate(&mut self, energy: bool) -> usize {
         let flagged = self.compute_forces(energy);
+        self.break_flagged(flagged)
+    }
+
+    /// The breaking half of [`System::evaluate`]: breaks the bonds the last
+    /// [`System::compute_forces`] flagged (`flagged`: its return value), when failure is
+    /// on, and takes their forces out of `f`. A time integrator calls it after the
+    /// second half-kick of the step, so that a bond that breaks at the step's end still
+    /// pushes through that half-kick ([`super::verlet::step`]). Returns the number of
+    /// bonds broken.
+    pub fn break_flagged(&mut self, flagged: usize) -> usize {
         if self.interactions.failure {
             self.apply_breaks(flagged)
         } else {

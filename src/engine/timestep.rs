@@ -46,6 +46,12 @@ impl<const D: usize> System<D> {
     /// the bound still holds after every pair has moved a relative `margin`. A relaxation
     /// takes its largest step from it (see `loading`).
     pub fn current_max_frequency(&self, margin: f64) -> f64 {
+        self.current_max_frequency_of(margin, 0..self.len())
+    }
+
+    /// [`System::current_max_frequency`] over the particles `of` only (rad/s): under a
+    /// domain decomposition, a rank's own chunks, whose contact rows it holds.
+    pub fn current_max_frequency_of(&self, margin: f64, of: std::ops::Range<usize>) -> f64 {
         let p = self.params;
         let ks = 2.0 * p.beta * p.r0;
         let a3 = p.alpha * p.r0.powi(3);
@@ -65,7 +71,8 @@ impl<const D: usize> System<D> {
         let contacts = repulsion && con.row_start.len() > x.len();
         let cd0 = 2.0 * p.r0;
         let (angles, k_angle) = (&self.angles, self.kernel.k_angle);
-        let w2 = super::par::par_max(self.len(), |i| {
+        let w2 = super::par::par_max(of.len(), |i| {
+            let i = of.start + i;
             if im[i] == 0.0 {
                 return 0.0;
             }

@@ -1,6 +1,13 @@
 //! Velocity Verlet, split into its halves so that platens, damping, walls and projectiles
-//! can hook in between: `half_kick → drift → evaluate → half_kick`. Under a domain
+//! can hook in between: `half_kick → drift → forces → half_kick → breaks`. Under a domain
 //! decomposition each moves the particles of its own chunks only.
+//!
+//! A bond that meets its failure criterion at the end of a step breaks after the step's
+//! second half-kick, not before it: the step's impulse is then the trapezoid of the
+//! intact bond's force at both ends, as for any smooth force, and the energy the ledger
+//! moves to `dissipated` is the bond's energy at the positions where the step's work
+//! ends. Breaking before that half-kick drops half of the last step's impulse of every
+//! breaking bond, an energy error of first order in dt per break.
 
 use super::par::{CHUNK, MIN_TASK};
 use super::system::System;
@@ -65,8 +72,9 @@ pub fn drift<const D: usize>(sys: &mut System<D>, dt: f64, max_disp: Option<f64>
 pub fn step<const D: usize>(sys: &mut System<D>, dt: f64, energy: bool) -> usize {
     half_kick(sys, dt);
     drift(sys, dt, None);
-    let broken = sys.evaluate(energy);
+    let flagged = sys.compute_forces(energy);
     half_kick(sys, dt);
+    let broken = sys.break_flagged(flagged);
     sys.time += dt;
     if energy {
         sys.ledger.kinetic = sys.kinetic_energy();
@@ -111,12 +119,24 @@ pub fn run<const D: usize>(sys: &mut System<D>, dt: f64, steps: usize) -> usize 
     let mut broken = 0;
     kick_drift(sys, 0.5 * dt, dt);
     for s in 0..steps {
-        broken += sys.evaluate(false);
+        let flagged = sys.compute_forces(false);
         sys.time += dt;
-        if s + 1 < steps {
-            kick_drift(sys, dt, dt);
+        let last = s + 1 == steps;
+        if flagged == 0 || !sys.interactions.failure {
+            // Nothing breaks: the two half-kicks fuse.
+            if last {
+                half_kick(sys, dt);
+            } else {
+                kick_drift(sys, dt, dt);
+            }
+        } else {
+            // The breaking bonds push through this step's second half-kick only.
+            half_kick(sys, dt);
+            broken += sys.break_flagged(flagged);
+            if !last {
+                kick_drift(sys, 0.5 * dt, dt);
+            }
         }
     }
-    half_kick(sys, dt);
     broken
 }

@@ -8,7 +8,7 @@ use super::scene::{self, ProjectileKind, Scene};
 use super::{FAST_SPEED_M_S, ImpactOptions, MAX_STEP_DISPLACEMENT_R0};
 use crate::card::MaterialCard;
 use crate::dim::{self, Vector};
-use crate::engine::{BondNetwork, DEFAULT_DT_FACTOR, Interactions, System};
+use crate::engine::{BondNetwork, Interactions, System};
 use crate::error::{DemError, Result};
 use crate::model::ModelParams;
 use crate::packing::{Packing, PackingSpec, Shape};
@@ -281,7 +281,7 @@ pub(super) fn assemble<const D: usize>(
     let dt = match scene.dt_s {
         Some(dt) => dt,
         None => {
-            let stiff = sys.default_dt(DEFAULT_DT_FACTOR);
+            let stiff = sys.default_dt(super::IMPACT_DT_FACTOR);
             if speed > 0.0 {
                 stiff.min(MAX_STEP_DISPLACEMENT_R0 * r0 / speed)
             } else {

@@ -91,6 +91,8 @@ pub(super) struct LoopState {
     pub write_s: f64,
     /// The steps earlier runs were resumed from.
     pub resumed_at_steps: Vec<usize>,
+    /// The largest dt·ω_max over the recorded states so far, and its time (s).
+    pub dt_omega: (f64, f64),
 }
 
 /// Everything a checkpoint holds besides its header.

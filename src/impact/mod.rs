@@ -42,6 +42,13 @@ use std::time::Instant;
 /// Snapshots are SVG up to this many particles, PNG above (an SVG of 10⁵ discs is 10 MB).
 pub const SVG_SNAPSHOT_LIMIT: usize = 20_000;
 
+/// Time-step factor c of an impact's default step, c·2π/ω_max ([`System::default_dt`]).
+/// dt·ω_max = 0.75, within velocity Verlet's stability limit 2 of the Gershgorin bound
+/// at the repulsion's onset; the run's summary says how close the states it reached came
+/// to that limit (`dt_omega_max`). Measured against c = 0.03 in docs/impact.md, "The time
+/// step".
+pub const IMPACT_DT_FACTOR: f64 = 0.12;
+
 /// Largest displacement per step at the projectile's speed, in units of R0.
 pub const MAX_STEP_DISPLACEMENT_R0: f64 = 0.01;
 
@@ -449,18 +456,24 @@ fn run_dim<const D: usize>(
         let t = Instant::now();
         split.wake(&mut sys, wake_threshold);
         rigid_s += t.elapsed().as_secs_f64();
-        split.evaluate(&mut sys, energy_now, &shared);
+        let flagged = split.compute_forces(&mut sys, energy_now, &shared);
         half_kick(&mut sys, dt);
         let t = Instant::now();
         if let Some(b) = &mut body {
             b.half_kick(&mut sys, dt);
         }
         rigid_s += t.elapsed().as_secs_f64();
+        // Bonds that broke at this step's end pushed through its second half-kick.
+        split.break_flagged(&mut sys, flagged);
         sys.time += dt;
         if energy_now {
             split.kinetic(&mut sys);
         }
         if is_rec {
+            let w = dt * split.max_frequency(&sys);
+            if w > lp.dt_omega.0 {
+                lp.dt_omega = (w, sys.time);
+            }
             split.gather(&mut sys, false);
             while lp.next_rec <= t_next + 0.5 * dt {
                 lp.next_rec += rec_dt;
@@ -555,6 +568,7 @@ fn run_dim<const D: usize>(
                 seconds: lp.write_s,
                 resumed_at_steps: lp.resumed_at_steps.clone(),
             }),
+            dt_omega: lp.dt_omega,
         },
     );
     write_json(&opt.out.join("summary.json"), &summary)?;

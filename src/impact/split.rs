@@ -111,18 +111,51 @@ impl<const D: usize> Split<D> {
         }
     }
 
-    /// One force evaluation with breaking; then the forces of `shared` (the rigid
-    /// projectile's particles) on every rank.
-    pub(super) fn evaluate(&mut self, sys: &mut System<D>, energy: bool, shared: &[usize]) {
+    /// One force evaluation, with the bonds that meet a failure criterion flagged and
+    /// not yet broken; then the forces of `shared` (the rigid projectile's particles) on
+    /// every rank. Returns the flagged count for [`Split::break_flagged`].
+    pub(super) fn compute_forces(
+        &mut self,
+        sys: &mut System<D>,
+        energy: bool,
+        shared: &[usize],
+    ) -> usize {
         match self {
-            Split::One => {
-                sys.evaluate(energy);
-            }
+            Split::One => sys.compute_forces(energy),
             Split::Domains(d) => {
-                d.evaluate(sys, energy);
+                let flagged = d.compute_forces(sys, energy);
                 if !shared.is_empty() {
                     d.share_forces(sys, shared);
                 }
+                flagged
+            }
+        }
+    }
+
+    /// Breaks the bonds [`Split::compute_forces`] flagged, after the step's second
+    /// half-kick (see [`crate::engine::verlet`]).
+    pub(super) fn break_flagged(&mut self, sys: &mut System<D>, flagged: usize) {
+        match self {
+            Split::One => {
+                sys.break_flagged(flagged);
+            }
+            Split::Domains(d) => {
+                d.break_flagged(sys, flagged);
+            }
+        }
+    }
+
+    /// The largest angular frequency the state's tangent stiffness allows (rad/s):
+    /// [`System::current_max_frequency`] at no margin, over every rank (collective).
+    pub(super) fn max_frequency(&mut self, sys: &System<D>) -> f64 {
+        match self {
+            Split::One => sys.current_max_frequency(0.0),
+            Split::Domains(_) => {
+                let w = sys.current_max_frequency_of(0.0, sys.own_particles());
+                // The largest of non-negative floats: the smallest of their bits' complement.
+                let mut m = [u64::MAX - w.to_bits()];
+                cluster::all_min(&mut m);
+                f64::from_bits(u64::MAX - m[0])
             }
         }
     }

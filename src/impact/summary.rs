@@ -66,6 +66,13 @@ pub struct ImpactSummary {
     pub dt_s: f64,
     /// Steps run.
     pub steps: usize,
+    /// The largest dt·ω_max over the recorded states, ω_max (rad/s) being Gershgorin's
+    /// bound on the highest frequency of the state's tangent stiffness (springs, angle
+    /// springs, and the repulsion of pairs inside its onset at their distance).
+    /// Velocity Verlet is stable below 2; the run warns above it.
+    pub dt_omega_max: f64,
+    /// The time of `dt_omega_max` (s).
+    pub dt_omega_max_time_s: f64,
     /// Simulated time (s).
     pub time_s: f64,
     /// Wall time of the whole run (s).
@@ -162,6 +169,8 @@ pub(super) struct LoopRecord<const D: usize> {
     pub(super) stop_reason: Option<String>,
     /// The run's checkpoints (None: they were off).
     pub(super) checkpoints: Option<CheckpointRecord>,
+    /// The largest dt·ω_max over the recorded states and its time (s).
+    pub(super) dt_omega: (f64, f64),
 }
 
 /// The summary of an assembled and stepped run.
@@ -216,6 +225,8 @@ pub(super) fn summarise<const D: usize>(
         r0_m: r0,
         dt_s: a.dt,
         steps,
+        dt_omega_max: rec.dt_omega.0,
+        dt_omega_max_time_s: rec.dt_omega.1,
         time_s: sys.time,
         seconds: rec.seconds,
         particle_steps_per_s: (sys.len() * steps) as f64 / loop_s.max(1e-12),
