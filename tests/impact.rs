@@ -156,6 +156,14 @@ fn an_elastic_scene_conserves_energy_and_does_no_failure_checks() {
         s.energy_balance_rel_error
     );
     assert!(s.momentum_rel_error < 1e-9);
+    // The states the run recorded stay within velocity Verlet's stability limit, near the
+    // bound at rest (dt·ω_max = 0.12·2π): the paper card's compressed bonds are in the
+    // repulsion at once.
+    assert!(
+        s.dt_omega_max > 0.5 && s.dt_omega_max < 2.0,
+        "dt·ω_max {}",
+        s.dt_omega_max
+    );
     // The projectile has hit and slowed down.
     assert!(s.projectile_velocity_m_s.unwrap()[0] < 1000.0);
     use dem_fit::impact::scene::Effect;
@@ -563,8 +571,9 @@ fn the_debris_cloud_is_the_same_for_one_and_two_threads() {
 #[test]
 fn a_too_large_time_step_stops_with_an_error_naming_step_particle_and_cause() {
     let d = tmp("guard");
-    // The default step of this scene is about 4 ns; 25× it is unstable, while the
-    // projectile at 100 m/s moves only 0.05 R0 per step: the guard sees the blow-up.
+    // The default step of this scene is about 16 ns (dt·ω_max = 0.75); 6× it is unstable
+    // (4.7 > 2), while the projectile at 100 m/s moves only 0.05 R0 per step: the guard
+    // sees the blow-up.
     let p = scene(
         &d,
         "big-dt",
