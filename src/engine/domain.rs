@@ -411,9 +411,9 @@ impl<const D: usize> Domain<D> {
         self.break_flagged(sys, flagged)
     }
 
-    /// The force half of [`Domains::evaluate`], as [`System::compute_forces`] on one
+    /// The force half of [`Domain::evaluate`], as [`System::compute_forces`] on one
     /// process (collective): the bonds flagged here and on the neighbouring ranks are
-    /// broken by [`Domains::break_flagged`]. Returns this rank's flagged count.
+    /// broken by [`Domain::break_flagged`]. Returns this rank's flagged count.
     pub fn compute_forces(&mut self, sys: &mut System<D>, energy: bool) -> usize {
         let t = Instant::now();
         let comm0 = self.stats.halo_s;
@@ -486,7 +486,7 @@ impl<const D: usize> Domain<D> {
         flagged
     }
 
-    /// The breaking half of [`Domains::evaluate`], as [`System::break_flagged`]: the
+    /// The breaking half of [`Domain::evaluate`], as [`System::break_flagged`]: the
     /// bonds across faces flagged on the neighbouring rank, then this rank's (local, no
     /// communication). Returns the number of bonds this rank broke.
     pub fn break_flagged(&mut self, sys: &mut System<D>, flagged: usize) -> usize {
