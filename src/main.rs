@@ -37,12 +37,12 @@ struct Cli {
 enum Command {
     /// Calibrate a material (same as the default action `dem-fit --material M`).
     #[command(
-        after_help = "Examples:\n  dem-fit fit --material sic                      # the standard fit, card in out/fits/sic.json\n  dem-fit fit --material sic --accuracy quick --out out/quick\n  dem-fit fit --material sic --out fits                   # replace the bundled card\n  dem-fit fit --material al2o3 --model extended --out fits/extended"
+        after_help = "Examples:\n  dem-fit fit --material sic                      # the standard fit, card in out/fits/sic.json\n  dem-fit fit --material sic --accuracy quick --out out/quick\n  dem-fit fit --material sic --out fits                   # replace the bundled card\n  dem-fit fit --material al2o3 --model paper --out fits/paper   # Steinhauser's model"
     )]
     Fit(FitArgs),
     /// Run an impact scene (scenes/*.json): DIR/summary.json and the scene's outputs.
     #[command(
-        after_help = "Examples:\n  dem-fit impact scenes/eoi-sic.json --out out/eoi-sic\n  dem-fit impact scenes/eoi-sic.json --n 5000 --out out/eoi-small\n  dem-fit impact scenes/debris-al-6.7kms.json --out out/debris\n  dem-fit impact --sweep --out out/sweep\n  dem-fit impact --sweep --scenes scenes/extended/eoi-sic.json --ns 10000 --out out/sweep-ext\n  mpirun -np 2 dem-fit impact scenes/debris-al-6.7kms.json --out out/debris   (build with --features mpi: 2 domains, the same outputs)"
+        after_help = "Examples:\n  dem-fit impact scenes/eoi-sic.json --out out/eoi-sic\n  dem-fit impact scenes/eoi-sic.json --n 5000 --out out/eoi-small\n  dem-fit impact scenes/debris-al-6.7kms.json --out out/debris\n  dem-fit impact --sweep --out out/sweep\n  dem-fit impact --sweep --scenes scenes/paper/eoi-sic.json --ns 10000 --out out/sweep-paper\n  mpirun -np 2 dem-fit impact scenes/debris-al-6.7kms.json --out out/debris   (build with --features mpi: 2 domains, the same outputs)"
     )]
     Impact(ImpactArgs),
     /// Make a packing: DIR/packing.json, particles.csv, packing.svg, d0-histogram.svg.
@@ -57,7 +57,7 @@ enum Command {
     Bench(BenchArgs),
     /// Quasi-static tension or compression test: DIR/curve.csv, summary.json, curve.svg.
     #[command(
-        after_help = "Examples:\n  dem-fit curve --test compression --n 2500 --out out/curve\n  dem-fit curve --card fits/sic.json --test tension --realizations 8 --out out/sic-t\n  dem-fit curve --card fits/extended/sic.json --test compression --out out/sic-ext-c"
+        after_help = "Examples:\n  dem-fit curve --test compression --n 2500 --out out/curve\n  dem-fit curve --card fits/sic.json --test tension --realizations 8 --out out/sic-t\n  dem-fit curve --card fits/paper/sic.json --test compression --out out/sic-paper-c"
     )]
     Curve(CurveArgs),
     /// Measured studies: `accuracy` (what accuracy costs in time), `fig4` (the paper's

@@ -39,6 +39,39 @@ pub struct Properties {
     pub poissons_ratio: Property,
 }
 
+/// The class of solid a target file describes.
+#[derive(
+    Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize, schemars::JsonSchema,
+)]
+#[serde(rename_all = "snake_case")]
+pub enum MaterialClass {
+    /// A brittle ceramic: the model is the extended one (`ModelOptions::EXTENDED`), which
+    /// has one modulus in tension and compression and breaks brittly in tension.
+    #[default]
+    Ceramic,
+    /// A metal: the paper's model (`ModelOptions::PAPER`), whose bonds stretch to about
+    /// 6 % before they break, until metals have a plastic bond of their own.
+    Metal,
+}
+
+impl MaterialClass {
+    /// The name, as in target files.
+    pub fn name(&self) -> &'static str {
+        match self {
+            MaterialClass::Ceramic => "ceramic",
+            MaterialClass::Metal => "metal",
+        }
+    }
+
+    /// The model a fit of this class calibrates when none is named.
+    pub fn default_model(&self) -> crate::model::ModelOptions {
+        match self {
+            MaterialClass::Ceramic => crate::model::ModelOptions::EXTENDED,
+            MaterialClass::Metal => crate::model::ModelOptions::PAPER,
+        }
+    }
+}
+
 /// A target file.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields)]
@@ -49,6 +82,10 @@ pub struct MaterialTargets {
     pub material: String,
     /// Full name and grade.
     pub name: String,
+    /// The class of solid (`ceramic`, the default, or `metal`): it decides the model a
+    /// fit calibrates when none is named ([`MaterialClass::default_model`]).
+    #[serde(default)]
+    pub class: MaterialClass,
     /// The properties.
     pub properties: Properties,
     /// Free text (other data worth knowing).

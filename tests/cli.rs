@@ -216,6 +216,32 @@ fn bad_options_are_clear_errors() {
             vec![
                 "--material",
                 "sic",
+                "--model",
+                "paper",
+                "--fit-poisson",
+                "--out",
+                out,
+            ],
+            "--fit-poisson needs the extended model",
+        ),
+        (
+            vec![
+                "--material",
+                "sic",
+                "--fit-poisson",
+                "--angle-stiffness",
+                "0.2",
+                "--out",
+                out,
+            ],
+            "--angle-stiffness",
+        ),
+        (
+            vec![
+                "--material",
+                "sic",
+                "--model",
+                "paper",
                 "--repulsion-onset",
                 "0.97",
                 "--out",
@@ -250,7 +276,13 @@ fn bad_options_are_clear_errors() {
             "bidisperse",
         ),
         (
-            vec!["impact", "--scenes", "scenes/eoi-sic.json", "--out", out],
+            vec![
+                "impact",
+                "--scenes",
+                "scenes/paper/eoi-sic.json",
+                "--out",
+                out,
+            ],
             "--sweep",
         ),
         // A library check of a value the command line set names the option.
@@ -829,6 +861,8 @@ fn the_levels_study_reports_each_cards_own_checks_against_the_targets() {
         mats.to_str().unwrap(),
         "--material",
         "light",
+        "--model",
+        "paper",
         "--levels",
         "quick",
         "--n",
@@ -942,11 +976,11 @@ fn a_missing_file_is_named_once_with_the_systems_reason() {
 
 #[test]
 fn a_scene_finds_its_card_from_any_current_folder() {
-    // scenes/extended/eoi-sic.json names `fits/extended/sic.json`, which lies two folders
-    // above the scene: run from an empty folder, the card is found there.
+    // scenes/paper/eoi-sic.json names `fits/paper/sic.json`, which lies two folders above
+    // the scene: run from an empty folder, the card is found there.
     let d = tmp("any-cwd");
     std::fs::create_dir_all(&d).unwrap();
-    let scene = Path::new(env!("CARGO_MANIFEST_DIR")).join("scenes/extended/eoi-sic.json");
+    let scene = Path::new(env!("CARGO_MANIFEST_DIR")).join("scenes/paper/eoi-sic.json");
     let out = bin()
         .current_dir(&d)
         .args([
@@ -965,7 +999,7 @@ fn a_scene_finds_its_card_from_any_current_folder() {
         String::from_utf8_lossy(&out.stderr)
     );
     let s = json(&d.join("o/summary.json"));
-    assert_eq!(s["scene"], "eoi-sic-extended");
+    assert_eq!(s["scene"], "eoi-sic-paper");
     assert_eq!(s["n_target"], 300);
 }
 
@@ -1005,12 +1039,12 @@ fn sigint_stops_an_impact_with_complete_flagged_outputs() {
     let dir = tmp("sigint-scene");
     std::fs::create_dir_all(&dir).unwrap();
     let root = Path::new(env!("CARGO_MANIFEST_DIR"));
-    let text = std::fs::read_to_string(root.join("scenes/eoi-sic.json"))
+    let text = std::fs::read_to_string(root.join("scenes/paper/eoi-sic.json"))
         .unwrap()
         .replace("\"duration_s\": 1e-5", "\"duration_s\": 2e-4")
         .replace(
-            "\"fits/sic.json\"",
-            &format!("{:?}", root.join("fits/sic.json")),
+            "\"fits/paper/sic.json\"",
+            &format!("{:?}", root.join("fits/paper/sic.json")),
         );
     assert!(text.contains("2e-4"));
     let scene = dir.join("long.json");
@@ -1059,6 +1093,8 @@ fn sigterm_stops_a_fit_with_a_flagged_history_and_no_card() {
         .args([
             "--material",
             "light",
+            "--model",
+            "paper",
             "--materials",
             dir.join("mats").to_str().unwrap(),
             "--n",
@@ -1101,9 +1137,9 @@ fn a_killed_and_resumed_impact_gives_the_uninterrupted_outputs() {
     std::fs::create_dir_all(&dir).unwrap();
     let root = Path::new(env!("CARGO_MANIFEST_DIR"));
     // The bundled edge-on impact at N = 2000 for 40 μs, every output on: about 5 s.
-    let mut s = json(&root.join("scenes/eoi-sic.json"));
+    let mut s = json(&root.join("scenes/paper/eoi-sic.json"));
     s["duration_s"] = 4e-5.into();
-    s["target"]["card"] = root.join("fits/sic.json").to_str().unwrap().into();
+    s["target"]["card"] = root.join("fits/paper/sic.json").to_str().unwrap().into();
     s["outputs"]["vtk_every_s"] = 1e-5.into();
     s["outputs"]["fragments"] = true.into();
     let scene = dir.join("eoi.json");
@@ -1216,7 +1252,7 @@ fn a_killed_fit_started_again_replays_its_log_and_writes_the_same_card() {
     common::write_light(&dir.join("mats"), st, sc);
     let fit = |out: &Path| {
         let mut c = bin();
-        c.args(["--material", "light", "--materials"])
+        c.args(["--material", "light", "--model", "paper", "--materials"])
             .arg(dir.join("mats"))
             .args(["--n", "120", "--realizations", "1", "--max-iters", "2"])
             .args(["--check", "0", "--out"])
@@ -1285,7 +1321,7 @@ fn a_run_too_large_for_memory_is_refused_before_allocating() {
     let r = bin()
         .env("DEM_FIT_MEMORY_LIMIT", "64M")
         .arg("impact")
-        .arg(root.join("scenes/eoi-sic.json"))
+        .arg(root.join("scenes/paper/eoi-sic.json"))
         .args(["--n", "1000000", "--cache"])
         .arg(tmp("memory-cache"))
         .arg("--out")
@@ -1330,7 +1366,7 @@ fn the_decomposed_path_on_one_process_writes_the_undecomposed_outputs() {
     let root = Path::new(env!("CARGO_MANIFEST_DIR"));
     let cache = tmp("decompose-cache");
     for (scene, n) in [
-        ("scenes/eoi-sic.json", "2000"),
+        ("scenes/paper/eoi-sic.json", "2000"),
         ("scenes/debris-al-6.7kms.json", "4000"),
     ] {
         let run = |out: &Path, decompose: bool| {
@@ -1360,19 +1396,39 @@ fn the_decomposed_path_on_one_process_writes_the_undecomposed_outputs() {
     }
 }
 
-/// A fit never replaces a card of another model: a paper fit into a folder that holds an
-/// extended card stops before any test, names the card and both models, and leaves the
-/// card as it was.
+/// A fit never replaces a card of another model: the default (extended) fit of SiC into a
+/// folder that holds a paper card stops before any test, names the card and both models,
+/// and leaves the card as it was.
 #[test]
 fn a_fit_does_not_replace_a_card_of_another_model() {
     let dir = tmp("mixed-models");
     std::fs::create_dir_all(&dir).unwrap();
     let card = dir.join("sic.json");
     let root = Path::new(env!("CARGO_MANIFEST_DIR"));
-    std::fs::copy(root.join("fits/extended/sic.json"), &card).unwrap();
+    std::fs::copy(root.join("fits/paper/sic.json"), &card).unwrap();
     let before = std::fs::read(&card).unwrap();
     let out = dir.to_str().unwrap();
     let (ok, _, err) = run(&["--material", "sic", "--accuracy", "quick", "--out", out]);
+    assert!(!ok, "{err}");
+    assert!(
+        err.contains("sic.json is a card of the paper model")
+            && err.contains("this fit is of the extended model"),
+        "{err}"
+    );
+    assert_eq!(std::fs::read(&card).unwrap(), before);
+    // And the reverse: `--model paper` into a folder that holds the bundled extended card.
+    std::fs::copy(root.join("fits/sic.json"), &card).unwrap();
+    let before = std::fs::read(&card).unwrap();
+    let (ok, _, err) = run(&[
+        "--material",
+        "sic",
+        "--model",
+        "paper",
+        "--accuracy",
+        "quick",
+        "--out",
+        out,
+    ]);
     assert!(!ok, "{err}");
     assert!(
         err.contains("sic.json is a card of the extended model")

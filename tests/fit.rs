@@ -51,6 +51,7 @@ fn options(out: PathBuf, n: usize) -> FitOptions {
         f_tol_rel: None,
         solver: dem_fit::loading::Solver::default(),
         model: ModelOptions::PAPER,
+        fit_poisson: false,
         stop: dem_fit::stop::StopFlag::new(),
         resume: false,
     }
@@ -410,7 +411,14 @@ fn the_default_action_and_fit_subcommand_write_the_same_card() {
         assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
         String::from_utf8_lossy(&o.stdout).into_owned()
     };
-    let mut args = vec!["--material", "light", "--out", a.to_str().unwrap()];
+    let mut args = vec![
+        "--material",
+        "light",
+        "--model",
+        "paper",
+        "--out",
+        a.to_str().unwrap(),
+    ];
     args.extend(common);
     let stdout = run(args);
     assert!(stdout.contains("compressive strength"), "{stdout}");
@@ -418,6 +426,8 @@ fn the_default_action_and_fit_subcommand_write_the_same_card() {
         "fit",
         "--material",
         "light",
+        "--model",
+        "paper",
         "--out",
         b.to_str().unwrap(),
         "--threads",
@@ -575,6 +585,64 @@ fn a_fit_of_the_model_options_moves_the_bond_strain_and_gamma_and_its_card_repro
     );
 }
 
+/// `fit_poisson`: κ is fitted to the target Poisson's ratio before the strengths. SiC's
+/// 0.161 lies below the 0.235 of κ = 0.1, so κ rises; the card's own tension tests (the
+/// same packings) give the target ν to the stage's tolerance, and `fit.free` and the
+/// notes say that κ was fitted. A target out of reach ends at the nearest κ, flagged.
+#[test]
+fn a_fit_of_the_extended_model_fits_the_angle_stiffness_to_poissons_ratio() {
+    let out = tmp("sic-poisson");
+    let mut o = options(out.clone(), 300);
+    o.model = ModelOptions::EXTENDED;
+    o.weights = Weights([1.0; 4]);
+    o.fit_poisson = true;
+    let r = fit::run(&o).unwrap();
+    let card = r.card;
+    let kappa = card.model_options().unwrap().angle_stiffness;
+    assert!(
+        kappa > 0.12 && kappa < fit::poisson::KAPPA_MAX,
+        "κ = {kappa}"
+    );
+    let target = o.material.properties.poissons_ratio.value;
+    let nu = card
+        .predicted
+        .as_ref()
+        .unwrap()
+        .poissons_ratio_tension
+        .unwrap()
+        .mean;
+    assert!(
+        (nu / target - 1.0).abs() <= 1.5 * fit::poisson::NU_REL_TOLERANCE,
+        "ν = {nu} against {target}"
+    );
+    let fr = card.fit.as_ref().unwrap();
+    assert_eq!(fr.free.as_ref().unwrap()[0], "angle_stiffness");
+    assert!(
+        card.notes
+            .iter()
+            .any(|n| n.contains("was fitted to the target Poisson"))
+    );
+    // ν = 0.45 needs a negative κ: the nearest end, κ = 0, flagged in the notes.
+    let out2 = tmp("high-poisson");
+    let mut m = o.material.clone();
+    m.properties.poissons_ratio.value = 0.45;
+    m.properties.poissons_ratio.range = [0.45, 0.45];
+    let o2 = FitOptions {
+        material: m,
+        out: out2,
+        ..o
+    };
+    let card = fit::run(&o2).unwrap().card;
+    assert_eq!(card.model_options().unwrap().angle_stiffness, 0.0);
+    assert!(
+        card.notes
+            .iter()
+            .any(|n| n.contains("is out of reach of κ")),
+        "{:?}",
+        card.notes
+    );
+}
+
 /// A 3D fit of options starts from the slopes measured in 3D (σt/E ≈ 0.84 ε_t,
 /// σc/E ≈ 0.76 (1 − γ)), here without angle springs (the Al 6061 card of the extended
 /// debris cloud), and its card is 3D with one modulus.
@@ -636,13 +704,14 @@ fn a_fit_of_options_needs_a_bond_strain_and_the_bidisperse_packing() {
     assert!(!out.join("sic.json").exists());
 }
 
-/// The committed cards of the extended model (`fits/extended/`, the 2D ceramics and the
-/// 3D Al 6061) reproduce: their own tension tests on the fit's seeds give exactly the
-/// card's E_t and σt (the compression
-/// tests, 5 × dearer, are covered by the fit test above), and they carry the model.
+/// The committed cards of the extended model (the 2D ceramics' default cards in `fits/`,
+/// and the 3D Al 6061 of `fits/extended/`) reproduce: their own tension tests on the
+/// fit's seeds give exactly the card's E_t and σt (the compression tests, 5 × dearer, are
+/// covered by the fit test above), and they carry the model.
 #[test]
 fn the_committed_extended_cards_reproduce_their_tension_predictions() {
-    let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("fits/extended");
+    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR"));
+    let dir = root.join("fits");
     for m in ["sic", "al2o3", "alon"] {
         let card = MaterialCard::read(&dir.join(format!("{m}.json"))).unwrap();
         let o = card.model_options().unwrap();
@@ -660,7 +729,7 @@ fn the_committed_extended_cards_reproduce_their_tension_predictions() {
         assert!(card.out_of_reach.is_empty(), "{m}: {:?}", card.out_of_reach);
     }
     // The 3D Al 6061 card of the extended debris cloud: no angle springs, one modulus.
-    let card = MaterialCard::read(&dir.join("al6061.json")).unwrap();
+    let card = MaterialCard::read(&root.join("fits/extended/al6061.json")).unwrap();
     assert_eq!(card.dim, 3);
     let o = card.model_options().unwrap();
     assert_eq!((o.repulsion_onset, o.angle_stiffness), (0.97, 0.0));

@@ -243,12 +243,12 @@ fn mutated_materials_never_panic_and_accepted_ones_are_valid() {
 
 #[test]
 fn mutated_cards_never_panic_and_accepted_ones_are_valid() {
-    fuzz("card", "fits/sic.json", 2);
+    fuzz("card", "fits/paper/sic.json", 2);
 }
 
 #[test]
 fn mutated_scenes_never_panic_and_accepted_ones_are_valid() {
-    fuzz("scene", "scenes/eoi-sic.json", 3);
+    fuzz("scene", "scenes/paper/eoi-sic.json", 3);
 }
 
 /// Replaces, inserts, cuts or overwrites bytes of `b` (a binary file's mutant).
@@ -347,7 +347,7 @@ fn mutated_checkpoints_are_refused_by_name() {
     let dir = std::env::temp_dir().join(format!("dem-fit-fuzz-{}-ckpt", std::process::id()));
     let _ = std::fs::remove_dir_all(&dir);
     std::fs::create_dir_all(&dir).unwrap();
-    let text = std::fs::read_to_string(root().join("scenes/eoi-sic.json"))
+    let text = std::fs::read_to_string(root().join("scenes/paper/eoi-sic.json"))
         .unwrap()
         .replace("\"fits/", &format!("\"{}/fits/", root().display()));
     let scene = dir.join("scene.json");

@@ -13,7 +13,7 @@ fn tmp(name: &str) -> PathBuf {
 
 /// A small edge-on scene: a 10 mm SiC tile (the bundled card) hit by a rigid steel block.
 fn scene(dir: &Path, name: &str, speed: f64, effects: &[&str], extra: &str) -> PathBuf {
-    scene_with(dir, name, speed, effects, extra, "fits/sic.json")
+    scene_with(dir, name, speed, effects, extra, "fits/paper/sic.json")
 }
 
 /// [`scene`] with the tile's card at `card` (relative to the repository).
@@ -96,8 +96,8 @@ fn hypervelocity_impacts_stay_finite_and_balanced() {
     // The paper's SiC card at 6.7 and 10 km/s, and the model options at 10 km/s: the SiC
     // trial card (repulsion onset λ = 0.97 below d0, brittle tension, angle springs).
     for (k, (card, speed)) in [
-        ("fits/sic.json", 6700.0),
-        ("fits/sic.json", 10_000.0),
+        ("fits/paper/sic.json", 6700.0),
+        ("fits/paper/sic.json", 10_000.0),
         ("docs/options/sic-trial-card.json", 10_000.0),
     ]
     .into_iter()
@@ -176,7 +176,7 @@ fn an_elastic_scene_conserves_energy_and_does_no_failure_checks() {
 #[test]
 fn only_requested_outputs_are_written() {
     let d = tmp("outputs");
-    let card = Path::new(env!("CARGO_MANIFEST_DIR")).join("fits/sic.json");
+    let card = Path::new(env!("CARGO_MANIFEST_DIR")).join("fits/paper/sic.json");
     let p = d.join("s.json");
     std::fs::write(
         &p,
@@ -215,20 +215,21 @@ fn bad_scenes_are_rejected_before_any_simulation() {
     );
     let text = std::fs::read_to_string(&good).unwrap();
     let card3d = d.join("card3d.json");
-    let c = std::fs::read_to_string(Path::new(env!("CARGO_MANIFEST_DIR")).join("fits/sic.json"))
-        .unwrap()
-        .replace("\"dim\": 2", "\"dim\": 3");
+    let c =
+        std::fs::read_to_string(Path::new(env!("CARGO_MANIFEST_DIR")).join("fits/paper/sic.json"))
+            .unwrap()
+            .replace("\"dim\": 2", "\"dim\": 3");
     std::fs::write(&card3d, c).unwrap();
     for (label, edit, needle) in [
         (
             "missing card",
-            text.replace("fits/sic.json", "fits/nosuch.json"),
+            text.replace("fits/paper/sic.json", "fits/nosuch.json"),
             "target.card",
         ),
         (
             "3D card in a 2D scene",
             {
-                let card = Path::new(env!("CARGO_MANIFEST_DIR")).join("fits/sic.json");
+                let card = Path::new(env!("CARGO_MANIFEST_DIR")).join("fits/paper/sic.json");
                 text.replace(&card.display().to_string(), &card3d.display().to_string())
             },
             "target.card",
@@ -269,9 +270,23 @@ fn bad_scenes_are_rejected_before_any_simulation() {
 #[test]
 fn bundled_scenes_parse_and_refer_to_bundled_cards() {
     let dir = Path::new(env!("CARGO_MANIFEST_DIR"));
+    // scenes/: the tiles with the default (extended) ceramic cards of fits/.
+    for m in ["sic", "al2o3", "alon"] {
+        let (s, card, _) = Scene::read(&dir.join(format!("scenes/eoi-{m}.json"))).unwrap();
+        assert_eq!(s.name, format!("eoi-{m}"));
+        assert_eq!(s.target.card, Path::new(&format!("fits/{m}.json")));
+        assert_eq!(card.dim, 2);
+        assert_eq!(s.target.n, 100_000);
+        assert!(s.has(dem_fit::impact::scene::Effect::Failure));
+        let o = card.model_options().unwrap();
+        assert!(!o.is_paper() && o.tensile_strain().is_some(), "{m}");
+        assert!(o.angle_stiffness > 0.0 && o.repulsion_onset < 1.0, "{m}");
+    }
+    // scenes/paper/: the same tiles with the paper's cards (fits/paper/), and the elastic
+    // tile.
     for name in ["eoi-sic", "eoi-al2o3", "eoi-alon", "eoi-sic-elastic"] {
-        let (s, card, _) = Scene::read(&dir.join(format!("scenes/{name}.json"))).unwrap();
-        assert_eq!(s.name, name);
+        let (s, card, _) = Scene::read(&dir.join(format!("scenes/paper/{name}.json"))).unwrap();
+        assert_eq!(s.name, format!("{name}-paper"));
         assert_eq!(card.dim, 2);
         assert_eq!(s.target.n, 100_000);
         assert_eq!(
@@ -279,17 +294,11 @@ fn bundled_scenes_parse_and_refer_to_bundled_cards() {
             name != "eoi-sic-elastic"
         );
         assert!(card.model_options().unwrap().is_paper(), "{name}");
-    }
-    // scenes/extended/: the same tiles with the model options' cards.
-    for m in ["sic", "al2o3", "alon"] {
-        let (s, card, _) = Scene::read(&dir.join(format!("scenes/extended/eoi-{m}.json"))).unwrap();
-        let (paper, _, _) = Scene::read(&dir.join(format!("scenes/eoi-{m}.json"))).unwrap();
-        assert_eq!(s.name, format!("eoi-{m}-extended"));
-        assert_eq!(s.target.card, Path::new(&format!("fits/extended/{m}.json")));
-        assert_eq!(s.target.n, paper.target.n);
-        assert_eq!(s.duration_s, paper.duration_s);
-        let o = card.model_options().unwrap();
-        assert!(!o.is_paper() && o.tensile_strain().is_some(), "{m}");
+        if name != "eoi-sic-elastic" {
+            let (ext, _, _) = Scene::read(&dir.join(format!("scenes/{name}.json"))).unwrap();
+            assert_eq!(ext.duration_s, s.duration_s);
+            assert_eq!(ext.projectile, s.projectile);
+        }
     }
     // The debris cloud with the 3D extended Al 6061 card: one modulus, brittle bonds, no
     // angle springs; the same sphere, plate and speed as the paper's scene.
@@ -308,8 +317,8 @@ fn bundled_scenes_parse_and_refer_to_bundled_cards() {
 fn the_sweep_breaks_more_bonds_at_higher_speed() {
     let root = Path::new(env!("CARGO_MANIFEST_DIR"));
     let scenes = [
-        root.join("scenes/eoi-sic.json"),
-        root.join("scenes/eoi-al2o3.json"),
+        root.join("scenes/paper/eoi-sic.json"),
+        root.join("scenes/paper/eoi-al2o3.json"),
     ];
     // At N = 3000 the bidisperse cards break no bond at 100 m/s by 3 μs and some at
     // 1000 m/s (their bonds stretch or shorten by about 10 % before they fail).
@@ -375,7 +384,7 @@ fn skipping_changes_nothing_but_the_work(
 
 #[test]
 fn skipping_what_is_at_rest_changes_nothing_but_the_work() {
-    skipping_changes_nothing_but_the_work("fits/sic.json", 12000, 2e-6, 1e-9, 1e-8);
+    skipping_changes_nothing_but_the_work("fits/paper/sic.json", 12000, 2e-6, 1e-9, 1e-8);
 }
 
 /// With angle springs a chunk's force depends on particles two bonds away: sleeping
@@ -383,7 +392,7 @@ fn skipping_what_is_at_rest_changes_nothing_but_the_work() {
 /// the full computation's to 10⁻⁸ with the default threshold.
 #[test]
 fn skipping_with_angle_springs_changes_nothing_but_the_work() {
-    skipping_changes_nothing_but_the_work("fits/extended/sic.json", 6000, 1e-6, 1e-9, 1e-8);
+    skipping_changes_nothing_but_the_work("fits/sic.json", 6000, 1e-6, 1e-9, 1e-8);
 }
 
 /// The bundled debris-cloud scene at small N and a shorter time: sphere of bonded

@@ -1,6 +1,7 @@
 //! The bundled target files, and the errors a bad one gives.
 
-use dem_fit::material::{MaterialTargets, default_dir, known};
+use dem_fit::material::{MaterialClass, MaterialTargets, default_dir, known};
+use dem_fit::model::ModelOptions;
 use std::path::PathBuf;
 
 #[test]
@@ -10,6 +11,15 @@ fn bundled_targets_load_and_are_plausible() {
     for m in ["al2o3", "al6061", "alon", "sic"] {
         let t = MaterialTargets::load(m, &dir).unwrap();
         let p = &t.properties;
+        // The class decides the model a fit calibrates by default: the extended one for
+        // the ceramics, the paper's for the metal.
+        let (class, model) = if m == "al6061" {
+            (MaterialClass::Metal, ModelOptions::PAPER)
+        } else {
+            (MaterialClass::Ceramic, ModelOptions::EXTENDED)
+        };
+        assert_eq!(t.class, class, "{m}");
+        assert_eq!(t.class.default_model(), model, "{m}");
         // Ceramics: σt/E ≈ 0.6-1.1·10⁻³ and σc/σt ≈ 7-12 (MODEL.md).
         if m != "al6061" {
             let st_e = p.tensile_strength.value / p.youngs_modulus.value;
@@ -37,6 +47,11 @@ fn bad_target_files_name_the_file_and_the_field() {
             "unknown.json",
             good.replacen("\"notes\"", "\"remarks\"", 1),
             "remarks",
+        ),
+        (
+            "class.json",
+            good.replacen("\"class\": \"ceramic\"", "\"class\": \"glass\"", 1),
+            "unknown variant `glass`, expected `ceramic` or `metal`",
         ),
         (
             "missing.json",

@@ -160,7 +160,7 @@ fn curve_realizations_on_2_and_3_ranks_are_those_of_one_process() {
 fn light_fit(mut c: Command, dir: &Path, k: usize, iters: usize, out: &Path) -> Command {
     let (st, sc) = common::LIGHT_2D;
     common::write_light(&dir.join("mats"), st, sc);
-    c.args(["--material", "light", "--materials"])
+    c.args(["--material", "light", "--model", "paper", "--materials"])
         .arg(dir.join("mats"))
         .args(["--n", "120", "--realizations", &k.to_string()])
         .args(["--max-iters", &iters.to_string(), "--check", "0", "--out"])
@@ -305,7 +305,7 @@ fn an_impact_on_2_and_4_ranks_writes_the_single_process_outputs() {
     let root = Path::new(env!("CARGO_MANIFEST_DIR"));
     let cache = tmp("impact-cache");
     for (scene, n) in [
-        ("scenes/eoi-sic.json", "5000"),
+        ("scenes/paper/eoi-sic.json", "5000"),
         ("scenes/debris-al-6.7kms.json", "6000"),
     ] {
         let args = |c: &mut Command, out: &Path| {

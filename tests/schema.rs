@@ -216,7 +216,7 @@ fn every_bundled_file_validates_against_its_schema() {
 fn a_broken_file_does_not_validate() {
     let schemas: std::collections::HashMap<_, _> = dem_fit::schema::schemas().into_iter().collect();
     let read = |p: &str| std::fs::read_to_string(root().join(p)).unwrap();
-    let card = read("fits/sic.json");
+    let card = read("fits/paper/sic.json");
     let scene = read("scenes/debris-al-6.7kms.json");
     let material = read("materials/sic.json");
     for (schema, text, needle) in [

@@ -441,6 +441,7 @@ mod tests {
         for dir in [
             "fits",
             "fits/extended",
+            "fits/paper",
             "docs/levels",
             "docs/eoi-packing",
             "docs/options",
@@ -505,7 +506,7 @@ mod tests {
     fn card(protocol: &str, d_min: Option<f64>, radius_ratio: Option<f64>) -> MaterialCard {
         let mut c = MaterialCard::read(Path::new(concat!(
             env!("CARGO_MANIFEST_DIR"),
-            "/fits/sic.json"
+            "/fits/paper/sic.json"
         )))
         .unwrap();
         c.packing = CardPacking {

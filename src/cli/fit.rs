@@ -46,6 +46,11 @@ pub(crate) struct FitArgs {
     /// tests hardly depend on it).
     #[arg(long)]
     pub(crate) fit_gamma: bool,
+    /// Extended model: fit the angle stiffness κ to the target Poisson's ratio first (on
+    /// the elastic probes of the fit's packings; at small strain ν depends on κ and the
+    /// packing alone), then ε_t and γ at that κ. Without it κ is 0.1, or --angle-stiffness.
+    #[arg(long, conflicts_with = "angle_stiffness")]
+    pub(crate) fit_poisson: bool,
     /// Put the packing fraction Θ into the optimiser's simplex as well (by default the
     /// chart chooses the packing and the simplex moves α/β, and γ with --fit-gamma; a 3D
     /// protocol without a bundled chart always has Θ in the simplex).
@@ -78,44 +83,38 @@ pub(crate) struct FitArgs {
     /// card (`--out fits` does, on purpose).
     #[arg(long, default_value = "out/fits")]
     pub(crate) out: PathBuf,
-    /// The model to calibrate: paper (Eqs. 1-4; the fit moves α/β from the bundled chart)
-    /// or extended (λ = 0.97, a bond strain ε_t, angle springs κ = 0.1: the fit moves ε_t
-    /// and γ on the bidisperse packing at Θ = 1.2, and weighs E_t, E_c, σt, σc alike).
-    /// --repulsion-onset and --angle-stiffness override λ and κ; --tensile-strain alone
-    /// also makes a fit of options (its value is only the criterion's kind: the fit
-    /// moves ε_t).
-    #[arg(long, value_enum, default_value = "paper")]
-    pub(crate) model: ModelArg,
+    /// The model to calibrate: extended (the default for a ceramic: λ = 0.97, a bond
+    /// strain ε_t, angle springs κ = 0.1; the fit moves ε_t and γ on the bidisperse
+    /// packing at Θ = 1.2 and weighs E_t, E_c, σt, σc alike) or paper (Steinhauser's Eqs.
+    /// 1-4, the default for a metal; the fit moves α/β from the bundled chart). The
+    /// target file's `class` decides the default. --repulsion-onset and --angle-stiffness
+    /// override λ and κ; --tensile-strain alone also makes a fit of options (its value is
+    /// only the criterion's kind: the fit moves ε_t).
+    #[arg(long, value_enum)]
+    pub(crate) model: Option<ModelArg>,
     #[command(flatten)]
     pub(crate) options: ModelArgs,
 }
 
-/// The model a fit calibrates.
-#[derive(Clone, Copy, Debug, PartialEq, ValueEnum)]
-pub(crate) enum ModelArg {
-    /// The paper's Eqs. 1-4.
-    Paper,
-    /// λ = 0.97, a fitted bond strain ε_t and angle springs κ = 0.1.
-    Extended,
-}
-
 pub(crate) fn fit_cmd(a: &FitArgs) -> Result<()> {
     use dem_fit::fit::{self, Accuracy, FitOptions, objective::Weights};
-    use std::io::IsTerminal;
     let Some(m) = &a.material else {
         bail!("missing --material: name a target file of materials/ (e.g. --material sic)");
     };
     check_dim(a.dim)?;
     let accuracy = Accuracy::from(a.accuracy);
-    let model = a.options.over(match a.model {
-        ModelArg::Paper => ModelOptions::PAPER,
-        ModelArg::Extended => ModelOptions::EXTENDED,
-    })?;
-    let weights = Weights::parse_over(&a.weights, Weights::for_model(&model))?;
     let material = match &a.materials {
         Some(dir) => dem_fit::material::MaterialTargets::load(m, dir)?,
         None => dem_fit::material::MaterialTargets::bundled(m)?,
     };
+    let model = a.options.over(ModelArg::options(a.model, &material))?;
+    if a.fit_poisson && model.is_paper() {
+        bail!(
+            "--fit-poisson needs the extended model (--model extended): the paper's model has no \
+             angle springs to fit"
+        );
+    }
+    let weights = Weights::parse_over(&a.weights, Weights::for_model(&model))?;
     if a.n == Some(0) {
         bail!("invalid --n 0: expected at least 1 particle");
     }
@@ -133,13 +132,15 @@ pub(crate) fn fit_cmd(a: &FitArgs) -> Result<()> {
         weights,
         out: a.out.clone(),
         size: 0.01,
-        progress: std::io::stderr().is_terminal(),
+        // A bar on a terminal, a line every 30 s otherwise (fit::search::Progress).
+        progress: true,
         check_factor: a.check,
         fit_gamma: a.fit_gamma,
         fix_theta: !a.free_theta,
         f_tol_rel: a.f_tol,
         solver: a.solver,
         model,
+        fit_poisson: a.fit_poisson,
         stop: stop_on_signals(),
         resume: true,
     };

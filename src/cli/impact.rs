@@ -12,7 +12,7 @@ pub(crate) struct ImpactArgs {
     #[arg(long)]
     pub(crate) sweep: bool,
     /// Scenes of the sweep (default: the bundled scenes/eoi-sic.json and
-    /// scenes/eoi-al2o3.json; scenes/extended/ has them with the model options' cards).
+    /// scenes/eoi-al2o3.json, the extended cards; scenes/paper/ has them with the paper's).
     #[arg(long, value_delimiter = ',', requires = "sweep")]
     pub(crate) scenes: Vec<PathBuf>,
     /// Impact speeds of the sweep (m/s).

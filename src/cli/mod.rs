@@ -103,6 +103,30 @@ impl ProtocolArg {
     }
 }
 
+/// The model a fit calibrates (`--model`).
+#[derive(Clone, Copy, Debug, PartialEq, ValueEnum)]
+pub(crate) enum ModelArg {
+    /// The paper's Eqs. 1-4.
+    Paper,
+    /// λ = 0.97, a fitted bond strain ε_t and angle springs κ = 0.1.
+    Extended,
+}
+
+impl ModelArg {
+    /// The options of `arg`, or without one the default of the material's class
+    /// (extended for a ceramic, paper for a metal).
+    pub(crate) fn options(
+        arg: Option<ModelArg>,
+        material: &dem_fit::material::MaterialTargets,
+    ) -> ModelOptions {
+        match arg {
+            Some(ModelArg::Paper) => ModelOptions::PAPER,
+            Some(ModelArg::Extended) => ModelOptions::EXTENDED,
+            None => material.class.default_model(),
+        }
+    }
+}
+
 /// Model options beyond the paper's Eqs. 1-4 (default: the card's `model`, else the
 /// paper's model).
 #[derive(Args, Debug, Clone)]

@@ -32,7 +32,7 @@ pub(crate) enum Study {
     Size(SizeArgs),
     /// One test knob's values on the same packings: strength changes seed by seed
     #[command(
-        after_help = "Examples:\n  dem-fit study paired --knob f_tol_rel --values 1e-3,2e-4 --seeds 8 --out out/paired\n  dem-fit study paired --card fits/sic.json --knob strain_increment --values 2e-4,1e-4 --out out/paired\n  dem-fit study paired --card fits/sic.json --knob solver --values 0,1 --seeds 16 --out out/solver"
+        after_help = "Examples:\n  dem-fit study paired --knob f_tol_rel --values 1e-3,2e-4 --seeds 8 --out out/paired\n  dem-fit study paired --card fits/sic.json --knob strain_increment --values 2e-4,1e-4 --out out/paired\n  dem-fit study paired --card fits/paper/sic.json --knob solver --values 0,1 --seeds 16 --out out/solver"
     )]
     Paired(PairedArgs),
 }
@@ -108,6 +108,10 @@ pub(crate) struct AccuracyArgs {
     /// With `--material`: particles per sample of every level (default: the levels').
     #[arg(long)]
     pub(crate) n: Option<usize>,
+    /// With `--material`: the model the levels fit, as `dem-fit --material M --model`
+    /// (default: the target file's class decides, extended for a ceramic).
+    #[arg(long = "model", value_enum)]
+    pub(crate) model_kind: Option<ModelArg>,
     /// With `--material` and `--tensile-strain`: the levels fit the model options (ε_t
     /// and γ, as `dem-fit --material M --tensile-strain …` does; `--repulsion-onset 0.97
     /// --tensile-strain 1e-3 --angle-stiffness 0.1` is `--model extended`).
@@ -442,13 +446,14 @@ fn levels_cmd(a: &AccuracyArgs, m: &str) -> Result<()> {
     use dem_fit::fit::{Accuracy, FitOptions, objective::Weights};
     let levels_list: Vec<Accuracy> = a.levels.iter().map(|&l| l.into()).collect();
     let t = std::time::Instant::now();
-    // With --tensile-strain the levels fit the model options, as `dem-fit fit` does.
-    let model = a.model.over(ModelOptions::PAPER)?;
+    let material = match &a.materials {
+        Some(dir) => dem_fit::material::MaterialTargets::load(m, dir)?,
+        None => dem_fit::material::MaterialTargets::bundled(m)?,
+    };
+    // The model, and the flags over it, as `dem-fit --material M` takes them.
+    let model = a.model.over(ModelArg::options(a.model_kind, &material))?;
     let base = FitOptions {
-        material: match &a.materials {
-            Some(dir) => dem_fit::material::MaterialTargets::load(m, dir)?,
-            None => dem_fit::material::MaterialTargets::bundled(m)?,
-        },
+        material,
         dim: 2,
         accuracy: Accuracy::Standard,
         n: a.n,
@@ -459,13 +464,14 @@ fn levels_cmd(a: &AccuracyArgs, m: &str) -> Result<()> {
         weights: Weights::for_model(&model),
         out: a.common.out.clone(),
         size: 0.01,
-        progress: std::io::IsTerminal::is_terminal(&std::io::stderr()),
+        progress: true,
         check_factor: None,
         fit_gamma: false,
         fix_theta: true,
         f_tol_rel: None,
         solver: dem_fit::loading::Solver::Newton,
         model,
+        fit_poisson: false,
         stop: stop_on_signals(),
         resume: true,
     };

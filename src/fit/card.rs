@@ -35,6 +35,9 @@ pub(super) struct Parts<'a, const D: usize> {
     pub(super) fit_seconds: f64,
     /// The fit's wall time with the checks (s).
     pub(super) seconds: f64,
+    /// Whether κ was fitted to the target Poisson's ratio (`fit.free` then names
+    /// `angle_stiffness` first).
+    pub(super) kappa_fitted: bool,
 }
 
 /// The card of a fit.
@@ -50,6 +53,7 @@ pub(super) fn assemble<const D: usize>(parts: Parts<D>) -> MaterialCard {
         notes,
         fit_seconds,
         seconds,
+        kappa_fitted,
     } = parts;
     let m = &opt.material;
     let name = m.material.clone();
@@ -135,7 +139,13 @@ pub(super) fn assemble<const D: usize>(parts: Parts<D>) -> MaterialCard {
                 gamma: start.gamma,
                 tensile_strain: start.tensile_strain,
             },
-            free: Some(free.names()),
+            free: Some(
+                kappa_fitted
+                    .then(|| "angle_stiffness".to_string())
+                    .into_iter()
+                    .chain(free.names())
+                    .collect(),
+            ),
             alpha_over_beta: best.alpha_over_beta,
             load: FitLoads {
                 tension: Some(load[0]),

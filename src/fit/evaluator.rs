@@ -264,6 +264,42 @@ impl<const D: usize> Evaluator<D> {
         }))
     }
 
+    /// The mean Poisson's ratio of the elastic probes of the tension test (one
+    /// relaxation at a small strain, no increment) of `shape` with angle stiffness
+    /// `kappa`, over the realisations (dimensionless). A packing that is not a rigid
+    /// solid is an error: the fit's start must be one.
+    pub(super) fn probe_poissons_ratio(&self, shape: ShapeParams, kappa: f64) -> Result<f64> {
+        let size = Vector::<D>::repeat(self.samples.size);
+        let model = ModelOptions {
+            angle_stiffness: kappa,
+            ..self.samples.model
+        };
+        // The probe alone: the first increment lies beyond the largest strain.
+        let load = LoadSpec {
+            max_strain: 1e-12,
+            ..self.samples.load[0]
+        };
+        let seeds: Vec<u64> = (0..self.samples.realizations as u64)
+            .map(|k| self.samples.seed + k)
+            .collect();
+        let nus: Vec<f64> = crate::cluster::map(&seeds, |&seed| {
+            let p = self.packing(shape.theta, seed)?;
+            let mut sys = p.to_system_with(
+                shape.alpha_over_beta * BETA_REF,
+                BETA_REF,
+                shape.gamma,
+                self.samples.density,
+                shape.options(model),
+            )?;
+            sys.stop = self.stop.clone();
+            let c = loading::run(&mut sys, Vector::<D>::zeros(), size, &load)?;
+            Ok(c.probe_poissons_ratio)
+        })?
+        .into_iter()
+        .collect::<Result<_>>()?;
+        Ok(nus.iter().sum::<f64>() / nus.len() as f64)
+    }
+
     /// The objective of a shape (memoised): the closed-form scale and its cost.
     pub(super) fn score(&self, shape: ShapeParams) -> Result<Option<Scaled>> {
         if let Some(s) = self

@@ -33,6 +33,7 @@ mod history;
 pub mod log;
 mod notes;
 pub mod objective;
+pub mod poisson;
 mod report;
 mod search;
 mod shape;
@@ -195,7 +196,8 @@ pub struct FitOptions {
     pub out: PathBuf,
     /// Edge length of the square or cubic sample (m).
     pub size: f64,
-    /// Show a progress bar on stderr.
+    /// Show progress on stderr: a bar on a terminal, a line every
+    /// 30 s otherwise, and the checks' stages.
     pub progress: bool,
     /// Size check: rerun the card with this many times N on fresh seeds (0 = skip; None:
     /// the level's).
@@ -220,6 +222,10 @@ pub struct FitOptions {
     /// value is ignored) and γ the fit moves at Θ = [`OPTIONS_THETA`] and α/β =
     /// [`OPTIONS_ALPHA_OVER_BETA`], keeping λ and κ. Options under Eq. 3 are refused.
     pub model: ModelOptions,
+    /// Fit the angle stiffness κ of the extended model to the target Poisson's ratio
+    /// before the strengths ([`poisson`]); false keeps `model`'s κ. Ignored for the
+    /// paper's model.
+    pub fit_poisson: bool,
     /// The stop request (SIGINT or SIGTERM in the binary): the fit stops at the next
     /// strain increment of any test, marks its history `interrupted` and writes no card.
     pub stop: crate::stop::StopFlag,
@@ -250,7 +256,7 @@ pub const OPTIONS_STRAIN_SLOPE: f64 = 0.70;
 pub const OPTIONS_GAMMA_SLOPE: f64 = 0.73;
 
 /// The start of a 3D fit of model options: ε_t = (σt/E)/this. Measured with the SiC
-/// extended card (`fits/extended/sic.json`) in 3D at N = 800, one realisation.
+/// extended card (`fits/sic.json`) in 3D at N = 800, one realisation.
 pub const OPTIONS_STRAIN_SLOPE_3D: f64 = 0.84;
 
 /// The start of a 3D fit of model options: 1 − γ = (σc/E)/this, measured as
@@ -431,11 +437,6 @@ fn stages<const D: usize>(
 
     // Stage 1: the region and the start point.
     let region = start::region::<D>(opt)?;
-    let progress = search::Progress::new(
-        opt.progress,
-        max_iters * 2 + 8,
-        format!("fit {name} {D}D N={n} K={realizations}"),
-    );
     let samples = Samples {
         n,
         realizations,
@@ -446,6 +447,61 @@ fn stages<const D: usize>(
         load,
         model: opt.model,
     };
+    // Stage 1b (extended model): κ from the target Poisson's ratio, on the elastic probes
+    // of the fit's own packings; the rest of the fit runs at that κ.
+    let fitted_kappa;
+    let kappa = if opt.fit_poisson && region.options_fit {
+        let probe = Evaluator::<D>::new(samples, targets, opt.weights, opt.stop.clone(), None);
+        let first = start::start(
+            &region,
+            opt,
+            &targets,
+            &probe,
+            history,
+            &search::Progress::Off,
+        )?;
+        let k = poisson::fit_kappa(
+            &probe,
+            first,
+            m.properties.poissons_ratio.value,
+            opt.model.angle_stiffness,
+        )?;
+        if opt.progress {
+            eprintln!(
+                "fit {name}: angle stiffness κ = {:.5} gives ν = {:.4} (target {}; {} probe rounds{})",
+                k.kappa,
+                k.poissons_ratio,
+                k.target,
+                k.rounds,
+                if k.reached {
+                    ""
+                } else {
+                    ", the nearest end: out of reach"
+                }
+            );
+        }
+        fitted_kappa = FitOptions {
+            model: ModelOptions {
+                angle_stiffness: k.kappa,
+                ..opt.model
+            },
+            ..opt.clone()
+        };
+        Some(k)
+    } else {
+        fitted_kappa = opt.clone();
+        None
+    };
+    let opt = &fitted_kappa;
+    let samples = Samples {
+        model: opt.model,
+        ..samples
+    };
+    let progress = search::Progress::new(
+        opt.progress,
+        max_iters * 2 + 8,
+        format!("fit {name} {D}D N={n} K={realizations}"),
+    );
     let evaluator = Arc::new(Evaluator::<D>::new(
         samples,
         targets,
@@ -496,6 +552,7 @@ fn stages<const D: usize>(
         realizations,
         refused: &refused,
         checks: &checks,
+        kappa,
     });
     let card = card::assemble(card::Parts {
         opt,
@@ -508,6 +565,7 @@ fn stages<const D: usize>(
         notes,
         fit_seconds,
         seconds,
+        kappa_fitted: kappa.is_some(),
     });
 
     // Figures, then the card last (atomically).

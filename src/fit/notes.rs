@@ -31,6 +31,8 @@ pub(super) struct Findings<'a> {
     pub(super) refused: &'a [String],
     /// The checks.
     pub(super) checks: &'a Checks,
+    /// The angle stiffness fitted to the target ν, if it was.
+    pub(super) kappa: Option<super::poisson::KappaFit>,
 }
 
 /// The card's notes, in this order: reach ([`explain`]), noise, refused shapes, ductile
@@ -98,6 +100,22 @@ pub(super) fn notes<const D: usize>(f: &Findings) -> Vec<String> {
             "Model options beyond the paper: repulsion onset λ = {}, bond-strain tension ε_t = {e:.4e} (fitted), angle springs κ = {} and γ = {:.5} (fitted) on the bidisperse packing at Θ = {} with α/β = {}; E_t and E_c are one modulus at small strain, weighed against the one E.",
             opt.model.repulsion_onset, opt.model.angle_stiffness, best.gamma, best.theta, best.alpha_over_beta
         ));
+    }
+    if let Some(k) = f.kappa {
+        notes.push(if k.reached {
+            format!(
+                "κ = {:.5} was fitted to the target Poisson's ratio {} before the strengths: the elastic probes of the fitted packings gave ν = {:.4} ({} probe rounds). At small strain ν depends on κ and the packing alone.",
+                k.kappa, k.target, k.poissons_ratio, k.rounds
+            )
+        } else {
+            format!(
+                "The target Poisson's ratio {} is out of reach of κ ∈ [0, {}] on this packing: κ = {} (the nearest end) gives ν = {:.4}.",
+                k.target,
+                super::poisson::KAPPA_MAX,
+                k.kappa,
+                k.poissons_ratio
+            )
+        });
     }
     if check.is_none() {
         notes.push("No fresh-seed or size check was run (--check 0 or --accuracy quick): the predictions are those of the fitted packings only.".into());

@@ -19,40 +19,85 @@ const PENALTY_NOT_RIGID: f64 = 50.0;
 /// Cost of a shape outside the bounds (plus the distance to them).
 const PENALTY_OUT_OF_BOUNDS: f64 = 100.0;
 
-/// The fit's progress bar on stderr (hidden without `FitOptions::progress`).
+/// The fit's progress on stderr (hidden without `FitOptions::progress`); clones share
+/// their bar or their line clock.
 #[derive(Clone)]
-pub(super) struct Progress(Option<indicatif::ProgressBar>);
+pub(super) enum Progress {
+    /// Nothing shown.
+    Off,
+    /// A bar on a terminal.
+    Bar(indicatif::ProgressBar),
+    /// A line on stderr at most every [`PROGRESS_LINE_EVERY_S`] when stderr is not a
+    /// terminal (a log file, a batch job), so that a long fit shows it is alive.
+    Lines {
+        prefix: String,
+        clock: std::time::Instant,
+        last: std::sync::Arc<std::sync::Mutex<Option<f64>>>,
+    },
+}
+
+/// Seconds between two progress lines of a fit whose stderr is not a terminal.
+pub(super) const PROGRESS_LINE_EVERY_S: f64 = 30.0;
 
 impl Progress {
-    /// A bar of `len` steps labelled `prefix`, or none when `show` is false.
+    /// A bar of `len` steps labelled `prefix` when stderr is a terminal, lines when it is
+    /// not, or nothing when `show` is false.
     pub(super) fn new(show: bool, len: u64, prefix: String) -> Self {
-        Progress(show.then(|| {
-            let b = indicatif::ProgressBar::new(len);
-            b.set_style(
-                indicatif::ProgressStyle::with_template(
-                    "{prefix} [{bar:30}] {pos} evaluations, {elapsed}, {msg}",
-                )
-                .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
-            );
-            b.set_prefix(prefix);
-            b
-        }))
+        use std::io::IsTerminal;
+        if !show {
+            return Progress::Off;
+        }
+        if !std::io::stderr().is_terminal() {
+            return Progress::Lines {
+                prefix,
+                clock: std::time::Instant::now(),
+                last: std::sync::Arc::new(std::sync::Mutex::new(None)),
+            };
+        }
+        let b = indicatif::ProgressBar::new(len);
+        b.set_style(
+            indicatif::ProgressStyle::with_template(
+                "{prefix} [{bar:30}] {pos} evaluations, {elapsed}, {msg}",
+            )
+            .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
+        );
+        b.set_prefix(prefix);
+        Progress::Bar(b)
     }
 
     /// Shows the evaluations and simulations so far and the best cost `best`.
     pub(super) fn update<const D: usize>(&self, evaluator: &Evaluator<D>, best: f64) {
-        if let Some(bar) = &self.0 {
-            bar.set_position(evaluator.evaluations() as u64);
-            bar.set_message(format!(
-                "best J = {best:.4}, {} simulations",
-                evaluator.simulations()
-            ));
+        match self {
+            Progress::Off => {}
+            Progress::Bar(bar) => {
+                bar.set_position(evaluator.evaluations() as u64);
+                bar.set_message(format!(
+                    "best J = {best:.4}, {} simulations",
+                    evaluator.simulations()
+                ));
+            }
+            Progress::Lines {
+                prefix,
+                clock,
+                last,
+            } => {
+                let now = clock.elapsed().as_secs_f64();
+                let mut last = last.lock().unwrap_or_else(|e| e.into_inner());
+                if last.is_none_or(|t| now - t >= PROGRESS_LINE_EVERY_S) {
+                    *last = Some(now);
+                    eprintln!(
+                        "{prefix}: {} evaluations, {} simulations, best J = {best:.4}, {now:.0} s",
+                        evaluator.evaluations(),
+                        evaluator.simulations()
+                    );
+                }
+            }
         }
     }
 
     /// Removes the bar.
     pub(super) fn finish(&self) {
-        if let Some(b) = &self.0 {
+        if let Progress::Bar(b) = self {
             b.finish_and_clear();
         }
     }
