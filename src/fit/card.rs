@@ -64,7 +64,7 @@ pub(super) fn assemble<const D: usize>(parts: Parts<D>) -> MaterialCard {
     let (n, realizations, load) = (samples.n, samples.realizations, samples.load);
     let p = &m.properties;
     // Poisson's ratio of each test (the elastic probe's, on the middle third), reported
-    // against the target; the fit does not aim at it.
+    // against the target (the fit aims at it only with `fit_poisson`).
     let nu = |pick: fn(&(Curve, Curve)) -> &Curve| {
         crate::app::curve::mean_std(
             &ev.curves
