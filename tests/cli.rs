@@ -1272,9 +1272,9 @@ fn a_killed_fit_started_again_replays_its_log_and_writes_the_same_card() {
         .stderr(std::process::Stdio::null())
         .spawn()
         .unwrap();
-    // Each record holds an evaluation's curves (about 36 kB here): wait for two.
+    // Wait for two records (each an evaluation's curves) before the kill.
     let log = killed.join("light-evaluations.log");
-    common::wait_for_size(&log, 72_000);
+    common::wait_for_records(&log, 2);
     let (code, _) = signal_and_wait(&mut child, "KILL");
     assert_eq!(code, None, "the fit ended before it was killed");
     assert!(!killed.join("light.json").exists());

@@ -205,9 +205,9 @@ fn a_fit_stopped_on_2_ranks_resumes_on_3_from_its_log() {
         .stderr(std::process::Stdio::null())
         .spawn()
         .unwrap();
-    // Each record holds an evaluation's curves (about 24 kB here): wait for two.
+    // Wait for two records (each an evaluation's curves) before the stop.
     let log = many.join("light-evaluations.log");
-    common::wait_for_size(&log, 48_000);
+    common::wait_for_records(&log, 2);
     let killed = Command::new("kill")
         .args(["-TERM", &child.id().to_string()])
         .status()

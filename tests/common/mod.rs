@@ -109,19 +109,33 @@ pub fn sans_clock(mut v: serde_json::Value) -> serde_json::Value {
     v
 }
 
-/// Waits until the file at `path` holds at least `bytes` (a growing log), for at most
-/// two minutes.
+/// Waits until the evaluation log at `path` holds at least `k` records, for at most two
+/// minutes. A record holds one evaluation's curves, and its size depends on the test
+/// settings (36-73 kB in the tests): the first record's size, measured once it has been
+/// written, sets the bar, so `k` records of about that size (± 50 %) end the wait.
 #[allow(dead_code)] // used by some of the test files only
-pub fn wait_for_size(path: &Path, bytes: u64) {
+pub fn wait_for_records(path: &Path, k: usize) {
     let t = std::time::Instant::now();
-    while std::fs::metadata(path).map_or(0, |m| m.len()) < bytes {
-        assert!(
-            t.elapsed().as_secs() < 120,
-            "{} did not grow",
-            path.display()
-        );
-        std::thread::sleep(std::time::Duration::from_millis(5));
-    }
+    let size = || std::fs::metadata(path).map_or(0, |m| m.len());
+    let wait = |done: &dyn Fn(u64) -> bool| {
+        while !done(size()) {
+            assert!(
+                t.elapsed().as_secs() < 120,
+                "{} did not grow",
+                path.display()
+            );
+            std::thread::sleep(std::time::Duration::from_millis(5));
+        }
+    };
+    // The header, written when the log is opened, then the first record.
+    wait(&|n| n > 0);
+    let header = size();
+    wait(&|n| n > header);
+    // Let the first write finish (one write and a sync per record).
+    std::thread::sleep(std::time::Duration::from_millis(20));
+    let first = size() - header;
+    let bar = header + ((k as f64 - 0.5) * first as f64).ceil() as u64;
+    wait(&|n| n >= bar);
 }
 
 /// How many evaluations a fit's stderr says it replayed from its log ("fit M:
