@@ -149,6 +149,15 @@ impl MaterialTargets {
         Self::parse(text, &format!("materials/{material}.json (bundled)"))
     }
 
+    /// The target file of `material`: from `dir` where given (`--materials`), else the
+    /// bundled one.
+    pub fn named(material: &str, dir: Option<&Path>) -> Result<Self> {
+        match dir {
+            Some(dir) => Self::load(material, dir),
+            None => Self::bundled(material),
+        }
+    }
+
     /// Loads `dir/<material>.json`; an unknown material lists the known ones.
     pub fn load(material: &str, dir: &Path) -> Result<Self> {
         let path = dir.join(format!("{material}.json"));

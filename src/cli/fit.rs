@@ -103,10 +103,7 @@ pub(crate) fn fit_cmd(a: &FitArgs) -> Result<()> {
     };
     check_dim(a.dim)?;
     let accuracy = Accuracy::from(a.accuracy);
-    let material = match &a.materials {
-        Some(dir) => dem_fit::material::MaterialTargets::load(m, dir)?,
-        None => dem_fit::material::MaterialTargets::bundled(m)?,
-    };
+    let material = dem_fit::material::MaterialTargets::named(m, a.materials.as_deref())?;
     let model = a.options.over(ModelArg::options(a.model, &material))?;
     if a.fit_poisson && model.is_paper() {
         bail!(

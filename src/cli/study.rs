@@ -446,10 +446,7 @@ fn levels_cmd(a: &AccuracyArgs, m: &str) -> Result<()> {
     use dem_fit::fit::{Accuracy, FitOptions, objective::Weights};
     let levels_list: Vec<Accuracy> = a.levels.iter().map(|&l| l.into()).collect();
     let t = std::time::Instant::now();
-    let material = match &a.materials {
-        Some(dir) => dem_fit::material::MaterialTargets::load(m, dir)?,
-        None => dem_fit::material::MaterialTargets::bundled(m)?,
-    };
+    let material = dem_fit::material::MaterialTargets::named(m, a.materials.as_deref())?;
     // The model, and the flags over it, as `dem-fit --material M` takes them.
     let model = a.model.over(ModelArg::options(a.model_kind, &material))?;
     let base = FitOptions {

@@ -447,22 +447,22 @@ fn stages<const D: usize>(
         load,
         model: opt.model,
     };
+    let progress = search::Progress::new(
+        opt.progress,
+        max_iters * 2 + 8,
+        format!("fit {name} {D}D N={n} K={realizations}"),
+    );
+    let mut evaluator = Evaluator::<D>::new(samples, targets, opt.weights, opt.stop.clone(), log);
+    let start = start::start(&region, opt, &targets, &evaluator, history, &progress)?;
     // Stage 1b (extended model): κ from the target Poisson's ratio, on the elastic probes
-    // of the fit's own packings; the rest of the fit runs at that κ.
+    // of the fit's own packings (the evaluator's, made once); the rest of the fit runs at
+    // that κ. The options' start evaluates nothing, so no score is held at the old κ.
     let fitted_kappa;
     let kappa = if opt.fit_poisson && region.options_fit {
-        let probe = Evaluator::<D>::new(samples, targets, opt.weights, opt.stop.clone(), None);
-        let first = start::start(
-            &region,
-            opt,
-            &targets,
-            &probe,
-            history,
-            &search::Progress::Off,
-        )?;
+        debug_assert_eq!(evaluator.evaluations(), 0);
         let k = poisson::fit_kappa(
-            &probe,
-            first,
+            &evaluator,
+            start,
             m.properties.poissons_ratio.value,
             opt.model.angle_stiffness,
         )?;
@@ -487,29 +487,14 @@ fn stages<const D: usize>(
             },
             ..opt.clone()
         };
+        evaluator.samples.model = fitted_kappa.model;
         Some(k)
     } else {
         fitted_kappa = opt.clone();
         None
     };
     let opt = &fitted_kappa;
-    let samples = Samples {
-        model: opt.model,
-        ..samples
-    };
-    let progress = search::Progress::new(
-        opt.progress,
-        max_iters * 2 + 8,
-        format!("fit {name} {D}D N={n} K={realizations}"),
-    );
-    let evaluator = Arc::new(Evaluator::<D>::new(
-        samples,
-        targets,
-        opt.weights,
-        opt.stop.clone(),
-        log,
-    ));
-    let start = start::start(&region, opt, &targets, &evaluator, history, &progress)?;
+    let evaluator = Arc::new(evaluator);
 
     // Stage 2: Nelder-Mead over the shape.
     let found = search::search(
