@@ -866,3 +866,60 @@ fn the_collapse_ends_at_the_stop_rule_inside_its_avalanche() {
         assert_eq!((x.strain, x.stress_pa), (y.strain, y.stress_pa));
     }
 }
+
+/// The extended model's fits stop a test at a 20 % drop from the peak
+/// (`fit::EXTENDED_STOP_FRACTION`, 0.8; the paper model's keep the tests' 0.6): on the
+/// extended sample's compression test the peak, the strain at the peak and every point
+/// before the last are those of the test at 0.6, the last point is below 0.8 of the peak
+/// and above the 0.6 test's last, and fewer relaxations are needed.
+#[test]
+fn the_extended_fits_stop_fraction_ends_the_collapse_earlier_and_keeps_the_peak() {
+    use dem_fit::fit::{EXTENDED_STOP_FRACTION, default_stop_fraction};
+    use dem_fit::model::ModelOptions;
+    let bidisperse = dem_fit::fit::DEFAULT_PROTOCOL;
+    assert_eq!(
+        default_stop_fraction(bidisperse, &ModelOptions::EXTENDED),
+        EXTENDED_STOP_FRACTION
+    );
+    let base = LoadSpec {
+        f_tol_rel: 1e-4,
+        ..LoadSpec::new(TestKind::Compression)
+    };
+    assert_eq!(
+        default_stop_fraction(bidisperse, &ModelOptions::PAPER),
+        base.stop_fraction
+    );
+    let p = extended_sample(1);
+    let test = |stop_fraction: f64| {
+        let load = LoadSpec {
+            stop_fraction,
+            ..base
+        };
+        extended_curve(&p, 9.706e-4, &load)
+    };
+    let (early, late) = (test(EXTENDED_STOP_FRACTION), test(base.stop_fraction));
+    let peak_of = |c: &Curve| {
+        c.points
+            .iter()
+            .map(|p| (p.stress_pa, p.strain))
+            .fold((0.0, 0.0), |a, b| if b.0 > a.0 { b } else { a })
+    };
+    let (peak, at) = peak_of(&early);
+    assert_eq!((peak, at), peak_of(&late));
+    let (a, b) = (early.points.last().unwrap(), late.points.last().unwrap());
+    assert!(a.strain > at, "{a:?} ends before the peak at {at}");
+    assert!(
+        a.stress_pa < EXTENDED_STOP_FRACTION * peak && a.stress_pa > b.stress_pa,
+        "{a:?} against {b:?}, peak {peak:e}"
+    );
+    assert!(early.points.len() <= late.points.len());
+    assert!(early.relaxations < late.relaxations);
+    for (x, y) in early
+        .points
+        .iter()
+        .zip(&late.points)
+        .take(early.points.len() - 1)
+    {
+        assert_eq!((x.strain, x.stress_pa), (y.strain, y.stress_pa));
+    }
+}

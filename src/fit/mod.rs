@@ -98,6 +98,27 @@ pub fn default_f_tol_rel(protocol: Protocol, model: &ModelOptions) -> f64 {
     }
 }
 
+/// The stop fraction of a fit's tests of the extended model on the bidisperse packing:
+/// a test ends at the first relaxed state whose stress is below 0.8 of its peak, a 20 %
+/// drop from the peak load (a testing machine's break detection). No stress of a test
+/// before its peak falls below 0.95 of the peak so far (extended SiC card, compression,
+/// N = 800 seeds 1-16 and N = 3200 seeds 1001-1008: the least ratio 0.952), so the rule
+/// ends a test only inside its final collapse, and against 0.6 it moves no strength and
+/// halves the compression tests' time (the collapse's rounds from 0.8 to 0.6 of the
+/// peak are its dearest: docs/performance.md, "The final collapse").
+pub const EXTENDED_STOP_FRACTION: f64 = 0.8;
+
+/// The default stop fraction of a fit's tests: [`EXTENDED_STOP_FRACTION`] for the
+/// extended model on the bidisperse packing, where it was measured, and the tests'
+/// default ([`LoadSpec::new`]: 0.6) otherwise (the paper model's compression and a
+/// metal's necking were not measured against it).
+pub fn default_stop_fraction(protocol: Protocol, model: &ModelOptions) -> f64 {
+    match protocol {
+        Protocol::Bidisperse { .. } if !model.is_paper() => EXTENDED_STOP_FRACTION,
+        _ => LoadSpec::new(TestKind::Tension).stop_fraction,
+    }
+}
+
 /// A target is reached when its relative error is within this.
 pub const REACH_TOLERANCE: f64 = 0.05;
 
@@ -108,12 +129,12 @@ pub const REACH_TOLERANCE: f64 = 0.05;
 #[serde(rename_all = "lowercase")]
 pub enum Accuracy {
     /// N = 800, 2 realisations, the charted start alone (no Nelder-Mead), no checks: a
-    /// first look in about 16 s (SiC on 2 cores). Its card is the chart's point with the
+    /// first look in about 10 s (SiC on 2 cores). Its card is the chart's point with the
     /// closed-form β; on fresh packings SiC's was 8 % off in σc and its E_c failed the
     /// fresh-seed bar (docs/performance.md, "What each accuracy level buys").
     Quick,
     /// N = 800, 8 realisations, ≤ 8 iterations, fresh-seed and size checks (8
-    /// realisations each, at N and 4 N). The checks cost about 400 s (SiC, 8 packings each),
+    /// realisations each, at N and 4 N). The checks cost about 380 s (SiC, 8 packings each),
     /// and 8 realisations instead of 4 add 140 s to the fit but halve the error on fresh
     /// packings (SiC: worst of E_c, σt, σc 3.5 % against 7.6 %), so the default has 8.
     #[default]
@@ -352,8 +373,10 @@ fn run_dim<const D: usize>(opt: &FitOptions) -> Result<FitResult> {
     let f_tol_rel = opt
         .f_tol_rel
         .unwrap_or(default_f_tol_rel(opt.protocol, &opt.model));
+    let stop_fraction = default_stop_fraction(opt.protocol, &opt.model);
     let load = [TestKind::Tension, TestKind::Compression].map(|kind| LoadSpec {
         f_tol_rel,
+        stop_fraction,
         solver: opt.solver,
         ..LoadSpec::new(kind)
     });
