@@ -857,11 +857,16 @@ fn the_collapse_ends_at_the_stop_rule_inside_its_avalanche() {
     assert!(a.stress_pa > b.stress_pa, "{a:?} against {b:?}");
     assert!(a.broken_bonds < b.broken_bonds, "{a:?} against {b:?}");
     assert!(cut.relaxations < full.relaxations);
-    for (x, y) in cut
+    assert_same_before_the_last(&cut, &full);
+}
+
+/// Every point of `short` but its last has the strain and stress of `long`'s point.
+fn assert_same_before_the_last(short: &Curve, long: &Curve) {
+    for (x, y) in short
         .points
         .iter()
-        .zip(&full.points)
-        .take(cut.points.len() - 1)
+        .zip(&long.points)
+        .take(short.points.len() - 1)
     {
         assert_eq!((x.strain, x.stress_pa), (y.strain, y.stress_pa));
     }
@@ -914,12 +919,5 @@ fn the_extended_fits_stop_fraction_ends_the_collapse_earlier_and_keeps_the_peak(
     );
     assert!(early.points.len() <= late.points.len());
     assert!(early.relaxations < late.relaxations);
-    for (x, y) in early
-        .points
-        .iter()
-        .zip(&late.points)
-        .take(early.points.len() - 1)
-    {
-        assert_eq!((x.strain, x.stress_pa), (y.strain, y.stress_pa));
-    }
+    assert_same_before_the_last(&early, &late);
 }

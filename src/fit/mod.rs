@@ -102,10 +102,10 @@ pub fn default_f_tol_rel(protocol: Protocol, model: &ModelOptions) -> f64 {
 /// a test ends at the first relaxed state whose stress is below 0.8 of its peak, a 20 %
 /// drop from the peak load (a testing machine's break detection). No stress of a test
 /// before its peak falls below 0.95 of the peak so far (extended SiC card, compression,
-/// N = 800 seeds 1-16 and N = 3200 seeds 1001-1008: the least ratio 0.952), so the rule
-/// ends a test only inside its final collapse, and against 0.6 it moves no strength and
-/// halves the compression tests' time (the collapse's rounds from 0.8 to 0.6 of the
-/// peak are its dearest: docs/performance.md, "The final collapse").
+/// N = 800 seeds 1-16 and N = 3200 seeds 1001-1007: the least ratio 0.952), so the rule
+/// ends a test only inside its final collapse; against 0.6 it moves no strength and
+/// saves the collapse's rounds from 0.8 to 0.6 of the peak, half of a compression test's
+/// time at N = 800 and a third at N = 3200 (docs/performance.md, "The final collapse").
 pub const EXTENDED_STOP_FRACTION: f64 = 0.8;
 
 /// The default stop fraction of a fit's tests: [`EXTENDED_STOP_FRACTION`] for the
