@@ -173,6 +173,83 @@ fn an_elastic_scene_conserves_energy_and_does_no_failure_checks() {
     );
 }
 
+/// summary.json says how the run was made: the build, the identity of the inputs (the one
+/// a checkpoint checks), the card's parameters as read, and the scene as read. The echoed
+/// scene is a scene file: run again, it gives the same run bit for bit.
+#[test]
+fn the_summary_says_how_the_run_was_made_and_its_scene_runs_again() {
+    let d = tmp("provenance");
+    let p = scene(
+        &d,
+        "provenance",
+        3000.0,
+        &["cohesion", "repulsion", "failure", "projectile"],
+        "",
+    );
+    let s = run(&p, &d.join("out")).unwrap();
+    assert!(s.broken_fraction > 0.0, "the tile broke nothing");
+    let (sc, card, _) = Scene::read(&p).unwrap();
+    let written: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(d.join("out/summary.json")).unwrap())
+            .unwrap();
+    let pv = &written["provenance"];
+    assert_eq!(pv["build"], impact::checkpoint::BUILD_ID);
+    assert!(impact::checkpoint::BUILD_ID.starts_with(env!("CARGO_PKG_VERSION")));
+    assert_eq!(
+        pv["run_id"],
+        format!("{:016x}", impact::checkpoint::run_id(&sc, &card, None))
+    );
+    assert!(pv["n_override"].is_null());
+    let inv = &pv["invocation"];
+    assert_eq!(
+        inv["threads"].as_u64(),
+        Some(rayon::current_num_threads() as u64)
+    );
+    assert_eq!(inv["ranks"], 1);
+    assert_eq!(
+        inv["command_line"][0].as_str(),
+        std::env::args().next().as_deref()
+    );
+    // The card's parameters, to the last bit.
+    assert_eq!(pv["card"]["material"], card.material.as_str());
+    assert_eq!(pv["card"]["alpha_pa"].as_f64(), Some(card.alpha_pa));
+    assert_eq!(pv["card"]["beta_pa"].as_f64(), Some(card.beta_pa));
+    assert_eq!(pv["card"]["gamma"].as_f64(), Some(card.gamma));
+    assert_eq!(
+        pv["card"]["density_kg_m3"].as_f64(),
+        Some(card.density_kg_m3)
+    );
+    assert_eq!(
+        pv["card"]["packing"]["theta"].as_f64(),
+        Some(card.packing.theta)
+    );
+    // The scene as read: the same scene, and run from the echo, the same run.
+    let echoed: Scene = serde_json::from_value(pv["scene"].clone()).unwrap();
+    assert_eq!(echoed, sc);
+    let again = d.join("again.json");
+    std::fs::write(&again, serde_json::to_string_pretty(&pv["scene"]).unwrap()).unwrap();
+    let s2 = run(&again, &d.join("out2")).unwrap();
+    assert_eq!(s2.steps, s.steps);
+    assert_eq!(s2.broken_fraction, s.broken_fraction);
+    assert_eq!(s2.energy_end.kinetic, s.energy_end.kinetic);
+    assert_eq!(s2.energy_end.dissipated, s.energy_end.dissipated);
+    assert_eq!(s2.provenance.run_id, s.provenance.run_id);
+    // An --n override is recorded, and changes the identity.
+    let s3 = impact::run(&ImpactOptions {
+        scene: p.clone(),
+        out: d.join("out3"),
+        n: Some(300),
+        progress: false,
+        cache: None,
+        stop: dem_fit::stop::StopFlag::new(),
+        checkpoint_every_s: None,
+    })
+    .unwrap();
+    assert_eq!(s3.provenance.n_override, Some(300));
+    assert_eq!(s3.n_target, 300);
+    assert_ne!(s3.provenance.run_id, s.provenance.run_id);
+}
+
 #[test]
 fn only_requested_outputs_are_written() {
     let d = tmp("outputs");

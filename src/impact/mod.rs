@@ -27,7 +27,7 @@ mod summary;
 pub mod vtk;
 
 pub use damage::{damage_profile, particle_damage};
-pub use summary::{ImpactSummary, StageSeconds};
+pub use summary::{CardEcho, ImpactSummary, Invocation, Provenance, StageSeconds};
 
 use crate::engine::System;
 use crate::engine::verlet::{drift, half_kick};
@@ -569,6 +569,7 @@ fn run_dim<const D: usize>(
                 resumed_at_steps: lp.resumed_at_steps.clone(),
             }),
             dt_omega: lp.dt_omega,
+            n_override: opt.n,
         },
     );
     write_json(&opt.out.join("summary.json"), &summary)?;

@@ -38,6 +38,89 @@ pub struct CheckpointRecord {
     pub resumed_at_steps: Vec<usize>,
 }
 
+/// Where a run came from: the build, the inputs as read and their identity, so that a
+/// result file says how to make it again (as LAMMPS echoes its input into its log).
+#[derive(Clone, Debug, Serialize)]
+pub struct Provenance {
+    /// The program's version and the hash of its sources and lock file
+    /// ([`BUILD_ID`](super::checkpoint::BUILD_ID), `version+hash`).
+    pub build: String,
+    /// The identity of the inputs: FNV-1a (hex) of the scene and card as read and the
+    /// `--n` override ([`run_id`](super::checkpoint::run_id)), the one a checkpoint
+    /// checks on resume.
+    pub run_id: String,
+    /// The `--n` override of the command line (None: the scene's `target.n`).
+    pub n_override: Option<usize>,
+    /// The target card's parameters as read.
+    pub card: CardEcho,
+    /// The scene as read, defaults filled in (`target.card` is the card's path as the
+    /// scene names it).
+    pub scene: Scene,
+    /// How this part of the run was started: it differs between a run and its
+    /// `--resume`, and between thread and rank counts, where every other field is the
+    /// same.
+    pub invocation: Invocation,
+}
+
+/// The command line and the parallelism of a run (or of its last `--resume`).
+#[derive(Clone, Debug, Serialize)]
+pub struct Invocation {
+    /// The process's arguments, the program's path first.
+    pub command_line: Vec<String>,
+    /// Worker threads of the thread pool (per rank).
+    pub threads: usize,
+    /// MPI ranks (1 without mpirun).
+    pub ranks: usize,
+}
+
+impl Invocation {
+    /// This process's.
+    pub fn here() -> Self {
+        Invocation {
+            command_line: std::env::args().collect(),
+            threads: rayon::current_num_threads(),
+            ranks: crate::cluster::ranks().size,
+        }
+    }
+}
+
+/// A card's parameters: what the run took from it.
+#[derive(Clone, Debug, Serialize)]
+pub struct CardEcho {
+    /// The card's material name.
+    pub material: String,
+    /// Dimension (2 or 3).
+    pub dim: usize,
+    /// Repulsion prefactor α (Pa).
+    pub alpha_pa: f64,
+    /// Spring constant β (Pa).
+    pub beta_pa: f64,
+    /// Compressive failure ratio γ (a bond breaks below γ·d0).
+    pub gamma: f64,
+    /// The model's options beyond the paper's (None: the paper's model).
+    pub model: Option<crate::card::CardModel>,
+    /// The packing the card was fitted on.
+    pub packing: crate::card::CardPacking,
+    /// Density (kg/m³).
+    pub density_kg_m3: f64,
+}
+
+impl CardEcho {
+    /// The parameters of `card`.
+    pub fn of(card: &MaterialCard) -> Self {
+        CardEcho {
+            material: card.material.clone(),
+            dim: card.dim,
+            alpha_pa: card.alpha_pa,
+            beta_pa: card.beta_pa,
+            gamma: card.gamma,
+            model: card.model.clone(),
+            packing: card.packing.clone(),
+            density_kg_m3: card.density_kg_m3,
+        }
+    }
+}
+
 /// `summary.json` of a run.
 #[derive(Clone, Debug, Serialize)]
 pub struct ImpactSummary {
@@ -142,6 +225,8 @@ pub struct ImpactSummary {
     pub checkpoints: Option<CheckpointRecord>,
     /// Files written.
     pub files: Vec<String>,
+    /// The build and the inputs of the run.
+    pub provenance: Provenance,
 }
 
 /// What the time loop measured besides the system's own state.
@@ -171,6 +256,8 @@ pub(super) struct LoopRecord<const D: usize> {
     pub(super) checkpoints: Option<CheckpointRecord>,
     /// The largest dt·ω_max over the recorded states and its time (s).
     pub(super) dt_omega: (f64, f64),
+    /// The command line's `--n` override.
+    pub(super) n_override: Option<usize>,
 }
 
 /// The summary of an assembled and stepped run.
@@ -275,5 +362,16 @@ pub(super) fn summarise<const D: usize>(
         files: rec.files,
         peak_rss_bytes: crate::memory::peak_rss_bytes(),
         checkpoints: rec.checkpoints,
+        provenance: Provenance {
+            build: super::checkpoint::BUILD_ID.to_string(),
+            run_id: format!(
+                "{:016x}",
+                super::checkpoint::run_id(scene, card, rec.n_override)
+            ),
+            n_override: rec.n_override,
+            card: CardEcho::of(card),
+            scene: scene.clone(),
+            invocation: Invocation::here(),
+        },
     }
 }

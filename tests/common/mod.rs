@@ -184,11 +184,16 @@ pub fn summary_sans_clock(dir: &Path) -> String {
     ] {
         o.remove(k);
     }
+    // How the run was started (its command line, threads, ranks) differs between a run and
+    // its resume, or across thread and rank counts.
+    if let Some(p) = o.get_mut("provenance").and_then(|p| p.as_object_mut()) {
+        p.remove("invocation");
+    }
     s.to_string().replace(dir.to_str().unwrap(), "OUT")
 }
 
 /// Asserts that `b` holds the same files as `a`, byte for byte (summary.json apart from
-/// its wall-clock fields).
+/// its wall-clock fields and its `provenance.invocation`).
 #[allow(dead_code)]
 pub fn assert_same_outputs(a: &Path, b: &Path) {
     let (fa, fb) = (files_under(a), files_under(b));
