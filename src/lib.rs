@@ -40,6 +40,7 @@ pub mod memory;
 pub mod model;
 pub mod packing;
 pub mod plot;
+pub mod provenance;
 pub mod schema;
 pub mod stop;
 

@@ -193,8 +193,8 @@ fn the_summary_says_how_the_run_was_made_and_its_scene_runs_again() {
         serde_json::from_str(&std::fs::read_to_string(d.join("out/summary.json")).unwrap())
             .unwrap();
     let pv = &written["provenance"];
-    assert_eq!(pv["build"], impact::checkpoint::BUILD_ID);
-    assert!(impact::checkpoint::BUILD_ID.starts_with(env!("CARGO_PKG_VERSION")));
+    assert_eq!(pv["build"], dem_fit::provenance::BUILD_ID);
+    assert!(dem_fit::provenance::BUILD_ID.starts_with(env!("CARGO_PKG_VERSION")));
     assert_eq!(
         pv["run_id"],
         format!("{:016x}", impact::checkpoint::run_id(&sc, &card, None))

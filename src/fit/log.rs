@@ -13,11 +13,11 @@
 //! (u64), all little-endian; the first frame is the build ([`BUILD_ID`]). A frame cut
 //! short by a kill ends the log there; a log of another build is not reused.
 //!
-//! [`BUILD_ID`]: crate::impact::checkpoint::BUILD_ID
+//! [`BUILD_ID`]: crate::provenance::BUILD_ID
 
 use crate::error::{DemError, Result};
-use crate::impact::checkpoint::{BUILD_ID, fnv1a};
 use crate::loading::Curve;
+use crate::provenance::{BUILD_ID, FNV_START, fnv1a};
 use serde::{Deserialize, Serialize};
 use std::collections::HashMap;
 use std::io::Write;
@@ -25,7 +25,6 @@ use std::path::{Path, PathBuf};
 use std::sync::Mutex;
 
 const MAGIC: &[u8; 8] = b"DEMFITEV";
-const FNV_START: u64 = 0xcbf2_9ce4_8422_2325;
 
 /// How an evaluation ended.
 #[derive(Clone, Debug, Serialize, Deserialize)]

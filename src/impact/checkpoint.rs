@@ -33,9 +33,9 @@ pub const CHECKPOINT_FILE: &str = "checkpoint.bin";
 /// Default wall time between checkpoints (s).
 pub const DEFAULT_CHECKPOINT_EVERY_S: f64 = 600.0;
 
-/// The build that writes and reads checkpoints: the crate version and a hash of the
-/// sources and `Cargo.lock` (set by `build.rs`).
-pub const BUILD_ID: &str = concat!(env!("CARGO_PKG_VERSION"), "+", env!("DEM_FIT_SOURCE_HASH"));
+/// The build that writes and reads checkpoints ([`crate::provenance::BUILD_ID`]).
+pub use crate::provenance::BUILD_ID;
+use crate::provenance::{FNV_START, fnv1a};
 
 const MAGIC: &[u8; 8] = b"DEMFITCK";
 const FORMAT: u32 = 1;
@@ -105,17 +105,6 @@ pub(super) struct Body {
     /// Each recorder's buffers, in the order of [`super::record::recorders`].
     pub recorders: Vec<Vec<u8>>,
 }
-
-/// FNV-1a, 64 bits: a hash that does not change between builds or platforms.
-pub(crate) fn fnv1a(bytes: &[u8], mut h: u64) -> u64 {
-    for &b in bytes {
-        h ^= b as u64;
-        h = h.wrapping_mul(0x0100_0000_01b3);
-    }
-    h
-}
-
-const FNV_START: u64 = 0xcbf2_9ce4_8422_2325;
 
 /// The identity of a run's inputs: the scene and the card as read (their canonical
 /// JSON) and the `--n` override.
@@ -314,13 +303,6 @@ pub(super) fn decode<T: serde::de::DeserializeOwned>(b: &[u8]) -> std::result::R
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    #[test]
-    fn fnv1a_has_its_reference_values() {
-        // The FNV-1a 64 test vectors ("" and "a").
-        assert_eq!(fnv1a(b"", FNV_START), 0xcbf29ce484222325);
-        assert_eq!(fnv1a(b"a", FNV_START), 0xaf63dc4c8601ec8c);
-    }
 
     #[test]
     fn damaged_and_foreign_checkpoints_are_refused() {

@@ -43,7 +43,7 @@ pub struct CheckpointRecord {
 #[derive(Clone, Debug, Serialize)]
 pub struct Provenance {
     /// The program's version and the hash of its sources and lock file
-    /// ([`BUILD_ID`](super::checkpoint::BUILD_ID), `version+hash`).
+    /// ([`BUILD_ID`](crate::provenance::BUILD_ID), `version+hash`).
     pub build: String,
     /// The identity of the inputs: FNV-1a (hex) of the scene and card as read and the
     /// `--n` override ([`run_id`](super::checkpoint::run_id)), the one a checkpoint
@@ -363,7 +363,7 @@ pub(super) fn summarise<const D: usize>(
         peak_rss_bytes: crate::memory::peak_rss_bytes(),
         checkpoints: rec.checkpoints,
         provenance: Provenance {
-            build: super::checkpoint::BUILD_ID.to_string(),
+            build: crate::provenance::BUILD_ID.to_string(),
             run_id: format!(
                 "{:016x}",
                 super::checkpoint::run_id(scene, card, rec.n_override)

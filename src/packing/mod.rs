@@ -408,10 +408,7 @@ impl<const D: usize> Packing<D> {
             "{D}d-n{n}-v{PACKING_ALGORITHM_VERSION}-{:?}-{:?}",
             spec, shape
         );
-        let mut h: u64 = 0xcbf2_9ce4_8422_2325;
-        for b in key.bytes() {
-            h = (h ^ b as u64).wrapping_mul(0x0100_0000_01b3);
-        }
+        let h = crate::provenance::hash(key.as_bytes());
         let path = dir.join(format!("packing-{D}d-n{n}-{h:016x}.bin"));
         // Layout: R0, then D coordinates per particle (m), then for a protocol with
         // per-particle radii one radius per particle (m).
