@@ -1,6 +1,6 @@
 //! The identity of builds and inputs, at the bottom of the layers (no imports from the
-//! crate): the build id that checkpoints, fit logs and summaries carry, and the one
-//! stable hash they and the packing cache use.
+//! crate): the build id that checkpoints, fit logs and summaries carry, the one stable
+//! hash they and the packing cache use, and how a process was started.
 //!
 //! `build.rs` computes the source hash with the same FNV-1a; a build script cannot use
 //! the crate it builds, so it keeps its own copy of these five lines.
@@ -25,6 +25,30 @@ pub fn fnv1a(bytes: &[u8], mut h: u64) -> u64 {
 /// FNV-1a of `bytes` from [`FNV_START`].
 pub fn hash(bytes: &[u8]) -> u64 {
     fnv1a(bytes, FNV_START)
+}
+
+/// The command line and the parallelism of the process that wrote a result: the part of
+/// a summary's provenance that differs between a run and its resume, or between thread
+/// and rank counts, where the results are the same.
+#[derive(Clone, Debug, serde::Serialize)]
+pub struct Invocation {
+    /// The process's arguments, the program's path first.
+    pub command_line: Vec<String>,
+    /// Worker threads of the thread pool (per rank).
+    pub threads: usize,
+    /// MPI ranks (1 without mpirun).
+    pub ranks: usize,
+}
+
+impl Invocation {
+    /// This process's, on `ranks` ranks.
+    pub fn here(ranks: usize) -> Self {
+        Invocation {
+            command_line: std::env::args().collect(),
+            threads: rayon::current_num_threads(),
+            ranks,
+        }
+    }
 }
 
 #[cfg(test)]

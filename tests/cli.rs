@@ -416,6 +416,18 @@ fn curve_takes_its_parameters_from_a_card_and_options_override() {
     assert_eq!(s["gamma"], 0.7);
     assert_eq!(s["density_kg_m3"], 3000.0);
     assert_eq!(s["n"], 300);
+    // Where it came from: the build, the command line as given, the threads, the size.
+    assert_eq!(s["build"], dem_fit::provenance::BUILD_ID);
+    let argv: Vec<&str> = s["invocation"]["command_line"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|a| a.as_str().unwrap())
+        .collect();
+    assert_eq!(argv[1..4], ["curve", "--card", card.to_str().unwrap()]);
+    assert!(s["invocation"]["threads"].as_u64().unwrap() >= 1);
+    assert_eq!(s["invocation"]["ranks"], 1);
+    assert_eq!(s["size_m"].as_array().map(|a| a.len()), Some(2));
     for key in [
         "youngs_modulus_pa",
         "strength_pa",

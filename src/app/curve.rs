@@ -126,6 +126,12 @@ pub fn mean_std(v: &[f64]) -> (f64, f64) {
 struct SummaryFile {
     schema: &'static str,
     version: &'static str,
+    /// The build ([`crate::provenance::BUILD_ID`]).
+    build: &'static str,
+    /// How the process was started (command line, threads, ranks).
+    invocation: crate::provenance::Invocation,
+    /// The sample's size per axis (m).
+    size_m: Vec<f64>,
     test: &'static str,
     dim: usize,
     n: usize,
@@ -214,6 +220,12 @@ pub fn run<const D: usize>(opt: &CurveOptions) -> Result<CurveSummary> {
     let file = SummaryFile {
         schema: "dem-fit/curve-summary/1",
         version: env!("CARGO_PKG_VERSION"),
+        build: crate::provenance::BUILD_ID,
+        invocation: crate::provenance::Invocation::here(crate::cluster::ranks().size),
+        size_m: super::pack::size_vector::<D>(&opt.size)?
+            .iter()
+            .copied()
+            .collect(),
         test: opt.load.kind.name(),
         dim: D,
         n: first.curve.n,

@@ -62,27 +62,7 @@ pub struct Provenance {
     pub invocation: Invocation,
 }
 
-/// The command line and the parallelism of a run (or of its last `--resume`).
-#[derive(Clone, Debug, Serialize)]
-pub struct Invocation {
-    /// The process's arguments, the program's path first.
-    pub command_line: Vec<String>,
-    /// Worker threads of the thread pool (per rank).
-    pub threads: usize,
-    /// MPI ranks (1 without mpirun).
-    pub ranks: usize,
-}
-
-impl Invocation {
-    /// This process's.
-    pub fn here() -> Self {
-        Invocation {
-            command_line: std::env::args().collect(),
-            threads: rayon::current_num_threads(),
-            ranks: crate::cluster::ranks().size,
-        }
-    }
-}
+pub use crate::provenance::Invocation;
 
 /// A card's parameters: what the run took from it.
 #[derive(Clone, Debug, Serialize)]
@@ -371,7 +351,7 @@ pub(super) fn summarise<const D: usize>(
             n_override: rec.n_override,
             card: CardEcho::of(card),
             scene: scene.clone(),
-            invocation: Invocation::here(),
+            invocation: Invocation::here(crate::cluster::ranks().size),
         },
     }
 }

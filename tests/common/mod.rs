@@ -90,8 +90,8 @@ impl Table {
     }
 }
 
-/// `v` without its wall-clock fields (`seconds`, `fit_seconds`) at any depth: what two
-/// runs of the same command share.
+/// `v` without its wall-clock fields (`seconds`, `fit_seconds`) and the `invocation`
+/// (command line, threads, ranks) at any depth: what two runs of the same command share.
 #[allow(dead_code)] // used by some of the test files only
 pub fn sans_clock(mut v: serde_json::Value) -> serde_json::Value {
     fn strip(v: &mut serde_json::Value) {
@@ -99,6 +99,8 @@ pub fn sans_clock(mut v: serde_json::Value) -> serde_json::Value {
             serde_json::Value::Object(o) => {
                 o.remove("seconds");
                 o.remove("fit_seconds");
+                // How the process was started: its command line, threads and ranks.
+                o.remove("invocation");
                 o.values_mut().for_each(strip);
             }
             serde_json::Value::Array(a) => a.iter_mut().for_each(strip),
