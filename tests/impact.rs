@@ -58,10 +58,19 @@ fn scene_with(
 }
 
 fn run(path: &Path, out: &Path) -> dem_fit::error::Result<impact::ImpactSummary> {
+    run_n(path, out, None)
+}
+
+/// [`run`] with an `--n` override.
+fn run_n(
+    path: &Path,
+    out: &Path,
+    n: Option<usize>,
+) -> dem_fit::error::Result<impact::ImpactSummary> {
     impact::run(&ImpactOptions {
         scene: path.to_path_buf(),
         out: out.to_path_buf(),
-        n: None,
+        n,
         progress: false,
         cache: None,
         stop: dem_fit::stop::StopFlag::new(),
@@ -235,16 +244,7 @@ fn the_summary_says_how_the_run_was_made_and_its_scene_runs_again() {
     assert_eq!(s2.energy_end.dissipated, s.energy_end.dissipated);
     assert_eq!(s2.provenance.run_id, s.provenance.run_id);
     // An --n override is recorded, and changes the identity.
-    let s3 = impact::run(&ImpactOptions {
-        scene: p.clone(),
-        out: d.join("out3"),
-        n: Some(300),
-        progress: false,
-        cache: None,
-        stop: dem_fit::stop::StopFlag::new(),
-        checkpoint_every_s: None,
-    })
-    .unwrap();
+    let s3 = run_n(&p, &d.join("out3"), Some(300)).unwrap();
     assert_eq!(s3.provenance.n_override, Some(300));
     assert_eq!(s3.n_target, 300);
     assert_ne!(s3.provenance.run_id, s.provenance.run_id);

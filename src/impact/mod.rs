@@ -27,7 +27,7 @@ mod summary;
 pub mod vtk;
 
 pub use damage::{damage_profile, particle_damage};
-pub use summary::{CardEcho, ImpactSummary, Invocation, Provenance, StageSeconds};
+pub use summary::{CardEcho, ImpactSummary, Provenance, StageSeconds};
 
 use crate::engine::System;
 use crate::engine::verlet::{drift, half_kick};

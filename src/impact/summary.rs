@@ -59,10 +59,8 @@ pub struct Provenance {
     /// How this part of the run was started: it differs between a run and its
     /// `--resume`, and between thread and rank counts, where every other field is the
     /// same.
-    pub invocation: Invocation,
+    pub invocation: crate::provenance::Invocation,
 }
-
-pub use crate::provenance::Invocation;
 
 /// A card's parameters: what the run took from it.
 #[derive(Clone, Debug, Serialize)]
@@ -351,7 +349,7 @@ pub(super) fn summarise<const D: usize>(
             n_override: rec.n_override,
             card: CardEcho::of(card),
             scene: scene.clone(),
-            invocation: Invocation::here(crate::cluster::ranks().size),
+            invocation: crate::provenance::Invocation::here(crate::cluster::ranks().size),
         },
     }
 }
