@@ -18,6 +18,7 @@
 //! - [`material`], [`card`] (typed report sections), [`impact::scene`]: the input files,
 //!   and [`schema`]: their JSON Schemas;
 //! - [`plot`], [`io`]: SVG figures and atomic file output;
+//! - [`stats`], [`provenance`]: the bottom layer (means over realisations; build ids and hashes);
 //! - [`memory`]: the memory estimate and the check that refuses a run that would not fit;
 //! - [`cluster`]: ensembles spread over the ranks of an MPI job (feature `mpi`).
 
@@ -42,6 +43,7 @@ pub mod packing;
 pub mod plot;
 pub mod provenance;
 pub mod schema;
+pub mod stats;
 pub mod stop;
 
 pub use error::{DemError, Result};

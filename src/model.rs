@@ -57,9 +57,10 @@ impl ModelOptions {
 
     /// The options `dem-fit --material M --model extended` calibrates: λ = 0.97, a bond
     /// strain (the fit moves ε_t; 10⁻³ is only its placeholder) and angle springs with
-    /// κ = 0.1. Chosen on the SiC trial cards (docs/model.md, "Model options beyond
-    /// the paper"): λ = 0.97 gives E_t = E_c, κ = 0.1 stops the lateral splitting that
-    /// caps σc/σt near 3 and gives ν ≈ 0.24, the oxide ceramics' value.
+    /// κ = 0.1, the start of the fit of κ to the target ν (and its value with
+    /// `--no-fit-poisson`). Chosen on the SiC trial cards (docs/model.md, "Model options
+    /// beyond the paper"): λ = 0.97 gives E_t = E_c, κ = 0.1 stops the lateral splitting
+    /// that caps σc/σt near 3 and gives ν ≈ 0.24, the oxide ceramics' value.
     pub const EXTENDED: ModelOptions = ModelOptions {
         repulsion_onset: 0.97,
         tension: TensileCriterion::Strain(1e-3),

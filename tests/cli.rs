@@ -240,6 +240,17 @@ fn bad_options_are_clear_errors() {
             vec![
                 "--material",
                 "sic",
+                "--fit-poisson",
+                "--no-fit-poisson",
+                "--out",
+                out,
+            ],
+            "--no-fit-poisson",
+        ),
+        (
+            vec![
+                "--material",
+                "sic",
                 "--model",
                 "paper",
                 "--repulsion-onset",
@@ -933,7 +944,7 @@ fn the_levels_study_reports_each_cards_own_checks_against_the_targets() {
 }
 
 /// `--model extended` weighs the four targets alike unless `--weights` says otherwise,
-/// and its card names the model; `--angle-stiffness` overrides κ.
+/// and its card names the model; `--angle-stiffness` fixes κ, which is otherwise fitted to ν.
 #[test]
 fn the_extended_model_fit_weighs_one_modulus_and_writes_its_model() {
     let d = tmp("fit-extended");
@@ -975,7 +986,12 @@ fn the_extended_model_fit_weighs_one_modulus_and_writes_its_model() {
     let c = json(&d2.join("sic.json"));
     assert_eq!(c["fit"]["weights"]["youngs_modulus_tension"], 0.0);
     assert_eq!(c["fit"]["weights"]["compressive_strength"], 1.0);
-    assert_eq!(c["model"]["angle_stiffness"], 0.1);
+    // Without --angle-stiffness κ is fitted to SiC's ν (0.161), above κ = 0.1's 0.235.
+    assert!(
+        c["model"]["angle_stiffness"].as_f64().unwrap() > 0.12,
+        "{c}"
+    );
+    assert_eq!(c["fit"]["free"][0], "angle_stiffness");
 }
 
 #[test]
@@ -1448,4 +1464,44 @@ fn a_fit_does_not_replace_a_card_of_another_model() {
         "{err}"
     );
     assert_eq!(std::fs::read(&card).unwrap(), before);
+}
+
+/// `dem-fit --material sic` fits κ to the target Poisson's ratio by default (the extended
+/// model of a ceramic): the card's `fit.free` starts with `angle_stiffness` and its ν is
+/// SiC's. `--no-fit-poisson` keeps κ = 0.1 (ν about 0.235), `--angle-stiffness` fixes κ.
+#[test]
+fn the_default_fit_of_a_ceramic_fits_its_poissons_ratio() {
+    let dir = tmp("default-poisson");
+    let fit = |name: &str, extra: &[&str]| {
+        let out = dir.join(name);
+        let o = out.to_str().unwrap().to_string();
+        let mut args = vec![
+            "--material",
+            "sic",
+            "--accuracy",
+            "quick",
+            "--n",
+            "300",
+            "--out",
+            &o,
+        ];
+        args.extend_from_slice(extra);
+        let (ok, _, err) = run(&args);
+        assert!(ok, "{err}");
+        json(&out.join("sic.json"))
+    };
+    let free = |c: &serde_json::Value| c["fit"]["free"][0].as_str().unwrap().to_string();
+    let nu = |c: &serde_json::Value| c["predicted"]["poissons_ratio_tension"].as_f64().unwrap();
+    let card = fit("default", &[]);
+    let kappa = card["model"]["angle_stiffness"].as_f64().unwrap();
+    assert!(kappa > 0.12, "κ = {kappa}");
+    assert_eq!(free(&card), "angle_stiffness");
+    assert!((nu(&card) / 0.161 - 1.0).abs() < 0.02, "ν = {}", nu(&card));
+    let kept = fit("kept", &["--no-fit-poisson"]);
+    assert_eq!(kept["model"]["angle_stiffness"].as_f64(), Some(0.1));
+    assert_ne!(free(&kept), "angle_stiffness");
+    assert!(nu(&kept) > 0.2, "ν = {}", nu(&kept));
+    let fixed = fit("fixed", &["--angle-stiffness", "0.2"]);
+    assert_eq!(fixed["model"]["angle_stiffness"].as_f64(), Some(0.2));
+    assert_ne!(free(&fixed), "angle_stiffness");
 }

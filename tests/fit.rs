@@ -6,13 +6,14 @@
 
 mod common;
 
-use dem_fit::app::curve::{CurveOptions, mean_std, run_all};
+use dem_fit::app::curve::{CurveOptions, run_all};
 use dem_fit::card::MaterialCard;
 use dem_fit::fit::{self, Accuracy, FitOptions, objective::Weights};
 use dem_fit::loading::TestKind;
 use dem_fit::material::{MaterialTargets, default_dir};
 use dem_fit::model::ModelOptions;
 use dem_fit::packing::{PackingSpec, Protocol};
+use dem_fit::stats::mean_std;
 use std::path::PathBuf;
 use std::process::Command;
 
@@ -588,7 +589,9 @@ fn a_fit_of_the_model_options_moves_the_bond_strain_and_gamma_and_its_card_repro
 /// `fit_poisson`: κ is fitted to the target Poisson's ratio before the strengths. SiC's
 /// 0.161 lies below the 0.235 of κ = 0.1, so κ rises; the card's own tension tests (the
 /// same packings) give the target ν to the stage's tolerance, and `fit.free` and the
-/// notes say that κ was fitted. A target out of reach ends at the nearest κ, flagged.
+/// notes say that κ was fitted. The checks (fresh seeds at N, and 2 N) record ν, and the
+/// fitted ν holds on fresh packings: within 10 % of the target in both tests. A target
+/// out of reach ends at the nearest κ, flagged.
 #[test]
 fn a_fit_of_the_extended_model_fits_the_angle_stiffness_to_poissons_ratio() {
     let out = tmp("sic-poisson");
@@ -596,14 +599,29 @@ fn a_fit_of_the_extended_model_fits_the_angle_stiffness_to_poissons_ratio() {
     o.model = ModelOptions::EXTENDED;
     o.weights = Weights([1.0; 4]);
     o.fit_poisson = true;
+    o.check_factor = Some(2);
     let r = fit::run(&o).unwrap();
     let card = r.card;
+    let target = o.material.properties.poissons_ratio.value;
+    let size = card.check.as_ref().unwrap();
+    for c in [size, size.fresh_seeds.as_deref().unwrap()] {
+        let nu = c.poissons_ratio.unwrap();
+        for mean in [nu.tension, nu.compression] {
+            assert!(
+                (mean / target - 1.0).abs() < 0.1,
+                "ν = {mean} at N = {}",
+                c.n
+            );
+        }
+        assert!(nu.holds, "{nu:?}");
+        assert!(nu.tension_std > 0.0 && nu.tension_std < 0.05, "{nu:?}");
+    }
+    o.check_factor = Some(0);
     let kappa = card.model_options().unwrap().angle_stiffness;
     assert!(
         kappa > 0.12 && kappa < fit::poisson::KAPPA_MAX,
         "κ = {kappa}"
     );
-    let target = o.material.properties.poissons_ratio.value;
     let nu = card
         .predicted
         .as_ref()
@@ -707,7 +725,8 @@ fn a_fit_of_options_needs_a_bond_strain_and_the_bidisperse_packing() {
 /// The committed cards of the extended model (the 2D ceramics' default cards in `fits/`,
 /// and the 3D Al 6061 of `fits/extended/`) reproduce: their own tension tests on the
 /// fit's seeds give exactly the card's E_t and σt (the compression tests, 5 × dearer, are
-/// covered by the fit test above), and they carry the model.
+/// covered by the fit test above), they carry the model, and the ceramics' κ was fitted
+/// to their Poisson's ratio, which their checks confirm on fresh packings and at 4 N.
 #[test]
 fn the_committed_extended_cards_reproduce_their_tension_predictions() {
     let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR"));
@@ -716,8 +735,23 @@ fn the_committed_extended_cards_reproduce_their_tension_predictions() {
         let card = MaterialCard::read(&dir.join(format!("{m}.json"))).unwrap();
         let o = card.model_options().unwrap();
         assert_eq!(o.repulsion_onset, 0.97, "{m}");
-        assert_eq!(o.angle_stiffness, 0.1, "{m}");
         assert!(o.tensile_strain().is_some(), "{m}");
+        // κ was fitted to the material's Poisson's ratio, and ν holds on the fitted, the
+        // fresh and the 4 N packings.
+        let fr = card.fit.as_ref().unwrap();
+        assert_eq!(fr.free.as_ref().unwrap()[0], "angle_stiffness", "{m}");
+        let target = card.targets.as_ref().unwrap().poissons_ratio;
+        let nu = card.predicted.unwrap().poissons_ratio_tension.unwrap().mean;
+        assert!(
+            (nu / target - 1.0).abs() < 0.015,
+            "{m}: ν {nu}, target {target}"
+        );
+        let size = card.check.as_ref().unwrap();
+        for c in [size, size.fresh_seeds.as_deref().unwrap()] {
+            let p = c.poissons_ratio.unwrap();
+            assert!(p.holds, "{m}: {p:?}");
+            assert!((p.tension / target - 1.0).abs() < 0.05, "{m}: {p:?}");
+        }
         let n = card.fit.as_ref().unwrap().n_requested;
         let k = card.fit.as_ref().unwrap().realizations;
         let [e, s] = predict(&card, TestKind::Tension, n, 1, k);

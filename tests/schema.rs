@@ -162,7 +162,16 @@ fn files(dirs: &[&str], needle: &str) -> Vec<PathBuf> {
     for d in dirs {
         walk(&root().join(d), &mut out);
     }
-    out.retain(|p| std::fs::read_to_string(p).unwrap().contains(needle));
+    // A file of the kind: its top-level `schema` names it (an impact's summary echoes its
+    // scene, schema field and all, one level down); a file that does not parse stays in,
+    // so that the check reports it.
+    let kind = needle.trim_matches('"');
+    out.retain(|p| {
+        let text = std::fs::read_to_string(p).unwrap();
+        text.contains(needle)
+            && !serde_json::from_str::<Value>(&text)
+                .is_ok_and(|v| v["schema"].as_str() != Some(kind))
+    });
     out.sort();
     out
 }

@@ -8,6 +8,7 @@ use crate::loading::{self, Curve, CurveSummary, LoadSpec};
 use crate::model::ModelOptions;
 use crate::packing::{Packing, PackingSpec, Shape};
 use crate::plot;
+use crate::stats::mean_std;
 use serde::Serialize;
 use std::path::PathBuf;
 
@@ -106,18 +107,6 @@ pub fn run_all<const D: usize>(opt: &CurveOptions) -> Result<Vec<Realization>> {
         b.finish_and_clear();
     }
     results.into_iter().collect()
-}
-
-/// Mean and standard deviation (sample, n − 1; 0 for one value).
-pub fn mean_std(v: &[f64]) -> (f64, f64) {
-    let n = v.len() as f64;
-    let m = v.iter().sum::<f64>() / n;
-    let s = if v.len() > 1 {
-        (v.iter().map(|x| (x - m).powi(2)).sum::<f64>() / (n - 1.0)).sqrt()
-    } else {
-        0.0
-    };
-    (m, s)
 }
 
 /// What `summary.json` holds: means over realisations under the summary's names, and

@@ -12,7 +12,7 @@ mod report;
 
 pub use report::{
     CardCheck, CardTargets, CheckCv, CheckPredicted, Checked, FitLoads, FitRecord, FitStart,
-    MeanStd, PerTarget, Predicted, RelativeError, Strengths,
+    MeanStd, PerTarget, PoissonCheck, Predicted, RelativeError, Strengths,
 };
 
 /// Serialises a report section with its keys sorted, as every card is written: the

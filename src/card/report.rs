@@ -204,6 +204,31 @@ pub struct CardCheck {
     /// Size check only: the fresh-seed check at the fitted N.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub fresh_seeds: Option<Box<CardCheck>>,
+    /// Poisson's ratio of the check's tests against the card's (absent in cards written
+    /// without it).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub poissons_ratio: Option<PoissonCheck>,
+}
+
+/// `check.poissons_ratio`: the elastic probes' Poisson's ratio (dimensionless) on a
+/// check's packings, per test, against the card's (the fitted packings').
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize, JsonSchema)]
+#[serde(deny_unknown_fields)]
+pub struct PoissonCheck {
+    /// Mean ν of the tension tests.
+    pub tension: f64,
+    /// Standard deviation of ν in tension over the check's realisations.
+    pub tension_std: f64,
+    /// Change of ν in tension from the card: mean/card − 1.
+    pub tension_change: f64,
+    /// Mean ν of the compression tests.
+    pub compression: f64,
+    /// Standard deviation of ν in compression.
+    pub compression_std: f64,
+    /// Change of ν in compression from the card: mean/card − 1.
+    pub compression_change: f64,
+    /// Whether both changes are within the check's tolerance (the bar of E_t, E_c, σt).
+    pub holds: bool,
 }
 
 /// `fit.start`: the chart's starting point.

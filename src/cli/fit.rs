@@ -48,9 +48,14 @@ pub(crate) struct FitArgs {
     pub(crate) fit_gamma: bool,
     /// Extended model: fit the angle stiffness κ to the target Poisson's ratio first (on
     /// the elastic probes of the fit's packings; at small strain ν depends on κ and the
-    /// packing alone), then ε_t and γ at that κ. Without it κ is 0.1, or --angle-stiffness.
-    #[arg(long, conflicts_with = "angle_stiffness")]
+    /// packing alone), then ε_t and γ at that κ. The default for the extended model
+    /// unless --angle-stiffness fixes κ; the flag only says so.
+    #[arg(long, conflicts_with_all = ["angle_stiffness", "no_fit_poisson"])]
     pub(crate) fit_poisson: bool,
+    /// Extended model: keep κ = 0.1 (or --angle-stiffness) instead of fitting it to the
+    /// target Poisson's ratio.
+    #[arg(long)]
+    pub(crate) no_fit_poisson: bool,
     /// Put the packing fraction Θ into the optimiser's simplex as well (by default the
     /// chart chooses the packing and the simplex moves α/β, and γ with --fit-gamma; a 3D
     /// protocol without a bundled chart always has Θ in the simplex).
@@ -84,8 +89,8 @@ pub(crate) struct FitArgs {
     #[arg(long, default_value = "out/fits")]
     pub(crate) out: PathBuf,
     /// The model to calibrate: extended (the default for a ceramic: λ = 0.97, a bond
-    /// strain ε_t, angle springs κ = 0.1; the fit moves ε_t and γ on the bidisperse
-    /// packing at Θ = 1.2 and weighs E_t, E_c, σt, σc alike) or paper (Steinhauser's Eqs.
+    /// strain ε_t, angle springs κ fitted to the target ν; the fit then moves ε_t and γ on
+    /// the bidisperse packing at Θ = 1.2 and weighs E_t, E_c, σt, σc alike) or paper (Steinhauser's Eqs.
     /// 1-4, the default for a metal; the fit moves α/β from the bundled chart). The
     /// target file's `class` decides the default. --repulsion-onset and --angle-stiffness
     /// override λ and κ; --tensile-strain alone also makes a fit of options (its value is
@@ -137,7 +142,7 @@ pub(crate) fn fit_cmd(a: &FitArgs) -> Result<()> {
         f_tol_rel: a.f_tol,
         solver: a.solver,
         model,
-        fit_poisson: a.fit_poisson,
+        fit_poisson: a.options.fits_poisson(&model, a.no_fit_poisson),
         stop: stop_on_signals(),
         resume: true,
     };

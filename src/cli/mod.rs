@@ -108,7 +108,8 @@ impl ProtocolArg {
 pub(crate) enum ModelArg {
     /// The paper's Eqs. 1-4.
     Paper,
-    /// λ = 0.97, a fitted bond strain ε_t and angle springs κ = 0.1.
+    /// λ = 0.97, a fitted bond strain ε_t and angle springs κ fitted to ν (0.1 with
+    /// --no-fit-poisson).
     Extended,
 }
 
@@ -162,6 +163,12 @@ impl ModelArgs {
         }
         o.validate_named(ModelOptions::FLAGS)?;
         Ok(o)
+    }
+
+    /// Whether a fit of `model` fits κ to the target Poisson's ratio: by default for the
+    /// extended model unless --angle-stiffness fixes κ (`no` is --no-fit-poisson).
+    pub(crate) fn fits_poisson(&self, model: &ModelOptions, no: bool) -> bool {
+        !model.is_paper() && !no && self.angle_stiffness.is_none()
     }
 
     /// The options: these flags over the card's `model` over the paper's model.

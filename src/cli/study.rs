@@ -307,7 +307,7 @@ fn paired_cmd(a: &PairedArgs) -> Result<()> {
         "seconds"
     );
     for r in &rows {
-        let (m, s) = dem_fit::app::curve::mean_std(&r.strengths);
+        let (m, s) = dem_fit::stats::mean_std(&r.strengths);
         println!(
             "{:<12} {:>10} {:>12.1} {:>9.1} {:>8.2} ± {:<5.2} {:>8.3} ± {:<5.3} {:>8} {:>12} {:>9.1}",
             r.test.name(),
@@ -449,6 +449,8 @@ fn levels_cmd(a: &AccuracyArgs, m: &str) -> Result<()> {
     let material = dem_fit::material::MaterialTargets::named(m, a.materials.as_deref())?;
     // The model, and the flags over it, as `dem-fit --material M` takes them.
     let model = a.model.over(ModelArg::options(a.model_kind, &material))?;
+    // As `dem-fit --material M` fits: κ to ν for the extended model.
+    let fit_poisson = a.model.fits_poisson(&model, false);
     let base = FitOptions {
         material,
         dim: 2,
@@ -468,7 +470,7 @@ fn levels_cmd(a: &AccuracyArgs, m: &str) -> Result<()> {
         f_tol_rel: None,
         solver: dem_fit::loading::Solver::Newton,
         model,
-        fit_poisson: false,
+        fit_poisson,
         stop: stop_on_signals(),
         resume: true,
     };

@@ -11,7 +11,6 @@ use crate::card::{
     CardPacking, CardTargets, FitLoads, FitRecord, FitStart, MaterialCard, MeanStd, PerTarget,
     Predicted, RelativeError,
 };
-use crate::loading::{self, Curve};
 
 /// What the card is assembled from.
 pub(super) struct Parts<'a, const D: usize> {
@@ -64,16 +63,8 @@ pub(super) fn assemble<const D: usize>(parts: Parts<D>) -> MaterialCard {
     let (n, realizations, load) = (samples.n, samples.realizations, samples.load);
     let p = &m.properties;
     // Poisson's ratio of each test (the elastic probe's, on the middle third), reported
-    // against the target (the fit aims at it only with `fit_poisson`).
-    let nu = |pick: fn(&(Curve, Curve)) -> &Curve| {
-        crate::app::curve::mean_std(
-            &ev.curves
-                .iter()
-                .map(|c| loading::analyse(pick(c)).poissons_ratio)
-                .collect::<Vec<_>>(),
-        )
-    };
-    let (nu_t, nu_c) = (nu(|c| &c.0), nu(|c| &c.1));
+    // against the target (the fit aims at it where `fit_poisson`).
+    let [nu_t, nu_c] = ev.poissons_ratios();
     let nu_target = p.poissons_ratio.value;
     MaterialCard {
         schema: "dem-fit/card/1".into(),

@@ -15,7 +15,9 @@ use super::verify::Verified;
 use super::{
     CHECK_MAX_CV, CHECK_MIN_REALIZATIONS, CHECK_SEED_OFFSET, CHECK_TOLERANCE, WEIBULL_MIN,
 };
-use crate::card::{CardCheck, CheckCv, CheckPredicted, Checked, MeanStd, PerTarget, Strengths};
+use crate::card::{
+    CardCheck, CheckCv, CheckPredicted, Checked, MeanStd, PerTarget, PoissonCheck, Strengths,
+};
 use crate::error::{DemError, Result};
 use std::time::Instant;
 
@@ -32,12 +34,14 @@ pub(super) struct Checks {
 }
 
 /// Runs the fresh-seed check at N and the size check at `factor` × N (none when
-/// `factor` is 0), counting their tests as the fit's.
+/// `factor` is 0), counting their tests as the fit's. Poisson's ratio is checked beside
+/// the four targets, and decides like them where it was fitted (`nu_fitted`).
 pub(super) fn check<const D: usize>(
     fit: &Evaluator<D>,
     best: ShapeParams,
     verified: &Verified,
     factor: usize,
+    nu_fitted: bool,
     progress: bool,
 ) -> Result<Checks> {
     let realizations = fit.samples.realizations.max(CHECK_MIN_REALIZATIONS);
@@ -58,6 +62,7 @@ pub(super) fn check<const D: usize>(
                 factor,
                 reference,
                 failed,
+                nu_fitted,
                 progress,
                 fit.stop.clone(),
                 fit.log.clone(),
@@ -82,7 +87,8 @@ pub(super) fn check<const D: usize>(
 
 /// One check: the card (`best` at the verified β) on `samples`, with `reference` the
 /// fresh-seed means at N for the size check. Returns the check, its means (Pa) and the
-/// tests it ran; the names of the failed predictions go to `failed`.
+/// tests it ran; the names of the failed predictions go to `failed` (Poisson's ratio's
+/// only where `nu_fitted`).
 #[allow(clippy::too_many_arguments)]
 fn recheck<const D: usize>(
     samples: Samples,
@@ -91,6 +97,7 @@ fn recheck<const D: usize>(
     factor: usize,
     reference: Option<&[f64; 4]>,
     failed: &mut Vec<String>,
+    nu_fitted: bool,
     progress: bool,
     stop: crate::stop::StopFlag,
     log: Option<std::sync::Arc<super::log::EvalLog>>,
@@ -157,6 +164,23 @@ fn recheck<const D: usize>(
             change,
         };
     }
+    // Poisson's ratio against the card's (the fitted packings'), per test.
+    let card_nu = verified.evaluation.poissons_ratios();
+    let nu = ev_big.poissons_ratios();
+    let change = |k: usize| nu[k].0 / card_nu[k].0 - 1.0;
+    let nu_holds = (0..2).all(|k| change(k).abs() <= CHECK_TOLERANCE);
+    if nu_fitted && !nu_holds {
+        failed.push("poissons_ratio".to_string());
+    }
+    let poissons_ratio = PoissonCheck {
+        tension: nu[0].0,
+        tension_std: nu[0].1,
+        tension_change: change(0),
+        compression: nu[1].0,
+        compression_std: nu[1].1,
+        compression_change: change(1),
+        holds: nu_holds,
+    };
     let cv_sc = s2[3] / m2[3];
     if factor == 1 && cv_sc > CHECK_MAX_CV {
         failed.push("compressive_strength_cv".to_string());
@@ -186,13 +210,13 @@ fn recheck<const D: usize>(
         within_spread: Some(PerTarget::from_array(spread)),
         rule: if factor == 1 {
             format!(
-                "holds when the mean is within {:.0} % of the card (E_t, E_c, σt, σc); the per-realisation CV of σc must be ≤ {:.0} %; within_spread reports |mean − card| ≤ 2·sqrt(std² + std²) beside it",
+                "holds when the mean is within {:.0} % of the card (E_t, E_c, σt, σc; poissons_ratio.holds: ν in both tests, deciding where ν was fitted); the per-realisation CV of σc must be ≤ {:.0} %; within_spread reports |mean − card| ≤ 2·sqrt(std² + std²) beside it",
                 CHECK_TOLERANCE * 100.0,
                 CHECK_MAX_CV * 100.0
             )
         } else {
             format!(
-                "holds when E_t, E_c and σt are within {:.0} % of the card and σc no more than {:.1} % below its fresh-seed mean at N (Weibull modulus ≥ {WEIBULL_MIN} over {factor}× N); within_spread reports |mean − card| ≤ 2·sqrt(std² + std²) beside it",
+                "holds when E_t, E_c and σt (and ν, poissons_ratio.holds) are within {:.0} % of the card and σc no more than {:.1} % below its fresh-seed mean at N (Weibull modulus ≥ {WEIBULL_MIN} over {factor}× N); within_spread reports |mean − card| ≤ 2·sqrt(std² + std²) beside it",
                 CHECK_TOLERANCE * 100.0,
                 -sc_floor * 100.0
             )
@@ -200,6 +224,7 @@ fn recheck<const D: usize>(
         seconds: t.elapsed().as_secs_f64(),
         size_exponent,
         fresh_seeds: None,
+        poissons_ratio: Some(poissons_ratio),
     };
     Ok((c, m2, big.simulations()))
 }

@@ -39,9 +39,25 @@ impl Evaluation {
         let mut s = [0.0; 4];
         for k in 0..4 {
             let v: Vec<f64> = self.samples.iter().map(|x| x[k]).collect();
-            (m[k], s[k]) = crate::app::curve::mean_std(&v);
+            (m[k], s[k]) = crate::stats::mean_std(&v);
         }
         (m, s)
+    }
+
+    /// Mean and sample standard deviation over realisations of Poisson's ratio
+    /// (dimensionless) of the tension and of the compression tests: each test's elastic
+    /// probe, on the middle third ([`loading::analyse`]).
+    pub fn poissons_ratios(&self) -> [(f64, f64); 2] {
+        let nu = |pick: fn(&(Curve, Curve)) -> &Curve| {
+            crate::stats::mean_std(
+                &self
+                    .curves
+                    .iter()
+                    .map(|c| loading::analyse(pick(c)).poissons_ratio)
+                    .collect::<Vec<_>>(),
+            )
+        };
+        [nu(|c| &c.0), nu(|c| &c.1)]
     }
 }
 

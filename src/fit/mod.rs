@@ -541,6 +541,7 @@ fn stages<const D: usize>(
         found.best,
         &verified,
         check_factor,
+        kappa.is_some(),
         opt.progress,
     )?;
     let seconds = evaluator.seconds();

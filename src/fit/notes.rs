@@ -122,11 +122,19 @@ pub(super) fn notes<const D: usize>(f: &Findings) -> Vec<String> {
     }
     if let Some(c) = check {
         let changes_of = |c: &CardCheck| -> Vec<String> {
-            TARGET_NAMES
+            let mut v: Vec<String> = TARGET_NAMES
                 .iter()
                 .zip(c.predicted.0.to_array())
                 .map(|(name, p)| format!("{name} {:+.0} %", p.change * 100.0))
-                .collect()
+                .collect();
+            if let Some(nu) = c.poissons_ratio {
+                v.push(format!(
+                    "poissons_ratio_tension {:+.0} %, poissons_ratio_compression {:+.0} %",
+                    nu.tension_change * 100.0,
+                    nu.compression_change * 100.0
+                ));
+            }
+            v
         };
         let fresh = c.fresh_seeds.as_deref().unwrap_or(c);
         let cv = fresh.cv.map_or(f64::NAN, |cv| cv.compressive_strength);

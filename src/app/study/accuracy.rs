@@ -7,10 +7,11 @@
 //! packings by definition).
 
 use super::reference_sample;
-use crate::app::curve::{CurveOptions, mean_std, run_one};
+use crate::app::curve::{CurveOptions, run_one};
 use crate::error::Result;
 use crate::io::CsvTable;
 use crate::loading::{LoadSpec, TestKind};
+use crate::stats::mean_std;
 use std::path::Path;
 
 /// One row of the accuracy table.

@@ -1,8 +1,9 @@
 //! `dem-fit study fig4`: the paper's Fig. 4b, tension curves and moduli against N.
 
-use crate::app::curve::{CurveOptions, mean_std, run_one};
+use crate::app::curve::{CurveOptions, run_one};
 use crate::error::Result;
 use crate::io::CsvTable;
+use crate::stats::mean_std;
 use std::path::Path;
 
 /// One N of Fig. 4b.

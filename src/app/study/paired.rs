@@ -1,11 +1,12 @@
 //! `dem-fit study paired`: one knob of the tests on the same packings, its effect on the
 //! strengths with a paired standard error.
 
-use crate::app::curve::{CurveOptions, mean_std};
+use crate::app::curve::CurveOptions;
 use crate::error::Result;
 use crate::io::CsvTable;
 use crate::loading::{LoadSpec, TestKind};
 use crate::packing::PackingSpec;
+use crate::stats::mean_std;
 use std::path::Path;
 
 /// One (knob value, test) of the paired study.

@@ -1,12 +1,13 @@
 //! `dem-fit reach`: the reachable region, σt/E_c and σc/E_c over Θ, α/β and γ.
 
 use super::reference_sample;
-use crate::app::curve::{mean_std, run_one};
+use crate::app::curve::run_one;
 use crate::error::Result;
 use crate::io::{CsvTable, write_atomic};
 use crate::loading::{LoadSpec, TestKind};
 use crate::model::ModelOptions;
 use crate::packing::Protocol;
+use crate::stats::mean_std;
 use std::path::Path;
 
 /// One point of the reachable region: the shape parameters and the scale-free ratios

@@ -1,9 +1,10 @@
 //! `dem-fit study size`: a card's predictions on fresh packings at N, 4 N, 16 N.
 
-use crate::app::curve::{CurveOptions, mean_std, run_one};
+use crate::app::curve::{CurveOptions, run_one};
 use crate::error::Result;
 use crate::io::CsvTable;
 use crate::loading::TestKind;
+use crate::stats::mean_std;
 
 /// One N of `dem-fit study size`: the four properties over fresh packings.
 #[derive(Clone, Debug)]
