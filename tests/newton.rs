@@ -431,3 +431,58 @@ fn newton_curve_is_the_same_for_any_thread_count() {
     );
     assert_eq!(a.newton, b.newton);
 }
+
+/// A frictionless 3D sample may turn about its axis (a zero mode: the platens hold the
+/// axial coordinate alone), and Newton's step along a zero mode amplifies round-off. The
+/// elastic probe's Poisson's ratio is read from the Green strain of the middle third,
+/// which a rigid rotation leaves unchanged, so Newton's reads FIRE's. The lab frame's
+/// lateral strain did not: on these packings it carried the rotation's −θ²/2 and gave
+/// ν = 0.190 against FIRE's 0.164 (N = 400, seed 1) and −0.51 against 0.18 (N = 800,
+/// seed 3).
+#[test]
+fn a_3d_probe_reads_the_same_poissons_ratio_with_newton_and_fire() {
+    use dem_fit::loading::{self, LoadSpec, Solver, TestKind};
+    let o = ModelOptions {
+        repulsion_onset: 0.97,
+        tension: TensileCriterion::Strain(8.4e-4),
+        angle_stiffness: 0.065,
+    };
+    for (kind, seed) in [
+        (TestKind::Compression, 1),
+        (TestKind::Compression, 2),
+        (TestKind::Tension, 3),
+    ] {
+        let spec = PackingSpec {
+            theta: 1.2,
+            protocol: BIDISPERSE,
+            seed,
+        };
+        let sys = Packing::<3>::generate(&Shape::sized_box(Vector::<3>::repeat(0.01)), 400, &spec)
+            .unwrap()
+            .to_system_with(9.74e11, 2.435e11, 0.99, 3210.0, o)
+            .unwrap();
+        let nu = |solver| {
+            let mut s = sys.clone();
+            let spec = LoadSpec {
+                solver,
+                f_tol_rel: 1e-4,
+                max_strain: 1e-9,
+                ..LoadSpec::new(kind)
+            };
+            let c = loading::run(
+                &mut s,
+                Vector::<3>::zeros(),
+                Vector::<3>::repeat(0.01),
+                &spec,
+            )
+            .unwrap();
+            c.probe_poissons_ratio
+        };
+        let (n, f) = (nu(Solver::Newton), nu(Solver::Fire));
+        assert!((0.1..0.25).contains(&f), "{kind:?} seed {seed}: FIRE ν {f}");
+        assert!(
+            (n / f - 1.0).abs() < 2e-3,
+            "{kind:?} seed {seed}: Newton ν {n}, FIRE ν {f}"
+        );
+    }
+}

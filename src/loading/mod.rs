@@ -357,10 +357,11 @@ pub struct Curve {
     /// section holds fewer than two mobile particles.
     pub probe_gauge_modulus_pa: f64,
     /// The probe's Poisson's ratio: minus the lateral strain over the axial strain of the
-    /// middle third of the free length (least-squares slopes of the lateral and the axial
-    /// displacement of its mobile particles against their coordinates, the lateral one
-    /// averaged over the lateral axes in 3D), as a biaxial strain gauge reads it. NaN
-    /// when the section holds fewer than two mobile particles.
+    /// middle third of the free length, as a biaxial strain gauge reads it: the
+    /// Green-Lagrange strain of the least-squares affine map of its mobile particles'
+    /// displacements (the lateral one averaged over the lateral axes in 3D), which a rigid
+    /// rotation of the sample leaves unchanged. NaN when the section holds too few mobile
+    /// particles to span the space.
     pub probe_poissons_ratio: f64,
 }
 
@@ -503,6 +504,44 @@ fn relaxation_params<const D: usize>(sys: &System<D>, fp: &FireParams) -> FirePa
 /// A particle's predicted displacement in an increment is refused (and the affine one
 /// used instead) where the two differ by more than this many R0.
 pub const PREDICTOR_MAX_DEVIATION_R0: f64 = 0.05;
+
+/// The Green-Lagrange strain E = ½(H + Hᵀ + HᵀH) of the particles of `mobile` that
+/// `take` selects (by reference position), from the displacement gradient H of the
+/// least-squares affine map of their reference positions `x_ref` onto `x`
+/// (dimensionless). A rigid rotation leaves E at zero, as a strain gauge reads it: in 3D
+/// a frictionless sample may turn about its axis (a zero mode of the Newton solver's
+/// Hessian), and the lateral strain of the lab frame would then carry the rotation's
+/// −θ²/2, which at the probe's strain is of the order of the strain itself. None when
+/// fewer than D + 1 particles are selected or they do not span the space.
+fn green_strain<const D: usize>(
+    mobile: &[usize],
+    x_ref: &[Vector<D>],
+    x: &[Vector<D>],
+    take: &dyn Fn(&Vector<D>) -> bool,
+) -> Option<nalgebra::SMatrix<f64, D, D>> {
+    let picked: Vec<usize> = mobile
+        .iter()
+        .copied()
+        .filter(|&i| take(&x_ref[i]))
+        .collect();
+    if picked.len() <= D {
+        return None;
+    }
+    let m = picked.len() as f64;
+    let xm = picked.iter().map(|&i| x_ref[i]).sum::<Vector<D>>() / m;
+    let um = picked.iter().map(|&i| x[i] - x_ref[i]).sum::<Vector<D>>() / m;
+    let mut a = nalgebra::SMatrix::<f64, D, D>::zeros();
+    let mut b = nalgebra::SMatrix::<f64, D, D>::zeros();
+    for &i in &picked {
+        let dx = x_ref[i] - xm;
+        let du = x[i] - x_ref[i] - um;
+        a += dx * dx.transpose();
+        b += du * dx.transpose();
+    }
+    let h = b * a.try_inverse()?;
+    let e = (h + h.transpose() + h.transpose() * h) * 0.5;
+    e.iter().all(|v| v.is_finite()).then_some(e)
+}
 
 /// Strain of the elastic probe that measures the initial tangent modulus.
 pub const PROBE_STRAIN: f64 = 1e-6;
@@ -764,8 +803,17 @@ pub fn run<const D: usize>(
         let eps_gauge = slope(&|p: &Vector<D>| (p[axis] - y_mid).abs() <= 0.25 * l_free);
         probe_gauge_modulus_pa = probe_stress / eps_gauge;
         let third = |p: &Vector<D>| (p[axis] - y_mid).abs() <= l_free / 6.0;
-        let lateral = (0..axis).map(|k| strain_along(k, &third)).sum::<f64>() / axis as f64;
-        probe_poissons_ratio = -lateral / strain_along(axis, &third);
+        probe_poissons_ratio = match green_strain(&mobile, &x_ref, &sys.x, &third) {
+            Some(e) => {
+                let lateral = (0..D)
+                    .filter(|&k| k != axis)
+                    .map(|k| e[(k, k)])
+                    .sum::<f64>()
+                    / (D - 1) as f64;
+                -lateral / e[(axis, axis)]
+            }
+            None => f64::NAN,
+        };
         // The probe's displacement field, scaled to one increment: the predictor of the
         // first increment.
         let scale = spec.strain_increment / e;
