@@ -626,19 +626,31 @@ fn fig4_moduli_average_the_probe_of_every_seed() {
             dir.to_str().unwrap(),
         ]);
         if ok {
-            per_seed.push(
-                json(&dir.join("summary.json"))["youngs_modulus_pa"]
-                    .as_f64()
-                    .unwrap(),
-            );
+            let s = json(&dir.join("summary.json"));
+            per_seed.push((
+                s["youngs_modulus_pa"].as_f64().unwrap(),
+                s["flagged_realizations"].as_u64().unwrap() == 1,
+            ));
         }
     }
     assert_eq!(per_seed.len(), seeds);
-    let mean = per_seed.iter().sum::<f64>() / per_seed.len() as f64;
+    let mean = per_seed.iter().map(|p| p.0).sum::<f64>() / per_seed.len() as f64;
     assert!(
         (e - mean).abs() <= 1e-12 * mean,
         "table {e:e}, curves {mean:e}"
     );
+    // The study flags the realisations that `dem-fit curve` flags, and its modulus
+    // without them is their mean.
+    let flagged: usize = row[col("flagged")].parse().unwrap();
+    assert_eq!(flagged, per_seed.iter().filter(|p| p.1).count(), "{table}");
+    let clean: Vec<f64> = per_seed.iter().filter(|p| !p.1).map(|p| p.0).collect();
+    let e_clean: f64 = row[col("youngs_modulus_unflagged_pa")].parse().unwrap();
+    if clean.is_empty() {
+        assert!(e_clean.is_nan(), "{table}");
+    } else {
+        let m = clean.iter().sum::<f64>() / clean.len() as f64;
+        assert!((e_clean - m).abs() <= 1e-12 * m, "{table}");
+    }
 }
 
 #[test]
@@ -1504,4 +1516,93 @@ fn the_default_fit_of_a_ceramic_fits_its_poissons_ratio() {
     let fixed = fit("fixed", &["--angle-stiffness", "0.2"]);
     assert_eq!(fixed["model"]["angle_stiffness"].as_f64(), Some(0.2));
     assert_ne!(free(&fixed), "angle_stiffness");
+}
+
+/// Readings no isotropic elastic solid gives are flagged, printed and counted, and never
+/// dropped: a loose relaxed packing just above its rigidity threshold (z ≥ 4 by a hair)
+/// localises its strain, and seed 127 reads a negative gauge modulus and ν < −1, seed 120
+/// ν = 3.7 (measured). The means are over every realisation; `unflagged` holds the means
+/// without the flagged ones.
+#[test]
+fn physically_impossible_readings_are_flagged_and_counted() {
+    let out = tmp("flags");
+    let (ok, _, err) = run(&[
+        "curve",
+        "--test",
+        "tension",
+        "--n",
+        "625",
+        "--theta",
+        "0.9",
+        "--packing",
+        "relaxed",
+        "--alpha",
+        "20",
+        "--beta",
+        "350",
+        "--gamma",
+        "0.9",
+        "--max-strain",
+        "0.0002",
+        "--seed",
+        "120",
+        "--realizations",
+        "12",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(ok, "{err}");
+    let s = json(&out.join("summary.json"));
+    let w = s["warnings"].as_array().unwrap();
+    let has = |seed: u64, reading: &str| {
+        w.iter()
+            .any(|x| x["seed"] == seed && x["reading"] == reading && x["value"].is_f64())
+    };
+    assert!(has(127, "youngs_modulus_pa"), "{w:?}");
+    assert!(has(127, "poissons_ratio"), "{w:?}");
+    assert!(has(120, "poissons_ratio"), "{w:?}");
+    assert!(
+        err.contains("warning: seed 127: youngs_modulus_pa"),
+        "{err}"
+    );
+    let flagged = s["flagged_realizations"].as_u64().unwrap();
+    let seeds: std::collections::BTreeSet<u64> =
+        w.iter().map(|x| x["seed"].as_u64().unwrap()).collect();
+    assert_eq!(flagged as usize, seeds.len());
+    assert!((2..12).contains(&flagged), "{flagged}");
+    assert!(
+        err.contains(&format!("{flagged} of 12 realisation(s) flagged")),
+        "{err}"
+    );
+    // The means over all and over the unflagged realisations are both reported.
+    let u = &s["unflagged"];
+    assert_eq!(u["realizations"].as_u64().unwrap(), 12 - flagged);
+    assert!(u["youngs_modulus_pa"].as_f64().unwrap() > 0.0);
+    let nu = u["poissons_ratio"].as_f64().unwrap();
+    assert!(nu > -1.0 && nu < 1.0, "{nu}");
+    assert_ne!(u["youngs_modulus_pa"], s["youngs_modulus_pa"]);
+    // The SiC card's unordered packing reads like a solid: nothing flagged, no
+    // `unflagged`. (The default relaxed packing at N = 300 does not: its interior
+    // modulus reads −9 GPa on seed 1, flagged.)
+    let dense = tmp("flags-dense");
+    let card = Path::new(env!("CARGO_MANIFEST_DIR")).join("fits/sic.json");
+    let (ok, _, err) = run(&[
+        "curve",
+        "--card",
+        card.to_str().unwrap(),
+        "--n",
+        "300",
+        "--max-strain",
+        "0.0002",
+        "--realizations",
+        "4",
+        "--out",
+        dense.to_str().unwrap(),
+    ]);
+    assert!(ok, "{err}");
+    let d = json(&dense.join("summary.json"));
+    assert_eq!(d["warnings"].as_array().unwrap().len(), 0, "{d}");
+    assert_eq!(d["flagged_realizations"], 0);
+    assert!(d.get("unflagged").is_none());
+    assert!(!err.contains("warning: seed"), "{err}");
 }

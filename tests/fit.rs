@@ -774,3 +774,74 @@ fn the_committed_extended_cards_reproduce_their_tension_predictions() {
     assert_eq!(s.0, preds(&card)[2].0);
     assert!(card.out_of_reach.is_empty(), "{:?}", card.out_of_reach);
 }
+
+const SHAPE: fit::ShapeParams = fit::ShapeParams {
+    theta: 0.9,
+    alpha_over_beta: 1.0,
+    gamma: 0.9,
+    tensile_strain: None,
+};
+
+/// A fit names the readings of its tests that no isotropic elastic solid gives (the
+/// card's notes use it), with the seed of each: on the loose relaxed packing of seed 127
+/// (N = 625, Θ = 0.9), the gauge modulus is negative in tension.
+#[test]
+fn an_evaluation_names_its_flagged_readings() {
+    use dem_fit::loading::LoadSpec;
+    let o = |kind| CurveOptions {
+        n: 625,
+        packing: PackingSpec {
+            theta: 0.9,
+            protocol: Protocol::Relaxed,
+            seed: 127,
+        },
+        size: vec![0.01],
+        alpha: 20.0,
+        beta: 350.0,
+        gamma: 0.9,
+        density: 3210.0,
+        model: ModelOptions::PAPER,
+        load: LoadSpec {
+            max_strain: 2e-4,
+            ..LoadSpec::new(kind)
+        },
+        realizations: 1,
+        out: PathBuf::new(),
+        progress: false,
+        stop: dem_fit::stop::StopFlag::new(),
+    };
+    let t = run_all::<2>(&o(TestKind::Tension)).unwrap().remove(0);
+    let c = run_all::<2>(&o(TestKind::Compression)).unwrap().remove(0);
+    let ev = fit::Evaluation {
+        shape: SHAPE,
+        beta: 350.0,
+        samples: vec![[0.0; 4]],
+        curves: vec![(t.curve, c.curve)],
+    };
+    let f = ev.flagged(127, 2);
+    assert!(
+        f.iter()
+            .any(|s| s.starts_with("tension at N = 625, seed 127: youngs_modulus_pa = -")),
+        "{f:?}"
+    );
+    // The committed SiC card's packing is flagged on none.
+    let card = MaterialCard::read(&PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("fits/sic.json"))
+        .unwrap();
+    let run = |kind| {
+        let mut o = curve_options(&card, kind, 300, 1, 2);
+        o.load.max_strain = 2e-4;
+        run_all::<2>(&o).unwrap()
+    };
+    let (t, c) = (run(TestKind::Tension), run(TestKind::Compression));
+    let ev = fit::Evaluation {
+        shape: SHAPE,
+        beta: card.beta_pa,
+        samples: vec![[0.0; 4]; 2],
+        curves: t
+            .into_iter()
+            .zip(c)
+            .map(|(a, b)| (a.curve, b.curve))
+            .collect(),
+    };
+    assert_eq!(ev.flagged(1, 2), Vec::<String>::new());
+}

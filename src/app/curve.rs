@@ -167,8 +167,41 @@ struct SummaryFile {
     neighbour_builds: u64,
     relaxations: usize,
     predictor_fallbacks: usize,
+    /// Readings that no isotropic elastic solid gives ([`loading::flags`]), per
+    /// realisation. The means above include the flagged realisations.
+    warnings: Vec<Warning>,
+    /// Realisations with at least one flagged reading.
+    flagged_realizations: usize,
+    /// The means over the realisations without a flag (absent when none or all are
+    /// flagged): the study's other reading, beside the means over all.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    unflagged: Option<Unflagged>,
     seconds: f64,
 }
+
+/// A flagged reading of one realisation.
+#[derive(Serialize)]
+struct Warning {
+    /// The realisation's packing seed.
+    seed: u64,
+    #[serde(flatten)]
+    flag: loading::Flag,
+}
+
+/// Means and sample standard deviations over the realisations without a flag.
+#[derive(Serialize)]
+struct Unflagged {
+    realizations: usize,
+    youngs_modulus_pa: f64,
+    youngs_modulus_pa_std: f64,
+    poissons_ratio: f64,
+    poissons_ratio_std: f64,
+    strength_pa: f64,
+    strength_pa_std: f64,
+}
+
+/// Flagged readings printed in full; the rest are counted.
+const MAX_PRINTED_WARNINGS: usize = 10;
 
 /// Runs the realisations and writes DIR/curve.csv (first realisation), DIR/summary.json
 /// and DIR/curve.svg. Returns the summary's mean values.
@@ -190,6 +223,63 @@ pub fn run<const D: usize>(opt: &CurveOptions) -> Result<CurveSummary> {
             w.curve.worst_residual_over_tol,
             w.curve.worst_residual_strain,
             opt.packing.seed + k as u64
+        );
+    }
+    // Readings no isotropic solid gives: flagged, printed and counted, never dropped.
+    let flagged: Vec<Vec<loading::Flag>> =
+        rs.iter().map(|r| loading::flags(&r.summary, D)).collect();
+    let warnings: Vec<Warning> = flagged
+        .iter()
+        .enumerate()
+        .flat_map(|(k, f)| {
+            f.iter().map(move |flag| Warning {
+                seed: opt.packing.seed + k as u64,
+                flag: flag.clone(),
+            })
+        })
+        .collect();
+    for w in warnings.iter().take(MAX_PRINTED_WARNINGS) {
+        eprintln!(
+            "warning: seed {}: {} = {:.4e}, expected {}: not the reading of an isotropic \
+             elastic solid (summary.json: warnings)",
+            w.seed, w.flag.reading, w.flag.value, w.flag.expected
+        );
+    }
+    if warnings.len() > MAX_PRINTED_WARNINGS {
+        eprintln!(
+            "warning: {} more flagged readings in summary.json",
+            warnings.len() - MAX_PRINTED_WARNINGS
+        );
+    }
+    let clean: Vec<&Realization> = rs
+        .iter()
+        .zip(&flagged)
+        .filter(|(_, f)| f.is_empty())
+        .map(|(r, _)| r)
+        .collect();
+    let flagged_realizations = rs.len() - clean.len();
+    let unflagged = (flagged_realizations > 0 && !clean.is_empty()).then(|| {
+        let col = |f: &dyn Fn(&CurveSummary) -> f64| {
+            mean_std(&clean.iter().map(|r| f(&r.summary)).collect::<Vec<_>>())
+        };
+        let (e, e_s) = col(&|s| s.youngs_modulus_pa);
+        let (nu, nu_s) = col(&|s| s.poissons_ratio);
+        let (st, st_s) = col(&|s| s.strength_pa);
+        Unflagged {
+            realizations: clean.len(),
+            youngs_modulus_pa: e,
+            youngs_modulus_pa_std: e_s,
+            poissons_ratio: nu,
+            poissons_ratio_std: nu_s,
+            strength_pa: st,
+            strength_pa_std: st_s,
+        }
+    });
+    if flagged_realizations > 0 {
+        eprintln!(
+            "warning: {flagged_realizations} of {} realisation(s) flagged; the means include \
+             them (summary.json: unflagged holds the means without them)",
+            rs.len()
         );
     }
     let seconds = t.elapsed().as_secs_f64();
@@ -260,6 +350,9 @@ pub fn run<const D: usize>(opt: &CurveOptions) -> Result<CurveSummary> {
         neighbour_builds: rs.iter().map(|r| r.curve.neighbour_builds).sum(),
         relaxations: rs.iter().map(|r| r.curve.relaxations).sum(),
         predictor_fallbacks: rs.iter().map(|r| r.curve.predictor_fallbacks).sum(),
+        warnings,
+        flagged_realizations,
+        unflagged,
         seconds,
     };
     write_atomic(

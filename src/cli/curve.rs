@@ -53,17 +53,19 @@ pub(crate) struct CurveArgs {
     /// Number of realisations, run in parallel; the summary holds means and `_std`.
     #[arg(long, default_value_t = 1)]
     pub(crate) realizations: usize,
-    /// Strain per increment.
+    /// Strain per increment. Default: the card's `fit.load`, else 2e-4.
     #[arg(long)]
     pub(crate) strain_increment: Option<f64>,
-    /// Force tolerance of the relaxations relative to β·R0².
+    /// Force tolerance of the relaxations relative to β·R0². Default: the card's
+    /// `fit.load`, else 2e-4.
     #[arg(long)]
     pub(crate) f_tol: Option<f64>,
     /// The relaxation: newton (Newton's method with the exact sparse Hessian) or fire
     /// (dynamic relaxation). Default: the card's, else newton.
     #[arg(long, value_enum)]
     pub(crate) solver: Option<dem_fit::loading::Solver>,
-    /// Strain at which the test stops at the latest.
+    /// Strain at which the test stops at the latest. Default: the card's `fit.load`,
+    /// else 0.1 in tension and 0.3 in compression.
     #[arg(long)]
     pub(crate) max_strain: Option<f64>,
     /// Stop once the strain passes this many times the strain at the peak (after the
@@ -72,7 +74,7 @@ pub(crate) struct CurveArgs {
     #[arg(long)]
     pub(crate) peak_strain_factor: Option<f64>,
     /// Stop once the stress has fallen below this fraction of its peak (after the first
-    /// break). Default 0.6 (docs/calibration.md: no strength changed in 87 of 88 paired samples against
+    /// break). Default: the card's `fit.load`, else 0.6 (docs/calibration.md: no strength changed in 87 of 88 paired samples against
     /// 0.3).
     #[arg(long)]
     pub(crate) stop_fraction: Option<f64>,

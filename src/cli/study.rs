@@ -388,8 +388,18 @@ fn fig4_cmd(a: &Fig4Args) -> Result<()> {
                 format!("; {} seed(s) skipped: packing not rigid", r.skipped)
             } else {
                 String::new()
-            }
+            },
         );
+        if r.flagged > 0 {
+            println!(
+                "  {} of the {} realisations flagged (a reading no isotropic solid gives; \
+                 included above): E = {:.1} ± {:.1} GPa without them",
+                r.flagged,
+                r.seeds,
+                r.e_unflagged / 1e9,
+                r.e_unflagged_std / 1e9
+            );
+        }
     }
     if let Some((e_inf, a_s)) = study::fig4_surface_fit(&rows) {
         println!(

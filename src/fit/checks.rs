@@ -31,6 +31,9 @@ pub(super) struct Checks {
     pub(super) size_dependent: Vec<String>,
     /// Realisations of each check.
     pub(super) realizations: usize,
+    /// The checks' readings that no isotropic elastic solid gives, in words
+    /// ([`super::evaluator::Evaluation::flagged`]).
+    pub(super) flagged: Vec<String>,
 }
 
 /// Runs the fresh-seed check at N and the size check at `factor` × N (none when
@@ -47,8 +50,9 @@ pub(super) fn check<const D: usize>(
     let realizations = fit.samples.realizations.max(CHECK_MIN_REALIZATIONS);
     let mut seed_dependent = Vec::new();
     let mut size_dependent = Vec::new();
+    let mut flagged = Vec::new();
     let check = if factor > 0 {
-        let run = |factor, reference, failed: &mut Vec<String>| {
+        let mut run = |factor, reference, failed: &mut Vec<String>| {
             let samples = Samples {
                 n: fit.samples.n * factor,
                 realizations,
@@ -68,6 +72,7 @@ pub(super) fn check<const D: usize>(
                 fit.log.clone(),
             )?;
             fit.add_simulations(c.2);
+            flagged.extend(c.3);
             Ok::<_, DemError>((c.0, c.1))
         };
         let (fresh, fresh_mean) = run(1, None, &mut seed_dependent)?;
@@ -82,6 +87,7 @@ pub(super) fn check<const D: usize>(
         seed_dependent,
         size_dependent,
         realizations,
+        flagged,
     })
 }
 
@@ -101,7 +107,7 @@ fn recheck<const D: usize>(
     progress: bool,
     stop: crate::stop::StopFlag,
     log: Option<std::sync::Arc<super::log::EvalLog>>,
-) -> Result<(CardCheck, [f64; 4], usize)> {
+) -> Result<(CardCheck, [f64; 4], usize, Vec<String>)> {
     let t = Instant::now();
     // The objective is not used: a check only evaluates.
     let big = Evaluator::<D>::new(samples, [1.0; 4], Weights::default(), stop, log);
@@ -226,5 +232,6 @@ fn recheck<const D: usize>(
         fresh_seeds: None,
         poissons_ratio: Some(poissons_ratio),
     };
-    Ok((c, m2, big.simulations()))
+    let flagged = ev_big.flagged(samples.seed, D);
+    Ok((c, m2, big.simulations(), flagged))
 }

@@ -44,6 +44,28 @@ impl Evaluation {
         (m, s)
     }
 
+    /// The readings of its `dim`-dimensional tests that no isotropic elastic solid gives
+    /// ([`loading::flags`]), in words, with the packing seed of each (realisation k has
+    /// seed `first_seed` + k). The means include them.
+    pub fn flagged(&self, first_seed: u64, dim: usize) -> Vec<String> {
+        let mut out = Vec::new();
+        for (k, (t, c)) in self.curves.iter().enumerate() {
+            for (name, curve) in [("tension", t), ("compression", c)] {
+                for f in loading::flags(&loading::analyse(curve), dim) {
+                    out.push(format!(
+                        "{name} at N = {}, seed {}: {} = {:.4e}, expected {}",
+                        curve.n,
+                        first_seed + k as u64,
+                        f.reading,
+                        f.value,
+                        f.expected
+                    ));
+                }
+            }
+        }
+        out
+    }
+
     /// Mean and sample standard deviation over realisations of Poisson's ratio
     /// (dimensionless) of the tension and of the compression tests: each test's elastic
     /// probe, on the middle third ([`loading::analyse`]).

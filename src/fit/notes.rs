@@ -184,6 +184,16 @@ pub(super) fn notes<const D: usize>(f: &Findings) -> Vec<String> {
             ));
         }
     }
+    // Readings no isotropic elastic solid gives: named, and kept in the means.
+    let mut flagged = v.evaluation.flagged(opt.seed, D);
+    flagged.extend(f.checks.flagged.iter().cloned());
+    if !flagged.is_empty() {
+        notes.push(format!(
+            "Warning: {} reading(s) of the card's tests are not those of an isotropic elastic solid, and the means include them: {}.",
+            flagged.len(),
+            flagged.join("; ")
+        ));
+    }
     notes
 }
 

@@ -101,3 +101,125 @@ pub fn analyse(c: &Curve) -> CurveSummary {
         modulus_points: used.len(),
     }
 }
+
+/// A reading of a [`CurveSummary`] that no isotropic elastic solid can give: a sign that
+/// the sample's response is not that of a continuum (a network at its rigidity threshold,
+/// whose strain field localises away from the gauge section, or too few particles in it).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Flag {
+    /// The summary's field: `youngs_modulus_pa`, `youngs_modulus_bulk_pa`,
+    /// `poissons_ratio` or `gauge_over_platen` (the gauge modulus over the platen
+    /// modulus, dimensionless).
+    pub reading: String,
+    /// Its value (Pa for the moduli, 1 for the ratios).
+    pub value: f64,
+    /// What a valid reading is.
+    pub expected: String,
+}
+
+/// The gauge modulus may differ from the platen modulus by at most this factor (the
+/// platens' end zones make them differ by a few per cent in 2D and up to 30 % in 3D at
+/// N = 800).
+pub const GAUGE_PLATEN_FACTOR: f64 = 2.0;
+
+/// The readings of `s` (a `dim`-dimensional test's) that no isotropic elastic solid
+/// gives: E or the interior modulus not positive, Poisson's ratio outside the isotropic
+/// range (−1 < ν < 1 in 2D, −1 < ν < 1/2 in 3D), or a gauge modulus more than
+/// [`GAUGE_PLATEN_FACTOR`] from the platen modulus. An interior modulus of NaN (a window
+/// without particles) is not flagged: it is reported as null.
+pub fn flags(s: &CurveSummary, dim: usize) -> Vec<Flag> {
+    let mut out = Vec::new();
+    let mut flag = |reading: &str, value: f64, expected: String| {
+        out.push(Flag {
+            reading: reading.to_string(),
+            value,
+            expected,
+        })
+    };
+    if !(s.youngs_modulus_pa > 0.0 && s.youngs_modulus_pa.is_finite()) {
+        flag("youngs_modulus_pa", s.youngs_modulus_pa, "> 0".into());
+    }
+    let eb = s.youngs_modulus_bulk_pa;
+    if !(eb.is_nan() || eb > 0.0 && eb.is_finite()) {
+        flag("youngs_modulus_bulk_pa", eb, "> 0".into());
+    }
+    let nu_max = if dim == 3 { 0.5 } else { 1.0 };
+    if !(s.poissons_ratio > -1.0 && s.poissons_ratio < nu_max) {
+        flag(
+            "poissons_ratio",
+            s.poissons_ratio,
+            format!("between -1 and {nu_max} (an isotropic solid in {dim}D)"),
+        );
+    }
+    let ratio = s.youngs_modulus_pa / s.youngs_modulus_platen_pa;
+    if s.youngs_modulus_pa > 0.0
+        && !(1.0 / GAUGE_PLATEN_FACTOR..=GAUGE_PLATEN_FACTOR).contains(&ratio)
+    {
+        flag(
+            "gauge_over_platen",
+            ratio,
+            format!("within a factor {GAUGE_PLATEN_FACTOR} of 1"),
+        );
+    }
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn solid() -> CurveSummary {
+        CurveSummary {
+            youngs_modulus_pa: 400e9,
+            youngs_modulus_platen_pa: 420e9,
+            youngs_modulus_fit_pa: 400e9,
+            youngs_modulus_bulk_pa: 390e9,
+            poissons_ratio: 0.16,
+            strength_pa: 1e8,
+            strain_at_peak: 1e-3,
+            peak_reached: true,
+            broken_fraction_at_peak: 0.0,
+            broken_fraction_end: 0.0,
+            modulus_points: 2,
+        }
+    }
+
+    #[test]
+    fn only_readings_no_isotropic_solid_gives_are_flagged() {
+        assert!(flags(&solid(), 2).is_empty());
+        assert!(flags(&solid(), 3).is_empty());
+        // ν = 0.7 is a 2D solid's (−1 < ν < 1), not a 3D one's (ν < 1/2).
+        let s = CurveSummary {
+            poissons_ratio: 0.7,
+            ..solid()
+        };
+        assert!(flags(&s, 2).is_empty());
+        assert_eq!(flags(&s, 3)[0].reading, "poissons_ratio");
+        let s = CurveSummary {
+            youngs_modulus_pa: -3.0,
+            youngs_modulus_bulk_pa: f64::NAN,
+            ..solid()
+        };
+        let f = flags(&s, 2);
+        assert_eq!(f.len(), 1, "{f:?}");
+        assert_eq!(
+            (f[0].reading.as_str(), f[0].value),
+            ("youngs_modulus_pa", -3.0)
+        );
+        let s = CurveSummary {
+            youngs_modulus_pa: 900e9,
+            youngs_modulus_bulk_pa: -9e9,
+            poissons_ratio: f64::NAN,
+            ..solid()
+        };
+        let names: Vec<String> = flags(&s, 2).into_iter().map(|f| f.reading).collect();
+        assert_eq!(
+            names,
+            [
+                "youngs_modulus_bulk_pa",
+                "poissons_ratio",
+                "gauge_over_platen"
+            ]
+        );
+    }
+}

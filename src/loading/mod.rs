@@ -24,7 +24,7 @@
 
 mod curve;
 
-pub use curve::{CurveSummary, analyse};
+pub use curve::{CurveSummary, Flag, GAUGE_PLATEN_FACTOR, analyse, flags};
 
 use crate::dim::{self, Vector};
 use crate::engine::fire::FireParams;

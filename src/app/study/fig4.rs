@@ -31,6 +31,14 @@ pub struct Fig4Row {
     /// Seeds skipped because their packing was not rigid (a small sample at Θ = 0.9
     /// sometimes is not).
     pub skipped: usize,
+    /// Realisations among `seeds` with a reading no isotropic solid gives
+    /// ([`crate::loading::flags`]); `e` and `e_bulk` include them.
+    pub flagged: usize,
+    /// Mean and standard deviation of the modulus over the realisations without a flag
+    /// (Pa; equal to `e` where none is flagged, NaN where all are).
+    pub e_unflagged: f64,
+    /// See `e_unflagged`.
+    pub e_unflagged_std: f64,
 }
 
 /// The paper's Fig. 4b: tension curves averaged over `seeds` packings for each N (2D,
@@ -117,6 +125,16 @@ pub fn fig4(
                 .map(|r| r.summary.youngs_modulus_bulk_pa)
                 .collect::<Vec<_>>(),
         );
+        let clean: Vec<f64> = rs
+            .iter()
+            .filter(|r| crate::loading::flags(&r.summary, 2).is_empty())
+            .map(|r| r.summary.youngs_modulus_pa)
+            .collect();
+        let (e_unflagged, e_unflagged_std) = if clean.is_empty() {
+            (f64::NAN, f64::NAN)
+        } else {
+            mean_std(&clean)
+        };
         if cs.is_empty() {
             return Err(crate::error::DemError::Packing(format!(
                 "no packing of N = {n} was rigid over {seeds} seeds"
@@ -132,6 +150,9 @@ pub fn fig4(
             seeds: rs.len(),
             curve_seeds: cs.len(),
             skipped: skipped(n),
+            flagged: rs.len() - clean.len(),
+            e_unflagged,
+            e_unflagged_std,
         });
     }
     Ok(out)
@@ -180,6 +201,9 @@ pub fn write_fig4(dir: &Path, rows: &[Fig4Row], base: &CurveOptions) -> Result<(
         "youngs_modulus_pa_sem",
         "youngs_modulus_bulk_pa",
         "youngs_modulus_bulk_pa_std",
+        "flagged",
+        "youngs_modulus_unflagged_pa",
+        "youngs_modulus_unflagged_pa_std",
     ]);
     for r in rows {
         moduli.row(&[
@@ -192,6 +216,9 @@ pub fn write_fig4(dir: &Path, rows: &[Fig4Row], base: &CurveOptions) -> Result<(
             &(r.e_std / (r.seeds as f64).sqrt()),
             &r.e_bulk,
             &r.e_bulk_std,
+            &r.flagged,
+            &r.e_unflagged,
+            &r.e_unflagged_std,
         ]);
     }
     moduli.write(&dir.join("fig4-moduli.csv"))?;
