@@ -194,17 +194,27 @@ pub(crate) fn curve_cmd(a: &CurveArgs) -> Result<()> {
         )
     })?;
     eprintln!(
-        "{} {}D N = {}: E = {:.4} GPa, ν = {:.4}, strength = {:.4} MPa at strain {:.4} %, {} realisation(s) in {:.2} s; wrote {}",
+        "{} {}D N = {}: E = {}, ν = {:.4}, strength = {} at strain {:.4} %, {} realisation(s) in {:.2} s; wrote {}",
         kind.name(),
         dim,
         a.n,
-        s.youngs_modulus_pa / 1e9,
+        stress(s.youngs_modulus_pa, 1e9, "GPa"),
         s.poissons_ratio,
-        s.strength_pa / 1e6,
+        stress(s.strength_pa, 1e6, "MPa"),
         s.strain_at_peak * 100.0,
         a.realizations,
         t.elapsed().as_secs_f64(),
         a.out.display()
     );
     Ok(())
+}
+
+/// A stress `v` (Pa) in `unit` (`scale` Pa) with four decimals, or in Pa in scientific
+/// notation where it is below a thousandth of the unit (a sample of Pa-level moduli).
+fn stress(v: f64, scale: f64, unit: &str) -> String {
+    if v == 0.0 || v.abs() >= 1e-3 * scale || !v.is_finite() {
+        format!("{:.4} {unit}", v / scale)
+    } else {
+        format!("{v:.4e} Pa")
+    }
 }
