@@ -200,6 +200,11 @@ struct Unflagged {
     strength_pa_std: f64,
 }
 
+/// Mean and sample standard deviation of one reading over realisations.
+fn column(rs: &[&Realization], f: impl Fn(&CurveSummary) -> f64) -> (f64, f64) {
+    mean_std(&rs.iter().map(|r| f(&r.summary)).collect::<Vec<_>>())
+}
+
 /// Flagged readings printed in full; the rest are counted.
 const MAX_PRINTED_WARNINGS: usize = 10;
 
@@ -240,9 +245,9 @@ pub fn run<const D: usize>(opt: &CurveOptions) -> Result<CurveSummary> {
         .collect();
     for w in warnings.iter().take(MAX_PRINTED_WARNINGS) {
         eprintln!(
-            "warning: seed {}: {} = {:.4e}, expected {}: not the reading of an isotropic \
-             elastic solid (summary.json: warnings)",
-            w.seed, w.flag.reading, w.flag.value, w.flag.expected
+            "warning: seed {}: {}: not the reading of an isotropic elastic solid \
+             (summary.json: warnings)",
+            w.seed, w.flag
         );
     }
     if warnings.len() > MAX_PRINTED_WARNINGS {
@@ -259,12 +264,9 @@ pub fn run<const D: usize>(opt: &CurveOptions) -> Result<CurveSummary> {
         .collect();
     let flagged_realizations = rs.len() - clean.len();
     let unflagged = (flagged_realizations > 0 && !clean.is_empty()).then(|| {
-        let col = |f: &dyn Fn(&CurveSummary) -> f64| {
-            mean_std(&clean.iter().map(|r| f(&r.summary)).collect::<Vec<_>>())
-        };
-        let (e, e_s) = col(&|s| s.youngs_modulus_pa);
-        let (nu, nu_s) = col(&|s| s.poissons_ratio);
-        let (st, st_s) = col(&|s| s.strength_pa);
+        let (e, e_s) = column(&clean, |s| s.youngs_modulus_pa);
+        let (nu, nu_s) = column(&clean, |s| s.poissons_ratio);
+        let (st, st_s) = column(&clean, |s| s.strength_pa);
         Unflagged {
             realizations: clean.len(),
             youngs_modulus_pa: e,
@@ -283,9 +285,8 @@ pub fn run<const D: usize>(opt: &CurveOptions) -> Result<CurveSummary> {
         );
     }
     let seconds = t.elapsed().as_secs_f64();
-    let col = |f: &dyn Fn(&CurveSummary) -> f64| {
-        mean_std(&rs.iter().map(|r| f(&r.summary)).collect::<Vec<_>>())
-    };
+    let all: Vec<&Realization> = rs.iter().collect();
+    let col = |f: &dyn Fn(&CurveSummary) -> f64| column(&all, f);
     let (e, e_s) = col(&|s| s.youngs_modulus_pa);
     let (ep, ep_s) = col(&|s| s.youngs_modulus_platen_pa);
     let (ef, ef_s) = col(&|s| s.youngs_modulus_fit_pa);

@@ -53,12 +53,9 @@ impl Evaluation {
             for (name, curve) in [("tension", t), ("compression", c)] {
                 for f in loading::flags(&loading::analyse(curve), dim) {
                     out.push(format!(
-                        "{name} at N = {}, seed {}: {} = {:.4e}, expected {}",
+                        "{name} at N = {}, seed {}: {f}",
                         curve.n,
-                        first_seed + k as u64,
-                        f.reading,
-                        f.value,
-                        f.expected
+                        first_seed + k as u64
                     ));
                 }
             }

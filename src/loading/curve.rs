@@ -117,6 +117,17 @@ pub struct Flag {
     pub expected: String,
 }
 
+impl std::fmt::Display for Flag {
+    /// `reading = value, expected …`, as warnings and card notes print it.
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(
+            f,
+            "{} = {:.4e}, expected {}",
+            self.reading, self.value, self.expected
+        )
+    }
+}
+
 /// The gauge modulus may differ from the platen modulus by at most this factor (the
 /// platens' end zones make them differ by a few per cent in 2D and up to 30 % in 3D at
 /// N = 800).
