@@ -551,19 +551,38 @@ fn a_fit_of_the_model_options_moves_the_bond_strain_and_gamma_and_its_card_repro
             .abs()
             < 1e-9
     );
-    // The simplex moved ε_t and γ: its rows carry several values of each, and the card's
-    // are those of the history's last row.
+    // The secant search moved ε_t and γ from the start: its rows carry the start and at
+    // least one step, and the card's values are those of the history's last row. Where
+    // it stopped short of its tolerance, Nelder-Mead went on from its best point.
     let h = std::fs::read_to_string(out.join("sic-history.csv")).unwrap();
     let t = common::Table::parse(&h);
     let (ce, cg) = (t.col("tensile_strain"), t.col("gamma"));
     let rows = &t.rows;
     assert!(rows.iter().all(|r| r[ce].parse::<f64>().is_ok()), "{h}");
-    assert!(rows.iter().any(|r| r[0] == "simplex"), "{h}");
+    assert_eq!(rows[0][0], "secant", "{h}");
     let last = rows.last().unwrap();
     assert_eq!(last[0], "verify");
     assert_eq!(last[ce].parse::<f64>().unwrap(), eps);
     assert_eq!(last[cg].parse::<f64>().unwrap(), card.gamma);
-    assert!(fr.evaluations >= 3, "{fr:?}");
+    assert!(fr.evaluations >= 2, "{fr:?}");
+    let before_verify = &rows[rows.len() - 2][0];
+    if before_verify == "secant" {
+        // Converged: every target within the secant's 0.5 % on the fitted packings, at
+        // the reference β the search ran at (the verification's rerun at the card's β
+        // follows another avalanche path in compression at this N and may differ by
+        // about 1 %).
+        let last = &rows[rows.len() - 2];
+        let errs = [
+            "youngs_modulus_tension",
+            "youngs_modulus_compression",
+            "tensile_strength",
+            "compressive_strength",
+        ]
+        .map(|k| last[t.col(&format!("err_{k}"))].parse::<f64>().unwrap());
+        assert!(errs.iter().all(|e| e.abs() <= 0.005), "{errs:?}\n{h}");
+    } else {
+        assert!(rows.iter().any(|r| r[0] == "simplex"), "{h}");
+    }
     // One modulus at small strain, and brittle tension (σt/E of a ceramic's order).
     let (et, _) = preds(&card)[0];
     let (ec, _) = preds(&card)[1];

@@ -208,6 +208,11 @@ pub struct CardCheck {
     /// without it).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub poissons_ratio: Option<PoissonCheck>,
+    /// The stop fraction of the check's tests where it differs from the fit's
+    /// (`fit.load`): the size check of the extended model stops at
+    /// 1 − (1 − f)/√factor of the peak ([`crate::fit::size_check_stop_fraction`]).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub stop_fraction: Option<f64>,
 }
 
 /// `check.poissons_ratio`: the elastic probes' Poisson's ratio (dimensionless) on a
@@ -281,7 +286,8 @@ pub struct FitRecord {
     pub refused_shapes: Vec<String>,
     /// Evaluations of the objective.
     pub evaluations: usize,
-    /// Nelder-Mead iterations.
+    /// Search iterations (secant steps, then Nelder-Mead iterations where the secant
+    /// search handed over).
     pub iterations: u64,
     /// Whether γ was a free parameter.
     pub fit_gamma: bool,

@@ -34,7 +34,8 @@ pub(crate) struct FitArgs {
     /// Override the level's realisations per evaluation.
     #[arg(long)]
     pub(crate) realizations: Option<usize>,
-    /// Override the level's Nelder-Mead iteration limit.
+    /// Override the level's search iteration limit (Nelder-Mead's; the extended model's
+    /// secant search takes at most 4 of them).
     #[arg(long)]
     pub(crate) max_iters: Option<u64>,
     /// Size check: rerun the fitted card at this many times N on fresh seeds and record

@@ -14,11 +14,13 @@ use super::shape::ShapeParams;
 use super::verify::Verified;
 use super::{
     CHECK_MAX_CV, CHECK_MIN_REALIZATIONS, CHECK_SEED_OFFSET, CHECK_TOLERANCE, WEIBULL_MIN,
+    size_check_stop_fraction,
 };
 use crate::card::{
     CardCheck, CheckCv, CheckPredicted, Checked, MeanStd, PerTarget, PoissonCheck, Strengths,
 };
 use crate::error::{DemError, Result};
+use crate::loading::LoadSpec;
 use std::time::Instant;
 
 /// The checks' findings.
@@ -53,10 +55,19 @@ pub(super) fn check<const D: usize>(
     let mut flagged = Vec::new();
     let check = if factor > 0 {
         let mut run = |factor, reference, failed: &mut Vec<String>| {
+            let load = fit.samples.load.map(|l| LoadSpec {
+                stop_fraction: size_check_stop_fraction(
+                    l.stop_fraction,
+                    factor,
+                    &fit.samples.model,
+                ),
+                ..l
+            });
             let samples = Samples {
                 n: fit.samples.n * factor,
                 realizations,
                 seed: fit.samples.seed + CHECK_SEED_OFFSET,
+                load,
                 ..fit.samples
             };
             let c = recheck::<D>(
@@ -73,7 +84,10 @@ pub(super) fn check<const D: usize>(
             )?;
             fit.add_simulations(c.2);
             flagged.extend(c.3);
-            Ok::<_, DemError>((c.0, c.1))
+            let mut check = c.0;
+            let stop = load[1].stop_fraction;
+            check.stop_fraction = (stop != fit.samples.load[1].stop_fraction).then_some(stop);
+            Ok::<_, DemError>((check, c.1))
         };
         let (fresh, fresh_mean) = run(1, None, &mut seed_dependent)?;
         let (mut c, _) = run(factor, Some(&fresh_mean), &mut size_dependent)?;
@@ -231,6 +245,7 @@ fn recheck<const D: usize>(
         size_exponent,
         fresh_seeds: None,
         poissons_ratio: Some(poissons_ratio),
+        stop_fraction: None,
     };
     let flagged = ev_big.flagged(samples.seed, D);
     Ok((c, m2, big.simulations(), flagged))

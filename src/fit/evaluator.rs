@@ -109,7 +109,7 @@ pub(super) struct Evaluator<const D: usize> {
     /// The stop request every test polls.
     pub(super) stop: crate::stop::StopFlag,
     targets: [f64; 4],
-    weights: Weights,
+    pub(super) weights: Weights,
     packings: Mutex<HashMap<(u64, u64), Arc<Packing<D>>>>,
     memo: Mutex<HashMap<[u64; 4], Option<Scaled>>>,
     simulations: AtomicUsize,

@@ -1,4 +1,4 @@
-//! The fit's history CSV: one row per stage-1 point, Nelder-Mead iteration and the final
+//! The fit's history CSV: one row per stage-1 point, secant or Nelder-Mead iteration and the final
 //! verification (and a last `interrupted` row when a stop request ended the fit),
 //! rewritten atomically after every row.
 
@@ -11,9 +11,10 @@ use std::path::PathBuf;
 /// One row.
 #[derive(Clone, Debug)]
 pub struct Row {
-    /// `chart`, `grid`, `simplex`, `nelder-mead`, `start`, `verify` or `interrupted`.
+    /// `chart`, `grid`, `secant`, `simplex`, `nelder-mead`, `start`, `verify` or
+    /// `interrupted`.
     pub stage: String,
-    /// Nelder-Mead iteration (0 before the simplex).
+    /// Search iteration (0 for the start or the simplex).
     pub iteration: u64,
     /// Shape evaluations so far.
     pub evaluations: usize,

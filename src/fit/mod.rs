@@ -36,6 +36,7 @@ pub mod objective;
 pub mod poisson;
 mod report;
 mod search;
+mod secant;
 mod shape;
 mod start;
 mod verify;
@@ -119,6 +120,25 @@ pub fn default_stop_fraction(protocol: Protocol, model: &ModelOptions) -> f64 {
     }
 }
 
+/// The stop fraction of the size check's tests at `factor` × the fitted N, for a fit of
+/// the extended model whose tests stop at `f`: 1 − (1 − f)/√factor (0.9 at 4 N for the
+/// fits' 0.8). The dips of the stress before its peak, the partial avalanches a stop rule
+/// must not take for the final collapse, shrink with N about as 1/√N: the least ratio of
+/// a relaxed stress to the peak so far, before the peak, over the committed cards'
+/// compression tests, was 0.910 (AlON), 0.917 (Al₂O₃) and 0.951 (SiC) at N = 800 (24
+/// seeds each) and 0.953 (AlON) and 0.986 (SiC) at N = 3200 (8 seeds each); tension has
+/// none (1.000, 24 seeds each). The stop thus keeps twice the deepest dip's depth at 4 N
+/// as at N, and the collapse's rounds below it, a third of a compression test at 4 N,
+/// are not run (docs/performance.md, "The final collapse"). The paper's model keeps its
+/// fraction (its dips were not measured).
+pub fn size_check_stop_fraction(f: f64, factor: usize, model: &ModelOptions) -> f64 {
+    if model.is_paper() || factor <= 1 {
+        f
+    } else {
+        1.0 - (1.0 - f) / (factor as f64).sqrt()
+    }
+}
+
 /// A target is reached when its relative error is within this.
 pub const REACH_TOLERANCE: f64 = 0.05;
 
@@ -151,7 +171,8 @@ pub struct AccuracySettings {
     pub n: usize,
     /// Realisations (packing seeds) per evaluation.
     pub realizations: usize,
-    /// Nelder-Mead iteration limit.
+    /// Search iteration limit (Nelder-Mead's; the secant search of the extended model
+    /// takes at most 4 of them).
     pub max_iters: u64,
     /// Size check at this many times N (0: none).
     pub check_factor: usize,
@@ -593,6 +614,18 @@ mod tests {
 
     /// A numerical failure refuses its shape (the search goes on); any other error
     /// stops the fit.
+    #[test]
+    fn the_size_check_of_the_extended_model_stops_at_the_scaled_depth() {
+        let ext = ModelOptions::EXTENDED;
+        assert_eq!(size_check_stop_fraction(0.8, 1, &ext), 0.8);
+        assert!((size_check_stop_fraction(0.8, 4, &ext) - 0.9).abs() < 1e-15);
+        assert!((size_check_stop_fraction(0.8, 2, &ext) - (1.0 - 0.2 / 2f64.sqrt())).abs() < 1e-15);
+        assert_eq!(
+            size_check_stop_fraction(0.6, 4, &ModelOptions::default()),
+            0.6
+        );
+    }
+
     #[test]
     fn only_numerical_failures_refuse_a_shape() {
         let msg = refusal(DemError::Numerical("the relaxation diverged".into()));

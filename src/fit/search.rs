@@ -6,6 +6,7 @@
 use super::evaluator::Evaluator;
 use super::history::History;
 use super::objective::Scaled;
+use super::secant::{Residuals, Secant, Wrap};
 use super::shape::{Bounds, Free, ShapeParams};
 use crate::error::{DemError, Result};
 use argmin::core::observers::{Observe, ObserverMode};
@@ -151,6 +152,8 @@ struct Observer<const D: usize> {
     progress: Progress,
     free: Free,
     base: ShapeParams,
+    /// The history's stage names of the initial state and of the iterations.
+    stages: [&'static str; 2],
 }
 
 type NmState = argmin::core::IterState<Vec<f64>, (), (), (), (), f64>;
@@ -184,7 +187,7 @@ impl<const D: usize> Observe<NmState> for Observer<D> {
         state: &NmState,
         _kv: &KV,
     ) -> std::result::Result<(), argmin::core::Error> {
-        self.record(state, "simplex")
+        self.record(state, self.stages[0])
     }
 
     fn observe_iter(
@@ -192,12 +195,14 @@ impl<const D: usize> Observe<NmState> for Observer<D> {
         state: &NmState,
         _kv: &KV,
     ) -> std::result::Result<(), argmin::core::Error> {
-        self.record(state, "nelder-mead")
+        self.record(state, self.stages[1])
     }
 }
 
 /// Runs the search from `start` for at most `max_iters` iterations. With none (quick),
-/// the start alone is scored: the chart's point with its closed-form β.
+/// the start alone is scored: the chart's point with its closed-form β. A fit of model
+/// options runs the secant search first ([`super::secant`]) and Nelder-Mead only from
+/// where that stops short of its tolerance; the other fits run Nelder-Mead.
 pub(super) fn search<const D: usize>(
     evaluator: &Arc<Evaluator<D>>,
     bounds: Bounds,
@@ -211,56 +216,27 @@ pub(super) fn search<const D: usize>(
     // The start as the optimiser sees it, so that its evaluation is shared through the
     // memo.
     let start = ShapeParams::from_slice(&x0, free, start);
+    let base = Base {
+        evaluator,
+        bounds,
+        free,
+        start,
+        history,
+        progress,
+    };
     let (mut best, iterations) = if max_iters == 0 {
         (start, 0)
-    } else {
-        let simplex = simplex(&x0, free, start, bounds);
-        // The initial simplex is evaluated here (the memo shares the results with the
-        // optimiser), so that an error of the samples themselves, for example a sample too
-        // small for its platens, is returned as an error: argmin's Nelder-Mead unwraps the
-        // costs of its initial vertices.
-        for v in &simplex {
-            let shape = ShapeParams::from_slice(v, free, start);
-            if bounds.excess(&shape) == 0.0 && v.iter().all(|x| x.is_finite()) {
-                evaluator.score(shape)?;
-            }
+    } else if let Some(roles) = secant_roles(free) {
+        let (x, iters, converged) = base.secant(&x0, roles, max_iters.min(SECANT_MAX_ITERS))?;
+        if converged {
+            (ShapeParams::from_slice(&x, free, start), iters)
+        } else {
+            let (x, more) = base.nelder_mead(&x, max_iters)?;
+            (ShapeParams::from_slice(&x, free, start), iters + more)
         }
-        let solver = NelderMead::new(simplex)
-            .with_sd_tolerance(1e-4)
-            .map_err(|e| DemError::Numerical(e.to_string()))?;
-        let observer = Observer {
-            evaluator: evaluator.clone(),
-            history: history.clone(),
-            progress: progress.clone(),
-            free,
-            base: start,
-        };
-        let problem = Problem {
-            evaluator,
-            bounds,
-            free,
-            base: start,
-        };
-        let res = Executor::new(problem, solver)
-            .configure(|s| s.max_iters(max_iters))
-            .add_observer(observer, ObserverMode::Always)
-            .run()
-            .map_err(|e| {
-                if evaluator.stop.requested() {
-                    DemError::Interrupted("during the search".into())
-                } else {
-                    DemError::Numerical(format!("the optimiser failed: {e}"))
-                }
-            })?;
-        let best_vec = res
-            .state
-            .get_best_param()
-            .cloned()
-            .unwrap_or_else(|| x0.clone());
-        (
-            ShapeParams::from_slice(&best_vec, free, start),
-            res.state.get_iter(),
-        )
+    } else {
+        let (x, iters) = base.nelder_mead(&x0, max_iters)?;
+        (ShapeParams::from_slice(&x, free, start), iters)
     };
     let mut best_scaled = evaluator.score(best)?;
     let start_scaled = evaluator.score(start)?;
@@ -269,7 +245,7 @@ pub(super) fn search<const D: usize>(
         h.push(evaluator.row("start", 0, start, start_scaled));
         h.write()?;
     }
-    // The simplex can only improve on the start; keep the start if it was better.
+    // The search can only improve on the start; keep the start if it was better.
     if let (Some(b), Some(s0)) = (best_scaled, start_scaled)
         && s0.cost < b.cost
     {
@@ -287,6 +263,138 @@ pub(super) fn search<const D: usize>(
         start,
         iterations,
     })
+}
+
+/// Secant iterations before Nelder-Mead takes over (each is one evaluation).
+const SECANT_MAX_ITERS: u64 = 4;
+
+/// The targets the free coordinates move in proportion (σc for ln(1 − γ), σt for ln ε_t),
+/// in the vector's order: Some only for a fit of model options, whose free coordinates
+/// are exactly those.
+fn secant_roles(free: Free) -> Option<Vec<usize>> {
+    if free.theta || free.ratio || !free.strain {
+        return None;
+    }
+    let mut roles = Vec::with_capacity(2);
+    if free.gamma {
+        roles.push(3);
+    }
+    roles.push(2);
+    Some(roles)
+}
+
+/// What both searches share.
+struct Base<'a, const D: usize> {
+    evaluator: &'a Arc<Evaluator<D>>,
+    bounds: Bounds,
+    free: Free,
+    start: ShapeParams,
+    history: &'a Arc<Mutex<History>>,
+    progress: &'a Progress,
+}
+
+impl<const D: usize> Base<'_, D> {
+    fn observer(&self, stages: [&'static str; 2]) -> Observer<D> {
+        Observer {
+            evaluator: self.evaluator.clone(),
+            history: self.history.clone(),
+            progress: self.progress.clone(),
+            free: self.free,
+            base: self.start,
+            stages,
+        }
+    }
+
+    /// The optimiser's error as the fit's: an interruption where a stop was requested.
+    fn failed(&self, e: argmin::core::Error) -> DemError {
+        if self.evaluator.stop.requested() {
+            DemError::Interrupted("during the search".into())
+        } else {
+            DemError::Numerical(format!("the optimiser failed: {e}"))
+        }
+    }
+
+    /// The secant search from `x0` (see [`super::secant`]): its best vector, its
+    /// iterations and whether it converged.
+    fn secant(
+        &self,
+        x0: &[f64],
+        roles: Vec<usize>,
+        max_iters: u64,
+    ) -> Result<(Vec<f64>, u64, bool)> {
+        // The start is scored here, so that an error of the samples themselves is
+        // returned as that error.
+        self.evaluator
+            .score(ShapeParams::from_slice(x0, self.free, self.start))?;
+        let weights = self.evaluator.weights.0;
+        let res = Executor::new(Wrap(self), Secant::new(weights, roles))
+            .configure(|s| s.param(x0.to_vec()).max_iters(max_iters))
+            .add_observer(self.observer(["secant", "secant"]), ObserverMode::Always)
+            .run()
+            .map_err(|e| self.failed(e))?;
+        let best = best_or(&res.state, x0);
+        let shape = ShapeParams::from_slice(&best, self.free, self.start);
+        let converged = self
+            .evaluator
+            .scored(shape)
+            .is_some_and(|s| Secant::converged(&weights, &s));
+        Ok((best, res.state.get_iter(), converged))
+    }
+
+    /// Nelder-Mead from a simplex around `x0`: its best vector and iterations.
+    fn nelder_mead(&self, x0: &[f64], max_iters: u64) -> Result<(Vec<f64>, u64)> {
+        let (evaluator, free, bounds) = (self.evaluator, self.free, self.bounds);
+        let around = ShapeParams::from_slice(x0, free, self.start);
+        let simplex = simplex(x0, free, around, bounds);
+        // The initial simplex is evaluated here (the memo shares the results with the
+        // optimiser), so that an error of the samples themselves, for example a sample too
+        // small for its platens, is returned as an error: argmin's Nelder-Mead unwraps the
+        // costs of its initial vertices.
+        for v in &simplex {
+            let shape = ShapeParams::from_slice(v, free, self.start);
+            if bounds.excess(&shape) == 0.0 && v.iter().all(|x| x.is_finite()) {
+                evaluator.score(shape)?;
+            }
+        }
+        let solver = NelderMead::new(simplex)
+            .with_sd_tolerance(1e-4)
+            .map_err(|e| DemError::Numerical(e.to_string()))?;
+        let problem = Problem {
+            evaluator,
+            bounds,
+            free,
+            base: self.start,
+        };
+        let res = Executor::new(problem, solver)
+            .configure(|s| s.max_iters(max_iters))
+            .add_observer(
+                self.observer(["simplex", "nelder-mead"]),
+                ObserverMode::Always,
+            )
+            .run()
+            .map_err(|e| self.failed(e))?;
+        Ok((best_or(&res.state, x0), res.state.get_iter()))
+    }
+}
+
+/// The best vector a search's state holds, or `x0` where it holds none.
+fn best_or(state: &NmState, x0: &[f64]) -> Vec<f64> {
+    state
+        .get_best_param()
+        .cloned()
+        .unwrap_or_else(|| x0.to_vec())
+}
+
+impl<const D: usize> Residuals for Base<'_, D> {
+    fn scaled(&self, p: &[f64]) -> std::result::Result<Option<Scaled>, argmin::core::Error> {
+        let shape = ShapeParams::from_slice(p, self.free, self.start);
+        if self.bounds.excess(&shape) > 0.0 || !p.iter().all(|v| v.is_finite()) {
+            return Ok(None);
+        }
+        self.evaluator
+            .score(shape)
+            .map_err(|e| argmin::core::Error::msg(e.to_string()))
+    }
 }
 
 /// The initial simplex around `x0`: one vertex per free parameter, each moved along its
