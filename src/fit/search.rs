@@ -228,10 +228,12 @@ pub(super) fn search<const D: usize>(
         (start, 0)
     } else if let Some(roles) = secant_roles(free) {
         let (x, iters, converged) = base.secant(&x0, roles, max_iters.min(SECANT_MAX_ITERS))?;
-        if converged {
+        // Nelder-Mead gets the level's iterations the secant search left.
+        let left = max_iters.saturating_sub(iters);
+        if converged || left == 0 {
             (ShapeParams::from_slice(&x, free, start), iters)
         } else {
-            let (x, more) = base.nelder_mead(&x, max_iters)?;
+            let (x, more) = base.nelder_mead(&x, left)?;
             (ShapeParams::from_slice(&x, free, start), iters + more)
         }
     } else {
