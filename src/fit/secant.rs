@@ -42,8 +42,8 @@ pub(super) struct Secant {
     weights: [f64; 4],
     /// Jacobian of the residuals, one column per coordinate.
     jac: Vec<[f64; 4]>,
-    /// The best point, its residuals and its scale.
-    best: Option<(Vec<f64>, [f64; 4], Scaled)>,
+    /// The best point and its scale.
+    best: Option<(Vec<f64>, Scaled)>,
 }
 
 /// The log-errors of a scale.
@@ -167,7 +167,7 @@ impl<R: Residuals> Solver<Wrap<'_, R>, SearchState> for Secant {
         let s = problem
             .apply(&x0)?
             .ok_or_else(|| Error::msg("the start is not a rigid solid"))?;
-        self.best = Some((x0.clone(), residuals(&s), s));
+        self.best = Some((x0.clone(), s));
         Ok((state.param(x0).cost(s.cost), None))
     }
 
@@ -176,10 +176,11 @@ impl<R: Residuals> Solver<Wrap<'_, R>, SearchState> for Secant {
         problem: &mut Problem<Wrap<'_, R>>,
         state: SearchState,
     ) -> std::result::Result<(SearchState, Option<KV>), Error> {
-        let (xb, rb, _) = self
+        let (xb, sb) = self
             .best
             .clone()
             .ok_or_else(|| Error::msg("not initialised"))?;
+        let rb = residuals(&sb);
         let Some(dx) = self.step(&rb) else {
             return Ok((
                 state.terminate_with(TerminationReason::SolverExit("singular".into())),
@@ -197,15 +198,15 @@ impl<R: Residuals> Solver<Wrap<'_, R>, SearchState> for Secant {
         let r = residuals(&s);
         let dr: [f64; 4] = std::array::from_fn(|k| r[k] - rb[k]);
         self.update(&dx, &dr);
-        if s.cost < self.best.as_ref().map_or(f64::INFINITY, |b| b.2.cost) {
-            self.best = Some((x.clone(), r, s));
+        if s.cost < sb.cost {
+            self.best = Some((x.clone(), s));
         }
         Ok((state.param(x).cost(s.cost), None))
     }
 
     fn terminate(&mut self, _state: &SearchState) -> TerminationStatus {
         match &self.best {
-            Some((_, _, s)) if Secant::converged(&self.weights, s) => {
+            Some((_, s)) if Secant::converged(&self.weights, s) => {
                 TerminationStatus::Terminated(TerminationReason::SolverConverged)
             }
             _ => TerminationStatus::NotTerminated,
