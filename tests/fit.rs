@@ -204,6 +204,8 @@ fn fit_card_and_checks(material: MaterialTargets, n: usize) {
     let (holds, spread_of) = (c.holds.to_array(), c.within_spread.unwrap().to_array());
     assert_eq!(c.factor, 2);
     assert_eq!(c.seeds.len(), fit::CHECK_MIN_REALIZATIONS);
+    // The paper's model runs every compression test at 2 N.
+    assert_eq!(c.compression_realizations, None);
     assert!(c.n >= 2 * n - 20, "{c:?}");
     for (k, name) in fit::objective::TARGET_NAMES.iter().enumerate() {
         let (m, s) = p[k];
@@ -623,6 +625,16 @@ fn a_fit_of_the_extended_model_fits_the_angle_stiffness_to_poissons_ratio() {
     let card = r.card;
     let target = o.material.properties.poissons_ratio.value;
     let size = card.check.as_ref().unwrap();
+    // The extended model's size check runs ⌈8/√2⌉ = 6 compression tests at 2 N, and
+    // the fresh-seed check all 8.
+    assert_eq!(size.compression_realizations, Some(6));
+    assert_eq!(
+        size.fresh_seeds
+            .as_deref()
+            .unwrap()
+            .compression_realizations,
+        None
+    );
     for c in [size, size.fresh_seeds.as_deref().unwrap()] {
         let nu = c.poissons_ratio.unwrap();
         for mean in [nu.tension, nu.compression] {
@@ -766,6 +778,8 @@ fn the_committed_extended_cards_reproduce_their_tension_predictions() {
             "{m}: ν {nu}, target {target}"
         );
         let size = card.check.as_ref().unwrap();
+        // The size check at 4 N ran ⌈8/√4⌉ = 4 compression tests, the fresh-seed one 8.
+        assert_eq!(size.compression_realizations, Some(4), "{m}");
         for c in [size, size.fresh_seeds.as_deref().unwrap()] {
             let p = c.poissons_ratio.unwrap();
             assert!(p.holds, "{m}: {p:?}");
@@ -834,8 +848,8 @@ fn an_evaluation_names_its_flagged_readings() {
     let ev = fit::Evaluation {
         shape: SHAPE,
         beta: 350.0,
-        samples: vec![[0.0; 4]],
-        curves: vec![(t.curve, c.curve)],
+        tension: vec![t.curve],
+        compression: vec![c.curve],
     };
     let f = ev.flagged(127, 2);
     assert!(
@@ -855,12 +869,8 @@ fn an_evaluation_names_its_flagged_readings() {
     let ev = fit::Evaluation {
         shape: SHAPE,
         beta: card.beta_pa,
-        samples: vec![[0.0; 4]; 2],
-        curves: t
-            .into_iter()
-            .zip(c)
-            .map(|(a, b)| (a.curve, b.curve))
-            .collect(),
+        tension: t.into_iter().map(|a| a.curve).collect(),
+        compression: c.into_iter().map(|b| b.curve).collect(),
     };
     assert_eq!(ev.flagged(1, 2), Vec::<String>::new());
 }

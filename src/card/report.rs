@@ -179,8 +179,14 @@ pub struct CardCheck {
     pub n: usize,
     /// N / the fitted N (1 for the fresh-seed check).
     pub factor: usize,
-    /// The packings' seeds.
+    /// The packings' seeds (of the tension test; the compression test's are the first
+    /// `compression_realizations` of them).
     pub seeds: Vec<u64>,
+    /// Compression tests where fewer than `seeds` (absent: one per seed): the size check
+    /// of the extended model runs ⌈K/√factor⌉ of them
+    /// ([`crate::fit::size_check_compression_realizations`]).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub compression_realizations: Option<usize>,
     /// Mean ± std and change from the card, per target.
     pub predicted: CheckPredicted,
     /// Per-realisation CVs (absent in cards written without them).

@@ -105,7 +105,7 @@ pub(super) fn assemble<const D: usize>(parts: Parts<D>) -> MaterialCard {
         seed_dependent: checks.seed_dependent,
         check: checks.check,
         fit: Some(FitRecord {
-            n: ev.curves.first().map_or(n, |c| c.0.n),
+            n: ev.n_or(n),
             n_requested: n,
             realizations,
             seed: opt.seed,

@@ -14,7 +14,7 @@ use super::shape::ShapeParams;
 use super::verify::Verified;
 use super::{
     CHECK_MAX_CV, CHECK_MIN_REALIZATIONS, CHECK_SEED_OFFSET, CHECK_TOLERANCE, WEIBULL_MIN,
-    size_check_stop_fraction,
+    size_check_compression_realizations, size_check_stop_fraction,
 };
 use crate::card::{
     CardCheck, CheckCv, CheckPredicted, Checked, MeanStd, PerTarget, PoissonCheck, Strengths,
@@ -66,6 +66,11 @@ pub(super) fn check<const D: usize>(
             let samples = Samples {
                 n: fit.samples.n * factor,
                 realizations,
+                compression_realizations: size_check_compression_realizations(
+                    realizations,
+                    factor,
+                    &fit.samples.model,
+                ),
                 seed: fit.samples.seed + CHECK_SEED_OFFSET,
                 load,
                 ..fit.samples
@@ -214,7 +219,7 @@ fn recheck<const D: usize>(
         }
     });
     let c = CardCheck {
-        n: ev_big.curves.first().map_or(n, |c| c.0.n),
+        n: ev_big.n_or(n),
         factor,
         seeds: (0..samples.realizations as u64)
             .map(|k| samples.seed + k)
@@ -246,6 +251,8 @@ fn recheck<const D: usize>(
         fresh_seeds: None,
         poissons_ratio: Some(poissons_ratio),
         stop_fraction: None,
+        compression_realizations: (samples.compression_realizations < samples.realizations)
+            .then_some(samples.compression_realizations),
     };
     let flagged = ev_big.flagged(samples.seed, D);
     Ok((c, m2, big.simulations(), flagged))

@@ -18,30 +18,59 @@ use std::sync::atomic::{AtomicUsize, Ordering};
 use std::sync::{Arc, Mutex};
 use std::time::Instant;
 
-/// The results of one shape at one β: per realisation, E_t, E_c, σt, σc (Pa) and the
-/// two curves.
+/// The results of one shape at one β: the curves of each test, per realisation.
 #[derive(Clone, Debug)]
 pub struct Evaluation {
     /// The shape.
     pub shape: ShapeParams,
     /// β (Pa) it ran at.
     pub beta: f64,
-    /// E_t, E_c, σt, σc (Pa) of each realisation.
-    pub samples: Vec<[f64; 4]>,
-    /// Tension and compression curve of each realisation.
-    pub curves: Vec<(Curve, Curve)>,
+    /// The tension curve of each realisation (packing seeds seed, seed + 1, …).
+    pub tension: Vec<Curve>,
+    /// The compression curve of each of the first `compression.len()` realisations (the
+    /// size check runs fewer compression tests than tension tests:
+    /// [`super::size_check_compression_realizations`]).
+    pub compression: Vec<Curve>,
 }
 
 impl Evaluation {
-    /// Means and sample standard deviations over realisations (Pa).
+    /// E_t, E_c, σt, σc (Pa) of each realisation of its test ([`loading::analyse`]).
+    pub fn values(&self) -> [Vec<f64>; 4] {
+        let read = |curves: &[Curve], strength: bool| {
+            curves
+                .iter()
+                .map(|c| {
+                    let a = loading::analyse(c);
+                    if strength {
+                        a.strength_pa
+                    } else {
+                        a.youngs_modulus_pa
+                    }
+                })
+                .collect::<Vec<f64>>()
+        };
+        [
+            read(&self.tension, false),
+            read(&self.compression, false),
+            read(&self.tension, true),
+            read(&self.compression, true),
+        ]
+    }
+
+    /// Means and sample standard deviations over realisations (Pa) of E_t, E_c, σt, σc.
     pub fn mean_std(&self) -> ([f64; 4], [f64; 4]) {
+        let v = self.values();
         let mut m = [0.0; 4];
         let mut s = [0.0; 4];
         for k in 0..4 {
-            let v: Vec<f64> = self.samples.iter().map(|x| x[k]).collect();
-            (m[k], s[k]) = crate::stats::mean_std(&v);
+            (m[k], s[k]) = crate::stats::mean_std(&v[k]);
         }
         (m, s)
+    }
+
+    /// Particles per sample (`n` where no test ran).
+    pub fn n_or(&self, n: usize) -> usize {
+        self.tension.first().map_or(n, |c| c.n)
     }
 
     /// The readings of its `dim`-dimensional tests that no isotropic elastic solid gives
@@ -49,8 +78,11 @@ impl Evaluation {
     /// seed `first_seed` + k). The means include them.
     pub fn flagged(&self, first_seed: u64, dim: usize) -> Vec<String> {
         let mut out = Vec::new();
-        for (k, (t, c)) in self.curves.iter().enumerate() {
-            for (name, curve) in [("tension", t), ("compression", c)] {
+        for (name, curves) in [
+            ("tension", &self.tension),
+            ("compression", &self.compression),
+        ] {
+            for (k, curve) in curves.iter().enumerate() {
                 for f in loading::flags(&loading::analyse(curve), dim) {
                     out.push(format!(
                         "{name} at N = {}, seed {}: {f}",
@@ -67,16 +99,15 @@ impl Evaluation {
     /// (dimensionless) of the tension and of the compression tests: each test's elastic
     /// probe, on the middle third ([`loading::analyse`]).
     pub fn poissons_ratios(&self) -> [(f64, f64); 2] {
-        let nu = |pick: fn(&(Curve, Curve)) -> &Curve| {
+        let nu = |curves: &[Curve]| {
             crate::stats::mean_std(
-                &self
-                    .curves
+                &curves
                     .iter()
-                    .map(|c| loading::analyse(pick(c)).poissons_ratio)
+                    .map(|c| loading::analyse(c).poissons_ratio)
                     .collect::<Vec<_>>(),
             )
         };
-        [nu(|c| &c.0), nu(|c| &c.1)]
+        [nu(&self.tension), nu(&self.compression)]
     }
 }
 
@@ -85,8 +116,11 @@ impl Evaluation {
 pub(super) struct Samples {
     /// Particles per sample.
     pub(super) n: usize,
-    /// Realisations (packing seeds seed, seed + 1, …).
+    /// Realisations (packing seeds seed, seed + 1, …) of the tension test.
     pub(super) realizations: usize,
+    /// Realisations of the compression test: the first `compression_realizations` of
+    /// the tension test's packings (at most `realizations`).
+    pub(super) compression_realizations: usize,
     /// Seed of the first realisation.
     pub(super) seed: u64,
     /// Packing protocol.
@@ -205,11 +239,14 @@ impl<const D: usize> Evaluator<D> {
             self.simulations
                 .fetch_add(rec.simulations, Ordering::Relaxed);
             return match rec.outcome {
-                Outcome::Done { samples, curves } => Ok(Some(Evaluation {
+                Outcome::Done {
+                    tension,
+                    compression,
+                } => Ok(Some(Evaluation {
                     shape,
                     beta,
-                    samples,
-                    curves,
+                    tension,
+                    compression,
                 })),
                 Outcome::NotSolid => Ok(None),
                 Outcome::Refused(m) => Err(DemError::Numerical(m)),
@@ -221,8 +258,8 @@ impl<const D: usize> Evaluator<D> {
         self.simulations.fetch_add(simulations, Ordering::Relaxed);
         let outcome = match &r {
             Ok(Some(ev)) => Outcome::Done {
-                samples: ev.samples.clone(),
-                curves: ev.curves.clone(),
+                tension: ev.tension.clone(),
+                compression: ev.compression.clone(),
             },
             Ok(None) => Outcome::NotSolid,
             Err(DemError::Numerical(m)) => Outcome::Refused(m.clone()),
@@ -237,15 +274,27 @@ impl<const D: usize> Evaluator<D> {
         r
     }
 
-    /// Runs both tests on every realisation at (shape, β), counting them in `sims`.
+    /// Runs the tension test on every realisation and the compression test on the first
+    /// `compression_realizations` at (shape, β), counting them in `sims`.
     fn run_tests(
         &self,
         shape: ShapeParams,
         beta: f64,
         sims: &AtomicUsize,
     ) -> Result<Option<Evaluation>> {
+        let nc = self
+            .samples
+            .compression_realizations
+            .min(self.samples.realizations);
+        // Realisation by realisation, tension then compression: the costly compression
+        // tests are spread over the threads from the start.
         let tasks: Vec<(usize, TestKind)> = (0..self.samples.realizations)
-            .flat_map(|k| [TestKind::Tension, TestKind::Compression].map(|t| (k, t)))
+            .flat_map(|k| {
+                [TestKind::Tension, TestKind::Compression]
+                    .into_iter()
+                    .filter(move |&t| t == TestKind::Tension || k < nc)
+                    .map(move |t| (k, t))
+            })
             .collect();
         let size = Vector::<D>::repeat(self.samples.size);
         // Spread over the ranks of an MPI job and this rank's threads.
@@ -277,25 +326,18 @@ impl<const D: usize> Evaluator<D> {
         if curves.iter().any(|c| c.is_none()) {
             return Ok(None);
         }
-        // Tasks come in (tension, compression) pairs per realisation: move them, no copy.
-        let mut it = curves.into_iter().flatten();
-        let mut samples = Vec::new();
-        let mut pairs = Vec::new();
-        while let (Some(t), Some(c)) = (it.next(), it.next()) {
-            let (st, sc) = (loading::analyse(&t), loading::analyse(&c));
-            samples.push([
-                st.youngs_modulus_pa,
-                sc.youngs_modulus_pa,
-                st.strength_pa,
-                sc.strength_pa,
-            ]);
-            pairs.push((t, c));
+        let (mut tension, mut compression) = (Vec::new(), Vec::new());
+        for (c, &(_, kind)) in curves.into_iter().flatten().zip(&tasks) {
+            match kind {
+                TestKind::Tension => tension.push(c),
+                TestKind::Compression => compression.push(c),
+            }
         }
         Ok(Some(Evaluation {
             shape,
             beta,
-            samples,
-            curves: pairs,
+            tension,
+            compression,
         }))
     }
 

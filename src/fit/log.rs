@@ -29,10 +29,10 @@ const MAGIC: &[u8; 8] = b"DEMFITEV";
 /// How an evaluation ended.
 #[derive(Clone, Debug, Serialize, Deserialize)]
 pub(super) enum Outcome {
-    /// E_t, E_c, σt, σc (Pa) and the two curves of each realisation.
+    /// The tension and the compression curves, per realisation.
     Done {
-        samples: Vec<[f64; 4]>,
-        curves: Vec<(Curve, Curve)>,
+        tension: Vec<Curve>,
+        compression: Vec<Curve>,
     },
     /// A packing was not a rigid solid, or could not be made.
     NotSolid,

@@ -139,6 +139,24 @@ pub fn size_check_stop_fraction(f: f64, factor: usize, model: &ModelOptions) -> 
     }
 }
 
+/// Compression tests of the size check at `factor` × the fitted N, for a fit of the
+/// extended model whose checks run `k` realisations: ⌈k/√factor⌉ (4 of 8 at 4 N), on the
+/// first of the tension test's packings; tension runs all `k`. An extended card's σc
+/// averages over its sample: its per-realisation CV falls as 1/√N (the committed cards'
+/// fresh-seed CV at N = 800 against the size check's at 3200, 8 seeds each: SiC 4.7 and
+/// 2.2 %, Al₂O₃ 3.9 and 2.5 %, AlON 4.7 and 1.7 %), so ⌈k/√factor⌉ tests at factor × N
+/// give a standard error of the mean f^(−1/4) of the fresh-seed check's at N (SiC: 1.1
+/// against 1.7 %). σt is a weakest-link strength whose CV does not fall with N (5.9 and
+/// 7.4 % for SiC) and keeps all k tests, which cost a tenth of a compression test at 4 N.
+/// The paper's model keeps k (its CVs at 4 N are 0.5-1.2 of those at N).
+pub fn size_check_compression_realizations(k: usize, factor: usize, model: &ModelOptions) -> usize {
+    if model.is_paper() || factor <= 1 {
+        k
+    } else {
+        ((k as f64 / (factor as f64).sqrt()).ceil() as usize).clamp(1, k)
+    }
+}
+
 /// A target is reached when its relative error is within this.
 pub const REACH_TOLERANCE: f64 = 0.05;
 
@@ -484,6 +502,7 @@ fn stages<const D: usize>(
     let samples = Samples {
         n,
         realizations,
+        compression_realizations: realizations,
         seed: opt.seed,
         protocol: opt.protocol,
         size: opt.size,
@@ -623,6 +642,20 @@ mod tests {
         assert_eq!(
             size_check_stop_fraction(0.6, 4, &ModelOptions::default()),
             0.6
+        );
+    }
+
+    #[test]
+    fn the_size_check_of_the_extended_model_runs_k_over_root_factor_compression_tests() {
+        let ext = ModelOptions::EXTENDED;
+        assert_eq!(size_check_compression_realizations(8, 1, &ext), 8);
+        assert_eq!(size_check_compression_realizations(8, 4, &ext), 4);
+        assert_eq!(size_check_compression_realizations(8, 9, &ext), 3);
+        assert_eq!(size_check_compression_realizations(9, 4, &ext), 5);
+        assert_eq!(size_check_compression_realizations(1, 100, &ext), 1);
+        assert_eq!(
+            size_check_compression_realizations(8, 4, &ModelOptions::default()),
+            8
         );
     }
 

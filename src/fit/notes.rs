@@ -42,7 +42,7 @@ pub(super) fn notes<const D: usize>(f: &Findings) -> Vec<String> {
     let (mean, std, rel) = (&v.mean, &v.std, &v.rel);
     let (out_of_reach, realizations, best) = (f.out_of_reach, f.realizations, f.best);
     let (tension_peaks, tension_strain) = (v.tension_peaks, v.tension_strain);
-    let tests = v.evaluation.curves.len();
+    let tests = v.evaluation.tension.len();
     let (check, check_realizations) = (&f.checks.check, f.checks.realizations);
     let (seed_dependent, size_dependent) = (&f.checks.seed_dependent, &f.checks.size_dependent);
     let mut notes = explain(

@@ -30,17 +30,15 @@ pub(super) fn write<const D: usize>(
         (TestKind::Compression, 1, p.compressive_strength.value),
     ] {
         let path = opt.out.join(format!("{name}-{}.svg", kind.name()));
-        let curves: Vec<(String, &Curve)> = ev
-            .curves
-            .iter()
-            .enumerate()
-            .map(|(k, c)| {
-                (
-                    format!("seed {}", opt.seed + k as u64),
-                    if idx == 0 { &c.0 } else { &c.1 },
-                )
-            })
-            .collect();
+        let curves: Vec<(String, &Curve)> = if idx == 0 {
+            &ev.tension
+        } else {
+            &ev.compression
+        }
+        .iter()
+        .enumerate()
+        .map(|(k, c)| (format!("seed {}", opt.seed + k as u64), c))
+        .collect();
         let options = match best.tensile_strain {
             None => String::new(),
             Some(e) => format!(
@@ -56,7 +54,7 @@ pub(super) fn write<const D: usize>(
             if best.tensile_strain.is_some() { 4 } else { 3 },
             best.gamma,
             best.theta,
-            ev.curves.first().map_or(n, |c| c.0.n),
+            ev.n_or(n),
         );
         crate::plot::curve_svg(
             &path,

@@ -47,16 +47,16 @@ pub(super) fn verify<const D: usize>(
     let (mean, std) = ev.mean_std();
     let rel: [f64; 4] = std::array::from_fn(|k| mean[k] / targets[k] - 1.0);
     let tension_peaks = ev
-        .curves
+        .tension
         .iter()
-        .filter(|c| loading::analyse(&c.0).peak_reached)
+        .filter(|c| loading::analyse(c).peak_reached)
         .count();
     let tension_strain = ev
-        .curves
+        .tension
         .iter()
-        .map(|c| loading::analyse(&c.0).strain_at_peak)
+        .map(|c| loading::analyse(c).strain_at_peak)
         .sum::<f64>()
-        / ev.curves.len().max(1) as f64;
+        / ev.tension.len().max(1) as f64;
     let final_scaled = Scaled {
         beta,
         cost: (0..4)
