@@ -36,25 +36,18 @@ pub struct Evaluation {
 impl Evaluation {
     /// E_t, E_c, σt, σc (Pa) of each realisation of its test ([`loading::analyse`]).
     pub fn values(&self) -> [Vec<f64>; 4] {
-        let read = |curves: &[Curve], strength: bool| {
+        // Each curve analysed once: (E, σ) per realisation.
+        let read = |curves: &[Curve]| -> (Vec<f64>, Vec<f64>) {
             curves
                 .iter()
                 .map(|c| {
                     let a = loading::analyse(c);
-                    if strength {
-                        a.strength_pa
-                    } else {
-                        a.youngs_modulus_pa
-                    }
+                    (a.youngs_modulus_pa, a.strength_pa)
                 })
-                .collect::<Vec<f64>>()
+                .unzip()
         };
-        [
-            read(&self.tension, false),
-            read(&self.compression, false),
-            read(&self.tension, true),
-            read(&self.compression, true),
-        ]
+        let ((e_t, s_t), (e_c, s_c)) = (read(&self.tension), read(&self.compression));
+        [e_t, e_c, s_t, s_c]
     }
 
     /// Means and sample standard deviations over realisations (Pa) of E_t, E_c, σt, σc.

@@ -631,8 +631,6 @@ mod tests {
     use super::evaluator::refusal;
     use super::*;
 
-    /// A numerical failure refuses its shape (the search goes on); any other error
-    /// stops the fit.
     #[test]
     fn the_size_check_of_the_extended_model_stops_at_the_scaled_depth() {
         let ext = ModelOptions::EXTENDED;
@@ -659,6 +657,8 @@ mod tests {
         );
     }
 
+    /// A numerical failure refuses its shape (the search goes on); any other error
+    /// stops the fit.
     #[test]
     fn only_numerical_failures_refuse_a_shape() {
         let msg = refusal(DemError::Numerical("the relaxation diverged".into()));
